@@ -1,0 +1,44 @@
+//! `itertag`: the command-line front end of the itertag framework.
+//!
+//! Exit codes: 0 success; 1 the work failed (bad config, bad dataset,
+//! unwritable output: the message names the file and the field); 2 the
+//! command line itself is wrong (clap's usage errors).
+
+mod synth;
+
+use clap::{Parser, Subcommand};
+
+/// Exit code when the work failed because of its input or output.
+const EXIT_FAILURE: i32 = 1;
+
+#[derive(Parser)]
+#[command(
+    name = "itertag",
+    version,
+    about = "Find uncoded circular fiducial marks, identify them from geometry, estimate the pose.",
+    long_about = "itertag finds uncoded circular fiducial marks (retro-reflective dots or laser \
+engravings) in greyscale images, works out which mark is which from the constellation's \
+geometry alone, and estimates the 6-DoF pose of the part they sit on.\n\n\
+Every use case is described by one constellation config (configs/*.json, format \
+itertag-constellation/1): the marks' positions, the camera and the working range."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    Synth(synth::SynthArgs),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Synth(args) => synth::run(&args),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(EXIT_FAILURE);
+    }
+}

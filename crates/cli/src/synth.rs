@@ -1,0 +1,86 @@
+//! `itertag synth`: render a synthetic dataset.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use itertag_synth::{DatasetRequest, SceneOptions, write_dataset};
+
+/// Render a labelled synthetic dataset (itertag-dataset/1) of a constellation.
+///
+/// Poses are drawn uniformly from the config's working range. The output
+/// folder holds a copy of the config (constellation.json), 8-bit greyscale
+/// PNGs at the camera's size (images/NNNNNN.png) and labels.json with the
+/// ground-truth pose and every marker's projected centre and visibility.
+/// The same arguments and seed always give byte-identical files, whatever
+/// the number of threads. The folder appears only when complete.
+#[derive(Args)]
+#[command(
+    after_help = "Example:\n  itertag synth --config configs/knuckle.json --out datasets/knuckle \\\n      --images 400 --train 80 --seed 1 --occlusion 0.3 --repeats 5"
+)]
+pub(crate) struct SynthArgs {
+    /// Constellation config (itertag-constellation/1) to render.
+    #[arg(long, value_name = "CONFIG.json")]
+    config: PathBuf,
+    /// Dataset folder to create; refused if it exists, unless --force.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Total number of images to render.
+    #[arg(long, default_value_t = 400, value_name = "N")]
+    images: usize,
+    /// How many of the images (the first ones) go to the "train" split; the rest are "test".
+    #[arg(long, default_value_t = 80, value_name = "N")]
+    train: usize,
+    /// Seed of every random choice (poses, part, scenes, noise).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Probability per pose that 1-2 occluders (a tool, an arm) hide part of the scene.
+    /// A mark whose centre or more than half of its disc is covered is labelled not visible.
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    occlusion: f64,
+    /// Render each pose R times with fresh defocus and sensor noise; the R images share a
+    /// pose_group (for the precision columns of the pose tables). Must divide --images and --train.
+    #[arg(long, default_value_t = 1, value_name = "R")]
+    repeats: usize,
+    /// Worker threads (0 = all cores). The output does not depend on it.
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Replace the output folder if it exists (only once the new one is complete).
+    #[arg(long)]
+    force: bool,
+}
+
+pub(crate) fn run(args: &SynthArgs) -> Result<()> {
+    let request = DatasetRequest {
+        config_path: args.config.clone(),
+        out: args.out.clone(),
+        images: args.images,
+        train: args.train,
+        seed: args.seed,
+        scene: SceneOptions {
+            occlusion_probability: args.occlusion,
+        },
+        repeats: args.repeats,
+        threads: args.threads,
+        force: args.force,
+    };
+    let bar = ProgressBar::new(args.images as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} images, {per_sec}, eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_message(format!("rendering {}", args.out.display()));
+    let started = std::time::Instant::now();
+    let result = write_dataset(&request, &|| bar.inc(1));
+    bar.finish_and_clear();
+    result?;
+    eprintln!(
+        "wrote {} images to {} in {:.1} s",
+        args.images,
+        args.out.display(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}

@@ -1,0 +1,157 @@
+//! The pinhole camera with OpenCV's five-coefficient distortion model.
+//!
+//! Conventions (written once here, linked from everywhere else): image
+//! coordinates are OpenCV's, `x` right, `y` down, the centre of the top-left
+//! pixel at `(0, 0)`; the camera frame is OpenCV's, `x` right, `y` down, `z`
+//! forward along the optical axis.
+
+use nalgebra::{Matrix3, Point2, Point3, Vector3};
+
+/// Number of fixed-point iterations when inverting the distortion model.
+/// OpenCV's `undistortPoints` uses 5; we use more and stop at convergence so
+/// that even strong barrel distortion at the image corners inverts to 1e-9.
+const UNDISTORT_MAX_ITERATIONS: usize = 50;
+
+/// Convergence threshold of the distortion inversion, in normalised units.
+const UNDISTORT_TOLERANCE: f64 = 1e-12;
+
+/// Intrinsics and distortion of the camera used at detection time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Camera {
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Focal length along `x`, pixels.
+    pub fx: f64,
+    /// Focal length along `y`, pixels.
+    pub fy: f64,
+    /// Principal point `x`, pixels.
+    pub cx: f64,
+    /// Principal point `y`, pixels.
+    pub cy: f64,
+    /// OpenCV distortion `[k1, k2, p1, p2, k3]`.
+    pub distortion: [f64; 5],
+}
+
+impl Camera {
+    /// The intrinsic matrix `K`.
+    pub fn intrinsic_matrix(&self) -> Matrix3<f64> {
+        Matrix3::new(
+            self.fx, 0.0, self.cx, //
+            0.0, self.fy, self.cy, //
+            0.0, 0.0, 1.0,
+        )
+    }
+
+    /// Whether all distortion coefficients are zero.
+    pub fn is_distortion_free(&self) -> bool {
+        self.distortion.iter().all(|&k| k == 0.0)
+    }
+
+    /// Applies the distortion model to normalised coordinates `(x, y) = (X/Z, Y/Z)`.
+    pub fn distort_normalized(&self, x: f64, y: f64) -> (f64, f64) {
+        let [k1, k2, p1, p2, k3] = self.distortion;
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+        let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+        let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+        (xd, yd)
+    }
+
+    /// Projects a point in the camera frame (mm) to pixels, distortion
+    /// included, as `cv::projectPoints` does. `None` when the point is not in
+    /// front of the camera.
+    pub fn project(&self, p_cam: &Point3<f64>) -> Option<Point2<f64>> {
+        if !(p_cam.z > 0.0) {
+            return None;
+        }
+        let (xd, yd) = self.distort_normalized(p_cam.x / p_cam.z, p_cam.y / p_cam.z);
+        Some(Point2::new(self.fx * xd + self.cx, self.fy * yd + self.cy))
+    }
+
+    /// The undistorted normalised coordinates `(X/Z, Y/Z)` of a pixel: the
+    /// inverse of [`Camera::project`] up to depth. Same result as
+    /// `cv::undistortPoints` without `R`/`P`, iterated to convergence.
+    pub fn undistort(&self, pixel: &Point2<f64>) -> Point2<f64> {
+        let xd = (pixel.x - self.cx) / self.fx;
+        let yd = (pixel.y - self.cy) / self.fy;
+        if self.is_distortion_free() {
+            return Point2::new(xd, yd);
+        }
+        let [k1, k2, p1, p2, k3] = self.distortion;
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..UNDISTORT_MAX_ITERATIONS {
+            let r2 = x * x + y * y;
+            let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+            let dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+            let dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+            let nx = (xd - dx) / radial;
+            let ny = (yd - dy) / radial;
+            let step = (nx - x).abs() + (ny - y).abs();
+            x = nx;
+            y = ny;
+            if step < UNDISTORT_TOLERANCE {
+                break;
+            }
+        }
+        Point2::new(x, y)
+    }
+
+    /// The unit ray direction, in the camera frame, through a pixel.
+    pub fn ray(&self, pixel: &Point2<f64>) -> Vector3<f64> {
+        let n = self.undistort(pixel);
+        Vector3::new(n.x, n.y, 1.0).normalize()
+    }
+
+    /// Whether a pixel position lies on the image (pixel centres run from
+    /// `0` to `width - 1`; the image area from `-0.5` to `width - 0.5`).
+    pub fn contains(&self, pixel: &Point2<f64>) -> bool {
+        pixel.x >= -0.5
+            && pixel.y >= -0.5
+            && pixel.x < f64::from(self.width) - 0.5
+            && pixel.y < f64::from(self.height) - 0.5
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn distorted_camera() -> Camera {
+        Camera {
+            width: 720,
+            height: 576,
+            fx: 1150.0,
+            fy: 1148.0,
+            cx: 361.2,
+            cy: 286.9,
+            distortion: [-0.21, 0.12, 0.001, -0.0015, -0.03],
+        }
+    }
+
+    /// Round-trip tolerance of distort/undistort: far below a pixel's 1e-3.
+    const ROUND_TRIP_PX: f64 = 1e-6;
+
+    #[test]
+    fn undistort_inverts_project_over_the_whole_image() {
+        let cam = distorted_camera();
+        for v in (0..576).step_by(37) {
+            for u in (0..720).step_by(41) {
+                let px = Point2::new(f64::from(u), f64::from(v));
+                let n = cam.undistort(&px);
+                let back = cam.project(&Point3::new(n.x * 700.0, n.y * 700.0, 700.0));
+                let back = back.expect("in front");
+                assert!((back - px).norm() < ROUND_TRIP_PX, "{px} -> {back}");
+            }
+        }
+    }
+
+    #[test]
+    fn points_behind_the_camera_do_not_project() {
+        let cam = distorted_camera();
+        assert!(cam.project(&Point3::new(0.0, 0.0, -10.0)).is_none());
+        assert!(cam.project(&Point3::new(1.0, 0.0, 0.0)).is_none());
+        assert!(cam.project(&Point3::new(f64::NAN, 0.0, f64::NAN)).is_none());
+    }
+}

@@ -1,0 +1,29 @@
+//! `itertag-core`: the plain data types every itertag stage shares.
+//!
+//! - [`Constellation`]: one use case's config (`itertag-constellation/1`):
+//!   the marks' geometry, the [`Camera`] and the [`WorkingRange`], loaded and
+//!   validated once with errors naming the file and the field;
+//! - [`Dataset`]: labelled images (`itertag-dataset/1`);
+//! - poses as [`nalgebra::Isometry3`] named `object_to_camera`, with the
+//!   conventions of [`pose`] and [`camera`];
+//! - [`Rng`]: the seeded generator behind every random choice, so that all
+//!   generated data are reproducible byte for byte;
+//! - [`io::write_atomic`]: how every output file is written.
+//!
+//! This crate does no image processing and does not link OpenCV.
+
+pub mod camera;
+pub mod config;
+pub mod dataset;
+pub mod error;
+pub mod io;
+mod json;
+pub mod pose;
+pub mod rng;
+pub mod sampling;
+
+pub use camera::Camera;
+pub use config::{Appearance, Constellation, Marker, MarkerStyle, WorkingRange};
+pub use dataset::{Dataset, ImageLabel, MarkerLabel, Split};
+pub use error::{CoreError, Result};
+pub use rng::Rng;

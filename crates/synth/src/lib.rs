@@ -1,0 +1,171 @@
+//! `itertag-synth`: renders realistic synthetic datasets (`itertag-dataset/1`)
+//! of a constellation, with exact labels.
+//!
+//! Input: a validated [`Constellation`] and a seed. Output: 8-bit greyscale
+//! images at the camera's size and, for each, the ground-truth pose and one
+//! [`MarkerLabel`] per constellation marker.
+//!
+//! What is rendered, so that the data are as hard as real ones:
+//! - the marks as true 3D discs: each pixel is super-sampled and every
+//!   sample's ray (through the distortion model) is intersected with the
+//!   mark's plane, so ellipses, foreshortening and distortion are exact;
+//!   marks facing away are not drawn;
+//! - a target body built around the marks (see `body`): planar faces with
+//!   brushed-metal texture, scratches, drilled holes, stains and specular
+//!   glints of about a mark's size, all moving with the pose; self-occlusion
+//!   between faces by ray casting;
+//! - a cluttered background (panels, pipes, round bolts and lamp glints);
+//! - optional occluders (tools, arm segments) in front of everything;
+//! - `bright` scenes underexposed with partly saturated, haloed marks;
+//!   `dark` scenes mid-grey with soft, low-contrast engravings;
+//! - defocus blur, vignetting, Poisson-Gaussian sensor noise, gamma and
+//!   8-bit quantisation.
+//!
+//! Labels: `x`, `y` are the projection of each mark's centre through the
+//! camera ([`itertag_core::Camera::project`], equal to `cv::projectPoints`);
+//! a mark is `visible` when it faces the camera, its centre is in the frame
+//! and unobstructed, and more than half of its disc is seen.
+//!
+//! Determinism: every image is a pure function of (config, seed, index), so
+//! the bytes do not depend on the number of threads.
+//!
+//! Not done here: candidate detection or any image analysis.
+
+mod body;
+mod error;
+mod image;
+mod noise;
+mod png;
+mod render;
+mod scene;
+mod writer;
+
+pub use error::{Result, SynthError};
+pub use writer::{DatasetRequest, write_dataset};
+
+use itertag_core::{Constellation, MarkerLabel, Rng};
+use nalgebra::Isometry3;
+
+use crate::body::Body;
+use crate::render::RayMap;
+use crate::scene::Scene;
+
+/// Salt separating the body's random stream from the scenes'.
+const BODY_SALT: u64 = 0x0b0d_7b0d_7b0d_7b0d;
+/// Salt separating per-image noise from per-pose-group scenes.
+const NOISE_SALT: u64 = 0x4e01_5e4e_015e_4e01;
+
+/// Options of a scene that are not in the config.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SceneOptions {
+    /// Probability that an image has 1-2 occluders, in `[0, 1]`.
+    pub occlusion_probability: f64,
+}
+
+impl Default for SceneOptions {
+    fn default() -> Self {
+        SceneOptions {
+            occlusion_probability: 0.0,
+        }
+    }
+}
+
+/// One rendered image and its labels.
+#[derive(Debug, Clone)]
+pub struct RenderedImage {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Row-major 8-bit greyscale pixels.
+    pub pixels: Vec<u8>,
+    /// The ground-truth pose.
+    pub object_to_camera: Isometry3<f64>,
+    /// One label per constellation marker, in config order.
+    pub markers: Vec<MarkerLabel>,
+}
+
+/// A renderer for one constellation and seed: the body and the camera's ray
+/// map are built once, then any image can be rendered independently.
+pub struct Renderer {
+    constellation: Constellation,
+    body: Body,
+    rays: RayMap,
+    seed: u64,
+}
+
+impl Renderer {
+    /// Builds the renderer (the target body is a function of the seed).
+    pub fn new(constellation: &Constellation, seed: u64) -> Self {
+        let mut rng = Rng::new(seed ^ BODY_SALT);
+        Renderer {
+            body: Body::build(constellation, &mut rng),
+            rays: RayMap::new(constellation),
+            constellation: constellation.clone(),
+            seed,
+        }
+    }
+
+    /// The constellation being rendered.
+    pub fn constellation(&self) -> &Constellation {
+        &self.constellation
+    }
+
+    /// The pose of pose group `group`, drawn from the working range.
+    pub fn group_pose(&self, group: u64) -> Isometry3<f64> {
+        let mut rng = Rng::for_stream(self.seed, group);
+        self.constellation
+            .working_range
+            .sample_object_to_camera(&mut rng)
+    }
+
+    /// Renders image `index` of pose group `group`: the scene comes from the
+    /// group (pose, lighting, clutter, occluders), defocus and noise from the image.
+    pub fn render(&self, group: u64, index: u64, options: &SceneOptions) -> RenderedImage {
+        let pose = self.group_pose(group);
+        self.render_at(pose, group, index, options)
+    }
+
+    /// Like [`Renderer::render`] but at a given pose (for tests and tools).
+    pub fn render_at(
+        &self,
+        object_to_camera: Isometry3<f64>,
+        group: u64,
+        index: u64,
+        options: &SceneOptions,
+    ) -> RenderedImage {
+        let mut scene_rng = Rng::for_stream(self.seed, group);
+        // Skip the pose draws so the scene stream is the same either way.
+        let _ = self
+            .constellation
+            .working_range
+            .sample_object_to_camera(&mut scene_rng);
+        let scene = Scene::draw(
+            &self.constellation,
+            &self.body,
+            object_to_camera,
+            options.occlusion_probability,
+            &mut scene_rng,
+        );
+        let mut noise_rng = Rng::for_stream(self.seed ^ NOISE_SALT, index);
+        let (pixels, markers) = render::render(
+            &self.constellation,
+            &self.body,
+            &self.rays,
+            &scene,
+            &mut noise_rng,
+        );
+        RenderedImage {
+            width: self.constellation.camera.width as usize,
+            height: self.constellation.camera.height as usize,
+            pixels,
+            object_to_camera,
+            markers,
+        }
+    }
+
+    /// Encodes a rendered image as PNG bytes (OpenCV).
+    pub fn encode_png(image: &RenderedImage) -> opencv::Result<Vec<u8>> {
+        png::encode_png(&image.pixels, image.width, image.height)
+    }
+}

@@ -1,0 +1,650 @@
+//! Turning a [`Scene`] into an 8-bit image and its marker labels.
+
+use itertag_core::{Constellation, MarkerLabel, Rng};
+use nalgebra::{Point2, Point3, Vector3};
+
+use crate::body::{Body, Texture, stamp_disc};
+use crate::image::FloatImage;
+use crate::noise::fractal_noise;
+use crate::scene::{Clutter, MarkLook, Scene};
+
+/// Sub-samples per pixel side when rasterising marks (anti-aliasing).
+const MARK_SUBSAMPLES: usize = 5;
+
+/// Pixels whose centre is within this many pixel footprints of a mark's
+/// edge are super-sampled (a pixel's corner is 0.71 footprints away).
+const EDGE_BAND_PX: f64 = 1.0;
+
+/// A mark is hidden by a face nearer than its own by more than this, mm:
+/// well above float error at working distance, well below any step height.
+const DEPTH_TOLERANCE_MM: f32 = 1.0;
+
+/// Fraction of a mark's disc that must be seen for it to count as visible
+/// (the issue: "more than half of its disc covered" makes it not visible).
+const MIN_VISIBLE_FRACTION: f64 = 0.5;
+
+/// Resolution of the linear-to-gamma table (16 bits).
+const GAMMA_LUT_MAX: usize = 65535;
+
+/// Size (a power of two) of the table of standard normal samples that
+/// sensor noise draws from: Box-Muller per pixel costs more than the rest
+/// of the image, and 2^16 distinct values are far finer than 8-bit output.
+const NORMAL_TABLE_BITS: u32 = 16;
+const NORMAL_MASK: u64 = (1 << NORMAL_TABLE_BITS) - 1;
+
+/// Standard normal samples at the table's stratified quantiles.
+static NORMALS: std::sync::LazyLock<Vec<f32>> = std::sync::LazyLock::new(|| {
+    let n = 1usize << NORMAL_TABLE_BITS;
+    (0..n)
+        .map(|i| inverse_normal_cdf((i as f64 + 0.5) / n as f64) as f32)
+        .collect()
+});
+
+/// The standard normal quantile function (Acklam's rational approximation,
+/// relative error below 1.2e-9).
+fn inverse_normal_cdf(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969_683_028_665_376e1,
+        2.209_460_984_245_205e2,
+        -2.759_285_104_469_687e2,
+        1.383_577_518_672_69e2,
+        -3.066_479_806_614_716e1,
+        2.506_628_277_459_239,
+    ];
+    const B: [f64; 5] = [
+        -5.447_609_879_822_406e1,
+        1.615_858_368_580_409e2,
+        -1.556_989_798_598_866e2,
+        6.680_131_188_771_972e1,
+        -1.328_068_155_288_572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784_894_002_430_293e-3,
+        -3.223_964_580_411_365e-1,
+        -2.400_758_277_161_838,
+        -2.549_732_539_343_734,
+        4.374_664_141_464_968,
+        2.938_163_982_698_783,
+    ];
+    const D: [f64; 4] = [
+        7.784_695_709_041_462e-3,
+        3.224_671_290_700_398e-1,
+        2.445_134_137_142_996,
+        3.754_408_661_907_416,
+    ];
+    let tail = |q: f64| {
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    if p < 0.02425 {
+        tail((-2.0 * p.ln()).sqrt())
+    } else if p > 1.0 - 0.02425 {
+        -tail((-2.0 * (1.0 - p).ln()).sqrt())
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    }
+}
+
+/// Per-camera precomputed state: one unit ray per pixel.
+pub(crate) struct RayMap {
+    width: usize,
+    height: usize,
+    rays: Vec<[f32; 3]>,
+}
+
+impl RayMap {
+    pub(crate) fn new(constellation: &Constellation) -> Self {
+        let cam = &constellation.camera;
+        let (width, height) = (cam.width as usize, cam.height as usize);
+        let mut rays = Vec::with_capacity(width * height);
+        for y in 0..height {
+            for x in 0..width {
+                let r = cam.ray(&Point2::new(x as f64, y as f64));
+                rays.push([r.x as f32, r.y as f32, r.z as f32]);
+            }
+        }
+        RayMap {
+            width,
+            height,
+            rays,
+        }
+    }
+
+    fn at(&self, x: usize, y: usize) -> Vector3<f64> {
+        let r = self.rays[y * self.width + x];
+        Vector3::new(f64::from(r[0]), f64::from(r[1]), f64::from(r[2]))
+    }
+
+    /// The ray (not normalised) through a sub-pixel position: bilinear inside
+    /// the image, where distortion is smooth at pixel scale; exact outside.
+    fn interpolated(&self, constellation: &Constellation, x: f64, y: f64) -> Vector3<f64> {
+        let (w, h) = ((self.width - 1) as f64, (self.height - 1) as f64);
+        if x < 0.0 || y < 0.0 || x >= w || y >= h {
+            return constellation.camera.ray(&Point2::new(x, y));
+        }
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (tx, ty) = (x - x0 as f64, y - y0 as f64);
+        let top = self.at(x0, y0) * (1.0 - tx) + self.at(x0 + 1, y0) * tx;
+        let bottom = self.at(x0, y0 + 1) * (1.0 - tx) + self.at(x0 + 1, y0 + 1) * tx;
+        top * (1.0 - ty) + bottom * ty
+    }
+}
+
+/// Working buffers of one render.
+struct Buffers {
+    radiance: FloatImage,
+    depth: Vec<f32>,
+    face: Vec<u8>,
+}
+
+const NO_FACE: u8 = u8::MAX;
+
+/// Renders a scene; `noise_rng` supplies what differs between repeats
+/// (defocus and sensor noise). Returns the 8-bit image and the labels.
+pub(crate) fn render(
+    constellation: &Constellation,
+    body: &Body,
+    rays: &RayMap,
+    scene: &Scene,
+    noise_rng: &mut Rng,
+) -> (Vec<u8>, Vec<MarkerLabel>) {
+    let (w, h) = (rays.width, rays.height);
+    let mut buf = Buffers {
+        radiance: FloatImage::new(w, h, 0.0),
+        depth: vec![f32::INFINITY; w * h],
+        face: vec![NO_FACE; w * h],
+    };
+    draw_background(&mut buf.radiance, scene);
+    draw_faces(constellation, body, rays, scene, &mut buf);
+    draw_glints(constellation, body, scene, &mut buf);
+    let labels = draw_marks(constellation, rays, scene, &mut buf);
+    draw_occluders(scene, &mut buf.radiance);
+    let pixels = expose(buf.radiance, scene, noise_rng);
+    (pixels, labels)
+}
+
+fn draw_background(img: &mut FloatImage, scene: &Scene) {
+    // Low-frequency structure at 1/8 resolution, upsampled bilinearly.
+    const STEP: usize = 8;
+    let (w, h) = (img.width, img.height);
+    let (gw, gh) = (w / STEP + 2, h / STEP + 2);
+    let mut grid = vec![0.0f32; gw * gh];
+    for gy in 0..gh {
+        for gx in 0..gw {
+            let (x, y) = ((gx * STEP) as f32, (gy * STEP) as f32);
+            let n = fractal_noise(
+                x / scene.background_scale,
+                y / scene.background_scale,
+                scene.background_seed,
+                4,
+            );
+            grid[gy * gw + gx] = scene.background_level * (1.0 + scene.background_contrast * n);
+        }
+    }
+    for y in 0..h {
+        let (gy, ty) = (y / STEP, (y % STEP) as f32 / STEP as f32);
+        for x in 0..w {
+            let (gx, tx) = (x / STEP, (x % STEP) as f32 / STEP as f32);
+            let a = grid[gy * gw + gx];
+            let b = grid[gy * gw + gx + 1];
+            let c = grid[(gy + 1) * gw + gx];
+            let d = grid[(gy + 1) * gw + gx + 1];
+            let top = a + (b - a) * tx;
+            img.data[y * w + x] = top + (c + (d - c) * tx - top) * ty;
+        }
+    }
+    for item in &scene.clutter {
+        match *item {
+            Clutter::Panel {
+                centre,
+                half,
+                angle,
+                level,
+            } => {
+                let (ca, sa) = (angle.cos(), angle.sin());
+                let rx = half[0] * ca.abs() + half[1] * sa.abs();
+                let ry = half[0] * sa.abs() + half[1] * ca.abs();
+                for_rect(img, centre, [rx, ry], |x, y, v| {
+                    let (dx, dy) = (x - centre[0], y - centre[1]);
+                    let (u, vv) = (dx * ca + dy * sa, -dx * sa + dy * ca);
+                    if u.abs() <= half[0] && vv.abs() <= half[1] {
+                        // A panel with a gentle gradient across it.
+                        *v = level * (0.85 + 0.15 * (u / half[0]) as f32);
+                    }
+                });
+            }
+            Clutter::Disc {
+                centre,
+                radius,
+                level,
+            } => {
+                for_box(img, centre, radius + 1.0, |x, y, v| {
+                    let d = ((x - centre[0]).powi(2) + (y - centre[1]).powi(2)).sqrt();
+                    let cov = (radius + 0.5 - d).clamp(0.0, 1.0) as f32;
+                    *v = *v * (1.0 - cov) + level * cov;
+                });
+            }
+            Clutter::Bar {
+                a,
+                b,
+                half_width,
+                level,
+            } => {
+                let (ax, ay) = (b[0] - a[0], b[1] - a[1]);
+                let len2 = ax * ax + ay * ay;
+                let mid = [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0];
+                let half = [ax.abs() / 2.0 + half_width, ay.abs() / 2.0 + half_width];
+                for_rect(img, mid, half, |x, y, v| {
+                    let t = (((x - a[0]) * ax + (y - a[1]) * ay) / len2).clamp(0.0, 1.0);
+                    let d = ((a[0] + t * ax - x).powi(2) + (a[1] + t * ay - y).powi(2)).sqrt();
+                    if d < half_width {
+                        let q = (d / half_width) as f32;
+                        *v = level * (0.3 + 0.9 * (1.0 - q * q).sqrt());
+                    }
+                });
+            }
+        }
+    }
+}
+
+/// Calls `f(x, y, &mut value)` for every pixel within `reach` of `centre`'s box.
+fn for_box(img: &mut FloatImage, centre: [f64; 2], reach: f64, f: impl FnMut(f64, f64, &mut f32)) {
+    for_rect(img, centre, [reach, reach], f);
+}
+
+/// Calls `f(x, y, &mut value)` for every pixel of the box `centre +- half`.
+fn for_rect(
+    img: &mut FloatImage,
+    centre: [f64; 2],
+    half: [f64; 2],
+    mut f: impl FnMut(f64, f64, &mut f32),
+) {
+    let (w, h) = (img.width as f64, img.height as f64);
+    let x0 = (centre[0] - half[0]).floor().clamp(0.0, w) as usize;
+    let x1 = (centre[0] + half[0]).ceil().clamp(0.0, w) as usize;
+    let y0 = (centre[1] - half[1]).floor().clamp(0.0, h) as usize;
+    let y1 = (centre[1] + half[1]).ceil().clamp(0.0, h) as usize;
+    for y in y0..y1 {
+        for x in x0..x1 {
+            f(x as f64, y as f64, &mut img.data[y * img.width + x]);
+        }
+    }
+}
+
+/// Textures of this scene: the body's, with the scene's spots stamped in.
+fn scene_textures(body: &Body, scene: &Scene) -> Vec<Texture> {
+    let mut textures: Vec<Texture> = body.faces.iter().map(|f| f.texture.clone()).collect();
+    for spot in &scene.spots {
+        let t = &mut textures[spot.face];
+        let (tx, ty) = t.texel(spot.uv[0], spot.uv[1]);
+        let mpt = t.mm_per_texel;
+        stamp_disc(
+            t,
+            tx,
+            ty,
+            spot.radius_mm / mpt,
+            spot.strength / 0.6,
+            (spot.softness_mm / mpt).max(0.5),
+        );
+    }
+    textures
+}
+
+fn draw_faces(
+    constellation: &Constellation,
+    body: &Body,
+    rays: &RayMap,
+    scene: &Scene,
+    buf: &mut Buffers,
+) {
+    let cam = &constellation.camera;
+    let pose = &scene.object_to_camera;
+    let textures = scene_textures(body, scene);
+    let (w, h) = (rays.width, rays.height);
+    for (fi, face) in body.faces.iter().enumerate() {
+        let n = pose.rotation * face.normal;
+        let o = pose * face.origin;
+        let (u_axis, v_axis) = (pose.rotation * face.u, pose.rotation * face.v);
+        let plane = n.dot(&o.coords);
+        if plane >= 0.0 {
+            continue; // seen from behind
+        }
+        // Image box: the outline's edges, sampled (distortion bends them).
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        let m = face.outline.len();
+        let mut all_in_front = true;
+        for i in 0..m {
+            let a = face.outline[i];
+            let b = face.outline[(i + 1) % m];
+            for k in 0..8 {
+                let s = f64::from(k) / 8.0;
+                let uv = [a[0] + (b[0] - a[0]) * s, a[1] + (b[1] - a[1]) * s];
+                match cam.project(&(pose * face.point(uv))) {
+                    Some(p) => {
+                        x0 = x0.min(p.x);
+                        y0 = y0.min(p.y);
+                        x1 = x1.max(p.x);
+                        y1 = y1.max(p.y);
+                    }
+                    None => all_in_front = false,
+                }
+            }
+        }
+        let (bx0, by0, bx1, by1) = if all_in_front {
+            (
+                (x0 - 3.0).floor().clamp(0.0, w as f64) as usize,
+                (y0 - 3.0).floor().clamp(0.0, h as f64) as usize,
+                (x1 + 4.0).ceil().clamp(0.0, w as f64) as usize,
+                (y1 + 4.0).ceil().clamp(0.0, h as f64) as usize,
+            )
+        } else {
+            (0, 0, w, h)
+        };
+        let texture = &textures[fi];
+        let hole_dark = 0.08f32;
+        for y in by0..by1 {
+            for x in bx0..bx1 {
+                let idx = y * w + x;
+                let r = rays.at(x, y);
+                let denom = n.dot(&r);
+                if denom >= -1e-9 {
+                    continue;
+                }
+                let t = plane / denom;
+                if t <= 0.0 || t as f32 >= buf.depth[idx] {
+                    continue;
+                }
+                let local = r * t - o.coords;
+                let uv = [local.dot(&u_axis), local.dot(&v_axis)];
+                if !face.contains(uv) {
+                    continue;
+                }
+                buf.depth[idx] = t as f32;
+                buf.face[idx] = fi as u8;
+                let mut albedo = texture.sample(uv[0], uv[1]);
+                for hole in &face.holes {
+                    let (du, dv) = (uv[0] - hole.centre_uv[0], uv[1] - hole.centre_uv[1]);
+                    let d2 = du * du + dv * dv;
+                    let chamfer = hole.radius_mm + 0.4;
+                    if d2 < chamfer * chamfer {
+                        let d = d2.sqrt();
+                        if d < hole.radius_mm {
+                            // Dark inside, a little wall light near the rim.
+                            let rim = (d / hole.radius_mm) as f32;
+                            albedo *= hole_dark + 0.25 * rim.powi(8);
+                        } else {
+                            albedo *= 1.25; // chamfer catching the light
+                        }
+                    }
+                }
+                let cos_i = (-denom) as f32;
+                let half = (scene.light - r).normalize();
+                let spec = (n.dot(&half).max(0.0) as f32).powi(scene.shininess) * scene.sheen;
+                buf.radiance.data[idx] =
+                    scene.exposure * albedo * (scene.ambient + (1.0 - scene.ambient) * cos_i)
+                        + spec;
+            }
+        }
+    }
+}
+
+fn draw_glints(constellation: &Constellation, body: &Body, scene: &Scene, buf: &mut Buffers) {
+    let cam = &constellation.camera;
+    let pose = &scene.object_to_camera;
+    let (w, h) = (buf.radiance.width, buf.radiance.height);
+    for g in &scene.glints {
+        let face = &body.faces[g.face];
+        let p = pose * face.point(g.uv);
+        let Some(c) = cam.project(&p) else { continue };
+        let sa = cam.fx * g.size_mm / p.z;
+        let sb = sa / g.elongation;
+        let reach = 3.0 * sa;
+        let (ca, sn) = (g.angle.cos(), g.angle.sin());
+        let x0 = (c.x - reach).floor().clamp(0.0, w as f64) as usize;
+        let x1 = (c.x + reach).ceil().clamp(0.0, w as f64) as usize;
+        let y0 = (c.y - reach).floor().clamp(0.0, h as f64) as usize;
+        let y1 = (c.y + reach).ceil().clamp(0.0, h as f64) as usize;
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let idx = y * w + x;
+                if buf.face[idx] != g.face as u8 {
+                    continue;
+                }
+                let (dx, dy) = (x as f64 - c.x, y as f64 - c.y);
+                let (a, b) = (dx * ca + dy * sn, -dx * sn + dy * ca);
+                let e = (a / sa).powi(2) + (b / sb).powi(2);
+                buf.radiance.data[idx] += g.intensity * (-0.5 * e).exp() as f32;
+            }
+        }
+    }
+}
+
+fn smoothstep(t: f64) -> f64 {
+    let t = t.clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+fn draw_marks(
+    constellation: &Constellation,
+    rays: &RayMap,
+    scene: &Scene,
+    buf: &mut Buffers,
+) -> Vec<MarkerLabel> {
+    let cam = &constellation.camera;
+    let pose = &scene.object_to_camera;
+    let radius = constellation.marker.diameter_mm / 2.0;
+    let (w, h) = (rays.width, rays.height);
+    let occluded = |x: f64, y: f64| {
+        scene
+            .occluders
+            .iter()
+            .any(|o| o.distance(x, y).0 < o.half_width)
+    };
+    let mut labels = Vec::with_capacity(constellation.markers.len());
+    for marker in &constellation.markers {
+        let p: Point3<f64> = pose * marker.position_mm;
+        let n = pose.rotation * marker.normal.into_inner();
+        let centre_px = cam.project(&p);
+        let facing = p.z > 0.0 && n.dot(&p.coords) < 0.0;
+        let mut label = MarkerLabel {
+            id: marker.id,
+            centre_px,
+            visible: false,
+        };
+        let Some(c) = centre_px.filter(|_| facing) else {
+            labels.push(label);
+            continue;
+        };
+        let plane = n.dot(&p.coords);
+        let r_px = cam.fx.max(cam.fy) * radius / p.z;
+        let halo_reach = match scene.look {
+            MarkLook::Bright { halo_width, .. } => 1.0 + 3.0 * halo_width,
+            MarkLook::Dark { softness, .. } => 1.0 + softness,
+        };
+        let reach = r_px * halo_reach * 1.2 + 3.0;
+        let (bx0, bx1) = ((c.x - reach).floor() as i64, (c.x + reach).ceil() as i64);
+        let (by0, by1) = ((c.y - reach).floor() as i64, (c.y + reach).ceil() as i64);
+        // Size of a pixel on the mark's plane (worst case for foreshortening).
+        let cos_view = (-n.dot(&p.coords.normalize())).max(0.05);
+        let footprint_mm = p.z / cam.fx.min(cam.fy) / cos_view;
+        let (mut disc_samples, mut seen_samples) = (0usize, 0usize);
+        for y in by0..=by1 {
+            for x in bx0..=bx1 {
+                let inside = x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h;
+                let idx = if inside {
+                    y as usize * w + x as usize
+                } else {
+                    0
+                };
+                let zbuf = if inside {
+                    buf.depth[idx]
+                } else {
+                    f32::INFINITY
+                };
+                let (mut cover, mut soft, mut halo) = (0.0f64, 0.0f64, 0.0f64);
+                // Super-sample only pixels near the disc's edge; elsewhere
+                // the pixel centre stands for all its samples.
+                let centre_ray = rays.interpolated(constellation, x as f64, y as f64);
+                let centre_denom = n.dot(&centre_ray);
+                let near_edge = centre_denom >= -1e-12 || {
+                    let t = plane / centre_denom;
+                    let dist = (centre_ray * t - p.coords).norm();
+                    (dist - radius).abs() < EDGE_BAND_PX * footprint_mm
+                };
+                let (s, inv, weight) = if near_edge {
+                    (
+                        MARK_SUBSAMPLES,
+                        1.0 / (MARK_SUBSAMPLES * MARK_SUBSAMPLES) as f64,
+                        1,
+                    )
+                } else {
+                    (1, 1.0, MARK_SUBSAMPLES * MARK_SUBSAMPLES)
+                };
+                for sy in 0..s {
+                    for sx in 0..s {
+                        let fx = x as f64 + (sx as f64 + 0.5) / s as f64 - 0.5;
+                        let fy = y as f64 + (sy as f64 + 0.5) / s as f64 - 0.5;
+                        let ray = if s == 1 {
+                            centre_ray
+                        } else {
+                            rays.interpolated(constellation, fx, fy)
+                        };
+                        let denom = n.dot(&ray);
+                        if denom >= -1e-12 {
+                            continue;
+                        }
+                        let t = plane / denom;
+                        let hit = ray * t;
+                        let dist = (hit - p.coords).norm();
+                        // Hidden behind a nearer face (depth of the pixel centre).
+                        let hidden = (t as f32) > zbuf + DEPTH_TOLERANCE_MM;
+                        if dist <= radius {
+                            disc_samples += weight;
+                            if inside && !hidden && !occluded(fx, fy) {
+                                seen_samples += weight;
+                            }
+                        }
+                        if hidden || !inside {
+                            continue;
+                        }
+                        if dist <= radius {
+                            cover += inv;
+                        }
+                        match scene.look {
+                            MarkLook::Bright { halo_width, .. } => {
+                                if dist > radius {
+                                    let q = (dist - radius) / (halo_width * radius);
+                                    halo += inv * (-q * q).exp();
+                                }
+                            }
+                            MarkLook::Dark { softness, .. } => {
+                                let sw = softness * radius;
+                                soft += inv * smoothstep((radius + sw - dist) / (2.0 * sw));
+                            }
+                        }
+                    }
+                }
+                if !inside {
+                    continue;
+                }
+                let v = &mut buf.radiance.data[idx];
+                match scene.look {
+                    MarkLook::Bright {
+                        radiance,
+                        halo_amplitude,
+                        ..
+                    } => {
+                        // Retro-reflection weakens slowly with incidence.
+                        let incidence = (-n.dot(&p.coords.normalize())).max(0.0) as f32;
+                        let lm = radiance * (0.55 + 0.45 * incidence);
+                        *v = *v * (1.0 - cover as f32)
+                            + lm * cover as f32
+                            + halo_amplitude * lm * halo as f32;
+                    }
+                    MarkLook::Dark { depth, .. } => {
+                        *v *= 1.0 - depth * soft as f32;
+                    }
+                }
+            }
+        }
+        let centre_seen = cam.contains(&c) && !occluded(c.x, c.y) && {
+            let (cx, cy) = (c.x.round().max(0.0) as usize, c.y.round().max(0.0) as usize);
+            let idx = cy.min(h - 1) * w + cx.min(w - 1);
+            buf.depth[idx] + DEPTH_TOLERANCE_MM >= p.coords.norm() as f32
+        };
+        label.visible = centre_seen
+            && disc_samples > 0
+            && seen_samples as f64 > MIN_VISIBLE_FRACTION * disc_samples as f64;
+        labels.push(label);
+    }
+    labels
+}
+
+fn draw_occluders(scene: &Scene, img: &mut FloatImage) {
+    for o in &scene.occluders {
+        let mid = [(o.a[0] + o.b[0]) / 2.0, (o.a[1] + o.b[1]) / 2.0];
+        let reach = (o.b[0] - o.a[0]).hypot(o.b[1] - o.a[1]) / 2.0 + o.half_width + 1.0;
+        for_box(img, mid, reach, |x, y, v| {
+            let (d, signed) = o.distance(x, y);
+            let cov = (o.half_width - d + 0.5).clamp(0.0, 1.0) as f32;
+            if cov > 0.0 {
+                let q = (signed / o.half_width).clamp(-1.0, 1.0);
+                let shade = o.level * (0.35 + 0.65 * (1.0 - q * q).max(0.0).sqrt() as f32);
+                let stripe = o.stripe_level * (-((q - o.stripe_at) / 0.12).powi(2)).exp() as f32;
+                *v = *v * (1.0 - cov) + (shade + stripe) * cov;
+            }
+        });
+    }
+}
+
+/// Optics and sensor: defocus, vignetting, shot and read noise, gamma, 8 bits.
+fn expose(mut img: FloatImage, scene: &Scene, rng: &mut Rng) -> Vec<u8> {
+    let blur = rng.range(0.45, 1.3) as f32;
+    img.gaussian_blur(blur);
+    let (w, h) = (img.width, img.height);
+    let (cx, cy) = ((w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0);
+    let r2max = cx * cx + cy * cy;
+    let fw = scene.full_well;
+    let read = scene.read_noise * fw;
+    // Linear [0, 1] at 16 bits -> gamma-encoded 8 bits.
+    let inv_gamma = 1.0 / scene.gamma;
+    let lut: Vec<u8> = (0..=GAMMA_LUT_MAX)
+        .map(|i| ((i as f32 / GAMMA_LUT_MAX as f32).powf(inv_gamma) * 255.0).round() as u8)
+        .collect();
+    let normals: &[f32] = &NORMALS;
+    let mut out = Vec::with_capacity(w * h);
+    for y in 0..h {
+        for x in 0..w {
+            let (dx, dy) = (x as f32 - cx, y as f32 - cy);
+            let vig = 1.0 - scene.vignetting * (dx * dx + dy * dy) / r2max;
+            let signal = (img.data[y * w + x] * vig).max(0.0);
+            let electrons = signal.min(4.0) * fw;
+            let bits = rng.next_u64();
+            let n1 = normals[(bits & NORMAL_MASK) as usize];
+            let n2 = normals[((bits >> 32) & NORMAL_MASK) as usize];
+            let noisy = electrons + electrons.sqrt() * n1 + read * n2;
+            let v = (noisy / fw).clamp(0.0, 1.0);
+            out.push(lut[(v * GAMMA_LUT_MAX as f32 + 0.5) as usize]);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normal_table_has_unit_moments_and_symmetry() {
+        let n = NORMALS.len() as f64;
+        let mean: f64 = NORMALS.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
+        let var: f64 = NORMALS.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>() / n;
+        assert!(mean.abs() < 1e-6, "{mean}");
+        assert!((var - 1.0).abs() < 2e-3, "{var}");
+        assert!((inverse_normal_cdf(0.975) - 1.959_964).abs() < 1e-6);
+        assert!((inverse_normal_cdf(0.001) + 3.090_232).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,222 @@
+//! Writing a whole dataset folder, in parallel, atomically.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use itertag_core::dataset::{LABELS_FILE, labels_json};
+use itertag_core::io::write_json_atomic;
+use itertag_core::{Constellation, ImageLabel, Split};
+
+use crate::error::{Result, SynthError};
+use crate::{Renderer, SceneOptions};
+
+/// Name of the config copy inside a rendered dataset.
+pub const CONSTELLATION_COPY: &str = "constellation.json";
+
+/// What to render.
+#[derive(Debug, Clone)]
+pub struct DatasetRequest {
+    /// The config file (copied byte for byte into the dataset).
+    pub config_path: PathBuf,
+    /// The dataset folder to create.
+    pub out: PathBuf,
+    /// Total number of images.
+    pub images: usize,
+    /// How many of them (the first ones) form the `train` split.
+    pub train: usize,
+    /// Seed of everything random.
+    pub seed: u64,
+    /// Scene options (occlusion).
+    pub scene: SceneOptions,
+    /// Renders per pose (fresh noise and defocus each); >= 1.
+    pub repeats: usize,
+    /// Worker threads; 0 means all cores.
+    pub threads: usize,
+    /// Replace `out` if it exists.
+    pub force: bool,
+}
+
+impl DatasetRequest {
+    fn validate(&self) -> Result<()> {
+        let bad = |option, expected: String| Err(SynthError::Option { option, expected });
+        if self.images == 0 {
+            return bad("--images", "at least 1 image".into());
+        }
+        if self.repeats == 0 {
+            return bad("--repeats", "at least 1".into());
+        }
+        if self.train > self.images {
+            return bad(
+                "--train",
+                format!("at most --images ({}), got {}", self.images, self.train),
+            );
+        }
+        if self.images % self.repeats != 0 || self.train % self.repeats != 0 {
+            return bad(
+                "--repeats",
+                format!(
+                    "a divisor of --images ({}) and --train ({}), so that no pose is split, got {}",
+                    self.images, self.train, self.repeats
+                ),
+            );
+        }
+        let p = self.scene.occlusion_probability;
+        if !(0.0..=1.0).contains(&p) {
+            return bad("--occlusion", format!("a probability in [0, 1], got {p}"));
+        }
+        Ok(())
+    }
+}
+
+fn write_err(path: &Path) -> impl FnOnce(std::io::Error) -> SynthError + '_ {
+    move |source| SynthError::Write {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// File name of image `index` (0-based).
+fn image_file(index: usize) -> String {
+    format!("images/{:06}.png", index + 1)
+}
+
+/// Renders the dataset into a temporary sibling folder and renames it to
+/// `out` only when complete, so an interrupted run never leaves a folder
+/// that looks like a dataset. `progress` is called once per finished image.
+pub fn write_dataset(request: &DatasetRequest, progress: &(dyn Fn() + Sync)) -> Result<()> {
+    request.validate()?;
+    let constellation = Constellation::load(&request.config_path)?;
+    let config_bytes = std::fs::read(&request.config_path).map_err(|source| {
+        SynthError::Core(itertag_core::CoreError::Io {
+            path: request.config_path.clone(),
+            action: "cannot read",
+            source,
+        })
+    })?;
+    let out = &request.out;
+    if out.exists() && !request.force {
+        return Err(SynthError::OutputExists { path: out.clone() });
+    }
+    let partial = itertag_core::io::temporary_sibling(out);
+    if partial.exists() {
+        std::fs::remove_dir_all(&partial).map_err(write_err(&partial))?;
+    }
+    let result = render_into(request, &constellation, &config_bytes, &partial, progress)
+        .and_then(|()| publish(&partial, out));
+    if result.is_err() {
+        let _ = std::fs::remove_dir_all(&partial);
+    }
+    result
+}
+
+fn publish(partial: &Path, out: &Path) -> Result<()> {
+    if out.exists() {
+        let old = out.with_file_name(format!(
+            ".{}.old-{}",
+            out.file_name()
+                .map(|n| n.to_string_lossy())
+                .unwrap_or_default(),
+            std::process::id()
+        ));
+        std::fs::rename(out, &old).map_err(write_err(out))?;
+        std::fs::rename(partial, out).map_err(write_err(out))?;
+        std::fs::remove_dir_all(&old).map_err(write_err(&old))?;
+    } else {
+        std::fs::rename(partial, out).map_err(write_err(out))?;
+    }
+    Ok(())
+}
+
+fn render_into(
+    request: &DatasetRequest,
+    constellation: &Constellation,
+    config_bytes: &[u8],
+    dir: &Path,
+    progress: &(dyn Fn() + Sync),
+) -> Result<()> {
+    let images_dir = dir.join("images");
+    std::fs::create_dir_all(&images_dir).map_err(write_err(&images_dir))?;
+    let config_copy = dir.join(CONSTELLATION_COPY);
+    itertag_core::io::write_atomic(&config_copy, config_bytes)?;
+
+    let renderer = Renderer::new(constellation, request.seed);
+    let labels: Mutex<Vec<Option<ImageLabel>>> = Mutex::new(vec![None; request.images]);
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let first_error: Mutex<Option<SynthError>> = Mutex::new(None);
+    let threads = if request.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        request.threads
+    };
+    std::thread::scope(|s| {
+        for _ in 0..threads.min(request.images) {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= request.images || failed.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    match render_one(&renderer, request, dir, i) {
+                        Ok(label) => {
+                            if let Ok(mut l) = labels.lock() {
+                                l[i] = Some(label);
+                            }
+                            progress();
+                        }
+                        Err(e) => {
+                            failed.store(true, Ordering::Relaxed);
+                            if let Ok(mut slot) = first_error.lock() {
+                                slot.get_or_insert(e);
+                            }
+                        }
+                    }
+                }
+            });
+        }
+    });
+    if let Some(e) = first_error.into_inner().ok().flatten() {
+        return Err(e);
+    }
+    let labels: Vec<ImageLabel> = labels
+        .into_inner()
+        .unwrap_or_default()
+        .into_iter()
+        .flatten()
+        .collect();
+    debug_assert_eq!(labels.len(), request.images);
+    write_json_atomic(
+        &dir.join(LABELS_FILE),
+        &labels_json(CONSTELLATION_COPY, &labels),
+    )?;
+    Ok(())
+}
+
+fn render_one(
+    renderer: &Renderer,
+    request: &DatasetRequest,
+    dir: &Path,
+    index: usize,
+) -> Result<ImageLabel> {
+    let group = index / request.repeats;
+    let image = renderer.render(group as u64, index as u64, &request.scene);
+    let file = image_file(index);
+    let path = dir.join(&file);
+    let png = Renderer::encode_png(&image).map_err(|source| SynthError::Encode {
+        path: path.clone(),
+        source,
+    })?;
+    std::fs::write(&path, png).map_err(write_err(&path))?;
+    Ok(ImageLabel {
+        file,
+        split: if index < request.train {
+            Split::Train
+        } else {
+            Split::Test
+        },
+        object_to_camera: Some(image.object_to_camera),
+        pose_group: (request.repeats > 1).then_some(group as i64),
+        markers: image.markers,
+    })
+}
