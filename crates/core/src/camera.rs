@@ -63,7 +63,7 @@ impl Camera {
     /// included, as `cv::projectPoints` does. `None` when the point is not in
     /// front of the camera.
     pub fn project(&self, p_cam: &Point3<f64>) -> Option<Point2<f64>> {
-        if !(p_cam.z > 0.0) {
+        if p_cam.z.is_nan() || p_cam.z <= 0.0 {
             return None;
         }
         let (xd, yd) = self.distort_normalized(p_cam.x / p_cam.z, p_cam.y / p_cam.z);

@@ -85,7 +85,7 @@ impl ImageLabel {
             return UNKNOWN_POSE_MATCH_TOLERANCE_PX;
         };
         let z = (pose * marker.position_mm).z;
-        if !(z > 0.0) {
+        if z.is_nan() || z <= 0.0 {
             return UNKNOWN_POSE_MATCH_TOLERANCE_PX;
         }
         let d = constellation.camera.fx * constellation.marker.diameter_mm / z;
@@ -137,7 +137,18 @@ impl Dataset {
                 Ok(s.to_string())
             }
         })?;
-        let constellation = Constellation::load(root.join(&constellation_file))?;
+        let constellation_path = root.join(&constellation_file);
+        let constellation = Constellation::load(&constellation_path).map_err(|e| match e {
+            CoreError::Io { source, .. } => CoreError::invalid(
+                &labels_path,
+                "constellation",
+                format!(
+                    "the path of a readable constellation config, but {} cannot be read: {source}",
+                    constellation_path.display()
+                ),
+            ),
+            other => other,
+        })?;
         let images = node.required("images", |list| {
             list.each(|_, n| parse_image(n, &constellation))
         })?;
@@ -278,13 +289,4 @@ pub fn project_markers(
             constellation.camera.project(&p)
         })
         .collect()
-}
-
-/// Error for a dataset folder that cannot be created or written.
-pub fn output_error(path: &Path, source: std::io::Error) -> CoreError {
-    CoreError::Io {
-        path: path.to_path_buf(),
-        action: "cannot write",
-        source,
-    }
 }

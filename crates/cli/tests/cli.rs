@@ -1,0 +1,103 @@
+//! The `itertag` binary end to end: help, a real render, and bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn itertag() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_itertag"))
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+#[test]
+fn help_explains_every_synth_flag() {
+    let out = itertag().args(["synth", "--help"]).output().expect("run");
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    for flag in [
+        "--config", "--out", "--images", "--train", "--seed", "--occlusion", "--repeats",
+        "--threads", "--force",
+    ] {
+        assert!(text.contains(flag), "--help lacks {flag}");
+    }
+    assert!(text.contains("pose_group") && text.contains("byte-identical"));
+}
+
+#[test]
+fn synth_writes_a_valid_dataset() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let out = tmp.path().join("ds");
+    let status = itertag()
+        .args(["synth", "--config"])
+        .arg(repo().join("configs/bridging_link.json"))
+        .arg("--out")
+        .arg(&out)
+        .args(["--images", "6", "--train", "2", "--seed", "9", "--occlusion", "0.3"])
+        .args(["--repeats", "2"])
+        .status()
+        .expect("run");
+    assert!(status.success());
+    let ds = itertag_core::Dataset::load(&out).expect("valid dataset");
+    assert_eq!(ds.images.len(), 6);
+    for image in &ds.images {
+        let bytes = std::fs::read(ds.image_path(image)).expect("image exists");
+        assert_eq!(&bytes[1..4], b"PNG");
+    }
+}
+
+#[test]
+fn every_bad_config_is_rejected_naming_file_and_field() {
+    let fixtures = repo().join("tests/fixtures/bad_configs");
+    let expectations = [
+        ("missing_fx", "field `camera.fx`"),
+        ("three_markers", "field `markers`: expected at least 4"),
+        ("duplicate_id", "field `markers[3].id`"),
+        ("zero_focal_length", "field `camera.fy`: expected a finite number greater than 0"),
+        ("negative_diameter", "field `marker.diameter_mm`"),
+        ("inverted_distance", "field `working_range.distance_mm`"),
+        ("nan_value", "not valid JSON"),
+        ("truncated", "not valid JSON"),
+    ];
+    for (name, expected) in expectations {
+        let tmp = tempfile::tempdir().expect("tmp");
+        let config = fixtures.join(format!("{name}.json"));
+        let out = itertag()
+            .args(["synth", "--images", "2", "--train", "0", "--config"])
+            .arg(&config)
+            .arg("--out")
+            .arg(tmp.path().join("ds"))
+            .output()
+            .expect("run");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{name}: {stderr}");
+        assert!(stderr.contains(&format!("{name}.json")), "{name}: names the file: {stderr}");
+        assert!(stderr.contains(expected), "{name}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{name}: {stderr}");
+        assert_eq!(std::fs::read_dir(tmp.path()).expect("ls").count(), 0, "{name}: output left");
+    }
+}
+
+#[test]
+fn unreadable_config_and_bad_numbers_fail_cleanly() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let out = itertag()
+        .args(["synth", "--config", "/nonexistent/config.json", "--out"])
+        .arg(tmp.path().join("ds"))
+        .output()
+        .expect("run");
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/config.json: cannot read"));
+    let out = itertag()
+        .args(["synth", "--images", "10", "--train", "20", "--config"])
+        .arg(repo().join("configs/knuckle.json"))
+        .arg("--out")
+        .arg(tmp.path().join("ds"))
+        .output()
+        .expect("run");
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--train"));
+    let out = itertag().args(["synth", "--images", "many"]).output().expect("run");
+    assert_eq!(out.status.code(), Some(2), "usage errors exit with 2");
+}
