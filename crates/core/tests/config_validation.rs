@@ -36,6 +36,28 @@ fn shipped_configs_are_valid_and_asymmetric_enough_to_render() {
     }
 }
 
+/// Smallest difference between two of a layout's pairwise mark distances
+/// that we accept in a shipped config, mm: with all distances distinct, no
+/// rotation or reflection can map the layout onto itself (it would have to
+/// map every pair to a pair of the same length, hence to itself).
+const MIN_DISTANCE_GAP_MM: f64 = 1.5;
+
+#[test]
+fn shipped_layouts_have_no_symmetry() {
+    for name in ["knuckle", "pipe_flange", "bridging_link"] {
+        let c = Constellation::load(shipped(name)).expect(name);
+        let mut d: Vec<f64> = Vec::new();
+        for (i, a) in c.markers.iter().enumerate() {
+            for b in &c.markers[i + 1..] {
+                d.push((a.position_mm - b.position_mm).norm());
+            }
+        }
+        d.sort_by(f64::total_cmp);
+        let gap = d.windows(2).map(|w| w[1] - w[0]).fold(f64::INFINITY, f64::min);
+        assert!(gap >= MIN_DISTANCE_GAP_MM, "{name}: two mark pairs differ by {gap:.2} mm only");
+    }
+}
+
 #[test]
 fn missing_field_names_its_path() {
     let mut v = knuckle_value();
