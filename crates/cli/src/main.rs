@@ -4,6 +4,8 @@
 //! unwritable output: the message names the file and the field); 2 the
 //! command line itself is wrong (clap's usage errors).
 
+mod candidates;
+mod progress;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -30,12 +32,16 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     Synth(synth::SynthArgs),
+    Candidates(candidates::CandidatesArgs),
+    CandidateReport(candidates::CandidateReportArgs),
 }
 
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Synth(args) => synth::run(&args),
+        Command::Candidates(args) => candidates::run(&args),
+        Command::CandidateReport(args) => candidates::run_report(&args),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

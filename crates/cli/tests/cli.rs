@@ -17,8 +17,15 @@ fn help_explains_every_synth_flag() {
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
     for flag in [
-        "--config", "--out", "--images", "--train", "--seed", "--occlusion", "--repeats",
-        "--threads", "--force",
+        "--config",
+        "--out",
+        "--images",
+        "--train",
+        "--seed",
+        "--occlusion",
+        "--repeats",
+        "--threads",
+        "--force",
     ] {
         assert!(text.contains(flag), "--help lacks {flag}");
     }
@@ -34,7 +41,16 @@ fn synth_writes_a_valid_dataset() {
         .arg(repo().join("configs/bridging_link.json"))
         .arg("--out")
         .arg(&out)
-        .args(["--images", "6", "--train", "2", "--seed", "9", "--occlusion", "0.3"])
+        .args([
+            "--images",
+            "6",
+            "--train",
+            "2",
+            "--seed",
+            "9",
+            "--occlusion",
+            "0.3",
+        ])
         .args(["--repeats", "2"])
         .status()
         .expect("run");
@@ -54,7 +70,10 @@ fn every_bad_config_is_rejected_naming_file_and_field() {
         ("missing_fx", "field `camera.fx`"),
         ("three_markers", "field `markers`: expected at least 4"),
         ("duplicate_id", "field `markers[3].id`"),
-        ("zero_focal_length", "field `camera.fy`: expected a finite number greater than 0"),
+        (
+            "zero_focal_length",
+            "field `camera.fy`: expected a finite number greater than 0",
+        ),
         ("negative_diameter", "field `marker.diameter_mm`"),
         ("inverted_distance", "field `working_range.distance_mm`"),
         ("nan_value", "not valid JSON"),
@@ -72,10 +91,17 @@ fn every_bad_config_is_rejected_naming_file_and_field() {
             .expect("run");
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(1), "{name}: {stderr}");
-        assert!(stderr.contains(&format!("{name}.json")), "{name}: names the file: {stderr}");
+        assert!(
+            stderr.contains(&format!("{name}.json")),
+            "{name}: names the file: {stderr}"
+        );
         assert!(stderr.contains(expected), "{name}: {stderr}");
         assert!(!stderr.contains("panicked"), "{name}: {stderr}");
-        assert_eq!(std::fs::read_dir(tmp.path()).expect("ls").count(), 0, "{name}: output left");
+        assert_eq!(
+            std::fs::read_dir(tmp.path()).expect("ls").count(),
+            0,
+            "{name}: output left"
+        );
     }
 }
 
@@ -98,6 +124,9 @@ fn unreadable_config_and_bad_numbers_fail_cleanly() {
         .expect("run");
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--train"));
-    let out = itertag().args(["synth", "--images", "many"]).output().expect("run");
+    let out = itertag()
+        .args(["synth", "--images", "many"])
+        .output()
+        .expect("run");
     assert_eq!(out.status.code(), Some(2), "usage errors exit with 2");
 }

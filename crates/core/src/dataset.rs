@@ -77,6 +77,29 @@ impl ImageLabel {
         self.markers.iter().find(|m| m.id == id)
     }
 
+    /// The visible labelled marker that a detected centre matches: the
+    /// nearest whose label lies within its match tolerance
+    /// ([`ImageLabel::match_tolerance_px`], or `tolerance_override_px`).
+    pub fn matching_marker(
+        &self,
+        constellation: &Constellation,
+        centre_px: &Point2<f64>,
+        tolerance_override_px: Option<f64>,
+    ) -> Option<u32> {
+        self.markers
+            .iter()
+            .filter(|m| m.visible)
+            .filter_map(|m| {
+                let c = m.centre_px?;
+                let d = (c - centre_px).norm();
+                let tol = tolerance_override_px
+                    .unwrap_or_else(|| self.match_tolerance_px(constellation, m.id));
+                (d <= tol).then_some((d, m.id))
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, id)| id)
+    }
+
     /// The match tolerance of marker `id` in this image, pixels: `max(2, 0.5 d)`
     /// with `d = fx * diameter_mm / z_cam` the mark's projected diameter when
     /// the pose is known, else 3 (data contract).

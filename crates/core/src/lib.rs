@@ -13,17 +13,22 @@
 //! This crate does no image processing and does not link OpenCV.
 
 pub mod camera;
+pub mod candidate;
 pub mod config;
 pub mod dataset;
 pub mod error;
+pub mod image;
 pub mod io;
 mod json;
+pub mod metrics;
 pub mod pose;
 pub mod rng;
 pub mod sampling;
 
 pub use camera::Camera;
+pub use candidate::{Candidate, CandidateFeatures, FeatureSet, ScoredCandidate};
 pub use config::{Appearance, Constellation, Marker, MarkerStyle, WorkingRange};
 pub use dataset::{Dataset, ImageLabel, MarkerLabel, Split};
 pub use error::{CoreError, Result};
+pub use image::GrayImage;
 pub use rng::Rng;

@@ -22,7 +22,10 @@ fn error_of(value: &Value) -> String {
     let err = Constellation::from_json_value(value, Path::new("configs/bad.json"))
         .expect_err("config should be rejected");
     let text = err.to_string();
-    assert!(text.starts_with("configs/bad.json: "), "names the file: {text}");
+    assert!(
+        text.starts_with("configs/bad.json: "),
+        "names the file: {text}"
+    );
     text
 }
 
@@ -53,8 +56,14 @@ fn shipped_layouts_have_no_symmetry() {
             }
         }
         d.sort_by(f64::total_cmp);
-        let gap = d.windows(2).map(|w| w[1] - w[0]).fold(f64::INFINITY, f64::min);
-        assert!(gap >= MIN_DISTANCE_GAP_MM, "{name}: two mark pairs differ by {gap:.2} mm only");
+        let gap = d
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            gap >= MIN_DISTANCE_GAP_MM,
+            "{name}: two mark pairs differ by {gap:.2} mm only"
+        );
     }
 }
 
@@ -66,7 +75,10 @@ fn missing_field_names_its_path() {
     assert!(e.contains("`camera.fx`") && e.contains("missing"), "{e}");
 
     let mut v = knuckle_value();
-    v["markers"][2].as_object_mut().expect("m").remove("position_mm");
+    v["markers"][2]
+        .as_object_mut()
+        .expect("m")
+        .remove("position_mm");
     let e = error_of(&v);
     assert!(e.contains("`markers[2].position_mm`"), "{e}");
 
@@ -88,7 +100,10 @@ fn duplicate_ids() {
     let mut v = knuckle_value();
     v["markers"][3]["id"] = json!(1);
     let e = error_of(&v);
-    assert!(e.contains("`markers[3].id`") && e.contains("used twice"), "{e}");
+    assert!(
+        e.contains("`markers[3].id`") && e.contains("used twice"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -109,7 +124,10 @@ fn non_finite_numbers() {
     let err = Constellation::from_json_str(&text, Path::new("configs/bad.json")).unwrap_err();
     assert!(matches!(err, CoreError::Json { .. }));
     let msg = err.to_string();
-    assert!(msg.starts_with("configs/bad.json: not valid JSON") && msg.contains("line"), "{msg}");
+    assert!(
+        msg.starts_with("configs/bad.json: not valid JSON") && msg.contains("line"),
+        "{msg}"
+    );
     // A literal too large for f64 is rejected as well, never read as infinity.
     let text = std::fs::read_to_string(shipped("knuckle"))
         .expect("config")
@@ -127,7 +145,12 @@ fn non_positive_focal_length_or_diameter() {
         let mut v = knuckle_value();
         v["camera"][path] = bad;
         let e = error_of(&v);
-        assert!(e.contains(&format!("`camera.{path}`: expected a finite number greater than 0")), "{e}");
+        assert!(
+            e.contains(&format!(
+                "`camera.{path}`: expected a finite number greater than 0"
+            )),
+            "{e}"
+        );
     }
     let mut v = knuckle_value();
     v["marker"]["diameter_mm"] = json!(0);
@@ -142,7 +165,10 @@ fn inverted_ranges() {
     let mut v = knuckle_value();
     v["working_range"]["distance_mm"] = json!([900.0, 450.0]);
     let e = error_of(&v);
-    assert!(e.contains("`working_range.distance_mm`") && e.contains("inverted"), "{e}");
+    assert!(
+        e.contains("`working_range.distance_mm`") && e.contains("inverted"),
+        "{e}"
+    );
     let mut v = knuckle_value();
     v["working_range"]["roll_deg"] = json!([30.0, -30.0]);
     assert!(error_of(&v).contains("`working_range.roll_deg`"));
@@ -189,7 +215,10 @@ fn optional_fields_default_and_unknown_fields_are_ignored() {
 fn unreadable_files() {
     let err = Constellation::load("/nonexistent/knuckle.json").unwrap_err();
     let msg = err.to_string();
-    assert!(msg.contains("/nonexistent/knuckle.json") && msg.contains("cannot read"), "{msg}");
+    assert!(
+        msg.contains("/nonexistent/knuckle.json") && msg.contains("cannot read"),
+        "{msg}"
+    );
     let dir = tempfile::tempdir().expect("tmp");
     assert!(Constellation::load(dir.path()).is_err());
     let truncated = dir.path().join("t.json");

@@ -81,7 +81,10 @@ fn load_error(labels: &Value) -> String {
     let msg = Dataset::load(dir.path())
         .expect_err("dataset should be rejected")
         .to_string();
-    assert!(msg.contains("labels.json: field `") || msg.contains("constellation"), "{msg}");
+    assert!(
+        msg.contains("labels.json: field `") || msg.contains("constellation"),
+        "{msg}"
+    );
     msg
 }
 
@@ -89,7 +92,9 @@ fn load_error(labels: &Value) -> String {
 fn bad_labels_are_rejected_with_their_field() {
     let mut v = good_labels();
     v["images"][0]["markers"].as_array_mut().expect("m").pop();
-    assert!(load_error(&v).contains("`images[0].markers`: expected one entry per constellation marker"));
+    assert!(
+        load_error(&v).contains("`images[0].markers`: expected one entry per constellation marker")
+    );
 
     let mut v = good_labels();
     v["images"][0]["markers"][0]["id"] = json!(9);
@@ -108,7 +113,10 @@ fn bad_labels_are_rejected_with_their_field() {
     assert!(load_error(&v).contains("both x and y"));
 
     let mut v = good_labels();
-    v["images"][0]["markers"][1].as_object_mut().expect("m").remove("visible");
+    v["images"][0]["markers"][1]
+        .as_object_mut()
+        .expect("m")
+        .remove("visible");
     assert!(load_error(&v).contains("`images[0].markers[1].visible`"));
 
     let mut v = good_labels();

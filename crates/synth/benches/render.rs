@@ -44,22 +44,25 @@ fn bench(c: &mut Criterion) {
     group.sample_size(10);
     let tmp = tempfile::tempdir().expect("tmp");
     for threads in [1, 2] {
-        group.bench_function(format!("write_dataset_{IMAGES}_images/{threads}_threads"), |b| {
-            b.iter(|| {
-                let request = DatasetRequest {
-                    config_path: config("knuckle"),
-                    out: tmp.path().join("ds"),
-                    images: IMAGES,
-                    train: 8,
-                    seed: 1,
-                    scene: options,
-                    repeats: 1,
-                    threads,
-                    force: true,
-                };
-                write_dataset(&request, &|| {}).expect("dataset")
-            })
-        });
+        group.bench_function(
+            format!("write_dataset_{IMAGES}_images/{threads}_threads"),
+            |b| {
+                b.iter(|| {
+                    let request = DatasetRequest {
+                        config_path: config("knuckle"),
+                        out: tmp.path().join("ds"),
+                        images: IMAGES,
+                        train: 8,
+                        seed: 1,
+                        scene: options,
+                        repeats: 1,
+                        threads,
+                        force: true,
+                    };
+                    write_dataset(&request, &|| {}).expect("dataset")
+                })
+            },
+        );
     }
     group.finish();
 }

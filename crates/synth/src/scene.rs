@@ -212,6 +212,16 @@ impl Scene {
         };
         for _ in 0..n_glints {
             let (face, uv) = random_face_point(body, rng, 1.0);
+            let size_mm = d * 0.5 * rng.range(0.5, 2.5);
+            // A glint over a mark would hide it: keep them beside marks only.
+            let p = body.faces[face].point(uv);
+            if constellation
+                .markers
+                .iter()
+                .any(|m| (m.position_mm - p).norm() < 3.0 * size_mm + d)
+            {
+                continue;
+            }
             let elongation = if rng.chance(0.35) {
                 rng.range(1.0, 1.3)
             } else {
@@ -220,7 +230,7 @@ impl Scene {
             glints.push(Glint {
                 face,
                 uv,
-                size_mm: d * 0.5 * rng.range(0.5, 2.5),
+                size_mm,
                 elongation,
                 angle: rng.range(0.0, std::f64::consts::PI),
                 intensity: if bright {

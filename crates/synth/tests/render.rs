@@ -64,7 +64,11 @@ fn labels_agree_with_cv_project_points() {
         assert!(worst < PROJECTION_AGREEMENT_PX, "{name}: {worst} px");
         // And the rendered labels are exactly these projections.
         let image = renderer.render(5, 5, &SceneOptions::default());
-        for (m, cv) in image.markers.iter().zip(cv_project(&c, &image.object_to_camera)) {
+        for (m, cv) in image
+            .markers
+            .iter()
+            .zip(cv_project(&c, &image.object_to_camera))
+        {
             let p = m.centre_px.expect("projected");
             assert!((p.x - cv.x).hypot(p.y - cv.y) < PROJECTION_AGREEMENT_PX);
         }
@@ -157,7 +161,10 @@ fn every_visible_mark_is_visible_in_the_pixels() {
             contrasts[contrasts.len() / 2]
         );
         assert!(checked > 100, "{name}: too few visible marks ({checked})");
-        assert!(rate >= 0.97, "{name}: only {passed}/{checked} visible marks show contrast");
+        assert!(
+            rate >= 0.97,
+            "{name}: only {passed}/{checked} visible marks show contrast"
+        );
     }
 }
 
@@ -181,7 +188,10 @@ fn marks_facing_away_or_out_of_frame_are_not_visible() {
         }
         // The untouched pose shows marks (so the two checks above mean something).
         let img = renderer.render_at(pose, 0, 0, &SceneOptions::default());
-        assert!(img.markers.iter().filter(|m| m.visible).count() >= 3, "{name}");
+        assert!(
+            img.markers.iter().filter(|m| m.visible).count() >= 3,
+            "{name}"
+        );
     }
 }
 
@@ -209,7 +219,10 @@ fn occluded_marks_are_labelled_not_visible_and_hidden_in_pixels() {
             assert!(!a.visible || b.visible, "an occluder cannot reveal a mark");
         }
     }
-    assert!(occluded >= 10, "only {occluded} marks occluded in 40 fully occluded scenes");
+    assert!(
+        occluded >= 10,
+        "only {occluded} marks occluded in 40 fully occluded scenes"
+    );
 }
 
 fn request(out: &Path, threads: usize) -> DatasetRequest {
@@ -237,7 +250,11 @@ fn folder_bytes(dir: &Path) -> Vec<(String, Vec<u8>)> {
             if path.is_dir() {
                 stack.push(path);
             } else {
-                let rel = path.strip_prefix(dir).expect("prefix").display().to_string();
+                let rel = path
+                    .strip_prefix(dir)
+                    .expect("prefix")
+                    .display()
+                    .to_string();
                 files.push((rel, std::fs::read(&path).expect("read")));
             }
         }
@@ -267,7 +284,11 @@ fn same_seed_same_bytes_whatever_the_threads() {
         std::fs::read(a.join("constellation.json")).expect("copy"),
         std::fs::read(config_path("pipe_flange")).expect("config")
     );
-    let train = ds.images.iter().filter(|i| i.split == itertag_core::Split::Train).count();
+    let train = ds
+        .images
+        .iter()
+        .filter(|i| i.split == itertag_core::Split::Train)
+        .count();
     assert_eq!(train, 4);
     let groups: Vec<_> = ds.images.iter().map(|i| i.pose_group).collect();
     assert_eq!(groups, [0, 0, 1, 1, 2, 2, 3, 3].map(Some).to_vec());
@@ -287,7 +308,10 @@ fn bad_requests_fail_without_leaving_output() {
         (Box::new(|r| r.train = 9), "--train"),
         (Box::new(|r| r.repeats = 3), "--repeats"),
         (Box::new(|r| r.images = 0), "--images"),
-        (Box::new(|r| r.scene.occlusion_probability = 1.5), "--occlusion"),
+        (
+            Box::new(|r| r.scene.occlusion_probability = 1.5),
+            "--occlusion",
+        ),
         (
             Box::new(|r| r.config_path = PathBuf::from("/nonexistent/c.json")),
             "/nonexistent/c.json",
@@ -298,17 +322,27 @@ fn bad_requests_fail_without_leaving_output() {
         mutate(&mut r);
         let err = write_dataset(&r, &|| {}).expect_err(expected).to_string();
         assert!(err.contains(expected), "{err}");
-        assert_eq!(std::fs::read_dir(tmp.path()).expect("ls").count(), 0, "left output");
+        assert_eq!(
+            std::fs::read_dir(tmp.path()).expect("ls").count(),
+            0,
+            "left output"
+        );
     }
     // An existing folder is not replaced without force, and is with it.
     std::fs::create_dir(&out).expect("mkdir");
     std::fs::write(out.join("keep"), b"x").expect("write");
-    let err = write_dataset(&request(&out, 1), &|| {}).unwrap_err().to_string();
+    let err = write_dataset(&request(&out, 1), &|| {})
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("already exists"), "{err}");
     assert!(out.join("keep").exists());
     let mut r = request(&out, 1);
     r.force = true;
     write_dataset(&r, &|| {}).expect("forced");
     assert!(!out.join("keep").exists() && out.join("labels.json").exists());
-    assert_eq!(std::fs::read_dir(tmp.path()).expect("ls").count(), 1, "no temporary left");
+    assert_eq!(
+        std::fs::read_dir(tmp.path()).expect("ls").count(),
+        1,
+        "no temporary left"
+    );
 }

@@ -1,0 +1,85 @@
+//! Reading image files into [`GrayImage`] (the OpenCV I/O adapter).
+//!
+//! Accepts what the data contract names: 8- and 16-bit greyscale, RGB and
+//! RGBA PNG, JPEG and TIFF. 16-bit images are scaled to 8 bits (value / 257,
+//! so 65535 maps to 255); colour is converted with OpenCV's luma weights.
+
+use std::path::Path;
+
+use itertag_core::GrayImage;
+use opencv::core::{CV_8U, CV_16U, Mat, Vector};
+use opencv::prelude::*;
+use opencv::{imgcodecs, imgproc};
+
+use crate::error::{CandidateError, Result};
+
+/// Decodes an image file to 8-bit greyscale.
+pub fn read_image(path: &Path) -> Result<GrayImage> {
+    let bytes = std::fs::read(path).map_err(|source| CandidateError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    decode_image(&bytes, path)
+}
+
+/// Decodes image bytes to 8-bit greyscale; `path` names them in errors.
+pub fn decode_image(bytes: &[u8], path: &Path) -> Result<GrayImage> {
+    let not_image = |reason: &str| CandidateError::NotAnImage {
+        path: path.to_path_buf(),
+        reason: reason.to_string(),
+    };
+    if bytes.is_empty() {
+        return Err(not_image("empty file"));
+    }
+    let buf = Vector::<u8>::from_slice(bytes);
+    let mat = imgcodecs::imdecode(&buf, imgcodecs::IMREAD_UNCHANGED)
+        .map_err(|e| not_image(&e.message))?;
+    if mat.empty() || mat.rows() <= 0 || mat.cols() <= 0 {
+        return Err(not_image("unknown format or truncated data"));
+    }
+    let grey = match mat.channels() {
+        1 => mat,
+        3 => convert(&mat, imgproc::COLOR_BGR2GRAY)?,
+        4 => convert(&mat, imgproc::COLOR_BGRA2GRAY)?,
+        n => return Err(not_image(&format!("{n} channels"))),
+    };
+    let eight = match grey.depth() {
+        CV_8U => grey,
+        CV_16U => {
+            let mut out = Mat::default();
+            grey.convert_to(&mut out, CV_8U, 1.0 / 257.0, 0.0)?;
+            out
+        }
+        d => {
+            return Err(not_image(&format!(
+                "unsupported pixel depth (OpenCV type {d})"
+            )));
+        }
+    };
+    mat_to_gray(&eight)
+}
+
+fn convert(mat: &Mat, code: i32) -> Result<Mat> {
+    let mut out = Mat::default();
+    imgproc::cvt_color_def(mat, &mut out, code)?;
+    Ok(out)
+}
+
+/// Copies a single-channel 8-bit `Mat` into a [`GrayImage`].
+pub(crate) fn mat_to_gray(mat: &Mat) -> Result<GrayImage> {
+    let (w, h) = (mat.cols() as usize, mat.rows() as usize);
+    let mut pixels = Vec::with_capacity(w * h);
+    for y in 0..h as i32 {
+        pixels.extend_from_slice(mat.at_row::<u8>(y)?);
+    }
+    Ok(GrayImage::new(w, h, pixels).expect("size matches by construction"))
+}
+
+/// Wraps a [`GrayImage`] as a `Mat` without copying.
+pub(crate) fn gray_to_mat(image: &GrayImage) -> Result<opencv::boxed_ref::BoxedRef<'_, Mat>> {
+    Ok(Mat::new_rows_cols_with_data(
+        image.height() as i32,
+        image.width() as i32,
+        image.pixels(),
+    )?)
+}

@@ -1,0 +1,48 @@
+//! The error type of `itertag-candidates`.
+
+use std::path::PathBuf;
+
+/// What can go wrong reading an image or detecting candidates.
+#[derive(Debug, thiserror::Error)]
+pub enum CandidateError {
+    /// The file could not be read.
+    #[error("{}: cannot read: {source}", path.display())]
+    Read {
+        /// The image file.
+        path: PathBuf,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file is not an image OpenCV can decode (PNG, JPEG, TIFF, ...).
+    #[error("{}: not a readable image ({reason}); expected an 8- or 16-bit greyscale, RGB or RGBA PNG, JPEG or TIFF", path.display())]
+    NotAnImage {
+        /// The file.
+        path: PathBuf,
+        /// Why (empty file, unknown format, unsupported depth).
+        reason: String,
+    },
+    /// The image is not the size of the config's camera.
+    #[error("{}: image is {width}x{height}, but the camera (`camera.width` x `camera.height`) is {expected_width}x{expected_height}", path.display())]
+    WrongSize {
+        /// The file.
+        path: PathBuf,
+        /// Its width.
+        width: usize,
+        /// Its height.
+        height: usize,
+        /// The camera's width.
+        expected_width: u32,
+        /// The camera's height.
+        expected_height: u32,
+    },
+    /// An output file could not be written.
+    #[error(transparent)]
+    Write(#[from] itertag_core::CoreError),
+    /// OpenCV failed.
+    #[error("OpenCV: {0}")]
+    OpenCv(#[from] opencv::Error),
+}
+
+/// Result alias for this crate.
+pub type Result<T, E = CandidateError> = std::result::Result<T, E>;

@@ -1,0 +1,284 @@
+//! Per-region features and the sub-pixel centre.
+
+use itertag_core::{Appearance, Candidate, CandidateFeatures, GrayImage};
+use nalgebra::Point2;
+
+use crate::mser::Region;
+
+/// Inner ring around a region, in equivalent radii: `[a r + b, a r + c]`.
+const RING_SCALE: f64 = 1.5;
+const RING_INNER_PX: f64 = 1.0;
+const RING_OUTER_PX: f64 = 4.0;
+/// Outer ring (halo or surroundings), in equivalent radii.
+const OUTER_RING: (f64, f64) = (2.5, 3.5);
+/// Grey level from which a pixel counts as saturated.
+const SATURATED: u8 = 250;
+
+fn median(values: &mut [f64]) -> f64 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    values.sort_by(f64::total_cmp);
+    values[values.len() / 2]
+}
+
+/// Grey levels in the annulus `r0..r1` around `c`, excluding region pixels.
+fn annulus(
+    image: &GrayImage,
+    c: (f64, f64),
+    r0: f64,
+    r1: f64,
+    inside: &dyn Fn(i64, i64) -> bool,
+) -> Vec<f64> {
+    let reach = r1.ceil() as i64;
+    let (cx, cy) = (c.0.round() as i64, c.1.round() as i64);
+    let mut out = Vec::new();
+    for y in cy - reach..=cy + reach {
+        for x in cx - reach..=cx + reach {
+            let d2 = (x as f64 - c.0).powi(2) + (y as f64 - c.1).powi(2);
+            if d2 < r0 * r0 || d2 > r1 * r1 || inside(x, y) {
+                continue;
+            }
+            if let Some(v) = image.get(x, y) {
+                out.push(f64::from(v));
+            }
+        }
+    }
+    out
+}
+
+/// Area of the convex hull of a point set (monotone chain + shoelace).
+fn hull_area(mut pts: Vec<(i64, i64)>) -> f64 {
+    pts.sort_unstable();
+    pts.dedup();
+    if pts.len() < 3 {
+        return 0.0;
+    }
+    let cross = |o: (i64, i64), a: (i64, i64), b: (i64, i64)| {
+        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
+    };
+    let mut hull: Vec<(i64, i64)> = Vec::with_capacity(pts.len() * 2);
+    for pass in 0..2 {
+        let start = hull.len();
+        let iter: Box<dyn Iterator<Item = &(i64, i64)>> = if pass == 0 {
+            Box::new(pts.iter())
+        } else {
+            Box::new(pts.iter().rev())
+        };
+        for &p in iter {
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0
+            {
+                hull.pop();
+            }
+            hull.push(p);
+        }
+        hull.pop();
+    }
+    let n = hull.len();
+    let twice: i64 = (0..n)
+        .map(|i| {
+            let (a, b) = (hull[i], hull[(i + 1) % n]);
+            a.0 * b.1 - b.0 * a.1
+        })
+        .sum();
+    twice.abs() as f64 / 2.0
+}
+
+/// Describes one region; `None` when it has the wrong polarity.
+pub(crate) fn describe(
+    image: &GrayImage,
+    region: &Region,
+    appearance: Appearance,
+    typical_area_px: f64,
+) -> Option<Candidate> {
+    let n = region.len();
+    if n == 0 {
+        return None;
+    }
+    let sign = match appearance {
+        Appearance::Bright => 1.0,
+        Appearance::Dark => -1.0,
+    };
+    let (mut x0, mut y0, mut x1, mut y1) = (i32::MAX, i32::MAX, i32::MIN, i32::MIN);
+    let (mut sx, mut sy) = (0.0, 0.0);
+    for &(x, y) in region {
+        x0 = x0.min(x);
+        y0 = y0.min(y);
+        x1 = x1.max(x);
+        y1 = y1.max(y);
+        sx += f64::from(x);
+        sy += f64::from(y);
+    }
+    let nf = n as f64;
+    let centroid = (sx / nf, sy / nf);
+    let (bw, bh) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
+    let mut mask = vec![false; bw * bh];
+    for &(x, y) in region {
+        mask[(y - y0) as usize * bw + (x - x0) as usize] = true;
+    }
+    let inside = |x: i64, y: i64| {
+        x >= i64::from(x0)
+            && y >= i64::from(y0)
+            && x <= i64::from(x1)
+            && y <= i64::from(y1)
+            && mask[(y - i64::from(y0)) as usize * bw + (x - i64::from(x0)) as usize]
+    };
+    // Second moments, crack perimeter, hull of pixel corners, grey stats.
+    let (mut mxx, mut myy, mut mxy) = (0.0, 0.0, 0.0);
+    let mut cracks = 0usize;
+    let mut corners = Vec::new();
+    let (mut sum, mut sum2, mut extreme, mut saturated) = (0.0, 0.0, f64::MIN, 0usize);
+    for &(x, y) in region {
+        let (dx, dy) = (f64::from(x) - centroid.0, f64::from(y) - centroid.1);
+        mxx += dx * dx;
+        myy += dy * dy;
+        mxy += dx * dy;
+        let (xi, yi) = (i64::from(x), i64::from(y));
+        let mut boundary = false;
+        for (nx, ny) in [(xi - 1, yi), (xi + 1, yi), (xi, yi - 1), (xi, yi + 1)] {
+            if !inside(nx, ny) {
+                cracks += 1;
+                boundary = true;
+            }
+        }
+        if boundary {
+            corners.extend([(xi, yi), (xi + 1, yi), (xi, yi + 1), (xi + 1, yi + 1)]);
+        }
+        let v = f64::from(image.get(xi, yi).unwrap_or(0));
+        sum += v;
+        sum2 += v * v;
+        extreme = extreme.max(sign * v);
+        if image.get(xi, yi).unwrap_or(0) >= SATURATED {
+            saturated += 1;
+        }
+    }
+    let mean = sum / nf;
+    let inside_std = (sum2 / nf - mean * mean).max(0.0).sqrt();
+    let (mxx, myy, mxy) = (mxx / nf + 1.0 / 12.0, myy / nf + 1.0 / 12.0, mxy / nf);
+    let tr = mxx + myy;
+    let disc = ((mxx - myy).powi(2) + 4.0 * mxy * mxy).sqrt();
+    let (l1, l2) = ((tr + disc) / 2.0, ((tr - disc) / 2.0).max(1e-12));
+    let axis_ratio = (l2 / l1).sqrt();
+    let perimeter = cracks as f64 * std::f64::consts::FRAC_PI_4;
+    let circularity = 4.0 * std::f64::consts::PI * nf / (perimeter * perimeter).max(1e-12);
+    let solidity = (nf / hull_area(corners).max(nf)).min(1.0);
+    let extent = nf / (bw * bh) as f64;
+
+    let r_eq = (nf / std::f64::consts::PI).sqrt();
+    let mut ring = annulus(
+        image,
+        centroid,
+        RING_SCALE * r_eq + RING_INNER_PX,
+        RING_SCALE * r_eq + RING_OUTER_PX,
+        &inside,
+    );
+    let ring_mean = ring.iter().sum::<f64>() / ring.len().max(1) as f64;
+    let ring_std = (ring.iter().map(|v| (v - ring_mean).powi(2)).sum::<f64>()
+        / ring.len().max(1) as f64)
+        .sqrt();
+    let background = median(&mut ring);
+    let contrast = sign * (mean - background) / 255.0;
+    if contrast <= 0.0 {
+        return None;
+    }
+    let mut outer = annulus(
+        image,
+        centroid,
+        OUTER_RING.0 * r_eq + RING_OUTER_PX,
+        OUTER_RING.1 * r_eq + RING_OUTER_PX + 2.0,
+        &inside,
+    );
+    let outer_contrast = sign * (median(&mut outer) - background) / 255.0;
+
+    // Sub-pixel centre: grey-weighted centroid above the local background,
+    // over the region grown by two pixels.
+    let grow = 2;
+    let (mut wsum, mut wx, mut wy) = (0.0, 0.0, 0.0);
+    let limit2 = (r_eq * (l1 / l2).sqrt().min(4.0) + 2.0).powi(2);
+    for y in (y0 - grow)..=(y1 + grow) {
+        for x in (x0 - grow)..=(x1 + grow) {
+            let Some(v) = image.get(i64::from(x), i64::from(y)) else {
+                continue;
+            };
+            if (f64::from(x) - centroid.0).powi(2) + (f64::from(y) - centroid.1).powi(2) > limit2 {
+                continue;
+            }
+            let w = (sign * (f64::from(v) - background)).max(0.0);
+            wsum += w;
+            wx += w * f64::from(x);
+            wy += w * f64::from(y);
+        }
+    }
+    let centre_px = if wsum > 0.0 {
+        Point2::new(wx / wsum, wy / wsum)
+    } else {
+        Point2::new(centroid.0, centroid.1)
+    };
+    Some(Candidate {
+        centre_px,
+        area_px: n,
+        bbox_px: [x0, y0, bw as i32, bh as i32],
+        features: CandidateFeatures {
+            normalized_area: nf / typical_area_px.max(1.0),
+            circularity,
+            solidity,
+            extent,
+            mean_intensity: mean / 255.0,
+            centroid_x: centroid.0 / image.width() as f64,
+            centroid_y: centroid.1 / image.height() as f64,
+            contrast,
+            peak_contrast: (extreme - sign * background) / 255.0,
+            axis_ratio,
+            inside_std: inside_std / 255.0,
+            ring_std: ring_std / 255.0,
+            saturated_fraction: saturated as f64 / nf,
+            outer_contrast,
+        },
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn disc_features_are_disc_like_and_centre_is_subpixel() {
+        let (w, h) = (40usize, 40usize);
+        let (cx, cy, r) = (20.3, 18.6, 5.0);
+        let mut pixels = vec![30u8; w * h];
+        let mut region = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let d = ((x as f64 - cx).powi(2) + (y as f64 - cy).powi(2)).sqrt();
+                let cover = (r + 0.5 - d).clamp(0.0, 1.0);
+                pixels[y * w + x] = (30.0 + 200.0 * cover) as u8;
+                if d <= r {
+                    region.push((x as i32, y as i32));
+                }
+            }
+        }
+        let img = GrayImage::new(w, h, pixels).expect("img");
+        let c = describe(&img, &region, Appearance::Bright, 78.5).expect("bright");
+        assert!(
+            (c.centre_px.x - cx).abs() < 0.05 && (c.centre_px.y - cy).abs() < 0.05,
+            "{:?}",
+            c.centre_px
+        );
+        let f = c.features;
+        assert!(
+            f.circularity > 0.85 && f.circularity < 1.2,
+            "{}",
+            f.circularity
+        );
+        assert!(f.solidity > 0.85 && f.axis_ratio > 0.95, "{f:?}");
+        assert!(f.contrast > 0.7, "{f:?}");
+        // The same region read as a dark mark has the wrong polarity.
+        assert!(describe(&img, &region, Appearance::Dark, 78.5).is_none());
+    }
+
+    #[test]
+    fn hull_area_of_unit_square_corners() {
+        assert_eq!(hull_area(vec![(0, 0), (2, 0), (2, 2), (0, 2), (1, 1)]), 4.0);
+    }
+}

@@ -1,0 +1,100 @@
+//! `itertag-candidates`: the first stage. Finds regions that may be marks.
+//!
+//! Input: an 8-bit [`GrayImage`] and the constellation config. Output: a
+//! list of [`Candidate`]s, each with a sub-pixel centre and the features the
+//! filter needs. Method (paper section III-A): OpenCV MSER, one polarity
+//! only (the config's appearance), area limits derived from the expected
+//! mark size ([`ExpectedMarkSize`]); of each set of overlapping regions only
+//! the smallest is kept. A region of the wrong polarity against its
+//! surrounding ring is dropped.
+//!
+//! Also here: reading image files ([`read_image`]), because it is OpenCV I/O.
+//! Not here: deciding which candidates are marks (the `filtering` crate).
+
+mod annotate;
+mod decode;
+mod error;
+mod features;
+mod mser;
+mod params;
+
+pub use annotate::write_annotated;
+pub use decode::{decode_image, read_image};
+pub use error::{CandidateError, Result};
+pub use itertag_core::Candidate;
+pub use mser::bare_default_mser;
+pub use params::{CandidateParams, ExpectedMarkSize};
+
+use itertag_core::{Constellation, GrayImage};
+
+/// The candidate stage, configured for one constellation.
+#[derive(Debug, Clone)]
+pub struct CandidateDetector {
+    params: CandidateParams,
+    expected: ExpectedMarkSize,
+    area_limits_px: (i32, i32),
+}
+
+impl CandidateDetector {
+    /// Derives the detector's limits from the config.
+    pub fn new(constellation: &Constellation, params: CandidateParams) -> Self {
+        let expected = ExpectedMarkSize::from_constellation(constellation);
+        CandidateDetector {
+            area_limits_px: expected.area_limits_px(&params),
+            params,
+            expected,
+        }
+    }
+
+    /// The expected mark sizes.
+    pub fn expected(&self) -> &ExpectedMarkSize {
+        &self.expected
+    }
+
+    /// The MSER area limits in use, pixels.
+    pub fn area_limits_px(&self) -> (i32, i32) {
+        self.area_limits_px
+    }
+
+    /// The settings in use.
+    pub fn params(&self) -> &CandidateParams {
+        &self.params
+    }
+
+    /// Finds the candidates of an image (empty when there are none).
+    pub fn detect(&self, image: &GrayImage) -> Result<Vec<Candidate>> {
+        if image.width() < 3 || image.height() < 3 {
+            return Ok(Vec::new());
+        }
+        let mut regions = mser::regions(
+            image,
+            self.expected.appearance,
+            &self.params,
+            self.area_limits_px,
+            self.params.smoothing_fraction * self.expected.min_diameter_px,
+        )?;
+        // Smallest of each overlapping set: visit regions by increasing
+        // area, keep one only if none of its pixels is already taken.
+        regions.sort_by_key(Vec::len);
+        let mut taken = vec![false; image.width() * image.height()];
+        let mut out = Vec::new();
+        for region in &regions {
+            let idx = |&(x, y): &(i32, i32)| y as usize * image.width() + x as usize;
+            if region.iter().any(|p| taken[idx(p)]) {
+                continue;
+            }
+            for p in region {
+                taken[idx(p)] = true;
+            }
+            if let Some(c) = features::describe(
+                image,
+                region,
+                self.expected.appearance,
+                self.expected.typical_area_px(),
+            ) {
+                out.push(c);
+            }
+        }
+        Ok(out)
+    }
+}

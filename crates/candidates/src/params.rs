@@ -1,0 +1,119 @@
+//! Candidate-stage settings: MSER knobs with defaults, and the mark sizes
+//! the constellation config implies.
+
+use itertag_core::{Appearance, Constellation};
+use serde::{Deserialize, Serialize};
+
+/// Default MSER delta, grey levels: small, because engravings are low-contrast.
+pub const DEFAULT_MSER_DELTA: i32 = 2;
+/// Default MSER maximum variation (OpenCV's default is 0.25; marks under
+/// defocus grow smoothly, so we accept more).
+pub const DEFAULT_MSER_MAX_VARIATION: f64 = 0.5;
+/// Default MSER minimum diversity (OpenCV's default).
+pub const DEFAULT_MSER_MIN_DIVERSITY: f64 = 0.2;
+/// Smallest region kept, as a fraction of the smallest expected mark area.
+pub const DEFAULT_MIN_AREA_FRACTION: f64 = 0.3;
+/// Largest region kept, as a multiple of the largest expected mark area
+/// (marks bloom with halo and defocus).
+pub const DEFAULT_MAX_AREA_FACTOR: f64 = 3.0;
+/// Default pre-smoothing before MSER, as a fraction of the smallest
+/// expected mark diameter (Gaussian sigma): suppresses the sensor-noise
+/// regions that a small delta would otherwise find by the hundred.
+pub const DEFAULT_SMOOTHING_FRACTION: f64 = 0.15;
+/// Never look at regions smaller than this, pixels.
+pub const DEFAULT_MIN_AREA_PX: i32 = 4;
+
+/// Algorithm knobs of the candidate stage (physical sizes come from the config).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CandidateParams {
+    /// MSER delta, grey levels. Default [`DEFAULT_MSER_DELTA`].
+    pub mser_delta: i32,
+    /// MSER maximum variation. Default [`DEFAULT_MSER_MAX_VARIATION`].
+    pub mser_max_variation: f64,
+    /// MSER minimum diversity. Default [`DEFAULT_MSER_MIN_DIVERSITY`].
+    pub mser_min_diversity: f64,
+    /// Smallest region as a fraction of the smallest expected mark area.
+    /// Default [`DEFAULT_MIN_AREA_FRACTION`].
+    pub min_area_fraction: f64,
+    /// Largest region as a multiple of the largest expected mark area.
+    /// Default [`DEFAULT_MAX_AREA_FACTOR`].
+    pub max_area_factor: f64,
+    /// Absolute smallest region, pixels. Default [`DEFAULT_MIN_AREA_PX`].
+    pub min_area_px: i32,
+    /// Gaussian pre-smoothing sigma as a fraction of the smallest expected
+    /// mark diameter (0 = none). Default [`DEFAULT_SMOOTHING_FRACTION`].
+    pub smoothing_fraction: f64,
+}
+
+impl Default for CandidateParams {
+    fn default() -> Self {
+        CandidateParams {
+            mser_delta: DEFAULT_MSER_DELTA,
+            mser_max_variation: DEFAULT_MSER_MAX_VARIATION,
+            mser_min_diversity: DEFAULT_MSER_MIN_DIVERSITY,
+            min_area_fraction: DEFAULT_MIN_AREA_FRACTION,
+            max_area_factor: DEFAULT_MAX_AREA_FACTOR,
+            min_area_px: DEFAULT_MIN_AREA_PX,
+            smoothing_fraction: DEFAULT_SMOOTHING_FRACTION,
+        }
+    }
+}
+
+/// The projected mark sizes a config implies over its working range.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExpectedMarkSize {
+    /// Smallest minor axis (farthest, most tilted), pixels.
+    pub min_diameter_px: f64,
+    /// Largest diameter (nearest), pixels.
+    pub max_diameter_px: f64,
+    /// Diameter face-on at mid distance, pixels.
+    pub typical_diameter_px: f64,
+    /// Bright or dark marks.
+    pub appearance: Appearance,
+}
+
+/// Steepest view of a mark we plan for, degrees: beyond it a disc is a sliver.
+const MAX_VIEW_ANGLE_DEG: f64 = 75.0;
+
+impl ExpectedMarkSize {
+    /// Derives the sizes from the config's marks, camera and working range.
+    pub fn from_constellation(c: &Constellation) -> Self {
+        let w = &c.working_range;
+        let reach = c
+            .markers
+            .iter()
+            .map(|m| m.position_mm.coords.norm())
+            .fold(0.0, f64::max);
+        let z_min = (w.distance_mm[0] - reach).max(w.distance_mm[0] * 0.25);
+        let z_max = w.distance_mm[1] + reach;
+        let normal_spread = c
+            .markers
+            .iter()
+            .map(|m| m.normal.angle(&nalgebra::Vector3::z()).to_degrees())
+            .fold(0.0, f64::max);
+        let view = (w.max_tilt_deg + w.max_off_axis_deg + normal_spread).min(MAX_VIEW_ANGLE_DEG);
+        let (f_min, f_max) = (c.camera.fx.min(c.camera.fy), c.camera.fx.max(c.camera.fy));
+        let d = c.marker.diameter_mm;
+        ExpectedMarkSize {
+            min_diameter_px: f_min * d / z_max * view.to_radians().cos(),
+            max_diameter_px: f_max * d / z_min,
+            typical_diameter_px: f_min * d / (0.5 * (w.distance_mm[0] + w.distance_mm[1])),
+            appearance: c.marker.appearance,
+        }
+    }
+
+    /// Area of a disc of the typical diameter, pixels.
+    pub fn typical_area_px(&self) -> f64 {
+        std::f64::consts::FRAC_PI_4 * self.typical_diameter_px.powi(2)
+    }
+
+    /// MSER area limits `(min, max)` in pixels under `params`.
+    pub fn area_limits_px(&self, params: &CandidateParams) -> (i32, i32) {
+        let min_disc = std::f64::consts::FRAC_PI_4 * self.min_diameter_px.powi(2);
+        let max_disc = std::f64::consts::FRAC_PI_4 * (self.max_diameter_px + 2.0).powi(2);
+        let lo = ((min_disc * params.min_area_fraction) as i32).max(params.min_area_px);
+        let hi = ((max_disc * params.max_area_factor) as i32).max(lo + 1);
+        (lo, hi)
+    }
+}

@@ -1,0 +1,149 @@
+//! The candidate stage on rendered images, and on bad input.
+
+use std::path::{Path, PathBuf};
+
+use itertag_candidates::{CandidateDetector, CandidateParams, decode_image, read_image};
+use itertag_core::{Constellation, GrayImage};
+use itertag_synth::{Renderer, SceneOptions};
+
+fn config(name: &str) -> Constellation {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../configs")
+        .join(format!("{name}.json"));
+    Constellation::load(p).expect("config")
+}
+
+fn png_bytes(image: &itertag_synth::RenderedImage) -> Vec<u8> {
+    Renderer::encode_png(image).expect("png")
+}
+
+#[test]
+fn finds_the_visible_marks_of_bright_scenes_with_subpixel_centres() {
+    for name in ["knuckle", "bridging_link"] {
+        let c = config(name);
+        let renderer = Renderer::new(&c, 11);
+        let detector = CandidateDetector::new(&c, CandidateParams::default());
+        let (mut visible, mut found, mut err_sum) = (0, 0, 0.0);
+        for i in 0..12u64 {
+            let img = renderer.render(i, i, &SceneOptions::default());
+            let grey = decode_image(&png_bytes(&img), Path::new("x.png")).expect("decode");
+            let candidates = detector.detect(&grey).expect("detect");
+            for m in img.markers.iter().filter(|m| m.visible) {
+                visible += 1;
+                let truth = m.centre_px.expect("centre");
+                let best = candidates
+                    .iter()
+                    .map(|k| (k.centre_px - truth).norm())
+                    .fold(f64::INFINITY, f64::min);
+                if best < 2.0 {
+                    found += 1;
+                    err_sum += best;
+                }
+            }
+        }
+        let rate = f64::from(found) / f64::from(visible);
+        let mean_err = err_sum / f64::from(found);
+        assert!(rate >= 0.97, "{name}: found {found}/{visible}");
+        assert!(mean_err < 0.35, "{name}: mean centre error {mean_err} px");
+    }
+}
+
+#[test]
+fn polarity_follows_the_config() {
+    // A bright and a dark disc on grey: each appearance finds only its own.
+    let (w, h) = (120usize, 80usize);
+    let mut pixels = vec![128u8; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let d1 = ((x as f64 - 30.0).powi(2) + (y as f64 - 40.0).powi(2)).sqrt();
+            let d2 = ((x as f64 - 90.0).powi(2) + (y as f64 - 40.0).powi(2)).sqrt();
+            if d1 < 6.0 {
+                pixels[y * w + x] = 230;
+            }
+            if d2 < 6.0 {
+                pixels[y * w + x] = 40;
+            }
+        }
+    }
+    let img = GrayImage::new(w, h, pixels).expect("img");
+    let bright = config("knuckle");
+    let mut dark = bright.clone();
+    dark.marker.appearance = itertag_core::Appearance::Dark;
+    for (c, x) in [(bright, 30.0), (dark, 90.0)] {
+        let found = CandidateDetector::new(&c, CandidateParams::default())
+            .detect(&img)
+            .expect("detect");
+        assert!(!found.is_empty());
+        assert!(
+            found.iter().all(|k| (k.centre_px.x - x).abs() < 1.0),
+            "{found:?}"
+        );
+    }
+}
+
+#[test]
+fn bad_files_are_clear_errors_and_odd_images_convert() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let write = |name: &str, bytes: &[u8]| -> PathBuf {
+        let p = dir.path().join(name);
+        std::fs::write(&p, bytes).expect("write");
+        p
+    };
+    let empty = write("empty.png", b"");
+    assert!(
+        read_image(&empty)
+            .unwrap_err()
+            .to_string()
+            .contains("empty.png: not a readable image (empty file)")
+    );
+    let text = write("notes.png", b"this is not an image at all");
+    assert!(
+        read_image(&text)
+            .unwrap_err()
+            .to_string()
+            .contains("not a readable image")
+    );
+    let c = config("knuckle");
+    let img = Renderer::new(&c, 1).render(0, 0, &SceneOptions::default());
+    let png = png_bytes(&img);
+    let truncated = write("truncated.png", &png[..png.len() / 3]);
+    // OpenCV may decode a truncated PNG partly or not at all; never a panic.
+    let _ = read_image(&truncated);
+    assert!(
+        read_image(Path::new("/nonexistent.png"))
+            .unwrap_err()
+            .to_string()
+            .contains("cannot read")
+    );
+
+    // 16-bit, colour and 1x1 images convert; a tiny image has no candidates.
+    use opencv::core::{CV_8UC3, CV_16UC1, Mat, Scalar, Vector};
+    use opencv::imgcodecs;
+    for (typ, value, expected) in [(CV_16UC1, 51400.0, 200u8), (CV_8UC3, 90.0, 90u8)] {
+        let mat = Mat::new_rows_cols_with_default(20, 30, typ, Scalar::all(value)).expect("mat");
+        let mut buf = Vector::<u8>::new();
+        imgcodecs::imencode_def(".png", &mat, &mut buf).expect("encode");
+        let grey = decode_image(buf.as_slice(), Path::new("x.png")).expect("converts");
+        assert_eq!((grey.width(), grey.height()), (30, 20));
+        assert_eq!(grey.pixels()[0], expected);
+    }
+    let one = GrayImage::new(1, 1, vec![7]).expect("1x1");
+    let d = CandidateDetector::new(&c, CandidateParams::default());
+    assert!(d.detect(&one).expect("no error").is_empty());
+    let flat = GrayImage::new(64, 64, vec![0; 64 * 64]).expect("flat");
+    assert!(d.detect(&flat).expect("no error").is_empty());
+}
+
+#[test]
+fn area_limits_follow_the_expected_mark_size() {
+    let k = CandidateDetector::new(&config("knuckle"), CandidateParams::default());
+    let f = CandidateDetector::new(&config("pipe_flange"), CandidateParams::default());
+    let e = k.expected();
+    assert!(e.min_diameter_px < e.typical_diameter_px && e.typical_diameter_px < e.max_diameter_px);
+    // 8 mm marks at 0.5-1 m with f = 1150 px are 9-18 px face-on.
+    assert!((e.typical_diameter_px - 1150.0 * 8.0 / 750.0).abs() < 1e-9);
+    assert!(
+        f.area_limits_px().1 < k.area_limits_px().1,
+        "smaller marks, smaller limit"
+    );
+}

@@ -1,0 +1,141 @@
+//! Marker candidates: what the candidate stage produces and the filter
+//! consumes. Defined here so that the two stages share plain data and
+//! never depend on each other.
+
+use nalgebra::Point2;
+use serde::{Deserialize, Serialize};
+
+/// Shape and appearance of one candidate region (all dimensionless unless
+/// the name says otherwise; contrasts are signed so that positive means
+/// "like a mark of the config's appearance" and scaled to `[-1, 1]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CandidateFeatures {
+    /// Region area over the expected mark area at mid working distance.
+    pub normalized_area: f64,
+    /// `4 pi A / P^2` (1 for a disc).
+    pub circularity: f64,
+    /// Area over convex hull area.
+    pub solidity: f64,
+    /// Area over bounding-box area.
+    pub extent: f64,
+    /// Mean grey level of the region, `0..1`.
+    pub mean_intensity: f64,
+    /// Region centroid `x` over the image width.
+    pub centroid_x: f64,
+    /// Region centroid `y` over the image height.
+    pub centroid_y: f64,
+    /// Mean of the region minus the median of a surrounding ring.
+    pub contrast: f64,
+    /// Most extreme grey level of the region minus the ring median.
+    pub peak_contrast: f64,
+    /// Minor over major axis of the region's second moments (1 for a disc).
+    pub axis_ratio: f64,
+    /// Standard deviation of grey levels inside, `0..1`.
+    pub inside_std: f64,
+    /// Standard deviation of grey levels in the ring, `0..1`.
+    pub ring_std: f64,
+    /// Fraction of region pixels at 250 or above.
+    pub saturated_fraction: f64,
+    /// Mean contrast of a second ring further out (halo or surroundings).
+    pub outer_contrast: f64,
+}
+
+/// Which features a filter model uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FeatureSet {
+    /// The paper's: normalised area, circularity, solidity, extent, mean
+    /// intensity and centroid.
+    Paper,
+    /// The paper's plus local contrast, peak contrast, axis ratio, texture
+    /// inside and around, saturation and an outer ring.
+    Extended,
+}
+
+impl FeatureSet {
+    /// Feature names in vector order.
+    pub fn names(self) -> &'static [&'static str] {
+        const PAPER: [&str; 7] = [
+            "normalized_area",
+            "circularity",
+            "solidity",
+            "extent",
+            "mean_intensity",
+            "centroid_x",
+            "centroid_y",
+        ];
+        const EXTENDED: [&str; 14] = [
+            "normalized_area",
+            "circularity",
+            "solidity",
+            "extent",
+            "mean_intensity",
+            "centroid_x",
+            "centroid_y",
+            "contrast",
+            "peak_contrast",
+            "axis_ratio",
+            "inside_std",
+            "ring_std",
+            "saturated_fraction",
+            "outer_contrast",
+        ];
+        match self {
+            FeatureSet::Paper => &PAPER,
+            FeatureSet::Extended => &EXTENDED,
+        }
+    }
+
+    /// The feature vector of a candidate, in [`FeatureSet::names`] order.
+    pub fn vector(self, f: &CandidateFeatures) -> Vec<f64> {
+        let paper = [
+            f.normalized_area,
+            f.circularity,
+            f.solidity,
+            f.extent,
+            f.mean_intensity,
+            f.centroid_x,
+            f.centroid_y,
+        ];
+        match self {
+            FeatureSet::Paper => paper.to_vec(),
+            FeatureSet::Extended => {
+                let mut v = paper.to_vec();
+                v.extend([
+                    f.contrast,
+                    f.peak_contrast,
+                    f.axis_ratio,
+                    f.inside_std,
+                    f.ring_std,
+                    f.saturated_fraction,
+                    f.outer_contrast,
+                ]);
+                v
+            }
+        }
+    }
+}
+
+/// One candidate region.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Candidate {
+    /// Sub-pixel centre (intensity-weighted centroid), image pixels.
+    pub centre_px: Point2<f64>,
+    /// Region area, pixels.
+    pub area_px: usize,
+    /// Bounding box `[x, y, width, height]`, pixels.
+    pub bbox_px: [i32; 4],
+    /// Shape and appearance.
+    pub features: CandidateFeatures,
+}
+
+/// A candidate with the filter's verdict.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScoredCandidate {
+    /// The candidate.
+    pub candidate: Candidate,
+    /// Probability that it is a mark, `[0, 1]`.
+    pub score: f64,
+    /// Whether the score passed the filter's threshold.
+    pub kept: bool,
+}
