@@ -6,7 +6,8 @@ use anyhow::{Context, Result};
 use clap::Args;
 use itertag_candidates::{CandidateDetector, CandidateParams, read_image, write_annotated};
 use itertag_core::metrics::CandidateCounts;
-use itertag_core::{Constellation, Dataset, ScoredCandidate, Split};
+use itertag_core::{Constellation, Dataset, FeatureSet, ScoredCandidate, Split};
+use itertag_filtering::{FilterModel, ForestParams};
 use serde_json::json;
 
 use crate::progress::{bar, parallel_map};
@@ -95,18 +96,52 @@ pub(crate) struct CandidateReportArgs {
     /// Candidate settings as JSON (fields of CandidateParams; missing ones take defaults).
     #[arg(long, value_name = "JSON")]
     params: Option<String>,
+    /// A filter model (from `itertag train-filter`): adds the filter rows.
+    #[arg(long, value_name = "FILTER.json")]
+    filter: Option<PathBuf>,
+}
+
+fn parse_params(text: &Option<String>) -> Result<CandidateParams> {
+    Ok(match text {
+        Some(text) => {
+            serde_json::from_str(text).context("--params: expected CandidateParams JSON")?
+        }
+        None => CandidateParams::default(),
+    })
+}
+
+/// Detects the candidates of `images` on all cores, with a progress bar.
+fn detect_all(
+    dataset: &Dataset,
+    images: &[&itertag_core::ImageLabel],
+    detector: &CandidateDetector,
+    what: &str,
+) -> Vec<Result<Vec<itertag_core::Candidate>>> {
+    let progress = bar(images.len(), what);
+    let results = parallel_map(images, |label| {
+        let path = dataset.image_path(label);
+        let r = read_image(&path)
+            .and_then(|img| detector.detect(&img))
+            .with_context(|| format!("{}", path.display()));
+        progress.inc(1);
+        r
+    });
+    progress.finish_and_clear();
+    results
 }
 
 pub(crate) fn run_report(args: &CandidateReportArgs) -> Result<()> {
     let dataset = Dataset::load(&args.dataset)?;
     let c = &dataset.constellation;
-    let params: CandidateParams = match &args.params {
-        Some(text) => {
-            serde_json::from_str(text).context("--params: expected CandidateParams JSON")?
+    let detector = CandidateDetector::new(c, parse_params(&args.params)?);
+    let filter = match &args.filter {
+        Some(path) => {
+            let model = FilterModel::load(path)?;
+            model.check_appearance(c.marker.appearance, path)?;
+            Some(model)
         }
-        None => CandidateParams::default(),
+        None => None,
     };
-    let detector = CandidateDetector::new(c, params);
     let images: Vec<_> = dataset
         .images
         .iter()
@@ -116,29 +151,23 @@ pub(crate) fn run_report(args: &CandidateReportArgs) -> Result<()> {
             _ => true,
         })
         .collect();
-    let progress = bar(images.len(), "candidates");
-    let results = parallel_map(&images, |label| {
-        let path = dataset.image_path(label);
-        let r = read_image(&path)
-            .and_then(|img| detector.detect(&img))
-            .with_context(|| format!("{}", path.display()));
-        progress.inc(1);
-        r
-    });
-    progress.finish_and_clear();
+    let results = detect_all(&dataset, &images, &detector, "candidates");
     let mut counts = CandidateCounts::default();
     let mut errors = 0;
     for (label, result) in images.iter().zip(results) {
         match result {
             Ok(candidates) => {
-                let scored: Vec<ScoredCandidate> = candidates
-                    .into_iter()
-                    .map(|candidate| ScoredCandidate {
-                        candidate,
-                        score: 1.0,
-                        kept: true,
-                    })
-                    .collect();
+                let scored: Vec<ScoredCandidate> = match &filter {
+                    Some(model) => model.score(candidates)?,
+                    None => candidates
+                        .into_iter()
+                        .map(|candidate| ScoredCandidate {
+                            candidate,
+                            score: 1.0,
+                            kept: true,
+                        })
+                        .collect(),
+                };
                 counts.add_image(c, label, &scored, args.tolerance);
             }
             Err(e) => {
@@ -147,7 +176,11 @@ pub(crate) fn run_report(args: &CandidateReportArgs) -> Result<()> {
             }
         }
     }
-    let rates = counts.rates();
+    let mut rates = counts.rates();
+    if filter.is_none() {
+        rates.filter_true_positive_rate = None;
+        rates.filter_false_positive_rate = None;
+    }
     println!(
         "{}",
         serde_json::to_string_pretty(&json!({
@@ -159,7 +192,94 @@ pub(crate) fn run_report(args: &CandidateReportArgs) -> Result<()> {
             "area_limits_px": detector.area_limits_px(),
             "counts": counts,
             "rates": rates,
+            "filter": args.filter.as_ref().map(|p| p.display().to_string()),
+            "filter_threshold": filter.as_ref().map(FilterModel::threshold),
         }))?
+    );
+    Ok(())
+}
+
+/// Train the candidate filter (random forest) from a dataset's train split.
+///
+/// Every candidate of every `train` image is labelled automatically: a
+/// marker when it matches a visible labelled mark (the data contract's
+/// tolerance), else a non-marker. The threshold is chosen on out-of-bag
+/// scores to keep 99.5% of the training marks.
+#[derive(Args)]
+pub(crate) struct TrainFilterArgs {
+    /// Dataset folder (itertag-dataset/1) with a train split.
+    #[arg(long, value_name = "DIR")]
+    dataset: PathBuf,
+    /// Where to write the model (JSON, itertag-filter/1).
+    #[arg(long, value_name = "FILTER.json")]
+    out: PathBuf,
+    /// Features: the paper's seven, or ours (the paper's plus contrast, shape and texture).
+    #[arg(long, default_value = "extended", value_parser = ["paper", "extended"])]
+    features: String,
+    /// Candidate settings as JSON (fields of CandidateParams).
+    #[arg(long, value_name = "JSON")]
+    params: Option<String>,
+    /// Seed of the forest.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+pub(crate) fn run_train_filter(args: &TrainFilterArgs) -> Result<()> {
+    let dataset = Dataset::load(&args.dataset)?;
+    let c = &dataset.constellation;
+    let detector = CandidateDetector::new(c, parse_params(&args.params)?);
+    let images: Vec<_> = dataset
+        .images
+        .iter()
+        .filter(|i| i.split == Split::Train)
+        .collect();
+    if images.is_empty() {
+        anyhow::bail!(
+            "{}: no image has \"split\": \"train\"; label some images for training",
+            dataset.labels_path().display()
+        );
+    }
+    let started = std::time::Instant::now();
+    let results = detect_all(&dataset, &images, &detector, "candidates");
+    let mut samples = Vec::new();
+    let mut errors = 0;
+    for (label, result) in images.iter().zip(results) {
+        match result {
+            Ok(candidates) => {
+                for cand in candidates {
+                    let is_mark = label.matching_marker(c, &cand.centre_px, None).is_some();
+                    samples.push((cand, is_mark));
+                }
+            }
+            Err(e) => {
+                errors += 1;
+                eprintln!("error: {e:#}, skipped");
+            }
+        }
+    }
+    let feature_set = if args.features == "paper" {
+        FeatureSet::Paper
+    } else {
+        FeatureSet::Extended
+    };
+    let params = ForestParams {
+        seed: args.seed,
+        ..ForestParams::default()
+    };
+    let model = FilterModel::train(&samples, feature_set, c.marker.appearance, &params)?;
+    model.save(&args.out)?;
+    let t = model.training();
+    eprintln!(
+        "trained on {} images ({} unreadable): {} marker and {} other candidates; threshold {:.3}; out-of-bag TPR {:.4}, FPR {:.4}; {:.1} s; wrote {}",
+        images.len() - errors,
+        errors,
+        t.positives,
+        t.negatives,
+        model.threshold(),
+        t.oob_true_positive_rate,
+        t.oob_false_positive_rate,
+        started.elapsed().as_secs_f64(),
+        args.out.display()
     );
     Ok(())
 }

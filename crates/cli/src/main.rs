@@ -34,6 +34,7 @@ enum Command {
     Synth(synth::SynthArgs),
     Candidates(candidates::CandidatesArgs),
     CandidateReport(candidates::CandidateReportArgs),
+    TrainFilter(candidates::TrainFilterArgs),
 }
 
 fn main() {
@@ -42,6 +43,7 @@ fn main() {
         Command::Synth(args) => synth::run(&args),
         Command::Candidates(args) => candidates::run(&args),
         Command::CandidateReport(args) => candidates::run_report(&args),
+        Command::TrainFilter(args) => candidates::run_train_filter(&args),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

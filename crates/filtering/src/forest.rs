@@ -1,0 +1,191 @@
+//! A probability-calibrated random forest built from smartcore's decision
+//! trees: bootstrap samples, a random feature subset per tree, and the
+//! average of the trees' leaf probabilities as the score. (smartcore 0.7's
+//! own `RandomForestClassifier` only returns majority votes.)
+
+use itertag_core::Rng;
+use serde::{Deserialize, Serialize};
+use smartcore::linalg::basic::arrays::Array;
+use smartcore::linalg::basic::matrix::DenseMatrix;
+use smartcore::tree::decision_tree_classifier::{
+    DecisionTreeClassifier, DecisionTreeClassifierParameters,
+};
+
+use crate::error::{FilterError, Result};
+
+type Tree = DecisionTreeClassifier<f64, u32, DenseMatrix<f64>, Vec<u32>>;
+
+/// Default number of trees.
+pub const DEFAULT_TREES: usize = 60;
+/// Default maximum depth of a tree.
+pub const DEFAULT_MAX_DEPTH: u16 = 14;
+/// Default fraction of the features each tree sees.
+pub const DEFAULT_FEATURE_FRACTION: f64 = 0.7;
+/// Default smallest leaf, samples.
+pub const DEFAULT_MIN_SAMPLES_LEAF: usize = 2;
+
+/// Forest hyper-parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ForestParams {
+    /// Number of trees. Default [`DEFAULT_TREES`].
+    pub trees: usize,
+    /// Maximum depth. Default [`DEFAULT_MAX_DEPTH`].
+    pub max_depth: u16,
+    /// Fraction of features per tree. Default [`DEFAULT_FEATURE_FRACTION`].
+    pub feature_fraction: f64,
+    /// Smallest leaf. Default [`DEFAULT_MIN_SAMPLES_LEAF`].
+    pub min_samples_leaf: usize,
+    /// Seed of the bootstrap and feature draws.
+    pub seed: u64,
+}
+
+impl Default for ForestParams {
+    fn default() -> Self {
+        ForestParams {
+            trees: DEFAULT_TREES,
+            max_depth: DEFAULT_MAX_DEPTH,
+            feature_fraction: DEFAULT_FEATURE_FRACTION,
+            min_samples_leaf: DEFAULT_MIN_SAMPLES_LEAF,
+            seed: 1,
+        }
+    }
+}
+
+/// One tree and the feature columns it was trained on.
+#[derive(Debug, Serialize, Deserialize)]
+struct Member {
+    columns: Vec<usize>,
+    tree: Tree,
+}
+
+/// The forest.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct RandomForest {
+    members: Vec<Member>,
+    n_features: usize,
+}
+
+/// What training measured on the out-of-bag samples.
+#[derive(Debug, Clone)]
+pub struct OutOfBag {
+    /// Per training sample, the mean probability over trees that did not see
+    /// it (`None` if every tree saw it).
+    pub probabilities: Vec<Option<f64>>,
+}
+
+fn select(rows: &[Vec<f64>], idx: &[usize], columns: &[usize]) -> Result<DenseMatrix<f64>> {
+    let data: Vec<Vec<f64>> = idx
+        .iter()
+        .map(|&i| columns.iter().map(|&c| rows[i][c]).collect())
+        .collect();
+    DenseMatrix::from_2d_vec(&data).map_err(|e| FilterError::Forest(e.to_string()))
+}
+
+impl RandomForest {
+    /// Trains on `rows` (feature vectors) and binary `labels` (true = mark).
+    pub fn fit(
+        rows: &[Vec<f64>],
+        labels: &[bool],
+        params: &ForestParams,
+    ) -> Result<(Self, OutOfBag)> {
+        let n = rows.len();
+        let n_features = rows.first().map_or(0, Vec::len);
+        let mut rng = Rng::new(params.seed);
+        let k =
+            ((n_features as f64 * params.feature_fraction).ceil() as usize).clamp(1, n_features);
+        let mut members = Vec::with_capacity(params.trees);
+        let (mut oob_sum, mut oob_count) = (vec![0.0; n], vec![0usize; n]);
+        let y_all: Vec<u32> = labels.iter().map(|&l| u32::from(l)).collect();
+        for t in 0..params.trees {
+            // Bootstrap, stratified so every tree sees both classes.
+            let mut sample = Vec::with_capacity(n);
+            let pos: Vec<usize> = (0..n).filter(|&i| labels[i]).collect();
+            let neg: Vec<usize> = (0..n).filter(|&i| !labels[i]).collect();
+            for group in [&pos, &neg] {
+                for _ in 0..group.len() {
+                    sample.push(group[rng.below(group.len())]);
+                }
+            }
+            let mut in_bag = vec![false; n];
+            for &i in &sample {
+                in_bag[i] = true;
+            }
+            let mut columns: Vec<usize> = (0..n_features).collect();
+            for i in (1..columns.len()).rev() {
+                columns.swap(i, rng.below(i + 1));
+            }
+            columns.truncate(k);
+            columns.sort_unstable();
+            let x = select(rows, &sample, &columns)?;
+            let y: Vec<u32> = sample.iter().map(|&i| y_all[i]).collect();
+            let tree_params = DecisionTreeClassifierParameters::default()
+                .with_max_depth(params.max_depth)
+                .with_min_samples_leaf(params.min_samples_leaf);
+            let tree_params = DecisionTreeClassifierParameters {
+                seed: Some(params.seed.wrapping_add(t as u64)),
+                ..tree_params
+            };
+            let tree =
+                Tree::fit(&x, &y, tree_params).map_err(|e| FilterError::Forest(e.to_string()))?;
+            let member = Member { columns, tree };
+            let out_idx: Vec<usize> = (0..n).filter(|&i| !in_bag[i]).collect();
+            if !out_idx.is_empty() {
+                let p = member.positive_probabilities(rows, &out_idx)?;
+                for (&i, p) in out_idx.iter().zip(p) {
+                    oob_sum[i] += p;
+                    oob_count[i] += 1;
+                }
+            }
+            members.push(member);
+        }
+        let probabilities = oob_sum
+            .iter()
+            .zip(&oob_count)
+            .map(|(&s, &c)| (c > 0).then(|| s / c as f64))
+            .collect();
+        Ok((
+            RandomForest {
+                members,
+                n_features,
+            },
+            OutOfBag { probabilities },
+        ))
+    }
+
+    /// Number of features a row must have.
+    pub fn n_features(&self) -> usize {
+        self.n_features
+    }
+
+    /// Probability of "mark" for each row: the mean over the trees.
+    pub fn probabilities(&self, rows: &[Vec<f64>]) -> Result<Vec<f64>> {
+        if rows.is_empty() || self.members.is_empty() {
+            return Ok(vec![0.0; rows.len()]);
+        }
+        let idx: Vec<usize> = (0..rows.len()).collect();
+        let mut sum = vec![0.0; rows.len()];
+        for m in &self.members {
+            for (s, p) in sum.iter_mut().zip(m.positive_probabilities(rows, &idx)?) {
+                *s += p;
+            }
+        }
+        let n = self.members.len() as f64;
+        Ok(sum.into_iter().map(|s| s / n).collect())
+    }
+}
+
+impl Member {
+    fn positive_probabilities(&self, rows: &[Vec<f64>], idx: &[usize]) -> Result<Vec<f64>> {
+        let x = select(rows, idx, &self.columns)?;
+        let proba = self
+            .tree
+            .predict_proba(&x)
+            .map_err(|e| FilterError::Forest(e.to_string()))?;
+        // Column order follows the sorted class labels seen in training: [0, 1].
+        let (_, cols) = proba.shape();
+        Ok((0..idx.len())
+            .map(|r| if cols > 1 { *proba.get((r, 1)) } else { 0.0 })
+            .collect())
+    }
+}
