@@ -16,7 +16,7 @@ mod decode;
 mod error;
 mod features;
 mod mser;
-mod params;
+pub mod params;
 
 pub use annotate::write_annotated;
 pub use decode::{decode_image, read_image};

@@ -201,9 +201,10 @@ pub(crate) fn run_report(args: &CandidateReportArgs) -> Result<()> {
 
 /// Train the candidate filter (random forest) from a dataset's train split.
 ///
-/// Every candidate of every `train` image is labelled automatically: a
-/// marker when it matches a visible labelled mark (the data contract's
-/// tolerance), else a non-marker. The threshold is chosen on out-of-bag
+/// Every candidate of every `train` image is labelled automatically: for
+/// each visible labelled mark, the nearest candidate within the data
+/// contract's match tolerance is a marker; candidates matching no visible
+/// mark are non-markers; further candidates beside a mark are left out. The threshold is chosen on out-of-bag
 /// scores to keep 99.5% of the training marks.
 #[derive(Args)]
 pub(crate) struct TrainFilterArgs {
@@ -246,9 +247,36 @@ pub(crate) fn run_train_filter(args: &TrainFilterArgs) -> Result<()> {
     for (label, result) in images.iter().zip(results) {
         match result {
             Ok(candidates) => {
-                for cand in candidates {
-                    let is_mark = label.matching_marker(c, &cand.centre_px, None).is_some();
-                    samples.push((cand, is_mark));
+                // Per visible mark, its nearest matching candidate is the
+                // positive; other candidates within tolerance of a mark
+                // (fragments beside it) are left out of training rather
+                // than taught as marks or as clutter.
+                let matched: Vec<Option<u32>> = candidates
+                    .iter()
+                    .map(|k| label.matching_marker(c, &k.centre_px, None))
+                    .collect();
+                let mut best: std::collections::BTreeMap<u32, (f64, usize)> = Default::default();
+                for (i, (k, id)) in candidates.iter().zip(&matched).enumerate() {
+                    let (Some(id), Some(truth)) = (
+                        id,
+                        id.and_then(|id| label.marker(id)).and_then(|m| m.centre_px),
+                    ) else {
+                        continue;
+                    };
+                    let d = (k.centre_px - truth).norm();
+                    let entry = best.entry(*id).or_insert((d, i));
+                    if d < entry.0 {
+                        *entry = (d, i);
+                    }
+                }
+                let positives: std::collections::BTreeSet<usize> =
+                    best.values().map(|&(_, i)| i).collect();
+                for (i, (cand, id)) in candidates.into_iter().zip(matched).enumerate() {
+                    if positives.contains(&i) {
+                        samples.push((cand, true));
+                    } else if id.is_none() {
+                        samples.push((cand, false));
+                    }
                 }
             }
             Err(e) => {
