@@ -61,6 +61,15 @@ impl CandidateDetector {
         &self.params
     }
 
+    /// The pre-smoothing this image gets: enough to bring its estimated
+    /// noise to `noise_to_delta * mser_delta`, at most
+    /// `max_smoothing_fraction` of the far face-on mark diameter.
+    pub fn smoothing_sigma_px(&self, image: &GrayImage) -> f64 {
+        let target = self.params.noise_to_delta * f64::from(self.params.mser_delta);
+        let cap = self.params.max_smoothing_fraction * self.expected.far_diameter_px;
+        params::smoothing_for(params::estimate_noise(image), target).min(cap)
+    }
+
     /// Finds the candidates of an image (empty when there are none).
     pub fn detect(&self, image: &GrayImage) -> Result<Vec<Candidate>> {
         if image.width() < 3 || image.height() < 3 {
@@ -71,7 +80,7 @@ impl CandidateDetector {
             self.expected.appearance,
             &self.params,
             self.area_limits_px,
-            self.params.smoothing_fraction * self.expected.min_diameter_px,
+            self.smoothing_sigma_px(image),
         )?;
         // Smallest of each overlapping set: visit regions by increasing
         // area, keep one only if none of its pixels is already taken.

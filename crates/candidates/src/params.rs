@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 pub const DEFAULT_MSER_DELTA: i32 = 2;
 /// Default MSER maximum variation (OpenCV's default is 0.25; marks under
 /// defocus grow smoothly, so we accept more).
-pub const DEFAULT_MSER_MAX_VARIATION: f64 = 0.5;
+pub const DEFAULT_MSER_MAX_VARIATION: f64 = 1.0;
 /// Default MSER minimum diversity (OpenCV's default).
 pub const DEFAULT_MSER_MIN_DIVERSITY: f64 = 0.2;
 /// Smallest region kept, as a fraction of the smallest expected mark area.
@@ -16,10 +16,14 @@ pub const DEFAULT_MIN_AREA_FRACTION: f64 = 0.3;
 /// Largest region kept, as a multiple of the largest expected mark area
 /// (marks bloom with halo and defocus).
 pub const DEFAULT_MAX_AREA_FACTOR: f64 = 3.0;
-/// Default pre-smoothing before MSER, as a fraction of the smallest
-/// expected mark diameter (Gaussian sigma): suppresses the sensor-noise
-/// regions that a small delta would otherwise find by the hundred.
-pub const DEFAULT_SMOOTHING_FRACTION: f64 = 0.15;
+/// Default target of the pre-smoothing: the image's noise (estimated per
+/// image) is smoothed down to this fraction of the MSER delta, so that
+/// sensor noise does not create extremal regions by the hundred.
+pub const DEFAULT_NOISE_TO_DELTA: f64 = 0.5;
+/// Default cap of the pre-smoothing sigma, as a fraction of the diameter of
+/// a face-on mark at the far end of the working range: smoothing must not
+/// wash out the smallest marks.
+pub const DEFAULT_MAX_SMOOTHING_FRACTION: f64 = 0.15;
 /// Never look at regions smaller than this, pixels.
 pub const DEFAULT_MIN_AREA_PX: i32 = 4;
 
@@ -41,9 +45,12 @@ pub struct CandidateParams {
     pub max_area_factor: f64,
     /// Absolute smallest region, pixels. Default [`DEFAULT_MIN_AREA_PX`].
     pub min_area_px: i32,
-    /// Gaussian pre-smoothing sigma as a fraction of the smallest expected
-    /// mark diameter (0 = none). Default [`DEFAULT_SMOOTHING_FRACTION`].
-    pub smoothing_fraction: f64,
+    /// Residual noise after pre-smoothing, as a fraction of `mser_delta`.
+    /// Default [`DEFAULT_NOISE_TO_DELTA`].
+    pub noise_to_delta: f64,
+    /// Largest pre-smoothing sigma as a fraction of the far face-on mark
+    /// diameter (0 = no smoothing). Default [`DEFAULT_MAX_SMOOTHING_FRACTION`].
+    pub max_smoothing_fraction: f64,
 }
 
 impl Default for CandidateParams {
@@ -55,7 +62,8 @@ impl Default for CandidateParams {
             min_area_fraction: DEFAULT_MIN_AREA_FRACTION,
             max_area_factor: DEFAULT_MAX_AREA_FACTOR,
             min_area_px: DEFAULT_MIN_AREA_PX,
-            smoothing_fraction: DEFAULT_SMOOTHING_FRACTION,
+            noise_to_delta: DEFAULT_NOISE_TO_DELTA,
+            max_smoothing_fraction: DEFAULT_MAX_SMOOTHING_FRACTION,
         }
     }
 }
@@ -69,6 +77,8 @@ pub struct ExpectedMarkSize {
     pub max_diameter_px: f64,
     /// Diameter face-on at mid distance, pixels.
     pub typical_diameter_px: f64,
+    /// Diameter face-on at the far end of the range, pixels.
+    pub far_diameter_px: f64,
     /// Bright or dark marks.
     pub appearance: Appearance,
 }
@@ -99,6 +109,7 @@ impl ExpectedMarkSize {
             min_diameter_px: f_min * d / z_max * view.to_radians().cos(),
             max_diameter_px: f_max * d / z_min,
             typical_diameter_px: f_min * d / (0.5 * (w.distance_mm[0] + w.distance_mm[1])),
+            far_diameter_px: f_min * d / z_max,
             appearance: c.marker.appearance,
         }
     }
@@ -116,4 +127,43 @@ impl ExpectedMarkSize {
         let hi = ((max_disc * params.max_area_factor) as i32).max(lo + 1);
         (lo, hi)
     }
+}
+
+/// Robust estimate of the image's noise standard deviation, grey levels:
+/// the median absolute difference of horizontal neighbours (every other
+/// row), scaled for a Gaussian (`1.4826 / sqrt(2)`). Edges and texture
+/// barely move the median.
+pub fn estimate_noise(image: &itertag_core::GrayImage) -> f64 {
+    let mut histogram = [0u64; 256];
+    let w = image.width();
+    for row in image.pixels().chunks_exact(w.max(1)).step_by(2) {
+        for pair in row.windows(2) {
+            histogram[usize::from(pair[0].abs_diff(pair[1]))] += 1;
+        }
+    }
+    let total: u64 = histogram.iter().sum();
+    if total == 0 {
+        return 0.0;
+    }
+    let (mut seen, mut median) = (0u64, 0usize);
+    for (value, &count) in histogram.iter().enumerate() {
+        seen += count;
+        if 2 * seen >= total {
+            median = value;
+            break;
+        }
+    }
+    // A median of 0 on quantised data still means some noise: use half a level.
+    let m = if median == 0 { 0.5 } else { median as f64 };
+    1.4826 * m / std::f64::consts::SQRT_2
+}
+
+/// Gaussian sigma that brings noise `noise` down to `target` (both grey
+/// levels): white noise smoothed with sigma `s` keeps `1 / (2 s sqrt(pi))`
+/// of its standard deviation.
+pub fn smoothing_for(noise: f64, target: f64) -> f64 {
+    if noise <= target || target <= 0.0 {
+        return 0.0;
+    }
+    noise / (2.0 * std::f64::consts::PI.sqrt() * target)
 }
