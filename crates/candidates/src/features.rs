@@ -215,6 +215,7 @@ pub(crate) fn describe(
     } else {
         Point2::new(centroid.0, centroid.1)
     };
+    let profile = profile_features(image, centre_px, r_eq, sign, background, typical_area_px);
     Some(Candidate {
         centre_px,
         area_px: n,
@@ -234,8 +235,64 @@ pub(crate) fn describe(
             ring_std: ring_std / 255.0,
             saturated_fraction: saturated as f64 / nf,
             outer_contrast,
+            profile_flatness: profile.0,
+            half_max_area: profile.1,
+            half_max_axis_ratio: profile.2,
         },
     })
+}
+
+/// Grey-level profile around a centre, independent of the MSER region:
+/// `(flatness, half-max area / typical area, half-max axis ratio)`.
+fn profile_features(
+    image: &GrayImage,
+    centre: Point2<f64>,
+    r_eq: f64,
+    sign: f64,
+    background: f64,
+    typical_area_px: f64,
+) -> (f64, f64, f64) {
+    let reach = (3.0 * r_eq + 3.0).clamp(4.0, 40.0);
+    let (cx, cy) = (centre.x.round() as i64, centre.y.round() as i64);
+    let r = reach.ceil() as i64;
+    let mut values = Vec::with_capacity(((2 * r + 1) * (2 * r + 1)) as usize);
+    let mut peak = 0.0f64;
+    for y in cy - r..=cy + r {
+        for x in cx - r..=cx + r {
+            let Some(v) = image.get(x, y) else { continue };
+            let (dx, dy) = (x as f64 - centre.x, y as f64 - centre.y);
+            let c = sign * (f64::from(v) - background);
+            if dx * dx + dy * dy <= (r_eq + 1.0).powi(2) {
+                peak = peak.max(c);
+            }
+            values.push((dx, dy, c));
+        }
+    }
+    if peak <= 0.0 {
+        return (0.0, 0.0, 0.0);
+    }
+    let count = |level: f64| values.iter().filter(|v| v.2 >= level * peak).count() as f64;
+    let (a20, a80) = (count(0.2), count(0.8));
+    let half: Vec<&(f64, f64, f64)> = values.iter().filter(|v| v.2 >= 0.5 * peak).collect();
+    let n = half.len().max(1) as f64;
+    let (mx, my) = (
+        half.iter().map(|v| v.0).sum::<f64>() / n,
+        half.iter().map(|v| v.1).sum::<f64>() / n,
+    );
+    let (mut sxx, mut syy, mut sxy) = (1.0 / 12.0, 1.0 / 12.0, 0.0);
+    for v in &half {
+        sxx += (v.0 - mx).powi(2) / n;
+        syy += (v.1 - my).powi(2) / n;
+        sxy += (v.0 - mx) * (v.1 - my) / n;
+    }
+    let tr = sxx + syy;
+    let disc = ((sxx - syy).powi(2) + 4.0 * sxy * sxy).sqrt();
+    let ratio = (((tr - disc) / 2.0).max(1e-12) / ((tr + disc) / 2.0)).sqrt();
+    (
+        a80 / a20.max(1.0),
+        half.len() as f64 / typical_area_px.max(1.0),
+        ratio,
+    )
 }
 
 #[cfg(test)]

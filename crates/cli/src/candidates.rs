@@ -27,11 +27,15 @@ pub(crate) struct CandidatesArgs {
     /// Write the (first) image with its candidates circled to this PNG.
     #[arg(long, value_name = "OUT.png")]
     annotate: Option<PathBuf>,
+    /// Score the candidates with this filter model (adds `score` and `kept`).
+    #[arg(long, value_name = "FILTER.json")]
+    filter: Option<PathBuf>,
 }
 
 pub(crate) fn run(args: &CandidatesArgs) -> Result<()> {
     let constellation = Constellation::load(&args.config)?;
     let detector = CandidateDetector::new(&constellation, CandidateParams::default());
+    let filter = load_filter(&args.filter, &constellation)?;
     let mut failed = 0;
     for (i, path) in args.images.iter().enumerate() {
         let result = read_image(path).and_then(|img| {
@@ -40,24 +44,18 @@ pub(crate) fn run(args: &CandidatesArgs) -> Result<()> {
         });
         match result {
             Ok((img, candidates)) => {
+                let scored = score_all(&filter, candidates)?;
                 println!(
                     "{}",
                     json!({
                         "file": path.display().to_string(),
                         "area_limits_px": detector.area_limits_px(),
-                        "candidates": candidates,
+                        "smoothing_sigma_px": detector.smoothing_sigma_px(&img),
+                        "candidates": scored,
                     })
                 );
                 if let (0, Some(out)) = (i, &args.annotate) {
-                    let scored: Vec<ScoredCandidate> = candidates
-                        .into_iter()
-                        .map(|candidate| ScoredCandidate {
-                            candidate,
-                            score: 1.0,
-                            kept: true,
-                        })
-                        .collect();
-                    write_annotated(out, &img, &scored, false)?;
+                    write_annotated(out, &img, &scored, filter.is_some())?;
                 }
             }
             Err(e) => {
@@ -74,6 +72,36 @@ pub(crate) fn run(args: &CandidatesArgs) -> Result<()> {
         anyhow::bail!("{failed} of {} images could not be read", args.images.len());
     }
     Ok(())
+}
+
+/// Loads a filter model and checks it suits the config.
+fn load_filter(path: &Option<PathBuf>, c: &Constellation) -> Result<Option<FilterModel>> {
+    Ok(match path {
+        Some(path) => {
+            let model = FilterModel::load(path)?;
+            model.check_appearance(c.marker.appearance, path)?;
+            Some(model)
+        }
+        None => None,
+    })
+}
+
+/// Scores candidates with the filter, or keeps them all (score 1) without one.
+fn score_all(
+    filter: &Option<FilterModel>,
+    candidates: Vec<itertag_core::Candidate>,
+) -> Result<Vec<ScoredCandidate>> {
+    Ok(match filter {
+        Some(model) => model.score(candidates)?,
+        None => candidates
+            .into_iter()
+            .map(|candidate| ScoredCandidate {
+                candidate,
+                score: 1.0,
+                kept: true,
+            })
+            .collect(),
+    })
 }
 
 /// Measure the candidate rows of the paper's Table II on a dataset's test split.
@@ -134,14 +162,7 @@ pub(crate) fn run_report(args: &CandidateReportArgs) -> Result<()> {
     let dataset = Dataset::load(&args.dataset)?;
     let c = &dataset.constellation;
     let detector = CandidateDetector::new(c, parse_params(&args.params)?);
-    let filter = match &args.filter {
-        Some(path) => {
-            let model = FilterModel::load(path)?;
-            model.check_appearance(c.marker.appearance, path)?;
-            Some(model)
-        }
-        None => None,
-    };
+    let filter = load_filter(&args.filter, c)?;
     let images: Vec<_> = dataset
         .images
         .iter()
@@ -157,17 +178,7 @@ pub(crate) fn run_report(args: &CandidateReportArgs) -> Result<()> {
     for (label, result) in images.iter().zip(results) {
         match result {
             Ok(candidates) => {
-                let scored: Vec<ScoredCandidate> = match &filter {
-                    Some(model) => model.score(candidates)?,
-                    None => candidates
-                        .into_iter()
-                        .map(|candidate| ScoredCandidate {
-                            candidate,
-                            score: 1.0,
-                            kept: true,
-                        })
-                        .collect(),
-                };
+                let scored = score_all(&filter, candidates)?;
                 counts.add_image(c, label, &scored, args.tolerance);
             }
             Err(e) => {

@@ -38,6 +38,15 @@ pub struct CandidateFeatures {
     pub saturated_fraction: f64,
     /// Mean contrast of a second ring further out (halo or surroundings).
     pub outer_contrast: f64,
+    /// Profile flatness: pixels above 80% of the peak contrast over pixels
+    /// above 20%, around the centre (a sharp-edged disc is near 0.6-0.8, a
+    /// Gaussian glint near 0.14). Independent of which MSER region was kept.
+    pub profile_flatness: f64,
+    /// Pixels above half the peak contrast around the centre, over the
+    /// expected mark area at mid distance.
+    pub half_max_area: f64,
+    /// Minor over major axis of the half-maximum set.
+    pub half_max_axis_ratio: f64,
 }
 
 /// Which features a filter model uses.
@@ -48,7 +57,8 @@ pub enum FeatureSet {
     /// intensity and centroid.
     Paper,
     /// The paper's plus local contrast, peak contrast, axis ratio, texture
-    /// inside and around, saturation and an outer ring.
+    /// inside and around, saturation, an outer ring and the grey-level
+    /// profile around the centre (flatness, half-maximum area and shape).
     Extended,
 }
 
@@ -64,7 +74,7 @@ impl FeatureSet {
             "centroid_x",
             "centroid_y",
         ];
-        const EXTENDED: [&str; 14] = [
+        const EXTENDED: [&str; 17] = [
             "normalized_area",
             "circularity",
             "solidity",
@@ -79,6 +89,9 @@ impl FeatureSet {
             "ring_std",
             "saturated_fraction",
             "outer_contrast",
+            "profile_flatness",
+            "half_max_area",
+            "half_max_axis_ratio",
         ];
         match self {
             FeatureSet::Paper => &PAPER,
@@ -109,6 +122,9 @@ impl FeatureSet {
                     f.ring_std,
                     f.saturated_fraction,
                     f.outer_contrast,
+                    f.profile_flatness,
+                    f.half_max_area,
+                    f.half_max_axis_ratio,
                 ]);
                 v
             }

@@ -22,6 +22,9 @@ fn sample(rng: &mut Rng, mark: bool) -> (Candidate, bool) {
         ring_std: 0.05,
         saturated_fraction: 0.0,
         outer_contrast: 0.0,
+        profile_flatness: if mark { 0.6 } else { 0.2 } + noise(rng, 0.1),
+        half_max_area: 1.0,
+        half_max_axis_ratio: 0.8,
     };
     (
         Candidate {
