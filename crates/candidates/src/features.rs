@@ -1,5 +1,6 @@
 //! Per-region features and the sub-pixel centre.
 
+use itertag_core::geometry::{convex_hull, polygon_area};
 use itertag_core::{Appearance, Candidate, CandidateFeatures, GrayImage};
 use nalgebra::Point2;
 
@@ -47,42 +48,10 @@ fn annulus(
     out
 }
 
-/// Area of the convex hull of a point set (monotone chain + shoelace).
-fn hull_area(mut pts: Vec<(i64, i64)>) -> f64 {
-    pts.sort_unstable();
-    pts.dedup();
-    if pts.len() < 3 {
-        return 0.0;
-    }
-    let cross = |o: (i64, i64), a: (i64, i64), b: (i64, i64)| {
-        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
-    };
-    let mut hull: Vec<(i64, i64)> = Vec::with_capacity(pts.len() * 2);
-    for pass in 0..2 {
-        let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &(i64, i64)>> = if pass == 0 {
-            Box::new(pts.iter())
-        } else {
-            Box::new(pts.iter().rev())
-        };
-        for &p in iter {
-            while hull.len() >= start + 2
-                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0
-            {
-                hull.pop();
-            }
-            hull.push(p);
-        }
-        hull.pop();
-    }
-    let n = hull.len();
-    let twice: i64 = (0..n)
-        .map(|i| {
-            let (a, b) = (hull[i], hull[(i + 1) % n]);
-            a.0 * b.1 - b.0 * a.1
-        })
-        .sum();
-    twice.abs() as f64 / 2.0
+/// Area of the convex hull of integer points.
+fn hull_area(pts: Vec<(i64, i64)>) -> f64 {
+    let pts = pts.into_iter().map(|(x, y)| [x as f64, y as f64]).collect();
+    polygon_area(&convex_hull(pts))
 }
 
 /// Describes one region; `None` when it has the wrong polarity.

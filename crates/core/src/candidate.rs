@@ -63,45 +63,18 @@ pub enum FeatureSet {
 }
 
 impl FeatureSet {
-    /// Feature names in vector order.
+    /// Feature names in vector order. The paper's features are the first
+    /// seven of ours, so one list serves both.
     pub fn names(self) -> &'static [&'static str] {
-        const PAPER: [&str; 7] = [
-            "normalized_area",
-            "circularity",
-            "solidity",
-            "extent",
-            "mean_intensity",
-            "centroid_x",
-            "centroid_y",
-        ];
-        const EXTENDED: [&str; 17] = [
-            "normalized_area",
-            "circularity",
-            "solidity",
-            "extent",
-            "mean_intensity",
-            "centroid_x",
-            "centroid_y",
-            "contrast",
-            "peak_contrast",
-            "axis_ratio",
-            "inside_std",
-            "ring_std",
-            "saturated_fraction",
-            "outer_contrast",
-            "profile_flatness",
-            "half_max_area",
-            "half_max_axis_ratio",
-        ];
         match self {
-            FeatureSet::Paper => &PAPER,
-            FeatureSet::Extended => &EXTENDED,
+            FeatureSet::Paper => &FEATURE_NAMES[..PAPER_FEATURES],
+            FeatureSet::Extended => &FEATURE_NAMES,
         }
     }
 
     /// The feature vector of a candidate, in [`FeatureSet::names`] order.
     pub fn vector(self, f: &CandidateFeatures) -> Vec<f64> {
-        let paper = [
+        let all = [
             f.normalized_area,
             f.circularity,
             f.solidity,
@@ -109,28 +82,44 @@ impl FeatureSet {
             f.mean_intensity,
             f.centroid_x,
             f.centroid_y,
+            f.contrast,
+            f.peak_contrast,
+            f.axis_ratio,
+            f.inside_std,
+            f.ring_std,
+            f.saturated_fraction,
+            f.outer_contrast,
+            f.profile_flatness,
+            f.half_max_area,
+            f.half_max_axis_ratio,
         ];
-        match self {
-            FeatureSet::Paper => paper.to_vec(),
-            FeatureSet::Extended => {
-                let mut v = paper.to_vec();
-                v.extend([
-                    f.contrast,
-                    f.peak_contrast,
-                    f.axis_ratio,
-                    f.inside_std,
-                    f.ring_std,
-                    f.saturated_fraction,
-                    f.outer_contrast,
-                    f.profile_flatness,
-                    f.half_max_area,
-                    f.half_max_axis_ratio,
-                ]);
-                v
-            }
-        }
+        all[..self.names().len()].to_vec()
     }
 }
+
+/// How many of [`FEATURE_NAMES`] are the paper's.
+const PAPER_FEATURES: usize = 7;
+
+/// Every feature, in vector order (the paper's first).
+const FEATURE_NAMES: [&str; 17] = [
+    "normalized_area",
+    "circularity",
+    "solidity",
+    "extent",
+    "mean_intensity",
+    "centroid_x",
+    "centroid_y",
+    "contrast",
+    "peak_contrast",
+    "axis_ratio",
+    "inside_std",
+    "ring_std",
+    "saturated_fraction",
+    "outer_contrast",
+    "profile_flatness",
+    "half_max_area",
+    "half_max_axis_ratio",
+];
 
 /// One candidate region.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -154,4 +143,39 @@ pub struct ScoredCandidate {
     pub score: f64,
     /// Whether the score passed the filter's threshold.
     pub kept: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vectors_match_their_names_and_paper_is_a_prefix() {
+        let f = CandidateFeatures {
+            normalized_area: 1.0,
+            circularity: 2.0,
+            solidity: 3.0,
+            extent: 4.0,
+            mean_intensity: 5.0,
+            centroid_x: 6.0,
+            centroid_y: 7.0,
+            contrast: 8.0,
+            peak_contrast: 9.0,
+            axis_ratio: 10.0,
+            inside_std: 11.0,
+            ring_std: 12.0,
+            saturated_fraction: 13.0,
+            outer_contrast: 14.0,
+            profile_flatness: 15.0,
+            half_max_area: 16.0,
+            half_max_axis_ratio: 17.0,
+        };
+        let ours = FeatureSet::Extended.vector(&f);
+        let paper = FeatureSet::Paper.vector(&f);
+        assert_eq!(ours.len(), FeatureSet::Extended.names().len());
+        assert_eq!(paper.len(), FeatureSet::Paper.names().len());
+        assert_eq!(ours, (1..=17).map(f64::from).collect::<Vec<_>>());
+        assert_eq!(paper, ours[..7]);
+        assert_eq!(FeatureSet::Paper.names()[4], "mean_intensity");
+    }
 }

@@ -17,6 +17,7 @@ pub mod candidate;
 pub mod config;
 pub mod dataset;
 pub mod error;
+pub mod geometry;
 pub mod image;
 pub mod io;
 mod json;

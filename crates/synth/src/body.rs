@@ -8,6 +8,7 @@
 //! are. Each face gets a fixed metal texture with scratches and drilled
 //! holes: fixed per dataset (same seed, same part), as on a real part.
 
+use itertag_core::geometry::convex_hull;
 use itertag_core::{Appearance, Constellation, Rng};
 use nalgebra::{Point3, Vector3};
 
@@ -117,37 +118,6 @@ impl Face {
 #[derive(Debug, Clone)]
 pub(crate) struct Body {
     pub(crate) faces: Vec<Face>,
-}
-
-/// Convex hull (Andrew's monotone chain), counter-clockwise.
-fn convex_hull(mut pts: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
-    pts.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
-    pts.dedup();
-    if pts.len() < 3 {
-        return pts;
-    }
-    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
-        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-    };
-    let mut hull: Vec<[f64; 2]> = Vec::with_capacity(2 * pts.len());
-    for pass in 0..2 {
-        let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &[f64; 2]>> = if pass == 0 {
-            Box::new(pts.iter())
-        } else {
-            Box::new(pts.iter().rev())
-        };
-        for &p in iter {
-            while hull.len() >= start + 2
-                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
-            {
-                hull.pop();
-            }
-            hull.push(p);
-        }
-        hull.pop();
-    }
-    hull
 }
 
 /// The hull of `points` grown by `margin` (Minkowski sum with an octagon,
@@ -461,30 +431,4 @@ pub(crate) fn bounds(outline: &[[f64; 2]]) -> ([f64; 2], [f64; 2]) {
         }
     }
     (lo, hi)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn hull_of_square_with_inner_point() {
-        let h = convex_hull(vec![
-            [0.0, 0.0],
-            [1.0, 0.0],
-            [1.0, 1.0],
-            [0.0, 1.0],
-            [0.5, 0.5],
-        ]);
-        assert_eq!(h.len(), 4);
-        let face_like = |uv: [f64; 2]| {
-            (0..h.len()).all(|i| {
-                let a = h[i];
-                let b = h[(i + 1) % h.len()];
-                (b[0] - a[0]) * (uv[1] - a[1]) - (b[1] - a[1]) * (uv[0] - a[0]) >= 0.0
-            })
-        };
-        assert!(face_like([0.5, 0.5]));
-        assert!(!face_like([1.5, 0.5]));
-    }
 }
