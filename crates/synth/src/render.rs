@@ -615,19 +615,27 @@ fn expose(mut img: FloatImage, scene: &Scene, rng: &mut Rng) -> Vec<u8> {
         .map(|i| ((i as f32 / GAMMA_LUT_MAX as f32).powf(inv_gamma) * 255.0).round() as u8)
         .collect();
     let normals: &[f32] = &NORMALS;
-    let mut out = Vec::with_capacity(w * h);
-    for y in 0..h {
-        for x in 0..w {
-            let (dx, dy) = (x as f32 - cx, y as f32 - cy);
-            let vig = 1.0 - scene.vignetting * (dx * dx + dy * dy) / r2max;
-            let signal = (img.data[y * w + x] * vig).max(0.0);
-            let electrons = signal.min(4.0) * fw;
+    // Vignetting 1 - v r^2 / r_max^2 splits into a column and a row term.
+    let k = scene.vignetting / r2max;
+    let column: Vec<f32> = (0..w).map(|x| k * (x as f32 - cx).powi(2)).collect();
+    let scale = GAMMA_LUT_MAX as f32 / fw;
+    let mut out = vec![0u8; w * h];
+    for (y, (row_in, row_out)) in img
+        .data
+        .chunks_exact(w)
+        .zip(out.chunks_exact_mut(w))
+        .enumerate()
+    {
+        let row_vig = 1.0 - k * (y as f32 - cy).powi(2);
+        for ((&value, o), &col) in row_in.iter().zip(row_out.iter_mut()).zip(&column) {
+            let signal = (value * (row_vig - col)).clamp(0.0, 4.0);
+            let electrons = signal * fw;
             let bits = rng.next_u64();
             let n1 = normals[(bits & NORMAL_MASK) as usize];
             let n2 = normals[((bits >> 32) & NORMAL_MASK) as usize];
             let noisy = electrons + electrons.sqrt() * n1 + read * n2;
-            let v = (noisy / fw).clamp(0.0, 1.0);
-            out.push(lut[(v * GAMMA_LUT_MAX as f32 + 0.5) as usize]);
+            let index = (noisy * scale + 0.5).clamp(0.0, GAMMA_LUT_MAX as f32) as usize;
+            *o = lut[index];
         }
     }
     out
