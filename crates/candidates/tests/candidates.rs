@@ -147,3 +147,42 @@ fn area_limits_follow_the_expected_mark_size() {
         "smaller marks, smaller limit"
     );
 }
+
+#[test]
+fn large_noise_frames_stay_bounded_and_annotation_writes_a_png() {
+    // 4096 x 4096 of pure noise: MSER's region lists are bounded by the
+    // config-derived area limits, so this finishes with a modest list.
+    let (w, h) = (4096usize, 4096usize);
+    let mut rng = itertag_core::Rng::new(9);
+    let pixels: Vec<u8> = (0..w * h)
+        .map(|_| (rng.gaussian(128.0, 20.0).clamp(0.0, 255.0)) as u8)
+        .collect();
+    let noise = GrayImage::new(w, h, pixels).expect("img");
+    let c = config("knuckle");
+    let detector = CandidateDetector::new(&c, CandidateParams::default());
+    let found = detector.detect(&noise).expect("detect");
+    assert!(found.len() < 200_000, "{} candidates on noise", found.len());
+    assert!(
+        detector.smoothing_sigma_px(&noise) > 0.5,
+        "noise is smoothed"
+    );
+
+    let img = Renderer::new(&c, 2).render(1, 1, &SceneOptions::default());
+    let grey = GrayImage::new(img.width, img.height, img.pixels.clone()).expect("img");
+    let scored: Vec<_> = detector
+        .detect(&grey)
+        .expect("detect")
+        .into_iter()
+        .map(|candidate| itertag_core::ScoredCandidate {
+            candidate,
+            score: 0.7,
+            kept: true,
+        })
+        .collect();
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = dir.path().join("annotated.png");
+    itertag_candidates::write_annotated(&out, &grey, &scored, true).expect("annotate");
+    let back = read_image(&out).expect("a readable PNG");
+    assert_eq!((back.width(), back.height()), (img.width, img.height));
+    assert_ne!(back.pixels(), grey.pixels(), "circles were drawn");
+}

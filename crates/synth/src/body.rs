@@ -226,7 +226,7 @@ pub(crate) fn stroke(
         let (tx, ty) = texture.texel(u, v);
         let cell = (tx.round() as isize, ty.round() as isize);
         if last != Some(cell) {
-            stamp_disc(texture, tx, ty, r_tex, strength, 1.0);
+            stamp_disc(texture, tx, ty, r_tex, strength, 1.0, ROUND);
             last = Some(cell);
         }
         u += step * a.cos();
@@ -234,6 +234,9 @@ pub(crate) fn stroke(
         a += bend_per_mm * step;
     }
 }
+
+/// The outline of a plain disc for [`stamp_disc`].
+pub(crate) const ROUND: (f64, f64, f64, f64) = (1.0, 0.0, 0.0, 0.0);
 
 /// Multiplies texels inside a soft disc (texel units) towards `1 + strength`,
 /// never compounding beyond it; `softness` is the edge width in texels.
@@ -244,8 +247,11 @@ pub(crate) fn stamp_disc(
     radius: f64,
     strength: f32,
     softness: f64,
+    shape: (f64, f64, f64, f64),
 ) {
-    let r_out = radius + softness;
+    let (elongation, angle, lumpiness, phase) = shape;
+    let (ca, sa) = (angle.cos(), angle.sin());
+    let r_out = radius * (1.0 + lumpiness) + softness;
     let x0 = (cx - r_out).floor().max(0.0) as usize;
     let y0 = (cy - r_out).floor().max(0.0) as usize;
     let x1 = ((cx + r_out).ceil() as usize).min(texture.width.saturating_sub(1));
@@ -255,8 +261,17 @@ pub(crate) fn stamp_disc(
     }
     for y in y0..=y1 {
         for x in x0..=x1 {
-            let d = ((x as f64 - cx).powi(2) + (y as f64 - cy).powi(2)).sqrt();
-            let w = ((r_out - d) / (2.0 * softness).max(1e-6)).clamp(0.0, 1.0) as f32;
+            let (dx, dy) = (x as f64 - cx, y as f64 - cy);
+            // Squash along the orientation, wobble the radius with angle.
+            let (u, v) = (dx * ca + dy * sa, (-dx * sa + dy * ca) * elongation);
+            let d = (u * u + v * v).sqrt();
+            let theta = v.atan2(u);
+            let r = radius
+                * (1.0
+                    + lumpiness
+                        * (0.6 * (3.0 * theta + phase).sin()
+                            + 0.4 * (5.0 * theta + 2.0 * phase).sin()));
+            let w = ((r + softness - d) / (2.0 * softness).max(1e-6)).clamp(0.0, 1.0) as f32;
             if w > 0.0 {
                 let t = &mut texture.data[y * texture.width + x];
                 // Blend towards the stroke's value without compounding overlaps.

@@ -288,6 +288,7 @@ fn scene_textures(body: &Body, scene: &Scene) -> Vec<Texture> {
             spot.radius_mm / mpt,
             spot.strength / 0.6,
             (spot.softness_mm / mpt).max(0.5),
+            spot.shape,
         );
     }
     textures

@@ -21,6 +21,9 @@ pub(crate) struct Glint {
     pub(crate) intensity: f32,
 }
 
+/// Share of stains and dust spots that are plain round discs.
+const ROUND_SPOT_SHARE: f64 = 0.2;
+
 /// A spot on a face (stain, dust, drilled dimple), in face coordinates.
 #[derive(Debug, Clone)]
 pub(crate) struct Spot {
@@ -31,6 +34,10 @@ pub(crate) struct Spot {
     pub(crate) strength: f32,
     /// Soft edge width, mm.
     pub(crate) softness_mm: f64,
+    /// Outline: `(elongation >= 1, orientation rad, lumpiness 0..1, phase rad)`.
+    /// Dirt and oxidation are irregular; a share of spots stays round, as
+    /// hard negatives only geometry can reject.
+    pub(crate) shape: (f64, f64, f64, f64),
 }
 
 /// Background shapes, in image coordinates.
@@ -267,6 +274,16 @@ impl Scene {
                     -rng.range(0.1, 0.55)
                 } as f32,
                 softness_mm: radius_mm * rng.range(0.1, 0.6),
+                shape: if rng.chance(ROUND_SPOT_SHARE) {
+                    (1.0, 0.0, 0.0, 0.0)
+                } else {
+                    (
+                        rng.range(1.0, 3.0),
+                        rng.range(0.0, std::f64::consts::PI),
+                        rng.range(0.1, 0.4),
+                        rng.range(0.0, std::f64::consts::TAU),
+                    )
+                },
             });
         }
 
