@@ -5,7 +5,10 @@
 //! filter needs. Method (paper section III-A): OpenCV MSER, one polarity
 //! only (the config's appearance), area limits derived from the expected
 //! mark size ([`ExpectedMarkSize`]); of each set of overlapping regions only
-//! the smallest is kept. A region of the wrong polarity against its
+//! the smallest is kept. Before MSER the image is smoothed just enough to
+//! bring its estimated noise below the MSER delta
+//! ([`CandidateDetector::smoothing_sigma_px`]), so a noisier camera needs
+//! no retuning. A region of the wrong polarity against its
 //! surrounding ring is dropped.
 //!
 //! Also here: reading image files ([`read_image`]), because it is OpenCV I/O.

@@ -234,6 +234,15 @@ pub(crate) struct TrainFilterArgs {
     /// Seed of the forest.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Number of trees.
+    #[arg(long, default_value_t = itertag_filtering::forest::DEFAULT_TREES)]
+    trees: usize,
+    /// Maximum tree depth.
+    #[arg(long, default_value_t = itertag_filtering::forest::DEFAULT_MAX_DEPTH)]
+    max_depth: u16,
+    /// Smallest leaf, samples.
+    #[arg(long, default_value_t = itertag_filtering::forest::DEFAULT_MIN_SAMPLES_LEAF)]
+    min_leaf: usize,
 }
 
 pub(crate) fn run_train_filter(args: &TrainFilterArgs) -> Result<()> {
@@ -303,6 +312,9 @@ pub(crate) fn run_train_filter(args: &TrainFilterArgs) -> Result<()> {
     };
     let params = ForestParams {
         seed: args.seed,
+        trees: args.trees,
+        max_depth: args.max_depth,
+        min_samples_leaf: args.min_leaf,
         ..ForestParams::default()
     };
     let model = FilterModel::train(&samples, feature_set, c.marker.appearance, &params)?;
