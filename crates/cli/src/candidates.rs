@@ -191,6 +191,7 @@ pub(crate) fn run_report(args: &CandidateReportArgs) -> Result<()> {
     if filter.is_none() {
         rates.filter_true_positive_rate = None;
         rates.filter_false_positive_rate = None;
+        rates.score_calibration = [None; 10];
     }
     println!(
         "{}",

@@ -29,6 +29,9 @@ pub struct CandidateCounts {
     pub centre_error_sum_px: f64,
     /// Largest centre error, pixels.
     pub centre_error_max_px: f64,
+    /// Calibration of the filter's scores: per tenth of the score range,
+    /// `[candidates, of which matching a visible mark]`.
+    pub score_bins: [[usize; 2]; 10],
 }
 
 /// The rates of Table II's candidate and filter rows; `None` where the
@@ -47,6 +50,10 @@ pub struct CandidateRates {
     pub centre_error_mean_px: Option<f64>,
     /// Largest centre error of detected marks, pixels.
     pub centre_error_max_px: Option<f64>,
+    /// Share of marks among candidates per tenth of the score range
+    /// (`None` for an empty bin): a calibrated filter has about 0.05 in
+    /// the first bin, 0.15 in the second, ..., 0.95 in the last.
+    pub score_calibration: [Option<f64>; 10],
 }
 
 fn ratio(num: usize, den: usize) -> Option<f64> {
@@ -86,6 +93,9 @@ impl CandidateCounts {
             }
         }
         for (s, id) in scored.iter().zip(&matches) {
+            let bin = ((s.score * 10.0) as usize).min(9);
+            self.score_bins[bin][0] += 1;
+            self.score_bins[bin][1] += usize::from(id.is_some());
             self.candidates += 1;
             if id.is_none() {
                 self.false_candidates += 1;
@@ -114,6 +124,97 @@ impl CandidateCounts {
             centre_error_mean_px: (self.detected_marks > 0)
                 .then(|| self.centre_error_sum_px / self.detected_marks as f64),
             centre_error_max_px: (self.detected_marks > 0).then_some(self.centre_error_max_px),
+            score_calibration: self.score_bins.map(|[n, marks]| ratio(marks, n)),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::candidate::{Candidate, CandidateFeatures};
+    use crate::dataset::{ImageLabel, MarkerLabel, Split};
+    use nalgebra::Point2;
+
+    fn candidate(x: f64, score: f64, kept: bool) -> ScoredCandidate {
+        let f = CandidateFeatures {
+            normalized_area: 0.0,
+            circularity: 0.0,
+            solidity: 0.0,
+            extent: 0.0,
+            mean_intensity: 0.0,
+            centroid_x: 0.0,
+            centroid_y: 0.0,
+            contrast: 0.0,
+            peak_contrast: 0.0,
+            axis_ratio: 0.0,
+            inside_std: 0.0,
+            ring_std: 0.0,
+            saturated_fraction: 0.0,
+            outer_contrast: 0.0,
+            profile_flatness: 0.0,
+            half_max_area: 0.0,
+            half_max_axis_ratio: 0.0,
+        };
+        ScoredCandidate {
+            candidate: Candidate {
+                centre_px: Point2::new(x, 10.0),
+                area_px: 9,
+                bbox_px: [0, 0, 3, 3],
+                features: f,
+            },
+            score,
+            kept,
+        }
+    }
+
+    #[test]
+    fn table_two_rows_follow_their_definitions() {
+        let text = std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/knuckle.json"),
+        )
+        .expect("config");
+        let c = Constellation::from_json_str(&text, std::path::Path::new("k.json")).expect("valid");
+        let mark = |id, x: f64, visible| MarkerLabel {
+            id,
+            centre_px: Some(Point2::new(x, 10.0)),
+            visible,
+        };
+        let label = ImageLabel {
+            file: "a.png".into(),
+            split: Split::Test,
+            object_to_camera: None, // tolerance 3 px
+            pose_group: None,
+            markers: vec![
+                mark(1, 100.0, true),
+                mark(2, 200.0, true),
+                mark(3, 300.0, false),
+                mark(4, 400.0, true),
+                mark(5, 500.0, true),
+            ],
+        };
+        let scored = [
+            candidate(101.0, 0.95, true),  // mark 1, kept
+            candidate(198.5, 0.15, false), // mark 2, rejected
+            candidate(300.0, 0.9, true),   // invisible mark 3: a false candidate, kept
+            candidate(650.0, 0.05, false), // clutter, rejected
+        ];
+        let mut counts = CandidateCounts::default();
+        counts.add_image(&c, &label, &scored, None);
+        let r = counts.rates();
+        assert_eq!(r.candidate_detection_rate, Some(0.5)); // 2 of 4 visible
+        assert_eq!(r.false_candidate_rate, Some(0.5)); // 2 of 4 candidates
+        assert_eq!(r.filter_true_positive_rate, Some(0.5)); // 1 of 2 mark candidates kept
+        assert_eq!(r.filter_false_positive_rate, Some(0.5)); // 1 of 2 kept is false
+        assert_eq!(r.centre_error_max_px, Some(1.5));
+        assert_eq!(r.centre_error_mean_px, Some(1.25));
+        assert_eq!(r.score_calibration[9], Some(0.5));
+        assert_eq!(r.score_calibration[1], Some(1.0));
+        assert_eq!(r.score_calibration[0], Some(0.0));
+        assert_eq!(r.score_calibration[5], None);
+        assert_eq!(
+            CandidateCounts::default().rates().false_candidate_rate,
+            None
+        );
     }
 }
