@@ -268,35 +268,10 @@ pub(crate) fn run_train_filter(args: &TrainFilterArgs) -> Result<()> {
     for (label, result) in images.iter().zip(results) {
         match result {
             Ok(candidates) => {
-                // Per visible mark, its nearest matching candidate is the
-                // positive; other candidates within tolerance of a mark
-                // (fragments beside it) are left out of training rather
-                // than taught as marks or as clutter.
-                let matched: Vec<Option<u32>> = candidates
-                    .iter()
-                    .map(|k| label.matching_marker(c, &k.centre_px, None))
-                    .collect();
-                let mut best: std::collections::BTreeMap<u32, (f64, usize)> = Default::default();
-                for (i, (k, id)) in candidates.iter().zip(&matched).enumerate() {
-                    let (Some(id), Some(truth)) = (
-                        id,
-                        id.and_then(|id| label.marker(id)).and_then(|m| m.centre_px),
-                    ) else {
-                        continue;
-                    };
-                    let d = (k.centre_px - truth).norm();
-                    let entry = best.entry(*id).or_insert((d, i));
-                    if d < entry.0 {
-                        *entry = (d, i);
-                    }
-                }
-                let positives: std::collections::BTreeSet<usize> =
-                    best.values().map(|&(_, i)| i).collect();
-                for (i, (cand, id)) in candidates.into_iter().zip(matched).enumerate() {
-                    if positives.contains(&i) {
-                        samples.push((cand, true));
-                    } else if id.is_none() {
-                        samples.push((cand, false));
+                let labels = itertag_core::metrics::training_labels(c, label, &candidates);
+                for (cand, is_mark) in candidates.into_iter().zip(labels) {
+                    if let Some(is_mark) = is_mark {
+                        samples.push((cand, is_mark));
                     }
                 }
             }

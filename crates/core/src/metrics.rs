@@ -4,7 +4,7 @@
 
 use serde::Serialize;
 
-use crate::candidate::ScoredCandidate;
+use crate::candidate::{Candidate, ScoredCandidate};
 use crate::config::Constellation;
 use crate::dataset::ImageLabel;
 
@@ -54,6 +54,47 @@ pub struct CandidateRates {
     /// (`None` for an empty bin): a calibrated filter has about 0.05 in
     /// the first bin, 0.15 in the second, ..., 0.95 in the last.
     pub score_calibration: [Option<f64>; 10],
+}
+
+/// Automatic training labels for a filter: for each visible labelled mark,
+/// its nearest candidate within the match tolerance is a mark (`Some(true)`);
+/// candidates matching no visible mark are not (`Some(false)`); further
+/// candidates beside a mark (fragments) are left out (`None`) rather than
+/// taught as marks or as clutter.
+pub fn training_labels(
+    constellation: &Constellation,
+    label: &ImageLabel,
+    candidates: &[Candidate],
+) -> Vec<Option<bool>> {
+    let matched: Vec<Option<u32>> = candidates
+        .iter()
+        .map(|k| label.matching_marker(constellation, &k.centre_px, None))
+        .collect();
+    let mut best: std::collections::BTreeMap<u32, (f64, usize)> = Default::default();
+    for (i, (k, id)) in candidates.iter().zip(&matched).enumerate() {
+        let Some(id) = *id else { continue };
+        let Some(truth) = label.marker(id).and_then(|m| m.centre_px) else {
+            continue;
+        };
+        let d = (k.centre_px - truth).norm();
+        let entry = best.entry(id).or_insert((d, i));
+        if d < entry.0 {
+            *entry = (d, i);
+        }
+    }
+    matched
+        .iter()
+        .enumerate()
+        .map(|(i, id)| {
+            if best.values().any(|&(_, j)| j == i) {
+                Some(true)
+            } else if id.is_none() {
+                Some(false)
+            } else {
+                None
+            }
+        })
+        .collect()
 }
 
 fn ratio(num: usize, den: usize) -> Option<f64> {
