@@ -5,6 +5,7 @@
 //! command line itself is wrong (clap's usage errors).
 
 mod candidates;
+mod identify;
 mod progress;
 mod synth;
 
@@ -35,6 +36,8 @@ enum Command {
     Candidates(candidates::CandidatesArgs),
     CandidateReport(candidates::CandidateReportArgs),
     TrainFilter(candidates::TrainFilterArgs),
+    TrainIdentifier(identify::TrainIdentifierArgs),
+    IdentificationReport(identify::IdentificationReportArgs),
 }
 
 fn main() {
@@ -44,6 +47,8 @@ fn main() {
         Command::Candidates(args) => candidates::run(&args),
         Command::CandidateReport(args) => candidates::run_report(&args),
         Command::TrainFilter(args) => candidates::run_train_filter(&args),
+        Command::TrainIdentifier(args) => identify::run_train(&args),
+        Command::IdentificationReport(args) => identify::run_report(&args),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

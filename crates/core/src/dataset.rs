@@ -313,3 +313,27 @@ pub fn project_markers(
         })
         .collect()
 }
+
+/// Where each constellation marker should be seen from a known pose, in
+/// config order: its projected centre when the mark is in front of the
+/// camera, faces it (its outward normal points towards the camera) and its
+/// centre lies on the image; else `None`. Occlusion by other objects or by
+/// the part itself is not modelled here.
+pub fn expected_visible_markers(
+    constellation: &Constellation,
+    object_to_camera: &Isometry3<f64>,
+) -> Vec<Option<Point2<f64>>> {
+    let camera = &constellation.camera;
+    constellation
+        .markers
+        .iter()
+        .map(|m| {
+            let p: Point3<f64> = object_to_camera * m.position_mm;
+            let n = object_to_camera.rotation * m.normal.into_inner();
+            if p.z <= 0.0 || n.dot(&p.coords) >= 0.0 {
+                return None;
+            }
+            camera.project(&p).filter(|c| camera.contains(c))
+        })
+        .collect()
+}

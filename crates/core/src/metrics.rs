@@ -56,6 +56,35 @@ pub struct CandidateRates {
     pub score_calibration: [Option<f64>; 10],
 }
 
+/// For each constellation marker (config order), the index of the
+/// candidate centre that detects it: the nearest centre matching that
+/// visible labelled mark within the match tolerance; `None` when the mark is
+/// not visible or no centre matches it.
+pub fn detected_marks(
+    constellation: &Constellation,
+    label: &ImageLabel,
+    centres: &[nalgebra::Point2<f64>],
+    tolerance_override_px: Option<f64>,
+) -> Vec<Option<usize>> {
+    let mut best: Vec<Option<(f64, usize)>> = vec![None; constellation.markers.len()];
+    for (i, c) in centres.iter().enumerate() {
+        let Some(id) = label.matching_marker(constellation, c, tolerance_override_px) else {
+            continue;
+        };
+        let Some(k) = constellation.markers.iter().position(|m| m.id == id) else {
+            continue;
+        };
+        let Some(truth) = label.marker(id).and_then(|m| m.centre_px) else {
+            continue;
+        };
+        let d = (c - truth).norm();
+        if best[k].is_none_or(|(bd, _)| d < bd) {
+            best[k] = Some((d, i));
+        }
+    }
+    best.into_iter().map(|b| b.map(|(_, i)| i)).collect()
+}
+
 /// Automatic training labels for a filter: for each visible labelled mark,
 /// its nearest candidate within the match tolerance is a mark (`Some(true)`);
 /// candidates matching no visible mark are not (`Some(false)`); further

@@ -1,0 +1,362 @@
+//! `itertag train-identifier`, `itertag identification-report` and `itertag lint`.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::{Args, ValueEnum};
+use itertag_core::Constellation;
+use itertag_identification::{Encoding, TrainingOptions, train};
+
+use crate::progress::bar;
+
+/// The identifier's input encoding, on the command line.
+#[derive(Clone, Copy, ValueEnum)]
+pub(crate) enum EncodingArg {
+    /// The paper's: offsets in normalised camera coordinates (K^-1 x).
+    Paper,
+    /// Offsets divided by the detected points' RMS radius (distance-free).
+    Scaled,
+    /// Scaled, and each row rotated to point at the centroid (roll-free).
+    Canonical,
+    /// Whitened point set, rows rotated to the centroid (affine-free).
+    Whitened,
+}
+
+impl From<EncodingArg> for Encoding {
+    fn from(e: EncodingArg) -> Self {
+        match e {
+            EncodingArg::Paper => Encoding::Paper,
+            EncodingArg::Scaled => Encoding::Scaled,
+            EncodingArg::Canonical => Encoding::Canonical,
+            EncodingArg::Whitened => Encoding::Whitened,
+        }
+    }
+}
+
+/// Train the mark identifier (the paper's shallow MLP) from a constellation config alone.
+///
+/// Draws random views from the config's working range (poses projected
+/// through its camera, centre noise, 0 to N-4 dropped marks), trains a
+/// one-hidden-layer network with scaled conjugate gradient, stops when the
+/// held-out views stop improving, and prints training and validation
+/// accuracy. The defaults are the paper's configuration (`--variant paper`);
+/// `--variant improved` is ours (see the Table III ablation).
+#[derive(Args)]
+pub(crate) struct TrainIdentifierArgs {
+    /// Constellation config the identifier is for.
+    #[arg(long, value_name = "CONFIG.json")]
+    config: PathBuf,
+    /// Where to write the model (JSON, format itertag-identifier/1).
+    #[arg(long, value_name = "MODEL.json")]
+    out: PathBuf,
+    /// Start from the paper's settings or ours; the flags below override.
+    #[arg(long, value_enum, default_value = "paper")]
+    variant: VariantArg,
+    /// Input encoding (default: the variant's).
+    #[arg(long, value_enum)]
+    encoding: Option<EncodingArg>,
+    /// Hidden units (default: the variant's; the paper uses 30).
+    #[arg(long)]
+    hidden: Option<usize>,
+    /// Random views to draw (training + validation).
+    #[arg(long)]
+    views: Option<usize>,
+    /// Fraction of views given one spurious point (a false candidate).
+    #[arg(long)]
+    spurious: Option<f64>,
+    /// Most training iterations (scaled conjugate gradient).
+    #[arg(long)]
+    max_iterations: Option<usize>,
+    /// Seed of the views and the initial weights.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+/// A named starting point for the identifier's training options.
+#[derive(Clone, Copy, ValueEnum)]
+pub(crate) enum VariantArg {
+    /// The paper: K^-1 offsets, 30 hidden units, no spurious points.
+    Paper,
+    /// Ours: see `TrainingOptions::improved`.
+    Improved,
+}
+
+impl TrainIdentifierArgs {
+    fn options(&self) -> TrainingOptions {
+        let mut o = match self.variant {
+            VariantArg::Paper => TrainingOptions::default(),
+            VariantArg::Improved => TrainingOptions::improved(),
+        };
+        if let Some(e) = self.encoding {
+            o.encoding = e.into();
+        }
+        if let Some(h) = self.hidden {
+            o.hidden_units = h;
+        }
+        if let Some(v) = self.views {
+            o.views = v;
+        }
+        if let Some(s) = self.spurious {
+            o.spurious_fraction = s;
+        }
+        if let Some(m) = self.max_iterations {
+            o.max_iterations = m;
+        }
+        o.seed = self.seed;
+        o
+    }
+}
+
+pub(crate) fn run_train(args: &TrainIdentifierArgs) -> Result<()> {
+    let constellation = Constellation::load(&args.config)?;
+    let options = args.options();
+    let progress = bar(options.max_iterations, "training identifier");
+    let started = std::time::Instant::now();
+    let identifier = train(&constellation, &options, |k, _| progress.set_position(k as u64))?;
+    progress.finish_and_clear();
+    identifier.save(&args.out)?;
+    if let Some(t) = &identifier.training {
+        println!(
+            "{}: {} marks, encoding {}, {} hidden units, {} training rows, {} iterations (kept {}), {:.1} s",
+            constellation.name,
+            constellation.markers.len(),
+            options.encoding.as_str(),
+            options.hidden_units,
+            t.training_rows,
+            t.iterations,
+            t.best_iteration,
+            started.elapsed().as_secs_f64()
+        );
+        println!(
+            "accuracy: training rows {:.2}%, validation rows {:.2}%, validation views (every mark right) {:.2}%",
+            100.0 * t.training_row_accuracy,
+            100.0 * t.validation_row_accuracy,
+            100.0 * t.validation_view_accuracy
+        );
+    }
+    println!("wrote {}", args.out.display());
+    Ok(())
+}
+
+/// Table III: identification with each mark missing, per identifier model.
+///
+/// Over views where every mark was detected (test images of a dataset:
+/// each visible mark matched by a candidate within the match tolerance; or
+/// views drawn from the config with `--views`), identifies all marks, then
+/// drops each mark in turn and identifies the rest. A view counts when
+/// every remaining mark gets its right id. Cases where another assignment
+/// with a physical pose explains the same points within
+/// `--ambiguity-tolerance` are named indistinguishable (computed from the
+/// geometry) and the rate over the distinguishable ones is given too. The
+/// paper's figures are printed beside ours.
+#[derive(Args)]
+pub(crate) struct IdentificationReportArgs {
+    /// Dataset folder: its test images are run through candidate detection.
+    #[arg(long, value_name = "DIR", required_unless_present = "config")]
+    dataset: Option<PathBuf>,
+    /// Constellation config, for synthetic views instead of a dataset.
+    #[arg(long, value_name = "CONFIG.json", conflicts_with = "dataset")]
+    config: Option<PathBuf>,
+    /// Synthetic views to draw (with --config).
+    #[arg(long, default_value_t = 1000)]
+    views: usize,
+    /// Centre noise of synthetic views, pixels (standard deviation).
+    #[arg(long, default_value_t = 0.3)]
+    noise: f64,
+    /// Identifier models to compare (from `itertag train-identifier`).
+    #[arg(long = "model", value_name = "MODEL.json", required = true)]
+    models: Vec<PathBuf>,
+    /// Reprojection margin below which a case is indistinguishable, pixels.
+    #[arg(long, default_value_t = 1.0)]
+    ambiguity_tolerance: f64,
+    /// Also write the tables as JSON here.
+    #[arg(long, value_name = "OUT.json")]
+    json: Option<PathBuf>,
+    /// Seed of synthetic views.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+}
+
+pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
+    use itertag_pipeline::occlusion::occlusion_table;
+    use itertag_pose::Correspondence;
+
+    let (constellation, views, source) = match (&args.dataset, &args.config) {
+        (Some(dir), _) => {
+            let (c, v) = dataset_views(dir)?;
+            let source = format!("{}: test images with every mark detected", dir.display());
+            (c, v, source)
+        }
+        (None, Some(config)) => {
+            let c = Constellation::load(config)?;
+            let mut rng = itertag_core::Rng::new(args.seed);
+            let n = c.markers.len();
+            let mut views = Vec::new();
+            while views.len() < args.views {
+                let pose = c.working_range.sample_object_to_camera(&mut rng);
+                let seen = itertag_core::dataset::expected_visible_markers(&c, &pose);
+                if seen.iter().any(Option::is_none) {
+                    continue;
+                }
+                let view: Vec<Correspondence> = seen
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, p)| {
+                        let (a, b) = rng.normal_pair();
+                        p.map(|p| Correspondence {
+                            marker: i,
+                            pixel: nalgebra::Point2::new(p.x + args.noise * a, p.y + args.noise * b),
+                        })
+                    })
+                    .collect();
+                debug_assert_eq!(view.len(), n);
+                views.push(view);
+            }
+            let source = format!(
+                "{} synthetic views of {} (all marks facing the camera, {} px noise)",
+                args.views,
+                config.display(),
+                args.noise
+            );
+            (c, views, source)
+        }
+        (None, None) => anyhow::bail!("give --dataset or --config"),
+    };
+    let mut tables = Vec::new();
+    for path in &args.models {
+        let identifier = itertag_identification::Identifier::load(path, &constellation)?;
+        let progress = bar(views.len(), "identifying");
+        let table = occlusion_table(
+            &constellation,
+            &views,
+            |points| {
+                progress.inc(1);
+                let id = identifier.identify(points).ok()?;
+                id.ids
+                    .iter()
+                    .map(|id| constellation.markers.iter().position(|m| m.id == *id))
+                    .collect()
+            },
+            args.ambiguity_tolerance,
+            0,
+        );
+        progress.finish_and_clear();
+        let name = path.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+        let label = format!(
+            "{name} ({}, {} hidden)",
+            identifier.encoding().as_str(),
+            identifier.hidden_units()
+        );
+        tables.push((label, table));
+    }
+    print!("{}", render_table3(&constellation.name, &source, &tables, views.len()));
+    if let Some(out) = &args.json {
+        let value = serde_json::json!({
+            "use_case": constellation.name,
+            "source": source,
+            "views": views.len(),
+            "ambiguity_tolerance_px": args.ambiguity_tolerance,
+            "models": tables.iter().map(|(l, t)| serde_json::json!({"model": l, "table": t})).collect::<Vec<_>>(),
+        });
+        itertag_core::io::write_json_atomic(out, &value)?;
+    }
+    Ok(())
+}
+
+fn pct(v: Option<f64>) -> String {
+    v.map_or_else(|| "n/a".to_string(), |v| format!("{:.1}%", 100.0 * v))
+}
+
+/// Markdown Table III: rows all-present and each mark missing; per model
+/// the rate (and over distinguishable views), the paper's value beside.
+pub(crate) fn render_table3(
+    use_case: &str,
+    source: &str,
+    tables: &[(String, itertag_pipeline::occlusion::OcclusionTable)],
+    views: usize,
+) -> String {
+    use itertag_pipeline::paper;
+    let mut s = format!(
+        "## Table III — {use_case}: true correspondence rate with one mark missing\n\n\
+         Ours: {source} ({views} views). Paper: real images (synthetic for the bridging link).\n\
+         `dist.` = rate over the views that are not geometrically indistinguishable; `indist.` = indistinguishable views.\n\n"
+    );
+    s.push_str("| case | paper |");
+    for (label, _) in tables {
+        s.push_str(&format!(" {label} | dist. | wrong |"));
+    }
+    s.push_str(" indist. |\n|---|---|");
+    for _ in tables {
+        s.push_str("---|---|---|");
+    }
+    s.push_str("---|\n");
+    let Some((_, first)) = tables.first() else {
+        return s;
+    };
+    let mut row = |name: String, paper: Option<f64>, pick: &dyn Fn(&itertag_pipeline::occlusion::OcclusionTable) -> itertag_pipeline::occlusion::Cell| {
+        s.push_str(&format!("| {name} | {} |", pct(paper)));
+        for (_, t) in tables {
+            let c = pick(t);
+            s.push_str(&format!(
+                " {} | {} | {} |",
+                pct(c.rate()),
+                pct(c.rate_distinguishable()),
+                c.wrong
+            ));
+        }
+        let c = pick(first);
+        s.push_str(&format!(" {} of {} |\n", c.indistinguishable, c.views));
+    };
+    row(
+        "all present".into(),
+        paper::table2_identification(use_case),
+        &|t| t.all_present,
+    );
+    for (k, (id, _)) in first.missing.iter().enumerate() {
+        row(format!("#{id} missing"), paper::table3(use_case, *id), &move |t| t.missing[k].1);
+    }
+    s
+}
+
+/// The test images of a dataset where every mark is visible and detected
+/// by a candidate, as correspondences (marker index, candidate centre).
+fn dataset_views(
+    dir: &std::path::Path,
+) -> Result<(Constellation, Vec<Vec<itertag_pose::Correspondence>>)> {
+    use itertag_candidates::{CandidateDetector, CandidateParams, read_image};
+    use itertag_core::{Dataset, Split};
+    let dataset = Dataset::load(dir)?;
+    let c = dataset.constellation.clone();
+    let detector = CandidateDetector::new(&c, CandidateParams::default());
+    let images: Vec<_> = dataset
+        .images
+        .iter()
+        .filter(|i| i.split == Split::Test && i.markers.iter().all(|m| m.visible))
+        .collect();
+    let progress = bar(images.len(), "candidates");
+    let found = crate::progress::parallel_map(&images, |label| {
+        let r = read_image(&dataset.image_path(label)).and_then(|img| detector.detect(&img));
+        progress.inc(1);
+        r.map(|cands| {
+            let centres: Vec<nalgebra::Point2<f64>> = cands.iter().map(|k| k.centre_px).collect();
+            let det = itertag_core::metrics::detected_marks(&c, label, &centres, None);
+            det.iter()
+                .enumerate()
+                .map(|(i, d)| {
+                    d.map(|d| itertag_pose::Correspondence {
+                        marker: i,
+                        pixel: centres[d],
+                    })
+                })
+                .collect::<Option<Vec<_>>>()
+        })
+    });
+    progress.finish_and_clear();
+    let mut views = Vec::new();
+    for r in found {
+        if let Some(v) = r? {
+            views.push(v);
+        }
+    }
+    Ok((c, views))
+}

@@ -1,0 +1,155 @@
+//! The paper's assignment rule solved exactly: give each detected mark a
+//! distinct id so that the summed probability is largest. The paper scores
+//! every permutation; the Hungarian algorithm (Kuhn-Munkres, here the
+//! shortest-augmenting-path form with potentials, `O(M^2 N)`) finds the
+//! same optimum for `M <= N` marks without enumerating `N! / (N - M)!`
+//! permutations.
+
+use nalgebra::DMatrix;
+
+/// For a cost matrix with `rows <= cols`, the column assigned to each row
+/// (all distinct) minimising the total cost. Costs must be finite.
+pub fn min_cost_assignment(cost: &DMatrix<f64>) -> Vec<usize> {
+    let (n, m) = cost.shape();
+    assert!(n <= m, "min_cost_assignment needs rows <= cols");
+    if n == 0 {
+        return Vec::new();
+    }
+    // 1-based arrays as in the classical formulation; column 0 is a sentinel.
+    let mut u = vec![0.0; n + 1];
+    let mut v = vec![0.0; m + 1];
+    let mut owner = vec![0usize; m + 1]; // row assigned to column j
+    let mut way = vec![0usize; m + 1];
+    for i in 1..=n {
+        owner[0] = i;
+        let mut j0 = 0;
+        let mut min_v = vec![f64::INFINITY; m + 1];
+        let mut used = vec![false; m + 1];
+        loop {
+            used[j0] = true;
+            let i0 = owner[j0];
+            let mut delta = f64::INFINITY;
+            let mut j1 = 0;
+            for j in 1..=m {
+                if !used[j] {
+                    let cur = cost[(i0 - 1, j - 1)] - u[i0] - v[j];
+                    if cur < min_v[j] {
+                        min_v[j] = cur;
+                        way[j] = j0;
+                    }
+                    if min_v[j] < delta {
+                        delta = min_v[j];
+                        j1 = j;
+                    }
+                }
+            }
+            for j in 0..=m {
+                if used[j] {
+                    u[owner[j]] += delta;
+                    v[j] -= delta;
+                } else {
+                    min_v[j] -= delta;
+                }
+            }
+            j0 = j1;
+            if owner[j0] == 0 {
+                break;
+            }
+        }
+        loop {
+            let j1 = way[j0];
+            owner[j0] = owner[j1];
+            j0 = j1;
+            if j0 == 0 {
+                break;
+            }
+        }
+    }
+    let mut result = vec![0usize; n];
+    for j in 1..=m {
+        if owner[j] != 0 {
+            result[owner[j] - 1] = j - 1;
+        }
+    }
+    result
+}
+
+/// The assignment of rows to distinct columns maximising the summed
+/// `score` (e.g. probabilities), with its total.
+pub fn max_score_assignment(score: &DMatrix<f64>) -> (Vec<usize>, f64) {
+    let cols = min_cost_assignment(&score.map(|s| -s));
+    let total = cols.iter().enumerate().map(|(r, &c)| score[(r, c)]).sum();
+    (cols, total)
+}
+
+/// Brute force over all injective maps rows -> columns (for tests and tiny
+/// problems): the best total score.
+pub fn brute_force_best(score: &DMatrix<f64>) -> f64 {
+    fn go(score: &DMatrix<f64>, row: usize, used: &mut Vec<bool>, acc: f64, best: &mut f64) {
+        if row == score.nrows() {
+            *best = best.max(acc);
+            return;
+        }
+        for c in 0..score.ncols() {
+            if !used[c] {
+                used[c] = true;
+                go(score, row + 1, used, acc + score[(row, c)], best);
+                used[c] = false;
+            }
+        }
+    }
+    let mut best = f64::NEG_INFINITY;
+    go(score, 0, &mut vec![false; score.ncols()], 0.0, &mut best);
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use itertag_core::Rng;
+
+    #[test]
+    fn equals_brute_force_for_up_to_seven_marks() {
+        let mut rng = Rng::new(11);
+        for trial in 0..600 {
+            let cols = 2 + trial % 6; // 2..=7 ids
+            let rows = 1 + rng.below(cols); // 1..=cols detections
+            let score = DMatrix::from_fn(rows, cols, |_, _| {
+                // Softmax-like rows with ties now and then.
+                if rng.chance(0.1) { 0.5 } else { rng.uniform() }
+            });
+            let (assignment, total) = max_score_assignment(&score);
+            let mut seen = vec![false; cols];
+            for &c in &assignment {
+                assert!(!seen[c], "column used twice");
+                seen[c] = true;
+            }
+            let best = brute_force_best(&score);
+            assert!((total - best).abs() < 1e-9, "trial {trial}: {total} vs {best}");
+        }
+    }
+
+    #[test]
+    fn paper_figure_3_example() {
+        // Columns of the paper's Figure 3 are marks; rows are classes.
+        let fig = DMatrix::from_row_slice(
+            5,
+            5,
+            &[
+                0.2080, 0.2080, 0.0000, 0.0032, 0.0004, //
+                0.1983, 0.1983, 0.0001, 0.9968, 0.0055, //
+                0.1414, 0.1414, 0.0000, 0.0000, 0.0172, //
+                0.2533, 0.2533, 0.9996, 0.0000, 0.0001, //
+                0.1990, 0.1990, 0.0002, 0.0000, 0.9768,
+            ],
+        );
+        let (ids, _) = max_score_assignment(&fig.transpose());
+        // The paper's proposed ids "3 1 4 2 5" (1-based); marks 1 and 2 are
+        // tied, so either order of 1 and 3 is optimal.
+        let one_based: Vec<usize> = ids.iter().map(|i| i + 1).collect();
+        assert_eq!(&one_based[2..], &[4, 2, 5]);
+        let mut first_two = [one_based[0], one_based[1]];
+        first_two.sort_unstable();
+        assert_eq!(first_two, [1, 3]);
+    }
+}

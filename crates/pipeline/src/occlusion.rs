@@ -1,0 +1,131 @@
+//! Table III: how identification copes with one mark missing.
+//!
+//! Over views where every mark was detected: identify all of them (the
+//! "all present" column), then, for each mark `k`, drop its detection and
+//! identify the rest; a view counts as right when every remaining mark gets
+//! its right id (a rejection counts as not right). For each such case the
+//! geometry decides whether it could be right at all: when another
+//! assignment of ids, with some physical pose, puts the same marks within
+//! `ambiguity_tolerance_px` of the same points
+//! ([`itertag_pose::ambiguity::margin`]), the case is *indistinguishable*
+//! and counted separately, so the report names the layouts' blind spots
+//! from the geometry instead of blaming the identifier for them.
+
+use nalgebra::Point2;
+use serde::Serialize;
+
+use itertag_core::Constellation;
+use itertag_pose::Correspondence;
+use itertag_pose::ambiguity::margin;
+
+use crate::parallel;
+
+/// Counts for one column of Table III.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Cell {
+    /// Views evaluated.
+    pub views: usize,
+    /// Views where every remaining mark got its right id.
+    pub right: usize,
+    /// Views that are geometrically indistinguishable.
+    pub indistinguishable: usize,
+    /// Right views among the distinguishable ones.
+    pub right_distinguishable: usize,
+    /// Views where an identification was reported and some id was wrong
+    /// (a rejection is neither right nor wrong).
+    pub wrong: usize,
+}
+
+impl Cell {
+    /// True correspondence rate, right / views (`None` without views).
+    pub fn rate(&self) -> Option<f64> {
+        (self.views > 0).then(|| self.right as f64 / self.views as f64)
+    }
+
+    /// Rate over the distinguishable views only.
+    pub fn rate_distinguishable(&self) -> Option<f64> {
+        let n = self.views - self.indistinguishable;
+        (n > 0).then(|| self.right_distinguishable as f64 / n as f64)
+    }
+
+    fn add(&mut self, other: &Cell) {
+        self.views += other.views;
+        self.right += other.right;
+        self.indistinguishable += other.indistinguishable;
+        self.right_distinguishable += other.right_distinguishable;
+        self.wrong += other.wrong;
+    }
+}
+
+/// Table III for one identification procedure.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct OcclusionTable {
+    /// All marks present.
+    pub all_present: Cell,
+    /// `(id, cell)` with mark `id` missing, in config order.
+    pub missing: Vec<(u32, Cell)>,
+}
+
+/// What an identification procedure answers for a set of points: the
+/// marker index (config order) of each point, or `None` when it declines.
+pub type Answer = Option<Vec<usize>>;
+
+fn judge(
+    constellation: &Constellation,
+    observed: &[Correspondence],
+    answer: &Answer,
+    tolerance_px: f64,
+) -> Cell {
+    let right = answer.as_ref().is_some_and(|a| {
+        a.len() == observed.len() && a.iter().zip(observed).all(|(m, o)| *m == o.marker)
+    });
+    let wrong = answer.is_some() && !right;
+    let indistinguishable =
+        margin(constellation, observed, tolerance_px).is_some_and(|(m, _)| m < tolerance_px);
+    Cell {
+        views: 1,
+        right: usize::from(right),
+        indistinguishable: usize::from(indistinguishable),
+        right_distinguishable: usize::from(right && !indistinguishable),
+        wrong: usize::from(wrong),
+    }
+}
+
+/// Computes Table III over `views`, each holding every constellation mark
+/// once (any order). `identify` gets the points in the order given.
+pub fn occlusion_table(
+    constellation: &Constellation,
+    views: &[Vec<Correspondence>],
+    identify: impl Fn(&[Point2<f64>]) -> Answer + Sync,
+    ambiguity_tolerance_px: f64,
+    threads: usize,
+) -> OcclusionTable {
+    let n = constellation.markers.len();
+    let per_view: Vec<(Cell, Vec<Cell>)> = parallel::map(views, threads, |view| {
+        let points: Vec<Point2<f64>> = view.iter().map(|c| c.pixel).collect();
+        let all = judge(constellation, view, &identify(&points), ambiguity_tolerance_px);
+        let missing = (0..n)
+            .map(|k| {
+                let rest: Vec<Correspondence> =
+                    view.iter().filter(|c| c.marker != k).copied().collect();
+                if rest.len() != n - 1 {
+                    return Cell::default();
+                }
+                let pts: Vec<Point2<f64>> = rest.iter().map(|c| c.pixel).collect();
+                judge(constellation, &rest, &identify(&pts), ambiguity_tolerance_px)
+            })
+            .collect();
+        (all, missing)
+    });
+    let mut table = OcclusionTable {
+        all_present: Cell::default(),
+        missing: constellation.markers.iter().map(|m| (m.id, Cell::default())).collect(),
+    };
+    for (all, missing) in &per_view {
+        table.all_present.add(all);
+        for (slot, cell) in table.missing.iter_mut().zip(missing) {
+            slot.1.add(cell);
+        }
+    }
+    table
+}

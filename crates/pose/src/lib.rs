@@ -1,0 +1,17 @@
+//! `itertag-pose`: the 6-DoF pose of the part from its identified marks.
+//!
+//! - [`solve`]: OpenCV `solvePnP` (IPPE for coplanar marks, SQPnP
+//!   otherwise, Levenberg-Marquardt refinement) with the checks OpenCV
+//!   skips, and P3P hypotheses for hypothesise-and-verify;
+//! - [`errors`]: accuracy and precision against ground truth, as the
+//!   paper's Tables IV and V;
+//! - [`ambiguity`]: whether another assignment of ids explains the same
+//!   image points (used by `itertag lint` and the Table III report).
+
+pub mod ambiguity;
+pub mod error;
+pub mod errors;
+pub mod solve;
+
+pub use error::{PoseError, Result};
+pub use solve::{Correspondence, PoseEstimate, PoseOptions, Solver, estimate, p3p, refine};

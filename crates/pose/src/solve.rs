@@ -1,0 +1,461 @@
+//! Pose from identified marks with OpenCV, and the checks OpenCV skips.
+//!
+//! Solver: all used marks coplanar -> `SOLVEPNP_IPPE` (both of its
+//! solutions are refined and the runner-up is reported, since a planar
+//! target seen small is often ambiguous); otherwise `SOLVEPNP_SQPNP`; then
+//! Levenberg-Marquardt refinement (`solvePnPRefineLM`) on all points.
+//! Distortion comes from the config.
+//!
+//! OpenCV may report success with a meaningless pose, so every estimate is
+//! checked: inputs finite and not degenerate (spread and collinearity of
+//! the image points), result finite, every used mark in front of the camera
+//! and facing it, and the pose well conditioned: the first-order covariance
+//! `sigma^2 (J^T J)^-1` of the six pose parameters for `noise_px` centre
+//! noise must not leave the distance uncertain by more than
+//! `max_depth_uncertainty` of itself.
+
+use nalgebra::{DMatrix, Isometry3, Matrix3, Point2, Point3, SymmetricEigen, Vector3};
+use opencv::core::{Mat, Point2d, Point3d, TermCriteria, TermCriteria_Type, Vector};
+use opencv::prelude::*;
+use opencv::calib3d;
+
+use itertag_core::Constellation;
+use itertag_core::pose::{object_to_camera_from_rvec_tvec, rvec_tvec};
+
+use crate::error::{PoseError, Result};
+
+/// One identified mark: which marker (index in the config's `markers`) is
+/// seen where (pixels, as detected).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Correspondence {
+    /// Index of the marker in `Constellation::markers`.
+    pub marker: usize,
+    /// Detected centre in pixels.
+    pub pixel: Point2<f64>,
+}
+
+/// Settings of the pose checks.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PoseOptions {
+    /// Centre noise assumed for the conditioning check (pixels).
+    pub noise_px: f64,
+    /// Largest accepted standard deviation of the distance, as a fraction
+    /// of the distance, at `noise_px`.
+    pub max_depth_uncertainty: f64,
+    /// Smallest accepted spread of the image points: RMS radius about their
+    /// centroid, in pixels.
+    pub min_spread_px: f64,
+    /// Smallest accepted ratio of the image points' minor to major axis
+    /// (0: collinear).
+    pub min_axis_ratio: f64,
+}
+
+impl Default for PoseOptions {
+    fn default() -> Self {
+        PoseOptions {
+            noise_px: 0.3,
+            max_depth_uncertainty: 0.03,
+            min_spread_px: 8.0,
+            min_axis_ratio: 0.05,
+        }
+    }
+}
+
+/// Which OpenCV solver gave the initial pose.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Solver {
+    /// `SOLVEPNP_IPPE` (coplanar marks).
+    Ippe,
+    /// `SOLVEPNP_SQPNP` (general layouts).
+    Sqpnp,
+    /// Refinement from a given initial pose.
+    Refined,
+}
+
+/// A checked pose estimate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PoseEstimate {
+    /// The pose: `p_cam = object_to_camera * p_obj`.
+    pub object_to_camera: Isometry3<f64>,
+    /// Reprojection distance of each correspondence, pixels.
+    pub residuals_px: Vec<f64>,
+    /// RMS of `residuals_px`.
+    pub reprojection_rms_px: f64,
+    /// The solver used.
+    pub solver: Solver,
+    /// For coplanar marks: IPPE's other solution (refined) and its
+    /// reprojection RMS, when it is a physical pose. Close RMS values mean
+    /// the pose is ambiguous (the flip of a planar target seen small).
+    pub alternative: Option<(Isometry3<f64>, f64)>,
+    /// Standard deviation of the distance (mm) at the assumed noise.
+    pub depth_std_mm: f64,
+    /// Standard deviation of the rotation (degrees, largest axis) at the
+    /// assumed noise.
+    pub rotation_std_deg: f64,
+}
+
+fn object_points(constellation: &Constellation, c: &[Correspondence]) -> Vector<Point3d> {
+    c.iter()
+        .map(|c| {
+            let p = constellation.markers[c.marker].position_mm;
+            Point3d::new(p.x, p.y, p.z)
+        })
+        .collect()
+}
+
+fn image_points(c: &[Correspondence]) -> Vector<Point2d> {
+    c.iter().map(|c| Point2d::new(c.pixel.x, c.pixel.y)).collect()
+}
+
+fn camera_mats(constellation: &Constellation) -> Result<(Mat, Mat)> {
+    let cam = &constellation.camera;
+    let k = Mat::from_slice_2d(&[
+        [cam.fx, 0.0, cam.cx],
+        [0.0, cam.fy, cam.cy],
+        [0.0, 0.0, 1.0],
+    ])?;
+    let d = Mat::from_slice(&cam.distortion)?.try_clone()?;
+    Ok((k, d))
+}
+
+fn vec3(m: &Mat) -> Result<[f64; 3]> {
+    let mut out = [0.0; 3];
+    for (i, v) in out.iter_mut().enumerate() {
+        *v = *m.at::<f64>(i as i32)?;
+    }
+    Ok(out)
+}
+
+fn mat3(v: [f64; 3]) -> Result<Mat> {
+    Ok(Mat::from_slice(&v)?.reshape(1, 3)?.try_clone()?)
+}
+
+/// Reprojection distance of each correspondence under a pose.
+pub fn residuals(
+    constellation: &Constellation,
+    correspondences: &[Correspondence],
+    object_to_camera: &Isometry3<f64>,
+) -> Vec<f64> {
+    correspondences
+        .iter()
+        .map(|c| {
+            let p: Point3<f64> = object_to_camera * constellation.markers[c.marker].position_mm;
+            constellation
+                .camera
+                .project(&p)
+                .map_or(f64::INFINITY, |q| (q - c.pixel).norm())
+        })
+        .collect()
+}
+
+fn rms(values: &[f64]) -> f64 {
+    (values.iter().map(|v| v * v).sum::<f64>() / values.len().max(1) as f64).sqrt()
+}
+
+/// Checks the correspondences themselves.
+fn check_input(
+    constellation: &Constellation,
+    c: &[Correspondence],
+    options: &PoseOptions,
+    min_points: usize,
+) -> Result<()> {
+    if c.len() < min_points {
+        return Err(PoseError::TooFewPoints(c.len()));
+    }
+    let mut seen = vec![false; constellation.markers.len()];
+    for (i, c) in c.iter().enumerate() {
+        if c.marker >= seen.len() {
+            return Err(PoseError::BadCorrespondence(format!(
+                "marker index {} but the constellation has {} markers",
+                c.marker,
+                seen.len()
+            )));
+        }
+        if seen[c.marker] {
+            return Err(PoseError::BadCorrespondence(format!(
+                "marker id {} used twice",
+                constellation.markers[c.marker].id
+            )));
+        }
+        seen[c.marker] = true;
+        if !c.pixel.x.is_finite() || !c.pixel.y.is_finite() {
+            return Err(PoseError::NonFinite(i));
+        }
+    }
+    let n = c.len() as f64;
+    let mean = c.iter().fold(nalgebra::Vector2::zeros(), |a, c| a + c.pixel.coords) / n;
+    let mut cov = nalgebra::Matrix2::zeros();
+    for c in c {
+        let d = c.pixel.coords - mean;
+        cov += d * d.transpose() / n;
+    }
+    let eig = SymmetricEigen::new(cov);
+    let (lo, hi) = (eig.eigenvalues.min().max(0.0), eig.eigenvalues.max().max(0.0));
+    let spread = (lo + hi).sqrt();
+    if spread < options.min_spread_px {
+        return Err(PoseError::Degenerate(format!(
+            "image points spread {spread:.1} px, at least {} px needed",
+            options.min_spread_px
+        )));
+    }
+    if (lo / hi).sqrt() < options.min_axis_ratio {
+        return Err(PoseError::Degenerate(format!(
+            "image points nearly collinear (axis ratio {:.3}, at least {} needed)",
+            (lo / hi).sqrt(),
+            options.min_axis_ratio
+        )));
+    }
+    Ok(())
+}
+
+/// Whether the used marks are coplanar (within 1e-3 of the layout's size).
+pub fn coplanar(constellation: &Constellation, c: &[Correspondence]) -> bool {
+    let pts: Vec<Vector3<f64>> = c
+        .iter()
+        .map(|c| constellation.markers[c.marker].position_mm.coords)
+        .collect();
+    let n = pts.len() as f64;
+    let mean = pts.iter().fold(Vector3::zeros(), |a, p| a + p) / n;
+    let mut cov = Matrix3::zeros();
+    for p in &pts {
+        let d = p - mean;
+        cov += d * d.transpose();
+    }
+    let e = SymmetricEigen::new(cov).eigenvalues;
+    e.min().max(0.0).sqrt() <= 1e-3 * e.max().max(0.0).sqrt()
+}
+
+/// Levenberg-Marquardt refinement (OpenCV `solvePnPRefineLM`) from `pose`.
+fn refine_lm(
+    objects: &Vector<Point3d>,
+    images: &Vector<Point2d>,
+    k: &Mat,
+    d: &Mat,
+    pose: &Isometry3<f64>,
+) -> Result<Isometry3<f64>> {
+    let (r, t) = rvec_tvec(pose);
+    let mut rvec = mat3(r)?;
+    let mut tvec = mat3(t)?;
+    let criteria = TermCriteria::new(
+        TermCriteria_Type::COUNT as i32 + TermCriteria_Type::EPS as i32,
+        50,
+        1e-10,
+    )?;
+    calib3d::solve_pnp_refine_lm(objects, images, k, d, &mut rvec, &mut tvec, criteria)?;
+    Ok(object_to_camera_from_rvec_tvec(vec3(&rvec)?, vec3(&tvec)?))
+}
+
+/// Why a pose is not physical, if it is not: not finite, a used mark
+/// behind the camera or facing away.
+fn implausibility(
+    constellation: &Constellation,
+    c: &[Correspondence],
+    pose: &Isometry3<f64>,
+) -> Option<String> {
+    let (r, t) = rvec_tvec(pose);
+    if r.iter().chain(t.iter()).any(|v| !v.is_finite()) {
+        return Some("not finite".into());
+    }
+    for c in c {
+        let m = &constellation.markers[c.marker];
+        let p: Point3<f64> = pose * m.position_mm;
+        if p.z <= 0.0 {
+            return Some(format!("marker {} behind the camera", m.id));
+        }
+        let n = pose.rotation * m.normal.into_inner();
+        if n.dot(&p.coords) >= 0.0 {
+            return Some(format!("marker {} would face away from the camera", m.id));
+        }
+    }
+    None
+}
+
+/// First-order uncertainty of a pose: (distance std in mm, largest rotation
+/// std in degrees) for `noise_px` isotropic centre noise.
+fn uncertainty(
+    constellation: &Constellation,
+    c: &[Correspondence],
+    pose: &Isometry3<f64>,
+    noise_px: f64,
+) -> (f64, f64) {
+    let (r, t) = rvec_tvec(pose);
+    let params = [r[0], r[1], r[2], t[0], t[1], t[2]];
+    let project = |p: &[f64; 6]| -> Vec<f64> {
+        let iso = object_to_camera_from_rvec_tvec([p[0], p[1], p[2]], [p[3], p[4], p[5]]);
+        c.iter()
+            .flat_map(|c| {
+                let q: Point3<f64> = iso * constellation.markers[c.marker].position_mm;
+                let px = constellation.camera.project(&q).unwrap_or(Point2::new(f64::NAN, f64::NAN));
+                [px.x, px.y]
+            })
+            .collect()
+    };
+    let mut j = DMatrix::zeros(2 * c.len(), 6);
+    for k in 0..6 {
+        let h = if k < 3 { 1e-6 } else { 1e-4 * t[2].abs().max(1.0) };
+        let (mut plus, mut minus) = (params, params);
+        plus[k] += h;
+        minus[k] -= h;
+        let (a, b) = (project(&plus), project(&minus));
+        for row in 0..a.len() {
+            j[(row, k)] = (a[row] - b[row]) / (2.0 * h);
+        }
+    }
+    let info = j.transpose() * &j;
+    let Some(cov) = info.try_inverse() else {
+        return (f64::INFINITY, f64::INFINITY);
+    };
+    let cov = cov * (noise_px * noise_px);
+    let dir = Vector3::new(t[0], t[1], t[2]).normalize();
+    let ct = cov.fixed_view::<3, 3>(3, 3).into_owned();
+    let depth_var = (dir.transpose() * ct * dir)[(0, 0)];
+    let cr = cov.fixed_view::<3, 3>(0, 0).into_owned();
+    let rot_var = SymmetricEigen::new(cr).eigenvalues.max();
+    (
+        depth_var.max(0.0).sqrt(),
+        rot_var.max(0.0).sqrt().to_degrees(),
+    )
+}
+
+fn finish(
+    constellation: &Constellation,
+    c: &[Correspondence],
+    pose: Isometry3<f64>,
+    solver: Solver,
+    alternative: Option<(Isometry3<f64>, f64)>,
+    options: &PoseOptions,
+) -> Result<PoseEstimate> {
+    if let Some(why) = implausibility(constellation, c, &pose) {
+        return Err(PoseError::Implausible(why));
+    }
+    let (depth_std_mm, rotation_std_deg) = uncertainty(constellation, c, &pose, options.noise_px);
+    let distance = pose.translation.vector.norm();
+    if !(depth_std_mm <= options.max_depth_uncertainty * distance) {
+        return Err(PoseError::Implausible(format!(
+            "ill-conditioned: distance {distance:.0} mm uncertain by {depth_std_mm:.1} mm at {} px noise (at most {:.0}% accepted)",
+            options.noise_px,
+            100.0 * options.max_depth_uncertainty
+        )));
+    }
+    let residuals_px = residuals(constellation, c, &pose);
+    Ok(PoseEstimate {
+        object_to_camera: pose,
+        reprojection_rms_px: rms(&residuals_px),
+        residuals_px,
+        solver,
+        alternative,
+        depth_std_mm,
+        rotation_std_deg,
+    })
+}
+
+/// Estimates the pose from at least 4 identified marks (see the module docs).
+pub fn estimate(
+    constellation: &Constellation,
+    correspondences: &[Correspondence],
+    options: &PoseOptions,
+) -> Result<PoseEstimate> {
+    check_input(constellation, correspondences, options, 4)?;
+    let objects = object_points(constellation, correspondences);
+    let images = image_points(correspondences);
+    let (k, d) = camera_mats(constellation)?;
+    let planar = coplanar(constellation, correspondences);
+    let method = if planar {
+        calib3d::SolvePnPMethod::SOLVEPNP_IPPE
+    } else {
+        calib3d::SolvePnPMethod::SOLVEPNP_SQPNP
+    };
+    let mut rvecs: Vector<Mat> = Vector::new();
+    let mut tvecs: Vector<Mat> = Vector::new();
+    let mut errors = Mat::default();
+    let found = calib3d::solve_pnp_generic(
+        &objects,
+        &images,
+        &k,
+        &d,
+        &mut rvecs,
+        &mut tvecs,
+        false,
+        method,
+        &Mat::default(),
+        &Mat::default(),
+        &mut errors,
+    )?;
+    let mut solutions: Vec<(Isometry3<f64>, f64)> = Vec::new();
+    for i in 0..found.max(0) as usize {
+        let pose = object_to_camera_from_rvec_tvec(vec3(&rvecs.get(i)?)?, vec3(&tvecs.get(i)?)?);
+        let Ok(refined) = refine_lm(&objects, &images, &k, &d, &pose) else {
+            continue;
+        };
+        if implausibility(constellation, correspondences, &refined).is_none() {
+            let e = rms(&residuals(constellation, correspondences, &refined));
+            solutions.push((refined, e));
+        }
+    }
+    solutions.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let Some(&(best, _)) = solutions.first() else {
+        return Err(PoseError::Implausible(format!(
+            "{} returned no physical pose ({found} solutions)",
+            if planar { "IPPE" } else { "SQPnP" }
+        )));
+    };
+    let alternative = solutions.get(1).copied();
+    let solver = if planar { Solver::Ippe } else { Solver::Sqpnp };
+    finish(constellation, correspondences, best, solver, alternative, options)
+}
+
+/// Refines a pose from an initial guess (Levenberg-Marquardt) and checks it.
+/// Needs at least 4 correspondences.
+pub fn refine(
+    constellation: &Constellation,
+    correspondences: &[Correspondence],
+    initial: &Isometry3<f64>,
+    options: &PoseOptions,
+) -> Result<PoseEstimate> {
+    check_input(constellation, correspondences, options, 4)?;
+    let objects = object_points(constellation, correspondences);
+    let images = image_points(correspondences);
+    let (k, d) = camera_mats(constellation)?;
+    let pose = refine_lm(&objects, &images, &k, &d, initial)?;
+    finish(constellation, correspondences, pose, Solver::Refined, None, options)
+}
+
+/// The poses (up to 4) that put three markers exactly on three image points
+/// (OpenCV `solveP3P`, `SOLVEPNP_AP3P`), keeping only physical ones (in
+/// front of the camera, marks facing it). No conditioning check: these are
+/// hypotheses to verify against the other marks.
+pub fn p3p(
+    constellation: &Constellation,
+    correspondences: &[Correspondence; 3],
+) -> Result<Vec<Isometry3<f64>>> {
+    for (i, c) in correspondences.iter().enumerate() {
+        if c.marker >= constellation.markers.len() {
+            return Err(PoseError::BadCorrespondence(format!("marker index {}", c.marker)));
+        }
+        if !c.pixel.x.is_finite() || !c.pixel.y.is_finite() {
+            return Err(PoseError::NonFinite(i));
+        }
+    }
+    let objects = object_points(constellation, correspondences);
+    let images = image_points(correspondences);
+    let (k, d) = camera_mats(constellation)?;
+    let mut rvecs: Vector<Mat> = Vector::new();
+    let mut tvecs: Vector<Mat> = Vector::new();
+    let n = calib3d::solve_p3p(
+        &objects,
+        &images,
+        &k,
+        &d,
+        &mut rvecs,
+        &mut tvecs,
+        calib3d::SOLVEPNP_AP3P,
+    )?;
+    let mut out = Vec::new();
+    for i in 0..n.max(0) as usize {
+        let pose = object_to_camera_from_rvec_tvec(vec3(&rvecs.get(i)?)?, vec3(&tvecs.get(i)?)?);
+        if implausibility(constellation, correspondences, &pose).is_none() {
+            out.push(pose);
+        }
+    }
+    Ok(out)
+}
