@@ -18,8 +18,6 @@ pub(crate) enum EncodingArg {
     Scaled,
     /// Scaled, and each row rotated to point at the centroid (roll-free).
     Canonical,
-    /// Whitened point set, rows rotated to the centroid (affine-free).
-    Whitened,
 }
 
 impl From<EncodingArg> for Encoding {
@@ -28,7 +26,6 @@ impl From<EncodingArg> for Encoding {
             EncodingArg::Paper => Encoding::Paper,
             EncodingArg::Scaled => Encoding::Scaled,
             EncodingArg::Canonical => Encoding::Canonical,
-            EncodingArg::Whitened => Encoding::Whitened,
         }
     }
 }
@@ -359,4 +356,122 @@ fn dataset_views(
         }
     }
     Ok((c, views))
+}
+
+/// Check a constellation layout: which missing marks leave it ambiguous.
+///
+/// Samples poses over the config's working range and, with all marks seen
+/// and with each single mark and each pair missing (while 4 remain),
+/// searches every other assignment of ids for a physical pose that puts the
+/// marks on the same image points (P3P on the widest triple against every
+/// ordered marker triple, then Levenberg-Marquardt on all points). The
+/// margin of a view is the largest reprojection distance of the best such
+/// alternative; a view is ambiguous when it is below `--tolerance`. Prints
+/// a table and a verdict; exits 0 unless the config cannot be read.
+#[derive(Args)]
+pub(crate) struct LintArgs {
+    /// Constellation config to check.
+    #[arg(value_name = "CONFIG.json")]
+    config: PathBuf,
+    /// Poses to sample (only those seeing every mark count).
+    #[arg(long, default_value_t = 100)]
+    views: usize,
+    /// Margin below which a view is ambiguous, pixels.
+    #[arg(long, default_value_t = 1.0)]
+    tolerance: f64,
+    /// Seed of the sampled poses.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Count alternatives with any physical pose, not only poses within the
+    /// working range (widened by its slack).
+    #[arg(long)]
+    any_pose: bool,
+    /// Print the report as JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn fmt_px(v: Option<f64>) -> String {
+    v.map_or_else(|| "none within 8x tolerance".to_string(), |v| format!("{v:.2} px"))
+}
+
+pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
+    let c = Constellation::load(&args.config)?;
+    let report = itertag_pose::ambiguity::lint(&c, args.views, args.tolerance, !args.any_pose, args.seed);
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!(
+        "{}: {} marks; {} sampled views seeing every mark; a view is ambiguous when another id assignment, with a pose {}, explains its points within {} px.\n",
+        c.name,
+        c.markers.len(),
+        report.sampled_views,
+        if args.any_pose { "anywhere in front of the camera" } else { "within the working range (widened by its slack)" },
+        args.tolerance
+    );
+    println!("| missing | views | ambiguous | smallest margin | median margin |");
+    println!("|---|---|---|---|---|");
+    for row in &report.rows {
+        let missing = if row.missing.is_empty() {
+            "none".to_string()
+        } else {
+            row.missing.iter().map(|i| format!("#{i}")).collect::<Vec<_>>().join(" + ")
+        };
+        println!(
+            "| {missing} | {} | {} ({:.1}%) | {} | {} |",
+            row.views,
+            row.ambiguous,
+            100.0 * row.ambiguous_fraction(),
+            fmt_px(row.min_margin_px),
+            fmt_px(row.median_margin_px)
+        );
+    }
+    println!("\nverdict:");
+    let mut verdict_lines = Vec::new();
+    if let Some(all) = report.rows.first() {
+        if all.ambiguous > 0 {
+            verdict_lines.push(format!(
+                "WARNING: ambiguous with every mark seen in {:.1}% of views: the layout is (nearly) symmetric; move a mark",
+                100.0 * all.ambiguous_fraction()
+            ));
+        } else if all.min_margin_px.is_some_and(|m| m < 3.0 * args.tolerance) {
+            verdict_lines.push(format!(
+                "WARNING: near-symmetric: with every mark seen the best alternative comes within {}",
+                fmt_px(all.min_margin_px)
+            ));
+        } else {
+            verdict_lines.push(format!(
+                "every mark seen: unambiguous (smallest margin {})",
+                fmt_px(all.min_margin_px)
+            ));
+        }
+    }
+    for size in [1, 2] {
+        let rows: Vec<_> = report.rows.iter().filter(|r| r.missing.len() == size).collect();
+        if rows.is_empty() {
+            verdict_lines.push(format!(
+                "{size} missing: not checked (fewer than 4 marks would remain)"
+            ));
+            continue;
+        }
+        let bad: Vec<_> = rows.iter().filter(|r| r.ambiguous > 0).collect();
+        let what = if size == 1 { "any one missing mark" } else { "any two missing marks" };
+        if bad.is_empty() {
+            verdict_lines.push(format!("survives {what}"));
+        } else {
+            for r in bad {
+                let ids = r.missing.iter().map(|i| format!("{i}")).collect::<Vec<_>>().join(" and ");
+                verdict_lines.push(format!(
+                    "mark{} {ids} missing: ambiguous in {:.1}% of views",
+                    if size == 1 { "" } else { "s" },
+                    100.0 * r.ambiguous_fraction()
+                ));
+            }
+        }
+    }
+    for line in verdict_lines {
+        println!("- {line}");
+    }
+    Ok(())
 }

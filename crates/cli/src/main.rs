@@ -38,6 +38,7 @@ enum Command {
     TrainFilter(candidates::TrainFilterArgs),
     TrainIdentifier(identify::TrainIdentifierArgs),
     IdentificationReport(identify::IdentificationReportArgs),
+    Lint(identify::LintArgs),
 }
 
 fn main() {
@@ -49,6 +50,7 @@ fn main() {
         Command::TrainFilter(args) => candidates::run_train_filter(&args),
         Command::TrainIdentifier(args) => identify::run_train(&args),
         Command::IdentificationReport(args) => identify::run_report(&args),
+        Command::Lint(args) => identify::run_lint(&args),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -48,6 +48,51 @@ impl WorkingRange {
     }
 }
 
+/// How far outside the working range a pose may lie and still be taken for
+/// a real one: the range describes planned operation, and a part is
+/// sometimes seen a little beyond it.
+pub const RANGE_SLACK_DISTANCE: [f64; 2] = [0.8, 1.25];
+/// Extra tilt (degrees) accepted beyond `max_tilt_deg`.
+pub const RANGE_SLACK_TILT_DEG: f64 = 10.0;
+/// Extra roll (degrees) accepted on each side of `roll_deg`.
+pub const RANGE_SLACK_ROLL_DEG: f64 = 15.0;
+
+/// The roll of a pose as [`WorkingRange::sample_object_to_camera`] defines
+/// it (degrees, in `(-180, 180]`).
+pub fn pose_roll_deg(object_to_camera: &Isometry3<f64>) -> f64 {
+    let r = object_to_camera.rotation.to_rotation_matrix();
+    let minus_z = r * -Vector3::z();
+    let tilted =
+        Rotation3::rotation_between(&Vector3::z(), &minus_z).unwrap_or_else(Rotation3::identity);
+    let facing = Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+    let rolled = tilted.inverse() * r * facing.inverse();
+    let m = rolled.matrix();
+    m[(1, 0)].atan2(m[(0, 0)]).to_degrees()
+}
+
+impl WorkingRange {
+    /// Whether a pose is within the range, widened by the `RANGE_SLACK_*`
+    /// margins (the off-axis angle is not checked: the image bounds limit it).
+    pub fn admits(&self, object_to_camera: &Isometry3<f64>) -> bool {
+        let (tilt, _, distance) = pose_geometry(object_to_camera);
+        if distance < self.distance_mm[0] * RANGE_SLACK_DISTANCE[0]
+            || distance > self.distance_mm[1] * RANGE_SLACK_DISTANCE[1]
+            || tilt > self.max_tilt_deg + RANGE_SLACK_TILT_DEG
+        {
+            return false;
+        }
+        let span = self.roll_deg[1] - self.roll_deg[0];
+        if span + 2.0 * RANGE_SLACK_ROLL_DEG >= 360.0 {
+            return true;
+        }
+        let roll = pose_roll_deg(object_to_camera);
+        let lo = self.roll_deg[0] - RANGE_SLACK_ROLL_DEG;
+        // Compare on the circle: shift roll into [lo, lo + 360).
+        let shifted = lo + (roll - lo).rem_euclid(360.0);
+        shifted <= self.roll_deg[1] + RANGE_SLACK_ROLL_DEG
+    }
+}
+
 /// The pose's tilt, off-axis angle, and distance, for checking samples.
 pub fn pose_geometry(object_to_camera: &Isometry3<f64>) -> (f64, f64, f64) {
     let minus_z = object_to_camera.rotation * -Vector3::z();
@@ -60,6 +105,29 @@ pub fn pose_geometry(object_to_camera: &Isometry3<f64>) -> (f64, f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sampled_poses_are_admitted_and_their_roll_recovered() {
+        let range = WorkingRange {
+            distance_mm: [450.0, 900.0],
+            max_tilt_deg: 40.0,
+            roll_deg: [-30.0, 60.0],
+            max_off_axis_deg: 8.0,
+        };
+        let mut rng = Rng::new(5);
+        for _ in 0..500 {
+            let pose = range.sample_object_to_camera(&mut rng);
+            assert!(range.admits(&pose));
+            let roll = pose_roll_deg(&pose);
+            assert!((-30.0 - 1e-6..=60.0 + 1e-6).contains(&roll), "roll {roll}");
+        }
+        let far = WorkingRange { distance_mm: [2000.0, 2100.0], ..range.clone() };
+        let pose = far.sample_object_to_camera(&mut rng);
+        assert!(!range.admits(&pose));
+        let rolled = WorkingRange { roll_deg: [150.0, 170.0], ..range.clone() };
+        let pose = rolled.sample_object_to_camera(&mut rng);
+        assert!(!range.admits(&pose));
+    }
 
     #[test]
     fn samples_stay_in_range_and_fill_it() {

@@ -1,7 +1,8 @@
 //! Identification speed: features + forward pass + assignment for the
 //! 8-mark pipe flange, against the 50 us target of the identification issue.
 
-use criterion::{Criterion, black_box};
+use criterion::Criterion;
+use std::hint::black_box;
 use itertag_core::{Constellation, Rng};
 use itertag_identification::{TrainingOptions, synthetic_views, train};
 
@@ -11,7 +12,7 @@ fn bench(c: &mut Criterion) {
     let options = TrainingOptions {
         views: 400,
         max_iterations: 30,
-        ..TrainingOptions::default()
+        ..TrainingOptions::improved()
     };
     let identifier = train(&constellation, &options, |_, _| {}).expect("train");
     let mut rng = Rng::new(5);

@@ -34,14 +34,6 @@ pub enum Encoding {
     /// point to the centroid of the detected points is `+x`: the input no
     /// longer depends on roll either.
     Canonical,
-    /// The detected points whitened (centroid removed, multiplied by the
-    /// inverse square root of their 2x2 covariance), then each row rotated
-    /// as in `Canonical`. Under weak perspective a planar layout's image is
-    /// an affine map of the layout; whitening removes the map up to a
-    /// rotation and the row rotation removes that, so tilt, roll and
-    /// distance all drop out (exactly for planar layouts seen small, nearly
-    /// otherwise).
-    Whitened,
 }
 
 impl Encoding {
@@ -51,7 +43,6 @@ impl Encoding {
             Encoding::Paper => "paper",
             Encoding::Scaled => "scaled",
             Encoding::Canonical => "canonical",
-            Encoding::Whitened => "whitened",
         }
     }
 }
@@ -101,16 +92,12 @@ pub fn check_points(pixels: &[Point2<f64>], n_ids: usize) -> Result<()> {
 /// The raw (not yet z-scored) input rows for normalised points `q`, one row
 /// per point, `2 (n_ids - 1)` columns. `q` must have 2..=`n_ids` points.
 pub fn rows(q: &[Point2<f64>], n_ids: usize, encoding: Encoding) -> DMatrix<f64> {
-    if encoding == Encoding::Whitened {
-        let w = whiten(q);
-        return rows(&w, n_ids, Encoding::Canonical);
-    }
     let m = q.len();
     let width = 2 * (n_ids - 1);
     let centroid = q.iter().fold(nalgebra::Vector2::zeros(), |a, p| a + p.coords) / m as f64;
     let scale = match encoding {
         Encoding::Paper => 1.0,
-        Encoding::Scaled | Encoding::Canonical | Encoding::Whitened => {
+        Encoding::Scaled | Encoding::Canonical => {
             let r2 = q
                 .iter()
                 .map(|p| (p.coords - centroid).norm_squared())
@@ -159,28 +146,6 @@ pub fn rows(q: &[Point2<f64>], n_ids: usize, encoding: Encoding) -> DMatrix<f64>
     out
 }
 
-/// Centroid removed and multiplied by the inverse square root of the
-/// points' covariance; points returned unchanged (centred) when the
-/// covariance is singular (collinear points).
-fn whiten(q: &[Point2<f64>]) -> Vec<Point2<f64>> {
-    let m = q.len() as f64;
-    let c = q.iter().fold(nalgebra::Vector2::zeros(), |a, p| a + p.coords) / m;
-    let mut cov = nalgebra::Matrix2::zeros();
-    for p in q {
-        let d = p.coords - c;
-        cov += d * d.transpose() / m;
-    }
-    let eig = nalgebra::SymmetricEigen::new(cov);
-    let (l0, l1) = (eig.eigenvalues[0], eig.eigenvalues[1]);
-    if !(l0 > 1e-18 && l1 > 1e-18) {
-        return q.iter().map(|p| Point2::from(p.coords - c)).collect();
-    }
-    let inv_sqrt = eig.eigenvectors
-        * nalgebra::Matrix2::new(1.0 / l0.sqrt(), 0.0, 0.0, 1.0 / l1.sqrt())
-        * eig.eigenvectors.transpose();
-    q.iter().map(|p| Point2::from(inv_sqrt * (p.coords - c))).collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -212,24 +177,6 @@ mod tests {
         let a = rows(&q, 5, Encoding::Scaled);
         let b = rows(&far, 5, Encoding::Scaled);
         assert!((a - b).abs().max() < 1e-12);
-    }
-
-    #[test]
-    fn whitened_rows_do_not_depend_on_affine_maps() {
-        let q: Vec<Point2<f64>> = [(0.0, 0.0), (1.0, 2.0), (-1.0, 0.5), (0.3, -0.7), (2.0, -1.0)]
-            .iter()
-            .map(|&(x, y)| Point2::new(x, y))
-            .collect();
-        // Rotation by 1 rad, anisotropic scale, shear, shift (det > 0).
-        let a = nalgebra::Matrix2::new(0.54, -0.84, 0.84, 0.54)
-            * nalgebra::Matrix2::new(0.3, 0.1, 0.0, 0.17);
-        let mapped: Vec<Point2<f64>> = q
-            .iter()
-            .map(|p| Point2::from(a * p.coords + nalgebra::Vector2::new(3.0, -2.0)))
-            .collect();
-        let r1 = rows(&q, 6, Encoding::Whitened);
-        let r2 = rows(&mapped, 6, Encoding::Whitened);
-        assert!((r1 - r2).abs().max() < 1e-9);
     }
 
     #[test]

@@ -7,7 +7,8 @@
 //! geometry decides whether it could be right at all: when another
 //! assignment of ids, with some physical pose, puts the same marks within
 //! `ambiguity_tolerance_px` of the same points
-//! ([`itertag_pose::ambiguity::margin`]), the case is *indistinguishable*
+//! ([`itertag_pose::ambiguity::margin`]; alternatives within the working
+//! range only), the case is *indistinguishable*
 //! and counted separately, so the report names the layouts' blind spots
 //! from the geometry instead of blaming the identifier for them.
 
@@ -81,7 +82,7 @@ fn judge(
     });
     let wrong = answer.is_some() && !right;
     let indistinguishable =
-        margin(constellation, observed, tolerance_px).is_some_and(|(m, _)| m < tolerance_px);
+        margin(constellation, observed, tolerance_px, true).is_some_and(|(m, _)| m < tolerance_px);
     Cell {
         views: 1,
         right: usize::from(right),

@@ -59,6 +59,7 @@ pub fn margin(
     constellation: &Constellation,
     observed: &[Correspondence],
     tolerance_px: f64,
+    within_working_range: bool,
 ) -> Option<(f64, Vec<usize>)> {
     if observed.len() < 4 {
         return None;
@@ -131,6 +132,11 @@ pub fn margin(
                     let Ok(est) = refine(constellation, &alt, &pose, &options) else {
                         continue;
                     };
+                    if within_working_range
+                        && !constellation.working_range.admits(&est.object_to_camera)
+                    {
+                        continue;
+                    }
                     let r = est.residuals_px.iter().copied().fold(0.0, f64::max);
                     if best.as_ref().is_none_or(|b| r < b.0) {
                         best = Some((r, assignment));
@@ -188,6 +194,8 @@ pub struct LintReport {
     pub sampled_views: usize,
     /// Margin below which a view counts as ambiguous, pixels.
     pub tolerance_px: f64,
+    /// Whether only alternatives within the working range counted.
+    pub within_working_range: bool,
     /// All marks, then each single mark missing, then each pair.
     pub rows: Vec<LintRow>,
 }
@@ -197,7 +205,13 @@ pub struct LintReport {
 /// facing the camera or off the image in a view are missing anyway; a row
 /// counts only the views where exactly its marks are missing by choice and
 /// all others are seen. Pairs are skipped when fewer than 4 marks remain.
-pub fn lint(constellation: &Constellation, views: usize, tolerance_px: f64, seed: u64) -> LintReport {
+pub fn lint(
+    constellation: &Constellation,
+    views: usize,
+    tolerance_px: f64,
+    within_working_range: bool,
+    seed: u64,
+) -> LintReport {
     let n = constellation.markers.len();
     let mut sets: Vec<Vec<usize>> = vec![Vec::new()];
     for i in 0..n {
@@ -223,20 +237,45 @@ pub fn lint(constellation: &Constellation, views: usize, tolerance_px: f64, seed
             poses.push(seen);
         }
     }
+    // Margins per (set, view), computed on all cores in a fixed layout so
+    // the report does not depend on the thread count.
+    let jobs: Vec<(usize, usize)> = (0..sets.len())
+        .flat_map(|s| (0..poses.len()).map(move |v| (s, v)))
+        .collect();
+    let threads = std::thread::available_parallelism().map_or(1, |t| t.get());
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<std::sync::Mutex<f64>> =
+        jobs.iter().map(|_| std::sync::Mutex::new(f64::INFINITY)).collect();
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| {
+                loop {
+                    let j = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(&(s, v)) = jobs.get(j) else { break };
+                    let observed: Vec<Correspondence> = poses[v]
+                        .iter()
+                        .enumerate()
+                        .filter(|(i, _)| !sets[s].contains(i))
+                        .filter_map(|(i, p)| p.map(|pixel| Correspondence { marker: i, pixel }))
+                        .collect();
+                    let m = margin(constellation, &observed, tolerance_px, within_working_range)
+                        .map_or(f64::INFINITY, |m| m.0);
+                    if let Ok(mut slot) = results[j].lock() {
+                        *slot = m;
+                    }
+                }
+            });
+        }
+    });
+    let all: Vec<f64> = results
+        .into_iter()
+        .map(|m| m.into_inner().unwrap_or(f64::INFINITY))
+        .collect();
     let rows = sets
         .iter()
-        .map(|missing| {
-            let mut margins: Vec<f64> = Vec::with_capacity(poses.len());
-            for seen in &poses {
-                let observed: Vec<Correspondence> = seen
-                    .iter()
-                    .enumerate()
-                    .filter(|(i, _)| !missing.contains(i))
-                    .filter_map(|(i, p)| p.map(|pixel| Correspondence { marker: i, pixel }))
-                    .collect();
-                let m = margin(constellation, &observed, tolerance_px).map_or(f64::INFINITY, |m| m.0);
-                margins.push(m);
-            }
+        .enumerate()
+        .map(|(s, missing)| {
+            let mut margins: Vec<f64> = all[s * poses.len()..(s + 1) * poses.len()].to_vec();
             margins.sort_by(f64::total_cmp);
             let finite = |v: f64| v.is_finite().then_some(v);
             LintRow {
@@ -251,6 +290,7 @@ pub fn lint(constellation: &Constellation, views: usize, tolerance_px: f64, seed
     LintReport {
         sampled_views: poses.len(),
         tolerance_px,
+        within_working_range,
         rows,
     }
 }

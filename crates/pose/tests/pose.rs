@@ -130,12 +130,12 @@ fn a_square_layout_is_ambiguous_and_the_shipped_ones_are_not() {
     }
     let mut rng = Rng::new(1);
     let (_, corr) = seen(&square, &mut rng);
-    let (m, _) = margin(&square, &corr, 1.0).expect("an alternative exists");
+    let (m, _) = margin(&square, &corr, 1.0, false).expect("an alternative exists");
     assert!(m < 1e-3, "square margin {m}");
 
     for name in ["knuckle", "pipe_flange", "bridging_link"] {
         let c = config(name);
-        let report = lint(&c, 12, 1.0, 1);
+        let report = lint(&c, 12, 1.0, false, 1);
         let all = &report.rows[0];
         assert!(all.missing.is_empty() && all.views == 12);
         assert_eq!(all.ambiguous, 0, "{name}: all marks seen yet ambiguous");
