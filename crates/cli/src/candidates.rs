@@ -262,7 +262,47 @@ pub(crate) fn run_train_filter(args: &TrainFilterArgs) -> Result<()> {
         );
     }
     let started = std::time::Instant::now();
-    let results = detect_all(&dataset, &images, &detector, "candidates");
+    let feature_set = if args.features == "paper" {
+        FeatureSet::Paper
+    } else {
+        FeatureSet::Extended
+    };
+    let params = ForestParams {
+        seed: args.seed,
+        trees: args.trees,
+        max_depth: args.max_depth,
+        min_samples_leaf: args.min_leaf,
+        ..ForestParams::default()
+    };
+    let (model, errors) = train_filter(&dataset, &images, &detector, feature_set, &params)?;
+    model.save(&args.out)?;
+    let t = model.training();
+    eprintln!(
+        "trained on {} images ({} unreadable): {} marker and {} other candidates; threshold {:.3}; out-of-bag TPR {:.4}, FPR {:.4}; {:.1} s; wrote {}",
+        images.len() - errors,
+        errors,
+        t.positives,
+        t.negatives,
+        model.threshold(),
+        t.oob_true_positive_rate,
+        t.oob_false_positive_rate,
+        started.elapsed().as_secs_f64(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// Trains a filter on the candidates of `images` (training labels from the
+/// dataset's labels); returns it and the number of unreadable images.
+pub(crate) fn train_filter(
+    dataset: &Dataset,
+    images: &[&itertag_core::ImageLabel],
+    detector: &CandidateDetector,
+    feature_set: FeatureSet,
+    params: &ForestParams,
+) -> Result<(FilterModel, usize)> {
+    let c = &dataset.constellation;
+    let results = detect_all(dataset, images, detector, "candidates");
     let mut samples = Vec::new();
     let mut errors = 0;
     for (label, result) in images.iter().zip(results) {
@@ -281,32 +321,6 @@ pub(crate) fn run_train_filter(args: &TrainFilterArgs) -> Result<()> {
             }
         }
     }
-    let feature_set = if args.features == "paper" {
-        FeatureSet::Paper
-    } else {
-        FeatureSet::Extended
-    };
-    let params = ForestParams {
-        seed: args.seed,
-        trees: args.trees,
-        max_depth: args.max_depth,
-        min_samples_leaf: args.min_leaf,
-        ..ForestParams::default()
-    };
-    let model = FilterModel::train(&samples, feature_set, c.marker.appearance, &params)?;
-    model.save(&args.out)?;
-    let t = model.training();
-    eprintln!(
-        "trained on {} images ({} unreadable): {} marker and {} other candidates; threshold {:.3}; out-of-bag TPR {:.4}, FPR {:.4}; {:.1} s; wrote {}",
-        images.len() - errors,
-        errors,
-        t.positives,
-        t.negatives,
-        model.threshold(),
-        t.oob_true_positive_rate,
-        t.oob_false_positive_rate,
-        started.elapsed().as_secs_f64(),
-        args.out.display()
-    );
-    Ok(())
+    let model = FilterModel::train(&samples, feature_set, c.marker.appearance, params)?;
+    Ok((model, errors))
 }

@@ -226,13 +226,11 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
         let table = occlusion_table(
             &constellation,
             &views,
-            |points| {
+            |_, observed| {
                 progress.inc(1);
-                let id = identifier.identify(points).ok()?;
-                id.ids
-                    .iter()
-                    .map(|id| constellation.markers.iter().position(|m| m.id == *id))
-                    .collect()
+                let points: Vec<nalgebra::Point2<f64>> = observed.iter().map(|c| c.pixel).collect();
+                let id = identifier.identify(&points).ok()?;
+                itertag_pipeline::occlusion::answer_from_ids(&constellation, &id.ids)
             },
             args.ambiguity_tolerance,
             0,

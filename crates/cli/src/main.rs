@@ -5,6 +5,8 @@
 //! command line itself is wrong (clap's usage errors).
 
 mod candidates;
+mod detect;
+mod evaluate;
 mod identify;
 mod progress;
 mod synth;
@@ -39,6 +41,9 @@ enum Command {
     TrainIdentifier(identify::TrainIdentifierArgs),
     IdentificationReport(identify::IdentificationReportArgs),
     Lint(identify::LintArgs),
+    Train(detect::TrainArgs),
+    Detect(detect::DetectArgs),
+    Evaluate(evaluate::EvaluateArgs),
 }
 
 fn main() {
@@ -51,6 +56,9 @@ fn main() {
         Command::TrainIdentifier(args) => identify::run_train(&args),
         Command::IdentificationReport(args) => identify::run_report(&args),
         Command::Lint(args) => identify::run_lint(&args),
+        Command::Train(args) => detect::run_train(&args),
+        Command::Detect(args) => detect::run_detect(&args),
+        Command::Evaluate(args) => evaluate::run(&args),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

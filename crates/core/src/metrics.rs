@@ -126,6 +126,61 @@ pub fn training_labels(
         .collect()
 }
 
+/// Whether a reported marker is right: the visible labelled mark with that
+/// id lies within the match tolerance of the reported centre.
+pub fn reported_marker_is_right(
+    constellation: &Constellation,
+    label: &ImageLabel,
+    id: u32,
+    centre_px: &nalgebra::Point2<f64>,
+    tolerance_override_px: Option<f64>,
+) -> bool {
+    let Some(m) = label.marker(id).filter(|m| m.visible) else {
+        return false;
+    };
+    let Some(truth) = m.centre_px else {
+        return false;
+    };
+    let tol = tolerance_override_px.unwrap_or_else(|| label.match_tolerance_px(constellation, id));
+    (truth - centre_px).norm() <= tol
+}
+
+/// The end-to-end judgement of one image's identification (the pipeline
+/// rows of the evaluation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Judgement {
+    /// Identified, at least 4 marks reported, every one right.
+    Right,
+    /// Identified with some reported mark wrong.
+    Wrong,
+    /// Identified with fewer than 4 marks, all right (counts as neither).
+    TooFew,
+    /// Not identified (rejected, not found or error).
+    NotIdentified,
+}
+
+/// Judges an image's reported markers `(id, centre)`; `identified` is
+/// whether the status was `identified`.
+pub fn judge_identification(
+    constellation: &Constellation,
+    label: &ImageLabel,
+    identified: bool,
+    reported: &[(u32, nalgebra::Point2<f64>)],
+    tolerance_override_px: Option<f64>,
+) -> Judgement {
+    if !identified {
+        return Judgement::NotIdentified;
+    }
+    let all_right = reported.iter().all(|(id, c)| {
+        reported_marker_is_right(constellation, label, *id, c, tolerance_override_px)
+    });
+    match (all_right, reported.len() >= 4) {
+        (false, _) => Judgement::Wrong,
+        (true, true) => Judgement::Right,
+        (true, false) => Judgement::TooFew,
+    }
+}
+
 fn ratio(num: usize, den: usize) -> Option<f64> {
     (den > 0).then(|| num as f64 / den as f64)
 }

@@ -1,10 +1,27 @@
 //! `itertag-pipeline`: the stages stitched together, and their evaluation.
 //!
+//! - [`bundle`]: the model bundle (config + filter + identifier + settings);
+//! - [`detect`]: [`Pipeline`], one call per image, hypotheses verified by
+//!   [`verify`]'s explicit acceptance test; results as [`result`]'s
+//!   contract objects;
 //! - [`occlusion`]: the paper's Table III (true correspondence rate with
 //!   each mark missing), with the geometrically indistinguishable cases
 //!   named, for any identification procedure.
 //! - [`paper`]: the paper's published figures, for side-by-side tables.
 
+pub mod annotate;
+pub mod bundle;
+pub mod detect;
+pub mod error;
+pub mod evaluate;
 pub mod occlusion;
 pub mod paper;
 pub mod parallel;
+pub mod plot;
+pub mod result;
+pub mod verify;
+
+pub use bundle::ModelBundle;
+pub use detect::{Outcome, Pipeline};
+pub use error::{PipelineError, Result};
+pub use result::{DetectionResult, Status};

@@ -12,7 +12,6 @@
 //! and counted separately, so the report names the layouts' blind spots
 //! from the geometry instead of blaming the identifier for them.
 
-use nalgebra::Point2;
 use serde::Serialize;
 
 use itertag_core::Constellation;
@@ -67,9 +66,10 @@ pub struct OcclusionTable {
     pub missing: Vec<(u32, Cell)>,
 }
 
-/// What an identification procedure answers for a set of points: the
-/// marker index (config order) of each point, or `None` when it declines.
-pub type Answer = Option<Vec<usize>>;
+/// What an identification procedure answers for a set of points: for each
+/// point the marker index (config order) it was given, `None` for a point
+/// it did not report; `None` overall when it declines (rejects the view).
+pub type Answer = Option<Vec<Option<usize>>>;
 
 fn judge(
     constellation: &Constellation,
@@ -78,9 +78,11 @@ fn judge(
     tolerance_px: f64,
 ) -> Cell {
     let right = answer.as_ref().is_some_and(|a| {
-        a.len() == observed.len() && a.iter().zip(observed).all(|(m, o)| *m == o.marker)
+        a.len() == observed.len() && a.iter().zip(observed).all(|(m, o)| *m == Some(o.marker))
     });
-    let wrong = answer.is_some() && !right;
+    let wrong = answer.as_ref().is_some_and(|a| {
+        a.iter().zip(observed).any(|(m, o)| m.is_some_and(|m| m != o.marker))
+    });
     let indistinguishable =
         margin(constellation, observed, tolerance_px, true).is_some_and(|(m, _)| m < tolerance_px);
     Cell {
@@ -93,18 +95,20 @@ fn judge(
 }
 
 /// Computes Table III over `views`, each holding every constellation mark
-/// once (any order). `identify` gets the points in the order given.
+/// once (any order). `identify(view_index, observed)` answers for the
+/// observed correspondences (the truth is in them; a procedure must only
+/// look at the pixels, or at its own data for that view).
 pub fn occlusion_table(
     constellation: &Constellation,
     views: &[Vec<Correspondence>],
-    identify: impl Fn(&[Point2<f64>]) -> Answer + Sync,
+    identify: impl Fn(usize, &[Correspondence]) -> Answer + Sync,
     ambiguity_tolerance_px: f64,
     threads: usize,
 ) -> OcclusionTable {
     let n = constellation.markers.len();
-    let per_view: Vec<(Cell, Vec<Cell>)> = parallel::map(views, threads, |view| {
-        let points: Vec<Point2<f64>> = view.iter().map(|c| c.pixel).collect();
-        let all = judge(constellation, view, &identify(&points), ambiguity_tolerance_px);
+    let indexed: Vec<(usize, &Vec<Correspondence>)> = views.iter().enumerate().collect();
+    let per_view: Vec<(Cell, Vec<Cell>)> = parallel::map(&indexed, threads, |&(v, view)| {
+        let all = judge(constellation, view, &identify(v, view), ambiguity_tolerance_px);
         let missing = (0..n)
             .map(|k| {
                 let rest: Vec<Correspondence> =
@@ -112,8 +116,7 @@ pub fn occlusion_table(
                 if rest.len() != n - 1 {
                     return Cell::default();
                 }
-                let pts: Vec<Point2<f64>> = rest.iter().map(|c| c.pixel).collect();
-                judge(constellation, &rest, &identify(&pts), ambiguity_tolerance_px)
+                judge(constellation, &rest, &identify(v, &rest), ambiguity_tolerance_px)
             })
             .collect();
         (all, missing)
@@ -129,4 +132,13 @@ pub fn occlusion_table(
         }
     }
     table
+}
+
+/// An [`Answer`] from an identifier that names every point (`ids` by point).
+pub fn answer_from_ids(constellation: &Constellation, ids: &[u32]) -> Answer {
+    Some(
+        ids.iter()
+            .map(|id| constellation.markers.iter().position(|m| m.id == *id))
+            .collect(),
+    )
 }

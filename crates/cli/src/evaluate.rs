@@ -1,0 +1,255 @@
+//! `itertag evaluate`: the paper's Tables II-V for a model on a dataset.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use itertag_core::Dataset;
+use itertag_core::metrics::Judgement;
+use itertag_pipeline::evaluate::{Evaluation, EvaluationOptions, evaluate};
+use itertag_pipeline::occlusion::OcclusionTable;
+use itertag_pipeline::{ModelBundle, Pipeline, Status, paper, plot};
+use serde_json::Value;
+
+use crate::progress::bar;
+
+/// Evaluate a model bundle on a dataset's test split: the paper's Tables II-V.
+///
+/// Writes DIR/report.md (the tables in the paper's layout, the paper's
+/// figures beside ours), DIR/report.json (the data contract's keys), plots
+/// (per-mark occlusion rates, pose-error distributions) and annotated
+/// examples (identified, rejected, and every wrong identification, up to a
+/// few each) under DIR/examples. The folder is built beside DIR and renamed
+/// into place when complete.
+#[derive(Args)]
+pub(crate) struct EvaluateArgs {
+    /// Model bundle (from `itertag train`).
+    #[arg(long, value_name = "MODEL")]
+    model: PathBuf,
+    /// Dataset folder (itertag-dataset/1); its test split is evaluated.
+    #[arg(long, value_name = "DIR")]
+    dataset: PathBuf,
+    /// Report folder to write (replaced if it exists).
+    #[arg(long, value_name = "DIR")]
+    report: PathBuf,
+    /// Override the match tolerance, pixels.
+    #[arg(long, value_name = "PX")]
+    tolerance: Option<f64>,
+    /// Annotated examples per kind (identified, rejected, wrong).
+    #[arg(long, default_value_t = 3)]
+    examples: usize,
+}
+
+fn pct(v: &Value) -> String {
+    v.as_f64().map_or_else(|| "n/a".into(), |v| format!("{:.1}%", 100.0 * v))
+}
+
+fn pctf(v: Option<f64>) -> String {
+    v.map_or_else(|| "n/a".into(), |v| format!("{:.1}%", 100.0 * v))
+}
+
+fn num(v: &Value) -> String {
+    v.as_f64().map_or_else(|| "n/a".into(), |v| format!("{v:.2}"))
+}
+
+fn table3_md(use_case: &str, ours: &OcclusionTable, alone: &OcclusionTable) -> String {
+    let mut s = String::from(
+        "| case | paper | ours: verified pipeline | wrong | ours: identifier alone | wrong | indistinguishable |\n|---|---|---|---|---|---|---|\n",
+    );
+    let mut row = |name: String, p: Option<f64>, a: &itertag_pipeline::occlusion::Cell, b: &itertag_pipeline::occlusion::Cell| {
+        s.push_str(&format!(
+            "| {name} | {} | {} | {} | {} | {} | {} of {} |\n",
+            pctf(p),
+            pctf(a.rate()),
+            a.wrong,
+            pctf(b.rate()),
+            b.wrong,
+            a.indistinguishable,
+            a.views
+        ));
+    };
+    row("all present".into(), paper::table2_identification(use_case), &ours.all_present, &alone.all_present);
+    for ((id, a), (_, b)) in ours.missing.iter().zip(&alone.missing) {
+        row(format!("#{id} missing"), paper::table3(use_case, *id), a, b);
+    }
+    s
+}
+
+fn markdown(e: &Evaluation, model: &str) -> String {
+    let r = &e.report;
+    let uc = r["use_case"].as_str().unwrap_or("");
+    let p2 = paper::table2(uc);
+    let pp = |i: usize| p2.map_or_else(|| "n/a".to_string(), |p| format!("{:.0}%", 100.0 * p[i]));
+    let mut s = format!(
+        "# itertag evaluation: {uc}\n\nModel `{model}`, dataset `{}`: {} images, {} in the test split. \
+         The paper's figures are from real images (synthetic for the bridging link); ours from the dataset named here.\n\n",
+        r["dataset"].as_str().unwrap_or(""),
+        r["images"],
+        r["test_images"]
+    );
+    s.push_str("## Table II: robustness at consecutive pipeline stages\n\n| stage | measure | paper | ours |\n|---|---|---|---|\n");
+    let rows = [
+        ("Candidate generation", "detection rate", 0, "candidate_detection_rate"),
+        ("", "false candidate rate", 1, "false_candidate_rate"),
+        ("Filtering", "true positive rate", 2, "filter_true_positive_rate"),
+        ("", "false positive rate", 3, "filter_false_positive_rate"),
+        ("Identification", "true identification rate", 4, "identification_rate"),
+        ("Full pipeline", "detection rate", 5, "full_pipeline_detection_rate"),
+    ];
+    for (stage, what, i, key) in rows {
+        s.push_str(&format!("| {stage} | {what} | {} | {} |\n", pp(i), pct(&r[key])));
+    }
+    s.push_str(&format!(
+        "| | wrong identification rate | not reported | {} |\n| | rejection rate (rejected or not found) | not reported | {} |\n\n",
+        pct(&r["wrong_identification_rate"]),
+        pct(&r["rejection_rate"])
+    ));
+    s.push_str(&format!(
+        "Identification rate over {} test images with every mark visible, detected and kept. Centre error of detected marks: mean {} px, max {} px.\n\n",
+        r["identification_images"],
+        num(&r["centre_error_px"]["mean"]),
+        num(&r["centre_error_px"]["max"])
+    ));
+    s.push_str(&format!(
+        "## Table III: true correspondence rate with one mark missing\n\nOver {} test images with every mark visible and detected; mark k's candidate is removed and the rest identified. \
+         An indistinguishable case is one where another assignment with a pose in the working range explains the remaining points within 1 px (computed from the geometry).\n\n",
+        r["occlusion_views"]
+    ));
+    s.push_str(&table3_md(uc, &e.occlusion_pipeline, &e.occlusion_identifier));
+    s.push_str("\n![per-mark occlusion rates](occlusion.png)\n\n");
+    let names = ["e_t (mm)", "e_x (mm)", "e_y (mm)", "e_z (mm)", "e_R (deg)", "e_a (deg)", "e_b (deg)", "e_c (deg)"];
+    let keys = ["e_t", "e_x", "e_y", "e_z", "e_R", "e_a", "e_b", "e_c"];
+    let p45 = paper::tables45(uc);
+    s.push_str(&format!(
+        "## Tables IV and V: pose accuracy and precision\n\nAccuracy over {} right identifications with a known pose; precision (spread of repeated estimates) over {} pose groups.\n\n\
+         | error | paper acc. mean | paper acc. max | ours acc. mean | ours acc. max | paper prec. mean | paper prec. max | ours prec. mean | ours prec. max |\n|---|---|---|---|---|---|---|---|---|\n",
+        e.accuracy.len(),
+        r["pose_groups"]
+    ));
+    for (k, (name, key)) in names.iter().zip(keys).enumerate() {
+        let pv = |j: usize| p45.map_or_else(|| "n/a".to_string(), |p| format!("{:.2}", p[k][j]));
+        let a = &r["pose"]["accuracy"][key];
+        let pr = &r["pose"]["precision"][key];
+        s.push_str(&format!(
+            "| {name} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            pv(0),
+            pv(1),
+            num(&a["mean"]),
+            num(&a["max"]),
+            pv(2),
+            pv(3),
+            num(&pr["mean"]),
+            num(&pr["max"])
+        ));
+    }
+    s.push_str("\n![translation error](pose_e_t.png)\n![rotation error](pose_e_R.png)\n\n");
+    s.push_str(&format!(
+        "## Timing\n\nPer image, decoding included: median {} ms, 95th percentile {} ms (one thread per image, {} threads).\n",
+        num(&r["timing_ms"]["median_total"]),
+        num(&r["timing_ms"]["p95_total"]),
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    ));
+    s
+}
+
+pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
+    let bundle = ModelBundle::load(&args.model)?;
+    let dataset = Dataset::load(&args.dataset)?;
+    if dataset.constellation.fingerprint() != bundle.constellation.fingerprint() {
+        anyhow::bail!(
+            "{}: the dataset's constellation `{}` is not the model's (`{}` in {}); evaluate with a model trained for it",
+            dataset.labels_path().display(),
+            dataset.constellation.name,
+            bundle.constellation.name,
+            args.model.display()
+        );
+    }
+    let pipeline = Pipeline::new(bundle);
+    let n_test = dataset.images.iter().filter(|i| i.split == itertag_core::Split::Test).count();
+    let progress = bar(n_test * (2 + pipeline.bundle().constellation.markers.len()), "evaluating");
+    let options = EvaluationOptions {
+        tolerance_override_px: args.tolerance,
+        ..EvaluationOptions::default()
+    };
+    let e = evaluate(&pipeline, &dataset, &args.dataset.display().to_string(), &options, &|| progress.inc(1));
+    progress.finish_and_clear();
+
+    let tmp = itertag_core::io::temporary_sibling(&args.report);
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp)?;
+    }
+    std::fs::create_dir_all(tmp.join("examples")).with_context(|| format!("{}: cannot create", tmp.display()))?;
+    let c = &pipeline.bundle().constellation;
+    let labels: Vec<String> = c.markers.iter().map(|m| format!("#{}", m.id)).collect();
+    let ours: Vec<Option<f64>> = e.occlusion_pipeline.missing.iter().map(|(_, cell)| cell.rate()).collect();
+    let alone: Vec<Option<f64>> = e.occlusion_identifier.missing.iter().map(|(_, cell)| cell.rate()).collect();
+    let theirs: Vec<Option<f64>> = c.markers.iter().map(|m| paper::table3(&c.name, m.id)).collect();
+    let plots = [
+        plot::bar_chart(
+            &tmp.join("occlusion.png"),
+            &format!("{}: true correspondence rate with mark k missing", c.name),
+            &labels,
+            &[
+                ("ours: verified pipeline".into(), ours),
+                ("ours: identifier alone".into(), alone),
+                ("paper".into(), theirs),
+            ],
+        ),
+        plot::histogram(
+            &tmp.join("pose_e_t.png"),
+            &format!("{}: translation error e_t", c.name),
+            "mm",
+            &e.accuracy.iter().map(|a| a.e_t).collect::<Vec<_>>(),
+        ),
+        plot::histogram(
+            &tmp.join("pose_e_R.png"),
+            &format!("{}: rotation error e_R", c.name),
+            "deg",
+            &e.accuracy.iter().map(|a| a.e_r).collect::<Vec<_>>(),
+        ),
+    ];
+    for p in plots {
+        p.map_err(|m| anyhow::anyhow!("cannot draw a plot: {m}"))?;
+    }
+    // Examples: a few of each kind, every wrong one up to the limit.
+    let mut examples = String::from("\n## Examples\n\n");
+    for (kind, pick) in [
+        ("wrong", &(|j: Judgement, _s: Status| j == Judgement::Wrong) as &dyn Fn(Judgement, Status) -> bool),
+        ("rejected", &|j, s| j == Judgement::NotIdentified && s != Status::Error),
+        ("identified", &|j, _| j == Judgement::Right),
+    ] {
+        for rec in e.images.iter().filter(|r| pick(r.judgement, r.result.status)).take(args.examples) {
+            let label = &dataset.images[rec.index];
+            let name = format!("{kind}_{}.png", std::path::Path::new(&label.file).file_stem().map_or_else(|| "image".into(), |s| s.to_string_lossy()));
+            let _ = pipeline.detect_file_annotated(&dataset.image_path(label), &label.file, Some(&tmp.join("examples").join(&name)));
+            examples.push_str(&format!(
+                "- {kind}: `{}` ({}{}) ![](examples/{name})\n",
+                label.file,
+                rec.result.status.as_str(),
+                rec.result.reason.as_ref().map_or_else(String::new, |r| format!(": {r}"))
+            ));
+        }
+    }
+    let mut md = markdown(&e, &args.model.display().to_string());
+    md.push_str(&examples);
+    itertag_core::io::write_atomic(&tmp.join("report.md"), md.as_bytes())?;
+    itertag_core::io::write_json_atomic(&tmp.join("report.json"), &e.report)?;
+    if args.report.exists() {
+        std::fs::remove_dir_all(&args.report).with_context(|| format!("{}: cannot replace", args.report.display()))?;
+    }
+    std::fs::rename(&tmp, &args.report).with_context(|| format!("{}: cannot move into place", args.report.display()))?;
+    let r = &e.report;
+    println!(
+        "{}: full pipeline {} | wrong {} | rejected {} | identification {} | Table III min {} | e_t mean {} mm | median {} ms -> {}",
+        c.name,
+        pct(&r["full_pipeline_detection_rate"]),
+        pct(&r["wrong_identification_rate"]),
+        pct(&r["rejection_rate"]),
+        pct(&r["identification_rate"]),
+        pctf(e.occlusion_pipeline.missing.iter().filter_map(|(_, c)| c.rate()).reduce(f64::min)),
+        num(&r["pose"]["accuracy"]["e_t"]["mean"]),
+        num(&r["timing_ms"]["median_total"]),
+        args.report.display()
+    );
+    Ok(())
+}

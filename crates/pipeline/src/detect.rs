@@ -1,0 +1,526 @@
+//! One call per image: decode -> candidates -> filter -> identify -> pose
+//! -> verify.
+//!
+//! Hypotheses, cheapest first, each checked by [`crate::verify`]:
+//!
+//! 1. **The identifier.** The best-scored kept candidates (as many as the
+//!    constellation has marks) are identified by the network and the exact
+//!    assignment; the pose from them (and, for coplanar marks, IPPE's second
+//!    pose) is verified. When more candidates are kept than there are marks,
+//!    every subset of the right size among the best `N + extra_candidates`
+//!    is tried; when at most `N` are kept, also every subset that leaves one
+//!    out (dropping a suspicious point).
+//! 2. **P3P search** (only when nothing above verified): every triple of the
+//!    best `search_candidates` kept candidates against every ordered triple
+//!    of markers; each P3P pose is scored by how many other expected markers
+//!    land on kept candidates, and the best few are verified. This copes when
+//!    clutter confuses the network.
+//!
+//! Every verified hypothesis is kept; the one with the smallest false-alarm
+//! bound is reported, unless another verified hypothesis gives some
+//! candidate a different id: then the frame is `rejected` as ambiguous.
+//! Nothing unverified is ever reported as identified.
+
+use std::path::Path;
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Point3};
+
+use itertag_candidates::{CandidateDetector, read_image};
+use itertag_core::pose::rvec_tvec;
+use itertag_core::{GrayImage, ScoredCandidate};
+use itertag_pose::{Correspondence, PoseOptions, estimate, p3p};
+
+use crate::bundle::ModelBundle;
+use crate::result::{DetectionResult, IdentifiedMarker, PoseResult, Status, Timing};
+use crate::verify::{Background, Refusal, Verified, verify};
+
+/// A loaded model, ready to detect. Immutable: one `Pipeline` can serve
+/// many threads at once (it is `Sync`).
+#[derive(Debug)]
+pub struct Pipeline {
+    bundle: ModelBundle,
+    detector: CandidateDetector,
+}
+
+/// The identification outcome for a set of scored candidates.
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    /// `Identified`, `Rejected` or `NotFound`.
+    pub status: Status,
+    /// The accepted hypothesis, when identified.
+    pub verified: Option<Verified>,
+    /// How it was found.
+    pub method: Option<&'static str>,
+    /// Whether IPPE's other pose verified too (coplanar marks).
+    pub pose_ambiguous: bool,
+    /// Why it was rejected or not found.
+    pub reason: Option<String>,
+    /// Time in the identifier and the P3P search, ms.
+    pub identify_ms: f64,
+    /// Time in pose estimation and verification, ms.
+    pub pose_ms: f64,
+    /// Hypotheses verified.
+    pub hypotheses: usize,
+}
+
+fn choose(n: usize, k: usize) -> f64 {
+    (1..=k).map(|i| (n + 1 - i) as f64 / i as f64).product()
+}
+
+fn falling(n: usize, k: usize) -> f64 {
+    (0..k).map(|i| (n - i) as f64).product()
+}
+
+/// All `k`-subsets of `0..n` in lexicographic order.
+fn subsets(n: usize, k: usize) -> Vec<Vec<usize>> {
+    let mut out = Vec::new();
+    let mut idx: Vec<usize> = (0..k).collect();
+    if k > n {
+        return out;
+    }
+    loop {
+        out.push(idx.clone());
+        let mut i = k;
+        loop {
+            if i == 0 {
+                return out;
+            }
+            i -= 1;
+            if idx[i] != i + n - k {
+                break;
+            }
+        }
+        idx[i] += 1;
+        for j in i + 1..k {
+            idx[j] = idx[j - 1] + 1;
+        }
+    }
+}
+
+impl Pipeline {
+    /// Prepares a pipeline from a loaded bundle.
+    pub fn new(bundle: ModelBundle) -> Self {
+        let detector = CandidateDetector::new(&bundle.constellation, bundle.candidates);
+        Pipeline { bundle, detector }
+    }
+
+    /// The bundle in use.
+    pub fn bundle(&self) -> &ModelBundle {
+        &self.bundle
+    }
+
+    /// Candidates and filter scores of an image, with their times (ms).
+    pub fn score(
+        &self,
+        image: &GrayImage,
+    ) -> Result<(Vec<ScoredCandidate>, f64, f64), String> {
+        let t0 = Instant::now();
+        let candidates = self.detector.detect(image).map_err(|e| e.to_string())?;
+        let t1 = Instant::now();
+        let scored = self
+            .bundle
+            .filter
+            .score(candidates)
+            .map_err(|e| format!("filter: {e}"))?;
+        let t2 = Instant::now();
+        Ok((scored, ms(t1 - t0), ms(t2 - t1)))
+    }
+
+    /// Runs the whole pipeline on an image file; never fails: a bad file
+    /// gives status `error`. `name` is what the result's `file` says.
+    pub fn detect_file(&self, path: &Path, name: &str) -> DetectionResult {
+        self.detect_file_annotated(path, name, None)
+    }
+
+    /// As [`Pipeline::detect_file`], also writing an annotated PNG to
+    /// `annotate` (see [`crate::annotate`]); a failure to annotate is
+    /// printed as a warning and does not change the result.
+    pub fn detect_file_annotated(
+        &self,
+        path: &Path,
+        name: &str,
+        annotate: Option<&Path>,
+    ) -> DetectionResult {
+        let t0 = Instant::now();
+        let image = match read_image(path) {
+            Ok(image) => image,
+            Err(e) => {
+                let mut timing = Timing::default();
+                timing.decode = ms(t0.elapsed());
+                timing.total = timing.decode;
+                return DetectionResult::error(name, e.to_string(), timing);
+            }
+        };
+        let decode = ms(t0.elapsed());
+        let (mut result, scored) = self.run_image(&image, name);
+        result.timing_ms.decode = decode;
+        result.timing_ms.total += decode;
+        if let Some(out) = annotate {
+            let marks: Vec<(f64, f64, bool)> = scored
+                .iter()
+                .map(|s| (s.candidate.centre_px.x, s.candidate.centre_px.y, s.kept))
+                .collect();
+            if let Err(e) =
+                crate::annotate::write_detection(out, &image, &self.bundle.constellation, &result, &marks)
+            {
+                eprintln!("warning: {}: cannot write annotated image: {e}", out.display());
+            }
+        }
+        result
+    }
+
+    /// As [`Pipeline::detect_file`], also returning the scored candidates
+    /// (empty on error), for evaluation.
+    pub fn detect_file_scored(&self, path: &Path, name: &str) -> (DetectionResult, Vec<ScoredCandidate>) {
+        let t0 = Instant::now();
+        let image = match read_image(path) {
+            Ok(image) => image,
+            Err(e) => {
+                let mut timing = Timing::default();
+                timing.decode = ms(t0.elapsed());
+                timing.total = timing.decode;
+                return (DetectionResult::error(name, e.to_string(), timing), Vec::new());
+            }
+        };
+        let decode = ms(t0.elapsed());
+        let (mut result, scored) = self.run_image(&image, name);
+        result.timing_ms.decode = decode;
+        result.timing_ms.total += decode;
+        (result, scored)
+    }
+
+    /// Runs the pipeline on a decoded image.
+    pub fn detect_image(&self, image: &GrayImage, name: &str) -> DetectionResult {
+        self.run_image(image, name).0
+    }
+
+    fn run_image(&self, image: &GrayImage, name: &str) -> (DetectionResult, Vec<ScoredCandidate>) {
+        let t0 = Instant::now();
+        let cam = &self.bundle.constellation.camera;
+        if image.width() != cam.width as usize || image.height() != cam.height as usize {
+            let mut timing = Timing::default();
+            timing.total = ms(t0.elapsed());
+            let message = format!(
+                "image is {}x{} but the model's camera is {}x{}: use the camera the model was made for (no rescaling: it would change the intrinsics)",
+                image.width(),
+                image.height(),
+                cam.width,
+                cam.height
+            );
+            return (DetectionResult::error(name, message, timing), Vec::new());
+        }
+        let (scored, t_cand, t_filter) = match self.score(image) {
+            Ok(s) => s,
+            Err(e) => {
+                let mut timing = Timing::default();
+                timing.total = ms(t0.elapsed());
+                return (DetectionResult::error(name, e, timing), Vec::new());
+            }
+        };
+        let outcome = self.identify(&scored);
+        let mut result = self.result(name, &scored, &outcome);
+        result.timing_ms = Timing {
+            decode: 0.0,
+            candidates: t_cand,
+            filter: t_filter,
+            identify: outcome.identify_ms,
+            pose: outcome.pose_ms,
+            total: ms(t0.elapsed()),
+        };
+        (result, scored)
+    }
+
+    /// The detection result object for an outcome (timings left at zero).
+    pub fn result(&self, name: &str, scored: &[ScoredCandidate], outcome: &Outcome) -> DetectionResult {
+        let c = &self.bundle.constellation;
+        let (markers, pose) = match (&outcome.status, &outcome.verified) {
+            (Status::Identified, Some(v)) => {
+                let mut markers: Vec<IdentifiedMarker> = v
+                    .matches
+                    .iter()
+                    .map(|&(k, m)| IdentifiedMarker {
+                        id: c.markers[m].id,
+                        x: scored[k].candidate.centre_px.x,
+                        y: scored[k].candidate.centre_px.y,
+                        score: scored[k].score.clamp(0.0, 1.0),
+                    })
+                    .collect();
+                markers.sort_by_key(|m| m.id);
+                let (rvec, tvec) = rvec_tvec(&v.object_to_camera);
+                (
+                    markers,
+                    Some(PoseResult {
+                        rvec,
+                        tvec,
+                        reprojection_rms_px: v.reprojection_rms_px,
+                    }),
+                )
+            }
+            _ => (Vec::new(), None),
+        };
+        let identified = outcome.status == Status::Identified;
+        DetectionResult {
+            file: name.to_string(),
+            status: outcome.status,
+            error: None,
+            markers,
+            pose,
+            candidates: scored.len(),
+            kept: scored.iter().filter(|s| s.kept).count(),
+            timing_ms: Timing::default(),
+            confidence: outcome
+                .verified
+                .as_ref()
+                .filter(|_| identified)
+                .map(|v| (1.0 - v.nfa).clamp(0.0, 1.0)),
+            false_alarm_bound: outcome.verified.as_ref().filter(|_| identified).map(|v| v.nfa),
+            method: outcome.method.filter(|_| identified),
+            pose_ambiguous: identified.then_some(outcome.pose_ambiguous),
+            reason: outcome.reason.clone(),
+        }
+    }
+
+    /// Identification, pose and verification on scored candidates.
+    pub fn identify(&self, scored: &[ScoredCandidate]) -> Outcome {
+        let c = &self.bundle.constellation;
+        let params = &self.bundle.verification;
+        let n = c.markers.len();
+        let mut kept: Vec<usize> = (0..scored.len()).filter(|&i| scored[i].kept).collect();
+        kept.sort_by(|&a, &b| scored[b].score.total_cmp(&scored[a].score).then(a.cmp(&b)));
+        let mut outcome = Outcome {
+            status: Status::NotFound,
+            verified: None,
+            method: None,
+            pose_ambiguous: false,
+            reason: None,
+            identify_ms: 0.0,
+            pose_ms: 0.0,
+            hypotheses: 0,
+        };
+        if kept.len() < 4 {
+            outcome.reason = Some(format!(
+                "{} candidates kept by the filter; a pose needs 4",
+                kept.len()
+            ));
+            return outcome;
+        }
+        let background = Background::new(c, scored);
+        let mut found: Vec<(Verified, &'static str, bool)> = Vec::new();
+        let mut best_refusal: Option<Refusal> = None;
+        let note = |r: Refusal, best: &mut Option<Refusal>| {
+            if let Refusal::Chance(v) = r {
+                if best.as_ref().is_none_or(|b| !matches!(b, Refusal::Chance(w) if *w <= v)) {
+                    *best = Some(r);
+                }
+            } else if best.is_none() {
+                *best = Some(r);
+            }
+        };
+
+        // 1. The identifier on subsets of the best kept candidates.
+        let pool = &kept[..kept.len().min(n + params.extra_candidates)];
+        let mut sets: Vec<Vec<usize>> = Vec::new();
+        if pool.len() <= n {
+            sets.push(pool.to_vec());
+            if pool.len() > 4 {
+                for drop in (0..pool.len()).rev() {
+                    let s: Vec<usize> =
+                        pool.iter().enumerate().filter(|(i, _)| *i != drop).map(|(_, &k)| k).collect();
+                    sets.push(s);
+                }
+            }
+        } else {
+            for idx in subsets(pool.len(), n) {
+                sets.push(idx.iter().map(|&i| pool[i]).collect());
+            }
+        }
+        let options = PoseOptions::default();
+        for set in &sets {
+            let t = Instant::now();
+            let points: Vec<_> = set.iter().map(|&k| scored[k].candidate.centre_px).collect();
+            let answer = self.bundle.identifier.identify(&points);
+            outcome.identify_ms += ms(t.elapsed());
+            let Ok(answer) = answer else { continue };
+            let t = Instant::now();
+            let corr: Vec<Correspondence> = set
+                .iter()
+                .zip(&answer.ids)
+                .filter_map(|(&k, id)| {
+                    let m = c.markers.iter().position(|m| m.id == *id)?;
+                    Some(Correspondence { marker: m, pixel: scored[k].candidate.centre_px })
+                })
+                .collect();
+            let family = choose(kept.len(), set.len()) * falling(n, set.len());
+            if let Ok(est) = estimate(c, &corr, &options) {
+                let mut poses = vec![est.object_to_camera];
+                if let Some((alt, _)) = est.alternative {
+                    poses.push(alt);
+                }
+                let mut first: Option<Verified> = None;
+                for (i, pose) in poses.iter().enumerate() {
+                    outcome.hypotheses += 1;
+                    match verify(c, params, &background, scored, pose, family) {
+                        Ok(v) => {
+                            if i == 0 {
+                                first = Some(v);
+                            } else if let Some(f) = first.take() {
+                                let same = same_ids(&f, &v);
+                                found.push((f, "identifier", same));
+                                if !same {
+                                    found.push((v, "identifier", false));
+                                }
+                            } else {
+                                found.push((v, "identifier", false));
+                            }
+                        }
+                        Err(r) => note(r, &mut best_refusal),
+                    }
+                }
+                if let Some(f) = first {
+                    found.push((f, "identifier", false));
+                }
+            }
+            outcome.pose_ms += ms(t.elapsed());
+            if found.iter().any(|(v, _, _)| v.matches.len() == v.expected && v.matches.len() >= set.len()) {
+                break;
+            }
+        }
+
+        // 2. P3P search.
+        if found.is_empty() {
+            let t = Instant::now();
+            let hypotheses = self.p3p_search(scored, &kept);
+            outcome.identify_ms += ms(t.elapsed());
+            let t = Instant::now();
+            let family = choose(kept.len(), 3) * falling(n, 3) * 4.0;
+            for pose in hypotheses {
+                outcome.hypotheses += 1;
+                match verify(c, params, &background, scored, &pose, family) {
+                    Ok(v) => found.push((v, "p3p_search", false)),
+                    Err(r) => note(r, &mut best_refusal),
+                }
+            }
+            outcome.pose_ms += ms(t.elapsed());
+        }
+
+        if found.is_empty() {
+            outcome.status = Status::Rejected;
+            outcome.reason = Some(match best_refusal {
+                Some(Refusal::Chance(v)) => format!(
+                    "no hypothesis verified: the best agreement could be chance (false-alarm bound {v:.2e} >= {:.0e})",
+                    params.max_false_alarms
+                ),
+                Some(Refusal::TooFewConfirmed(k)) => {
+                    format!("no hypothesis verified: at most {k} markers confirmed, 4 needed")
+                }
+                Some(Refusal::OutOfRange) => {
+                    "no hypothesis verified: poses outside the working range".into()
+                }
+                Some(Refusal::Pose(e)) => format!("no hypothesis verified: {e}"),
+                None => "no hypothesis could be formed".into(),
+            });
+            return outcome;
+        }
+        found.sort_by(|a, b| a.0.nfa.total_cmp(&b.0.nfa));
+        let (best, method, pose_ambiguous) = found[0].clone();
+        if let Some((other, _, _)) = found[1..].iter().find(|(v, _, _)| conflicts(&best, v)) {
+            outcome.status = Status::Rejected;
+            outcome.reason = Some(format!(
+                "ambiguous: two different identifications verify (false-alarm bounds {:.1e} and {:.1e})",
+                best.nfa, other.nfa
+            ));
+            return outcome;
+        }
+        outcome.status = Status::Identified;
+        outcome.verified = Some(best);
+        outcome.method = Some(method);
+        outcome.pose_ambiguous = pose_ambiguous;
+        outcome
+    }
+
+    /// P3P hypotheses from triples of the best kept candidates, best first
+    /// (by how many further expected markers land on kept candidates).
+    fn p3p_search(&self, scored: &[ScoredCandidate], kept: &[usize]) -> Vec<Isometry3<f64>> {
+        let c = &self.bundle.constellation;
+        let cam = &c.camera;
+        let n = c.markers.len();
+        let pool = &kept[..kept.len().min(self.bundle.verification.search_candidates)];
+        let mut scoredposes: Vec<(usize, f64, Isometry3<f64>)> = Vec::new();
+        let kept_pts: Vec<_> = kept.iter().map(|&k| scored[k].candidate.centre_px).collect();
+        for t in subsets(pool.len(), 3) {
+            let px = [
+                scored[pool[t[0]]].candidate.centre_px,
+                scored[pool[t[1]]].candidate.centre_px,
+                scored[pool[t[2]]].candidate.centre_px,
+            ];
+            for a in 0..n {
+                for b in 0..n {
+                    for d in 0..n {
+                        if a == b || b == d || a == d {
+                            continue;
+                        }
+                        let triple = [
+                            Correspondence { marker: a, pixel: px[0] },
+                            Correspondence { marker: b, pixel: px[1] },
+                            Correspondence { marker: d, pixel: px[2] },
+                        ];
+                        let Ok(poses) = p3p(c, &triple) else { continue };
+                        for pose in poses {
+                            let mut hits = 0usize;
+                            let mut err = 0.0;
+                            for m in &c.markers {
+                                let p: Point3<f64> = pose * m.position_mm;
+                                let nrm = pose.rotation * m.normal.into_inner();
+                                if p.z <= 0.0 || nrm.dot(&p.coords) >= 0.0 {
+                                    continue;
+                                }
+                                let Some(q) = cam.project(&p) else { continue };
+                                let dpx = cam.fx * c.marker.diameter_mm / p.z;
+                                let r = 3.0 * self.bundle.verification.min_radius_px.max(self.bundle.verification.radius_fraction * dpx);
+                                if let Some(dist) = kept_pts
+                                    .iter()
+                                    .map(|k| (k - q).norm())
+                                    .filter(|&dd| dd <= r)
+                                    .min_by(f64::total_cmp)
+                                {
+                                    hits += 1;
+                                    err += dist;
+                                }
+                            }
+                            if hits >= 4 {
+                                scoredposes.push((hits, err, pose));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        scoredposes.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.total_cmp(&b.1)));
+        scoredposes.truncate(6);
+        scoredposes.into_iter().map(|(_, _, p)| p).collect()
+    }
+}
+
+/// Whether two verified hypotheses give the same ids to the same candidates.
+fn same_ids(a: &Verified, b: &Verified) -> bool {
+    let mut x = a.matches.clone();
+    let mut y = b.matches.clone();
+    x.sort_unstable();
+    y.sort_unstable();
+    x == y
+}
+
+/// Whether two verified hypotheses disagree on some candidate's id or some
+/// id's candidate.
+fn conflicts(a: &Verified, b: &Verified) -> bool {
+    a.matches.iter().any(|&(ka, ma)| {
+        b.matches
+            .iter()
+            .any(|&(kb, mb)| (ka == kb && ma != mb) || (ma == mb && ka != kb))
+    })
+}
+
+fn ms(d: std::time::Duration) -> f64 {
+    d.as_secs_f64() * 1000.0
+}

@@ -1,0 +1,132 @@
+//! The detection result of one image, as the data contract's JSON object.
+
+use serde::Serialize;
+
+/// What happened to an image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Status {
+    /// Marks identified and a pose estimated (and verified).
+    Identified,
+    /// Marks found but no identification passed verification.
+    Rejected,
+    /// Too few marker candidates.
+    NotFound,
+    /// The input was bad (see `error`).
+    Error,
+}
+
+impl Status {
+    /// The contract's string.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Status::Identified => "identified",
+            Status::Rejected => "rejected",
+            Status::NotFound => "not_found",
+            Status::Error => "error",
+        }
+    }
+}
+
+/// One identified marker.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct IdentifiedMarker {
+    /// Constellation id.
+    pub id: u32,
+    /// Image centre, pixels.
+    pub x: f64,
+    /// Image centre, pixels.
+    pub y: f64,
+    /// The filter's probability that the candidate is a mark, in `[0, 1]`.
+    pub score: f64,
+}
+
+/// The reported pose.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PoseResult {
+    /// Rodrigues rotation, radians (`p_cam = R(rvec) p_obj + tvec`).
+    pub rvec: [f64; 3],
+    /// Translation, mm.
+    pub tvec: [f64; 3],
+    /// Reprojection RMS over the identified markers, pixels.
+    pub reprojection_rms_px: f64,
+}
+
+/// Per-stage wall-clock times, milliseconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Timing {
+    /// Reading and decoding the image file.
+    pub decode: f64,
+    /// MSER candidates and their features.
+    pub candidates: f64,
+    /// The candidate filter.
+    pub filter: f64,
+    /// Identification (the identifier and the P3P search).
+    pub identify: f64,
+    /// Pose estimation and verification.
+    pub pose: f64,
+    /// Everything.
+    pub total: f64,
+}
+
+/// The detection result of one image (the data contract's object, plus
+/// optional fields).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DetectionResult {
+    /// The image, as given.
+    pub file: String,
+    /// What happened.
+    pub status: Status,
+    /// What was wrong with the input (only with status `error`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// Identified markers (empty unless `identified`), by id.
+    pub markers: Vec<IdentifiedMarker>,
+    /// The pose (only when `identified`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pose: Option<PoseResult>,
+    /// Candidates found.
+    pub candidates: usize,
+    /// Candidates the filter kept.
+    pub kept: usize,
+    /// Per-stage times.
+    pub timing_ms: Timing,
+    /// Optional: `1 - NFA` of the accepted identification (see
+    /// `itertag_pipeline::verify`), when `identified`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub confidence: Option<f64>,
+    /// Optional: the bound on false alarms of the accepted identification.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub false_alarm_bound: Option<f64>,
+    /// Optional: how the identification was found (`identifier` or `p3p_search`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub method: Option<&'static str>,
+    /// Optional: for coplanar marks, true when the second IPPE pose also
+    /// verifies with the same ids (the pose, not the ids, is ambiguous).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pose_ambiguous: Option<bool>,
+    /// Optional: why the image was rejected or not found.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+}
+
+impl DetectionResult {
+    /// A result for an image that could not be processed.
+    pub fn error(file: &str, message: String, timing_ms: Timing) -> Self {
+        DetectionResult {
+            file: file.to_string(),
+            status: Status::Error,
+            error: Some(message),
+            markers: Vec::new(),
+            pose: None,
+            candidates: 0,
+            kept: 0,
+            timing_ms,
+            confidence: None,
+            false_alarm_bound: None,
+            method: None,
+            pose_ambiguous: None,
+            reason: None,
+        }
+    }
+}
