@@ -87,12 +87,17 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
             100.0 * t.validation_view_accuracy
         );
     }
+    let null_rate = itertag_pipeline::verify::null_admissible_rate(&c, 20_000, args.seed);
+    eprintln!("verification: {null_rate:.4} admissible poses per random hypothesis (f of the acceptance test)");
     let bundle = ModelBundle {
         constellation: c,
         candidates: params,
         filter,
         identifier,
-        verification: VerifyParams::default(),
+        verification: VerifyParams {
+            null_admissible_rate: Some(null_rate),
+            ..VerifyParams::default()
+        },
     };
     bundle.save(&args.out, args.force)?;
     eprintln!("wrote {} in {:.1} s", args.out.display(), started.elapsed().as_secs_f64());

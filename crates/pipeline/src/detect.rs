@@ -6,15 +6,20 @@
 //! 1. **The identifier.** The best-scored kept candidates (as many as the
 //!    constellation has marks) are identified by the network and the exact
 //!    assignment; the pose from them (and, for coplanar marks, IPPE's second
-//!    pose) is verified. When more candidates are kept than there are marks,
-//!    every subset of the right size among the best `N + extra_candidates`
-//!    is tried; when at most `N` are kept, also every subset that leaves one
-//!    out (dropping a suspicious point).
+//!    pose) is verified. Subsets of `N` and of `N - 1` candidates (at least
+//!    4) among the best `N + extra_candidates` kept ones are tried, best
+//!    summed score first, at most `max_subsets` (so a spurious point can be
+//!    dropped and a missing mark tolerated).
 //! 2. **P3P search** (only when nothing above verified): every triple of the
 //!    best `search_candidates` kept candidates against every ordered triple
 //!    of markers; each P3P pose is scored by how many other expected markers
-//!    land on kept candidates, and the best few are verified. This copes when
-//!    clutter confuses the network.
+//!    land on kept candidates, and the best few are verified; a search
+//!    result must confirm `min_search_confirmations` markers (5), since its
+//!    hypotheses are many. This copes when clutter confuses the network.
+//!
+//! The identifier stage stops early only once a verified hypothesis
+//! explains every kept candidate scoring at least 0.5; otherwise all its
+//! subsets are verified, so that a competing identification is seen.
 //!
 //! Every verified hypothesis is kept; the one with the smallest false-alarm
 //! bound is reported, unless another verified hypothesis gives some
@@ -320,21 +325,20 @@ impl Pipeline {
 
         // 1. The identifier on subsets of the best kept candidates.
         let pool = &kept[..kept.len().min(n + params.extra_candidates)];
+        // Subsets of N and N - 1 candidates (at least 4), best summed score
+        // first, at most `max_subsets` of them.
         let mut sets: Vec<Vec<usize>> = Vec::new();
-        if pool.len() <= n {
-            sets.push(pool.to_vec());
-            if pool.len() > 4 {
-                for drop in (0..pool.len()).rev() {
-                    let s: Vec<usize> =
-                        pool.iter().enumerate().filter(|(i, _)| *i != drop).map(|(_, &k)| k).collect();
-                    sets.push(s);
-                }
+        for size in [n.min(pool.len()), (n - 1).min(pool.len() - 1)] {
+            if size < 4 || sets.first().is_some_and(|s| s.len() == size) {
+                continue;
             }
-        } else {
-            for idx in subsets(pool.len(), n) {
+            for idx in subsets(pool.len(), size) {
                 sets.push(idx.iter().map(|&i| pool[i]).collect());
             }
         }
+        let total = |set: &Vec<usize>| set.iter().map(|&k| scored[k].score).sum::<f64>();
+        sets.sort_by(|a, b| total(b).total_cmp(&total(a)).then(b.len().cmp(&a.len())));
+        sets.truncate(params.max_subsets);
         let options = PoseOptions::default();
         for set in &sets {
             let t = Instant::now();
@@ -382,7 +386,11 @@ impl Pipeline {
                 }
             }
             outcome.pose_ms += ms(t.elapsed());
-            if found.iter().any(|(v, _, _)| v.matches.len() == v.expected && v.matches.len() >= set.len()) {
+            // Stop early only when a verified hypothesis explains every
+            // strong candidate (score >= 0.5) that was kept: then no other
+            // subset can tell a different story with them.
+            let strong: Vec<usize> = kept.iter().copied().filter(|&k| scored[k].score >= 0.5).collect();
+            if found.iter().any(|(v, _, _)| strong.iter().all(|k| v.matches.iter().any(|(c, _)| c == k))) {
                 break;
             }
         }
@@ -393,11 +401,14 @@ impl Pipeline {
             let hypotheses = self.p3p_search(scored, &kept);
             outcome.identify_ms += ms(t.elapsed());
             let t = Instant::now();
-            let family = choose(kept.len(), 3) * falling(n, 3) * 4.0;
+            let family = choose(kept.len(), 3) * falling(n, 3);
             for pose in hypotheses {
                 outcome.hypotheses += 1;
                 match verify(c, params, &background, scored, &pose, family) {
-                    Ok(v) => found.push((v, "p3p_search", false)),
+                    Ok(v) if v.matches.len() >= params.min_search_confirmations.min(n) => {
+                        found.push((v, "p3p_search", false));
+                    }
+                    Ok(v) => note(Refusal::TooFewConfirmed(v.matches.len()), &mut best_refusal),
                     Err(r) => note(r, &mut best_refusal),
                 }
             }
@@ -418,6 +429,9 @@ impl Pipeline {
                     "no hypothesis verified: poses outside the working range".into()
                 }
                 Some(Refusal::Pose(e)) => format!("no hypothesis verified: {e}"),
+                Some(Refusal::Inconsistent) => {
+                    "no hypothesis verified: candidates just outside the predicted marks".into()
+                }
                 None => "no hypothesis could be formed".into(),
             });
             return outcome;

@@ -215,6 +215,9 @@ pub fn evaluate(
         let keep: Vec<usize> = (0..scored.len()).filter(|i| !dropped.contains(i)).collect();
         let subset: Vec<ScoredCandidate> = keep.iter().map(|&i| scored[i].clone()).collect();
         let outcome = pipeline.identify(&subset);
+        if std::env::var_os("ITERTAG_DEBUG").is_some() && outcome.status != Status::Identified {
+            eprintln!("table3 view {v} dropped {:?}: {:?}", dropped, outcome.reason);
+        }
         let verified = outcome.verified.filter(|_| outcome.status == Status::Identified)?;
         Some(
             observed

@@ -7,7 +7,19 @@
 //! matches and the matching repeated. A match is a *confirmation* when its
 //! candidate lies within the confirmation radius
 //! `r = max(min_radius_px, radius_fraction * d)` of the prediction (`d`: the
-//! mark's projected diameter).
+//! mark's projected diameter). Candidates much larger than the mark's
+//! predicted, foreshortened disc (`area_ratio`; MSER keeps the smallest
+//! region, often the mark's core, so small ones are allowed) cannot match,
+//! nor can candidates much flatter than the predicted ellipse (the
+//! fragment a mostly hidden mark leaves: its half-maximum axis ratio falls
+//! below `cos(view angle) - max(shape_tolerance, shape_tolerance_px / d)`).
+//! A fit that leaves some match outside its radius is retried without each
+//! match in turn; with 5 or more confirmations each must also be predicted
+//! by the pose fitted to the others (leave-one-out), so that a fragment of
+//! a hidden mark cannot pull the pose onto itself; the pose must rest on at
+//! least 4 candidates the filter kept (others are only recovered where that
+//! pose predicts them); and the confirmations' reprojection RMS must stay
+//! below `max_rms_fraction` of their radius.
 //!
 //! **The acceptance test (a-contrario).** Under the null hypothesis that
 //! the candidates are clutter unrelated to the constellation, a predicted
@@ -20,13 +32,17 @@
 //! expected markers and `c` further confirmations of probabilities `p_i`,
 //! the number of false alarms is bounded by
 //!
-//! `NFA = T * C(m - 3, c) * prod p_i`,
+//! `NFA = T * f * C(m - 3, c) * prod p_i`,
 //!
 //! where `T` counts every hypothesis the search could have produced (for an
 //! identifier answer: the candidate subsets it was shown times the
 //! `N! / (N - n)!` ways of giving `n` points distinct ids; for the P3P
-//! search: candidate triples times ordered marker triples times 4
-//! solutions). A hypothesis is accepted when `NFA < max_false_alarms`
+//! search: candidate triples times ordered marker triples), and `f` is the
+//! expected number of *admissible* poses per hypothesis under the null (in
+//! front of the camera, marks facing it, admitted by the working range),
+//! measured once per model by [`null_admissible_rate`] from random image
+//! triples and random marker triples through P3P (up to 4 poses each; 1
+//! when not measured). A hypothesis is accepted when `NFA < max_false_alarms`
 //! (default 0.01: fewer than one false identification per hundred
 //! clutter-only frames even before the further checks), when at least 4
 //! markers are confirmed, when the refined pose passes the pose checks
@@ -37,7 +53,7 @@ use nalgebra::{Isometry3, Point2, Point3};
 use serde::{Deserialize, Serialize};
 
 use itertag_core::{Constellation, ScoredCandidate};
-use itertag_pose::{Correspondence, PoseOptions, refine};
+use itertag_pose::{Correspondence, PoseOptions, refine, refine_minimal};
 
 /// Verification settings (stored in the model bundle).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -52,11 +68,33 @@ pub struct VerifyParams {
     pub gather_factor: f64,
     /// Accepted bound on the number of false alarms (see the module docs).
     pub max_false_alarms: f64,
+    /// Largest accepted reprojection RMS of the confirmations, as a
+    /// fraction of their mean confirmation radius (good centres fit far
+    /// better than the radius allows for one).
+    pub max_rms_fraction: f64,
+    /// How much flatter than the predicted ellipse (axis ratio `cos` of
+    /// the viewing angle) a matched candidate may be: `max(shape_tolerance,
+    /// shape_tolerance_px / d)` (small marks measure their shape poorly).
+    pub shape_tolerance: f64,
+    /// See `shape_tolerance`, pixels.
+    pub shape_tolerance_px: f64,
+    /// Accepted range of a matched candidate's area over the predicted
+    /// (foreshortened) area of the mark: a fragment of a mostly hidden
+    /// mark, or a blob of another size, confirms nothing.
+    pub area_ratio: [f64; 2],
     /// Kept candidates (best scores first) the identifier's subsets and the
     /// P3P search draw from, beyond the constellation's marker count.
     pub extra_candidates: usize,
+    /// Most candidate subsets given to the identifier per image.
+    pub max_subsets: usize,
     /// Kept candidates (best first) whose triples seed the P3P search.
     pub search_candidates: usize,
+    /// Markers a P3P-search identification must confirm (at most `N`).
+    pub min_search_confirmations: usize,
+    /// `f` of the test: expected admissible poses per hypothesis under the
+    /// null, measured by [`null_admissible_rate`] (`None`: 1, the most
+    /// conservative).
+    pub null_admissible_rate: Option<f64>,
 }
 
 impl Default for VerifyParams {
@@ -65,9 +103,16 @@ impl Default for VerifyParams {
             min_radius_px: 0.75,
             radius_fraction: 0.08,
             gather_factor: 3.0,
+            area_ratio: [0.02, 2.0],
+            max_rms_fraction: 0.6,
+            shape_tolerance: 0.25,
+            shape_tolerance_px: 3.0,
             max_false_alarms: 0.01,
             extra_candidates: 2,
+            max_subsets: 60,
             search_candidates: 7,
+            min_search_confirmations: 5,
+            null_admissible_rate: None,
         }
     }
 }
@@ -82,14 +127,25 @@ impl VerifyParams {
         if !(self.radius_fraction.is_finite() && self.radius_fraction >= 0.0) {
             return Err("radius_fraction`: expected a number >= 0".into());
         }
+        if !(self.max_rms_fraction.is_finite() && self.max_rms_fraction > 0.0) {
+            return Err("max_rms_fraction`: expected a positive number".into());
+        }
         if !(self.gather_factor.is_finite() && self.gather_factor >= 1.0) {
             return Err("gather_factor`: expected a number >= 1".into());
         }
         if !(positive(self.max_false_alarms) && self.max_false_alarms < 1.0) {
             return Err("max_false_alarms`: expected a number in (0, 1)".into());
         }
+        if !(self.area_ratio[0] >= 0.0 && self.area_ratio[0] < self.area_ratio[1] && self.area_ratio[1].is_finite()) {
+            return Err("area_ratio`: expected [low, high] with 0 <= low < high".into());
+        }
         if self.search_candidates < 3 {
             return Err("search_candidates`: expected at least 3".into());
+        }
+        if let Some(f) = self.null_admissible_rate {
+            if !(f.is_finite() && f > 0.0 && f <= 4.0) {
+                return Err("null_admissible_rate`: expected a number in (0, 4]".into());
+            }
         }
         Ok(())
     }
@@ -148,6 +204,9 @@ pub enum Refusal {
     OutOfRange,
     /// The agreement could be chance.
     Chance(f64),
+    /// A candidate lies just outside a predicted mark's radius: the pose
+    /// does not explain the image.
+    Inconsistent,
 }
 
 fn ln_choose(n: usize, k: usize) -> f64 {
@@ -185,7 +244,13 @@ pub fn verify(
             let d = cam.fx * constellation.marker.diameter_mm / p.z;
             let r = params.min_radius_px.max(params.radius_fraction * d);
             let gather = if round == 0 { params.gather_factor * r } else { 1.5 * r };
-            let nearest = nearest_candidate(candidates, &q, gather);
+            // Foreshortened disc area; the candidate's must be comparable.
+            let cos_view = (-n.dot(&p.coords.normalize())).clamp(0.05, 1.0);
+            let area = std::f64::consts::FRAC_PI_4 * d * d * cos_view;
+            // A disc seen at this angle has axis ratio cos_view; a mark
+            // mostly hidden leaves a much flatter fragment.
+            let min_axis = cos_view - params.shape_tolerance.max(params.shape_tolerance_px / d);
+            let nearest = nearest_candidate(candidates, &q, gather, area, params.area_ratio, min_axis);
             if let Some((c, dist)) = nearest {
                 if claimed[c].is_none_or(|(_, best, _)| dist < best) {
                     claimed[c] = Some((m, dist, r));
@@ -212,18 +277,101 @@ pub fn verify(
             Err(e) => return Err(Refusal::Pose(e.to_string())),
         }
     }
-    // Final confirmations under the refined pose.
-    let mut confirmed: Vec<(usize, usize, f64)> = Vec::new(); // (cand, marker, p)
-    for &(c, m, _, r) in &matches {
+    // Final confirmations under the refined pose. When some gathered
+    // match misses its radius, the pose may have been dragged by one bad
+    // match (e.g. the fragment of a mostly hidden mark): refit without each
+    // match in turn and keep the fit confirming the most; a match still
+    // outside its radius then confirms nothing.
+    let residual = |pose: &Isometry3<f64>, c: usize, m: usize| -> f64 {
         let p: Point3<f64> = pose * constellation.markers[m].position_mm;
-        let Some(q) = cam.project(&p) else { continue };
-        let dist = (q - candidates[c].candidate.centre_px).norm();
+        cam.project(&p)
+            .map_or(f64::INFINITY, |q| (q - candidates[c].candidate.centre_px).norm())
+    };
+    let within = |pose: &Isometry3<f64>, skip: Option<usize>| -> usize {
+        matches
+            .iter()
+            .enumerate()
+            .filter(|&(i, &(c, m, _, r))| Some(i) != skip && residual(pose, c, m) <= r)
+            .count()
+    };
+    let mut skip: Option<usize> = None;
+    if within(&pose, None) < matches.len() && matches.len() >= 5 {
+        let mut best = (within(&pose, None), 0usize, pose);
+        for j in 0..matches.len() {
+            let others: Vec<Correspondence> = matches
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| *i != j)
+                .map(|(_, &(c, m, _, _))| Correspondence {
+                    marker: m,
+                    pixel: candidates[c].candidate.centre_px,
+                })
+                .collect();
+            if let Ok(est) = refine(constellation, &others, &pose, &options) {
+                let k = within(&est.object_to_camera, Some(j));
+                if k > best.0 {
+                    best = (k, j + 1, est.object_to_camera);
+                }
+            }
+        }
+        if best.1 > 0 {
+            skip = Some(best.1 - 1);
+            pose = best.2;
+        }
+    }
+    let mut confirmed: Vec<(usize, usize, f64)> = Vec::new(); // (cand, marker, p)
+    let mut radii: Vec<f64> = Vec::new();
+    for (i, &(c, m, _, r)) in matches.iter().enumerate() {
+        if Some(i) == skip {
+            continue;
+        }
+        let dist = residual(&pose, c, m);
         if dist <= r {
             let rho = background.density(candidates[c].score);
             let prob = 1.0 - (-rho * std::f64::consts::PI * r * r).exp();
             confirmed.push((c, m, prob));
+            radii.push(r);
         }
     }
+    if confirmed.len() < 4 {
+        return Err(Refusal::TooFewConfirmed(confirmed.len()));
+    }
+    // Leave-one-out (with 5 or more confirmations; with 4, three points
+    // fix the pose exactly and the prediction of the fourth is too noisy
+    // to judge): each confirmation must also be predicted, within
+    // `gather_factor` times its radius, by the pose fitted to the others (so no single
+    // point, e.g. the fragment of an occluded mark, drags the pose onto
+    // itself).
+    let all: Vec<Correspondence> = confirmed
+        .iter()
+        .map(|&(c, m, _)| Correspondence {
+            marker: m,
+            pixel: candidates[c].candidate.centre_px,
+        })
+        .collect();
+    let mut loo_ok = vec![true; confirmed.len()];
+    for i in 0..if confirmed.len() >= 5 { confirmed.len() } else { 0 } {
+        let others: Vec<Correspondence> = all
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .map(|(_, c)| *c)
+            .collect();
+        let (c, m, _) = confirmed[i];
+        let r = radii[i];
+        let ok = refine_minimal(constellation, &others, &pose).is_some_and(|p| {
+            let q: Point3<f64> = p * constellation.markers[m].position_mm;
+            cam.project(&q)
+                .is_some_and(|q| (q - candidates[c].candidate.centre_px).norm() <= params.gather_factor * r)
+        });
+        loo_ok[i] = ok;
+    }
+    let confirmed: Vec<(usize, usize, f64)> = confirmed
+        .into_iter()
+        .zip(&loo_ok)
+        .filter(|(_, ok)| **ok)
+        .map(|(x, _)| x)
+        .collect();
     if confirmed.len() < 4 {
         return Err(Refusal::TooFewConfirmed(confirmed.len()));
     }
@@ -234,20 +382,49 @@ pub fn verify(
             pixel: candidates[c].candidate.centre_px,
         })
         .collect();
-    let rms = match refine(constellation, &corr, &pose, &options) {
-        Ok(est) => {
-            pose = est.object_to_camera;
-            est.reprojection_rms_px
-        }
+    // The pose rests on kept candidates only: at least 4 of them. A
+    // candidate the filter did not keep is reported (recovered) only when
+    // that pose predicts it within its radius.
+    let kept_corr: Vec<Correspondence> = corr
+        .iter()
+        .zip(&confirmed)
+        .filter(|&(_, &(c, _, _))| candidates[c].kept)
+        .map(|(k, _)| *k)
+        .collect();
+    if kept_corr.len() < 4 {
+        return Err(Refusal::TooFewConfirmed(kept_corr.len()));
+    }
+    match refine(constellation, &kept_corr, &pose, &options) {
+        Ok(est) => pose = est.object_to_camera,
         Err(e) => return Err(Refusal::Pose(e.to_string())),
-    };
+    }
+    let keep: Vec<bool> = confirmed
+        .iter()
+        .zip(&radii)
+        .map(|(&(c, m, _), &r)| candidates[c].kept || residual(&pose, c, m) <= r)
+        .collect();
+    let radii: Vec<f64> = radii.iter().zip(&keep).filter(|(_, k)| **k).map(|(r, _)| *r).collect();
+    let confirmed: Vec<(usize, usize, f64)> = confirmed
+        .into_iter()
+        .zip(&keep)
+        .filter(|(_, k)| **k)
+        .map(|(x, _)| x)
+        .collect();
+    let residuals: Vec<f64> = confirmed.iter().map(|&(c, m, _)| residual(&pose, c, m)).collect();
+    let rms = (residuals.iter().map(|r| r * r).sum::<f64>() / residuals.len() as f64).sqrt();
+    let mean_radius = radii.iter().sum::<f64>() / radii.len().max(1) as f64;
+    if rms > params.max_rms_fraction * mean_radius {
+        return Err(Refusal::Inconsistent);
+    }
     if !constellation.working_range.admits(&pose) {
         return Err(Refusal::OutOfRange);
     }
     let mut probs: Vec<f64> = confirmed.iter().map(|x| x.2).collect();
     probs.sort_by(f64::total_cmp);
     let c = probs.len() - 3; // the three weakest are discounted
+    let f = params.null_admissible_rate.unwrap_or(1.0);
     let ln_nfa = family.max(1.0).ln()
+        + f.ln()
         + ln_choose(expected.max(probs.len()) - 3, c)
         + probs[..c].iter().map(|p| p.max(1e-300).ln()).sum::<f64>();
     let nfa = ln_nfa.exp();
@@ -267,13 +444,70 @@ fn nearest_candidate(
     candidates: &[ScoredCandidate],
     q: &Point2<f64>,
     radius: f64,
+    area_px: f64,
+    area_ratio: [f64; 2],
+    min_axis_ratio: f64,
 ) -> Option<(usize, f64)> {
     let mut best: Option<(usize, f64)> = None;
     for (i, c) in candidates.iter().enumerate() {
         let d = (c.candidate.centre_px - q).norm();
-        if d <= radius && best.is_none_or(|(_, b)| d < b) {
+        let ratio = c.candidate.area_px as f64 / area_px.max(1.0);
+        let sized = ratio >= area_ratio[0]
+            && ratio <= area_ratio[1]
+            && c.candidate.features.half_max_axis_ratio >= min_axis_ratio;
+        if d <= radius && sized && best.is_none_or(|(_, b)| d < b) {
             best = Some((i, d));
         }
     }
     best
+}
+
+/// Measures `f` of the acceptance test: over `trials` random triples of
+/// image points (uniform on the image, at least 10 px apart) each given a
+/// random ordered triple of markers, the mean number of P3P poses that are
+/// physical (in front, those marks facing the camera) and admitted by the
+/// working range. Seeded; a floor of `1 / trials` keeps it positive.
+pub fn null_admissible_rate(constellation: &Constellation, trials: usize, seed: u64) -> f64 {
+    let mut rng = itertag_core::Rng::for_stream(seed, 0xadd1);
+    let cam = &constellation.camera;
+    let n = constellation.markers.len();
+    let mut admitted = 0usize;
+    let mut done = 0usize;
+    while done < trials {
+        let pts: Vec<Point2<f64>> = (0..3)
+            .map(|_| {
+                Point2::new(
+                    rng.range(0.0, f64::from(cam.width) - 1.0),
+                    rng.range(0.0, f64::from(cam.height) - 1.0),
+                )
+            })
+            .collect();
+        if (pts[0] - pts[1]).norm() < 10.0 || (pts[1] - pts[2]).norm() < 10.0 || (pts[0] - pts[2]).norm() < 10.0 {
+            continue;
+        }
+        let a = rng.below(n);
+        let mut b = rng.below(n - 1);
+        if b >= a {
+            b += 1;
+        }
+        let mut c = rng.below(n - 2);
+        for taken in [a.min(b), a.max(b)] {
+            if c >= taken {
+                c += 1;
+            }
+        }
+        done += 1;
+        let triple = [
+            Correspondence { marker: a, pixel: pts[0] },
+            Correspondence { marker: b, pixel: pts[1] },
+            Correspondence { marker: c, pixel: pts[2] },
+        ];
+        if let Ok(poses) = itertag_pose::p3p(constellation, &triple) {
+            admitted += poses
+                .iter()
+                .filter(|p| constellation.working_range.admits(p))
+                .count();
+        }
+    }
+    (admitted as f64 / trials as f64).max(1.0 / trials as f64)
 }

@@ -420,6 +420,27 @@ pub fn refine(
     finish(constellation, correspondences, pose, Solver::Refined, None, options)
 }
 
+/// Levenberg-Marquardt refinement from `initial` on as few as 3
+/// correspondences (then exactly determined: the nearest P3P solution),
+/// without the conditioning checks; for leave-one-out predictions. `None`
+/// when OpenCV fails or the result is not physical.
+pub fn refine_minimal(
+    constellation: &Constellation,
+    correspondences: &[Correspondence],
+    initial: &Isometry3<f64>,
+) -> Option<Isometry3<f64>> {
+    if correspondences.len() < 3 {
+        return None;
+    }
+    let objects = object_points(constellation, correspondences);
+    let images = image_points(correspondences);
+    let (k, d) = camera_mats(constellation).ok()?;
+    let pose = refine_lm(&objects, &images, &k, &d, initial).ok()?;
+    implausibility(constellation, correspondences, &pose)
+        .is_none()
+        .then_some(pose)
+}
+
 /// The poses (up to 4) that put three markers exactly on three image points
 /// (OpenCV `solveP3P`, `SOLVEPNP_AP3P`), keeping only physical ones (in
 /// front of the camera, marks facing it). No conditioning check: these are
