@@ -43,6 +43,10 @@ pub(crate) struct SynthArgs {
     /// pose_group (for the precision columns of the pose tables). Must divide --images and --train.
     #[arg(long, default_value_t = 1, value_name = "R")]
     repeats: usize,
+    /// Leave the marks out (part, holes, glints, stains and clutter stay): target-free
+    /// images, every mark labelled not visible, for counting false identifications.
+    #[arg(long)]
+    no_marks: bool,
     /// Worker threads (0 = all cores). The output does not depend on it.
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -60,6 +64,7 @@ pub(crate) fn run(args: &SynthArgs) -> Result<()> {
         seed: args.seed,
         scene: SceneOptions {
             occlusion_probability: args.occlusion,
+            no_marks: args.no_marks,
         },
         repeats: args.repeats,
         threads: args.threads,

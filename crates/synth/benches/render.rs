@@ -20,6 +20,7 @@ fn config(name: &str) -> std::path::PathBuf {
 fn bench(c: &mut Criterion) {
     let options = SceneOptions {
         occlusion_probability: 0.3,
+        no_marks: false,
     };
     let mut group = c.benchmark_group("synth");
     group.throughput(Throughput::Elements(1));

@@ -60,12 +60,17 @@ const NOISE_SALT: u64 = 0x4e01_5e4e_015e_4e01;
 pub struct SceneOptions {
     /// Probability that an image has 1-2 occluders, in `[0, 1]`.
     pub occlusion_probability: f64,
+    /// Render the scene without the marks (the part, its holes, glints
+    /// and stains, the clutter all stay): target-free images on which any
+    /// identification is a false one. Every mark is labelled not visible.
+    pub no_marks: bool,
 }
 
 impl Default for SceneOptions {
     fn default() -> Self {
         SceneOptions {
             occlusion_probability: 0.0,
+            no_marks: false,
         }
     }
 }
@@ -153,6 +158,7 @@ impl Renderer {
             &self.body,
             &self.rays,
             &scene,
+            options.no_marks,
             &mut noise_rng,
         );
         RenderedImage {

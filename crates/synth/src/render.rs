@@ -149,6 +149,7 @@ pub(crate) fn render(
     body: &Body,
     rays: &RayMap,
     scene: &Scene,
+    no_marks: bool,
     noise_rng: &mut Rng,
 ) -> (Vec<u8>, Vec<MarkerLabel>) {
     let (w, h) = (rays.width, rays.height);
@@ -160,7 +161,22 @@ pub(crate) fn render(
     draw_background(&mut buf.radiance, scene);
     draw_faces(constellation, body, rays, scene, &mut buf);
     draw_glints(constellation, body, scene, &mut buf);
-    let labels = draw_marks(constellation, rays, scene, &mut buf);
+    let labels = if no_marks {
+        constellation
+            .markers
+            .iter()
+            .map(|m| {
+                let p: Point3<f64> = scene.object_to_camera * m.position_mm;
+                MarkerLabel {
+                    id: m.id,
+                    centre_px: constellation.camera.project(&p),
+                    visible: false,
+                }
+            })
+            .collect()
+    } else {
+        draw_marks(constellation, rays, scene, &mut buf)
+    };
     draw_occluders(scene, &mut buf.radiance);
     let pixels = expose(buf.radiance, scene, noise_rng);
     (pixels, labels)

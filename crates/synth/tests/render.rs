@@ -136,6 +136,7 @@ fn every_visible_mark_is_visible_in_the_pixels() {
         let renderer = Renderer::new(&c, 7);
         let options = SceneOptions {
             occlusion_probability: 0.3,
+            no_marks: false,
         };
         let (mut checked, mut passed) = (0, 0);
         let mut contrasts = Vec::new();
@@ -201,6 +202,7 @@ fn occluded_marks_are_labelled_not_visible_and_hidden_in_pixels() {
     let renderer = Renderer::new(&c, 5);
     let options = SceneOptions {
         occlusion_probability: 1.0,
+        no_marks: false,
     };
     let plain = SceneOptions::default();
     let mut occluded = 0;
@@ -234,6 +236,7 @@ fn request(out: &Path, threads: usize) -> DatasetRequest {
         seed: 42,
         scene: SceneOptions {
             occlusion_probability: 0.5,
+            no_marks: false,
         },
         repeats: 2,
         threads,

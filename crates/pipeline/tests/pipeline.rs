@@ -1,0 +1,157 @@
+//! The pipeline end to end on rendered images: a bundle trained from a
+//! small dataset identifies most test images and never reports a wrong
+//! identification; target-free images give no identification; the report
+//! has every key of the data contract; bad bundles and bad images give
+//! clear errors.
+
+use std::path::Path;
+
+use itertag_candidates::{CandidateDetector, CandidateParams, read_image};
+use itertag_core::metrics::training_labels;
+use itertag_core::{Constellation, Dataset, FeatureSet, Split};
+use itertag_filtering::{FilterModel, ForestParams};
+use itertag_identification::{TrainingOptions, train};
+use itertag_pipeline::evaluate::{EvaluationOptions, evaluate};
+use itertag_pipeline::verify::{VerifyParams, null_admissible_rate};
+use itertag_pipeline::{ModelBundle, Pipeline, Status};
+use itertag_synth::{DatasetRequest, SceneOptions, write_dataset};
+
+fn config_path(name: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../configs/{name}.json"))
+}
+
+fn render(dir: &Path, name: &str, images: usize, train: usize, seed: u64, no_marks: bool) -> Dataset {
+    let request = DatasetRequest {
+        config_path: config_path(name),
+        out: dir.to_path_buf(),
+        images,
+        train,
+        seed,
+        scene: SceneOptions {
+            occlusion_probability: 0.2,
+            no_marks,
+        },
+        repeats: 1,
+        threads: 0,
+        force: false,
+    };
+    write_dataset(&request, &|| {}).expect("render");
+    Dataset::load(dir).expect("dataset")
+}
+
+fn train_bundle(dataset: &Dataset) -> ModelBundle {
+    let c = dataset.constellation.clone();
+    let params = CandidateParams::default();
+    let detector = CandidateDetector::new(&c, params);
+    let mut samples = Vec::new();
+    for label in dataset.images.iter().filter(|i| i.split == Split::Train) {
+        let img = read_image(&dataset.image_path(label)).expect("image");
+        let cands = detector.detect(&img).expect("detect");
+        let labels = training_labels(&c, label, &cands);
+        for (cand, l) in cands.into_iter().zip(labels) {
+            if let Some(l) = l {
+                samples.push((cand, l));
+            }
+        }
+    }
+    let forest = ForestParams { trees: 30, ..ForestParams::default() };
+    let filter = FilterModel::train(&samples, FeatureSet::Extended, c.marker.appearance, &forest)
+        .expect("filter");
+    let options = TrainingOptions { views: 2000, max_iterations: 200, ..TrainingOptions::improved() };
+    let identifier = train(&c, &options, |_, _| {}).expect("identifier");
+    ModelBundle {
+        verification: VerifyParams {
+            null_admissible_rate: Some(null_admissible_rate(&c, 4000, 1)),
+            ..VerifyParams::default()
+        },
+        constellation: c,
+        candidates: params,
+        filter,
+        identifier,
+    }
+}
+
+#[test]
+fn identifies_rendered_images_and_never_lies() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let dataset = render(&tmp.path().join("ds"), "bridging_link", 60, 20, 5, false);
+    let bundle = train_bundle(&dataset);
+    bundle.save(tmp.path().join("model"), false).expect("save");
+    let pipeline = Pipeline::new(ModelBundle::load(tmp.path().join("model")).expect("load"));
+
+    let e = evaluate(&pipeline, &dataset, "ds", &EvaluationOptions::default(), &|| {});
+    let r = &e.report;
+    for key in [
+        "use_case", "dataset", "images", "test_images", "candidate_detection_rate",
+        "false_candidate_rate", "filter_true_positive_rate", "filter_false_positive_rate",
+        "identification_rate", "full_pipeline_detection_rate", "wrong_identification_rate",
+        "rejection_rate", "occlusion", "pose", "centre_error_px", "timing_ms",
+    ] {
+        assert!(r.get(key).is_some(), "report lacks {key}");
+    }
+    for id in ["1", "2", "3", "4", "5", "6"] {
+        assert!(r["occlusion"].get(id).is_some(), "occlusion lacks mark {id}");
+    }
+    for k in ["e_t", "e_x", "e_y", "e_z", "e_R", "e_a", "e_b", "e_c"] {
+        assert!(r["pose"]["accuracy"][k].get("mean").is_some());
+        assert!(r["pose"]["precision"][k].get("max").is_some());
+    }
+    assert_eq!(r["test_images"], 40);
+    // No pose groups in this dataset: precision cannot be computed.
+    assert!(r["pose"]["precision"]["e_t"]["mean"].is_null());
+    let full = r["full_pipeline_detection_rate"].as_f64().expect("rate");
+    assert!(full >= 0.8, "full pipeline detection rate {full}");
+    assert_eq!(r["wrong_identification_rate"].as_f64(), Some(0.0));
+    let e_t = r["pose"]["accuracy"]["e_t"]["mean"].as_f64().expect("e_t");
+    assert!(e_t < 5.0, "mean translation error {e_t} mm");
+
+    // Target-free images (same kind of scenes, no marks): nothing identified.
+    let empty = render(&tmp.path().join("empty"), "bridging_link", 20, 0, 9, true);
+    for label in &empty.images {
+        let r = pipeline.detect_file(&empty.image_path(label), &label.file);
+        assert_ne!(r.status, Status::Identified, "{}: identified on a target-free image", label.file);
+        assert!(r.markers.is_empty() && r.pose.is_none());
+    }
+
+    // Bad images: a clear error status, never a panic.
+    let junk = tmp.path().join("junk.png");
+    std::fs::write(&junk, b"not a png").expect("write");
+    let r = pipeline.detect_file(&junk, "junk.png");
+    assert_eq!(r.status, Status::Error);
+    assert!(r.error.as_deref().is_some_and(|e| e.contains("junk.png")));
+    let v = serde_json::to_value(&r).expect("json");
+    assert_eq!(v["status"], "error");
+    assert!(v.get("pose").is_none() && v["markers"].as_array().is_some_and(Vec::is_empty));
+    let small = itertag_core::GrayImage::new(10, 10, vec![0; 100]).expect("image");
+    let r = pipeline.detect_image(&small, "small");
+    assert_eq!(r.status, Status::Error);
+    assert!(r.error.as_deref().is_some_and(|e| e.contains("10x10")));
+}
+
+#[test]
+fn bad_bundles_are_refused_naming_the_file() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let err = ModelBundle::load(tmp.path().join("nothing")).expect_err("missing");
+    assert!(err.to_string().contains("nothing"), "{err}");
+
+    let dataset = render(&tmp.path().join("ds"), "knuckle", 12, 12, 3, false);
+    let bundle = train_bundle(&dataset);
+    let dir = tmp.path().join("model");
+    bundle.save(&dir, false).expect("save");
+    assert!(bundle.save(&dir, false).is_err(), "refuses to overwrite without force");
+    bundle.save(&dir, true).expect("force");
+    ModelBundle::load(&dir).expect("loads");
+
+    // Another constellation's config in the bundle: the identifier refuses.
+    let other = Constellation::load(config_path("bridging_link")).expect("config");
+    std::fs::write(dir.join("constellation.json"), other.to_json_value().to_string()).expect("write");
+    let err = ModelBundle::load(&dir).expect_err("mismatch").to_string();
+    assert!(err.contains("identifier.json"), "{err}");
+
+    // Bad index.
+    std::fs::write(dir.join("model.json"), r#"{"format": "itertag-model/9"}"#).expect("write");
+    let err = ModelBundle::load(&dir).expect_err("format").to_string();
+    assert!(err.contains("model.json") && err.contains("format"), "{err}");
+    std::fs::write(dir.join("model.json"), "{").expect("write");
+    assert!(ModelBundle::load(&dir).is_err());
+}
