@@ -112,7 +112,7 @@ fn markdown(e: &Evaluation, model: &str) -> String {
     ));
     s.push_str(&format!(
         "## Table III: true correspondence rate with one mark missing\n\nOver {} test images with every mark visible and detected; mark k's candidate is removed and the rest identified. \
-         An indistinguishable case is one where another assignment with a pose in the working range explains the remaining points within 1 px (computed from the geometry).\n\n",
+         A failure is indistinguishable when another assignment with a pose in the working range explains the remaining points within 1 px (computed from the geometry, for the failures only).\n\n",
         r["occlusion_views"]
     ));
     s.push_str(&table3_md(uc, &e.occlusion_pipeline, &e.occlusion_identifier));
@@ -166,6 +166,7 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     }
     let pipeline = Pipeline::new(bundle);
     let n_test = dataset.images.iter().filter(|i| i.split == itertag_core::Split::Test).count();
+    // Images, then up to (N + 1) Table III cases per image.
     let progress = bar(n_test * (2 + pipeline.bundle().constellation.markers.len()), "evaluating");
     let options = EvaluationOptions {
         tolerance_override_px: args.tolerance,

@@ -143,7 +143,7 @@ pub(crate) fn run_train(args: &TrainIdentifierArgs) -> Result<()> {
 /// drops each mark in turn and identifies the rest. A view counts when
 /// every remaining mark gets its right id. Cases where another assignment
 /// with a physical pose explains the same points within
-/// `--ambiguity-tolerance` are named indistinguishable (computed from the
+/// `--ambiguity-tolerance` are named indistinguishable (computed, for the failures, from the
 /// geometry) and the rate over the distinguishable ones is given too. The
 /// paper's figures are printed beside ours.
 #[derive(Args)]
@@ -222,7 +222,7 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
     let mut tables = Vec::new();
     for path in &args.models {
         let identifier = itertag_identification::Identifier::load(path, &constellation)?;
-        let progress = bar(views.len(), "identifying");
+        let progress = bar(views.len() * (constellation.markers.len() + 1), "identifying");
         let table = occlusion_table(
             &constellation,
             &views,
@@ -274,7 +274,7 @@ pub(crate) fn render_table3(
     let mut s = format!(
         "## Table III — {use_case}: true correspondence rate with one mark missing\n\n\
          Ours: {source} ({views} views). Paper: real images (synthetic for the bridging link).\n\
-         `dist.` = rate over the views that are not geometrically indistinguishable; `indist.` = indistinguishable views.\n\n"
+         `dist.` = rate over the views that are not geometrically indistinguishable; `indist.` = failures (of the first model) that are geometrically indistinguishable.\n\n"
     );
     s.push_str("| case | paper |");
     for (label, _) in tables {

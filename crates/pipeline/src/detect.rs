@@ -356,7 +356,21 @@ impl Pipeline {
                 })
                 .collect();
             let family = choose(kept.len(), set.len()) * falling(n, set.len());
-            if let Ok(est) = estimate(c, &corr, &options) {
+            // An answer that an accepted hypothesis already contains adds
+            // nothing: skip its (costly) verification.
+            let known = found.iter().any(|(v, _, _)| {
+                set.iter().zip(&corr).all(|(&k, cc)| v.matches.contains(&(k, cc.marker)))
+            });
+            if known {
+                outcome.pose_ms += ms(t.elapsed());
+                continue;
+            }
+            // An answer its own points do not fit (one spurious point, or
+            // ids mixed up) is left to the subsets without that point.
+            let fits = |e: &itertag_pose::PoseEstimate| {
+                e.reprojection_rms_px <= params.gather_factor * params.min_radius_px
+            };
+            if let Ok(est) = estimate(c, &corr, &options).map_err(|_| ()).and_then(|e| if fits(&e) { Ok(e) } else { Err(()) }) {
                 let mut poses = vec![est.object_to_camera];
                 if let Some((alt, _)) = est.alternative {
                     poses.push(alt);

@@ -302,6 +302,15 @@ pub fn evaluate(
         "occlusion_all_present": opt(occlusion_pipeline.all_present.rate()),
         "occlusion_identifier_alone": occlusion_identifier.missing.iter().map(|(id, cell)| (id.to_string(), opt(cell.rate()))).collect::<serde_json::Map<_, _>>(),
         "pose_groups": precision_list.len(),
+        "paper": {
+            "note": "the paper's figures (real images; synthetic for the bridging link), for comparison",
+            "table2": crate::paper::table2(&c.name).map(|t| json!({
+                "candidate_detection_rate": t[0], "false_candidate_rate": t[1],
+                "filter_true_positive_rate": t[2], "filter_false_positive_rate": t[3],
+                "identification_rate": t[4], "full_pipeline_detection_rate": t[5],
+            })),
+            "occlusion": c.markers.iter().map(|m| (m.id.to_string(), crate::paper::table3(&c.name, m.id).map_or(Value::Null, |v| json!(v)))).collect::<serde_json::Map<_, _>>(),
+        },
     });
     Evaluation {
         report,

@@ -27,7 +27,8 @@ pub struct Cell {
     pub views: usize,
     /// Views where every remaining mark got its right id.
     pub right: usize,
-    /// Views that are geometrically indistinguishable.
+    /// Views not answered rightly that are geometrically
+    /// indistinguishable (the geometry is only consulted for failures).
     pub indistinguishable: usize,
     /// Right views among the distinguishable ones.
     pub right_distinguishable: usize,
@@ -83,8 +84,10 @@ fn judge(
     let wrong = answer.as_ref().is_some_and(|a| {
         a.iter().zip(observed).any(|(m, o)| m.is_some_and(|m| m != o.marker))
     });
-    let indistinguishable =
-        margin(constellation, observed, tolerance_px, true).is_some_and(|(m, _)| m < tolerance_px);
+    // The geometry is consulted for the failures only (it is costly): a
+    // right answer shows the case was distinguishable.
+    let indistinguishable = !right
+        && margin(constellation, observed, tolerance_px, true).is_some_and(|(m, _)| m < tolerance_px);
     Cell {
         views: 1,
         right: usize::from(right),

@@ -4,6 +4,8 @@
 //! solutions are refined and the runner-up is reported, since a planar
 //! target seen small is often ambiguous); otherwise `SOLVEPNP_SQPNP`; then
 //! Levenberg-Marquardt refinement (`solvePnPRefineLM`) on all points.
+//! [`refine`] (from a given pose, used thousands of times per image by the
+//! verification) runs the same Levenberg-Marquardt minimisation in Rust.
 //! Distortion comes from the config.
 //!
 //! OpenCV may report success with a meaningless pose, so every estimate is
@@ -245,6 +247,107 @@ fn refine_lm(
     Ok(object_to_camera_from_rvec_tvec(vec3(&rvec)?, vec3(&tvec)?))
 }
 
+/// Levenberg-Marquardt refinement of the reprojection error in Rust (no
+/// OpenCV round trip: the verification loop refines thousands of times per
+/// image). Parameters: a rotation increment applied on the left and the
+/// translation; Jacobian by central differences through the camera model
+/// (distortion included).
+fn refine_lm_native(
+    constellation: &Constellation,
+    c: &[Correspondence],
+    initial: &Isometry3<f64>,
+) -> Isometry3<f64> {
+    use nalgebra::{Matrix6, Translation3, UnitQuaternion, Vector6};
+    let cam = &constellation.camera;
+    let pts: Vec<Point3<f64>> = c
+        .iter()
+        .map(|c| constellation.markers[c.marker].position_mm)
+        .collect();
+    let residuals = |pose: &Isometry3<f64>, out: &mut Vec<f64>| {
+        out.clear();
+        for (p, c) in pts.iter().zip(c) {
+            let q: Point3<f64> = pose * p;
+            match cam.project(&q) {
+                Some(px) => {
+                    out.push(px.x - c.pixel.x);
+                    out.push(px.y - c.pixel.y);
+                }
+                None => {
+                    out.push(1e6);
+                    out.push(1e6);
+                }
+            }
+        }
+    };
+    let apply = |pose: &Isometry3<f64>, d: &Vector6<f64>| {
+        let dr = UnitQuaternion::from_scaled_axis(Vector3::new(d[0], d[1], d[2]));
+        Isometry3::from_parts(
+            Translation3::from(pose.translation.vector + Vector3::new(d[3], d[4], d[5])),
+            dr * pose.rotation,
+        )
+    };
+    let cost = |r: &[f64]| r.iter().map(|v| v * v).sum::<f64>();
+    let mut pose = *initial;
+    let mut r = Vec::with_capacity(2 * c.len());
+    residuals(&pose, &mut r);
+    let mut e = cost(&r);
+    let mut lambda: f64 = 1e-3;
+    let (mut rp, mut rm) = (Vec::new(), Vec::new());
+    let mut jac = vec![[0.0f64; 6]; 2 * c.len()];
+    for _ in 0..30 {
+        let ht = 1e-5 * pose.translation.vector.norm().max(1.0);
+        for k in 0..6 {
+            let h = if k < 3 { 1e-6 } else { ht };
+            let mut d = Vector6::zeros();
+            d[k] = h;
+            residuals(&apply(&pose, &d), &mut rp);
+            d[k] = -h;
+            residuals(&apply(&pose, &d), &mut rm);
+            for (row, (a, b)) in rp.iter().zip(&rm).enumerate() {
+                jac[row][k] = (a - b) / (2.0 * h);
+            }
+        }
+        let mut jtj = Matrix6::<f64>::zeros();
+        let mut jtr = Vector6::<f64>::zeros();
+        for (row, jr) in jac.iter().enumerate() {
+            for a in 0..6 {
+                jtr[a] += jr[a] * r[row];
+                for b in 0..6 {
+                    jtj[(a, b)] += jr[a] * jr[b];
+                }
+            }
+        }
+        let mut improved = false;
+        for _ in 0..10 {
+            let mut m = jtj;
+            for a in 0..6 {
+                m[(a, a)] += lambda * jtj[(a, a)].max(1e-12);
+            }
+            let Some(delta) = m.lu().solve(&(-jtr)) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let trial = apply(&pose, &delta);
+            residuals(&trial, &mut rp);
+            let e_new = cost(&rp);
+            if e_new < e {
+                let small = delta.norm() < 1e-10 || (e - e_new) < 1e-14 * e.max(1e-300);
+                pose = trial;
+                std::mem::swap(&mut r, &mut rp);
+                e = e_new;
+                lambda = (lambda * 0.1).max(1e-12);
+                improved = !small;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    pose
+}
+
 /// Why a pose is not physical, if it is not: not finite, a used mark
 /// behind the camera or facing away.
 fn implausibility(
@@ -404,8 +507,8 @@ pub fn estimate(
     finish(constellation, correspondences, best, solver, alternative, options)
 }
 
-/// Refines a pose from an initial guess (Levenberg-Marquardt) and checks it.
-/// Needs at least 4 correspondences.
+/// Refines a pose from an initial guess (Levenberg-Marquardt, in Rust) and
+/// checks it. Needs at least 4 correspondences.
 pub fn refine(
     constellation: &Constellation,
     correspondences: &[Correspondence],
@@ -413,17 +516,14 @@ pub fn refine(
     options: &PoseOptions,
 ) -> Result<PoseEstimate> {
     check_input(constellation, correspondences, options, 4)?;
-    let objects = object_points(constellation, correspondences);
-    let images = image_points(correspondences);
-    let (k, d) = camera_mats(constellation)?;
-    let pose = refine_lm(&objects, &images, &k, &d, initial)?;
+    let pose = refine_lm_native(constellation, correspondences, initial);
     finish(constellation, correspondences, pose, Solver::Refined, None, options)
 }
 
 /// Levenberg-Marquardt refinement from `initial` on as few as 3
 /// correspondences (then exactly determined: the nearest P3P solution),
 /// without the conditioning checks; for leave-one-out predictions. `None`
-/// when OpenCV fails or the result is not physical.
+/// when the result is not physical.
 pub fn refine_minimal(
     constellation: &Constellation,
     correspondences: &[Correspondence],
@@ -432,10 +532,7 @@ pub fn refine_minimal(
     if correspondences.len() < 3 {
         return None;
     }
-    let objects = object_points(constellation, correspondences);
-    let images = image_points(correspondences);
-    let (k, d) = camera_mats(constellation).ok()?;
-    let pose = refine_lm(&objects, &images, &k, &d, initial).ok()?;
+    let pose = refine_lm_native(constellation, correspondences, initial);
     implausibility(constellation, correspondences, &pose)
         .is_none()
         .then_some(pose)

@@ -589,8 +589,15 @@ fn draw_marks(
         }
         let centre_seen = cam.contains(&c) && !occluded(c.x, c.y) && {
             let (cx, cy) = (c.x.round().max(0.0) as usize, c.y.round().max(0.0) as usize);
-            let idx = cy.min(h - 1) * w + cx.min(w - 1);
-            buf.depth[idx] + DEPTH_TOLERANCE_MM >= p.coords.norm() as f32
+            let (cx, cy) = (cx.min(w - 1), cy.min(h - 1));
+            let idx = cy * w + cx;
+            // Compare with the mark's plane along the same pixel's ray (not
+            // with the distance of the centre itself): on a face seen at a
+            // grazing angle the two differ by more than the tolerance.
+            let ray = rays.at(cx, cy);
+            let denom = n.dot(&ray);
+            let t_plane = if denom < -1e-12 { plane / denom } else { p.coords.norm() };
+            buf.depth[idx] + DEPTH_TOLERANCE_MM >= t_plane as f32
         };
         label.visible = centre_seen
             && disc_samples > 0

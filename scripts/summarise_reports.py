@@ -1,0 +1,93 @@
+#!/usr/bin/env python3
+"""Prints the paper's Tables II-V beside ours from the evaluation reports
+(report.json files written by `itertag evaluate`) under the given folder.
+Every figure, ours and the paper's (its `paper` field, from
+crates/pipeline/src/paper.rs), is read from the reports.
+Usage: summarise_reports.py REPORTS_DIR"""
+import json
+import os
+import sys
+
+
+def pct(v):
+    return "n/a" if v is None else f"{100 * v:.1f}%"
+
+
+def num(v):
+    return "n/a" if v is None else f"{v:.2f}"
+
+
+def load(root, name):
+    path = os.path.join(root, name, "report.json")
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def main(root):
+    cases = ["knuckle", "pipe_flange", "bridging_link"]
+    plain = {c: load(root, f"{c}_evaluation") for c in cases}
+    print("\n## Table II (paper's real images | ours, rendered test split)\n")
+    keys = [
+        ("candidate detection rate", "candidate_detection_rate"),
+        ("false candidate rate", "false_candidate_rate"),
+        ("filter true positive rate", "filter_true_positive_rate"),
+        ("filter false positive rate", "filter_false_positive_rate"),
+        ("true identification rate", "identification_rate"),
+        ("full pipeline detection rate", "full_pipeline_detection_rate"),
+    ]
+    print("| measure | " + " | ".join(f"{c} paper | {c} ours" for c in cases) + " |")
+    print("|---|" + "---|---|" * len(cases))
+    for i, (name, key) in enumerate(keys):
+        cells = []
+        for c in cases:
+            r = plain[c]
+            paper = (r or {}).get("paper", {}).get("table2") or {}
+            cells += [pct(paper.get(key)), pct(r[key]) if r else "n/a"]
+        print(f"| {name} | " + " | ".join(cells) + " |")
+    print("\n## Wrong identification and rejection rates, every dataset (target-free: any identification is wrong)\n")
+    print("| use case | dataset | test images | full pipeline | wrong | rejected | median ms |")
+    print("|---|---|---|---|---|---|---|")
+    for c in cases:
+        for variant in ["", "_occluded", "_repeats", "_no_marks"]:
+            r = load(root, f"{c}{variant}_evaluation")
+            if r is None:
+                continue
+            print(f"| {c} | {variant.strip('_') or 'plain'} | {r['test_images']} | {pct(r['full_pipeline_detection_rate'])} | "
+                  f"{pct(r['wrong_identification_rate'])} | {pct(r['rejection_rate'])} | {num(r['timing_ms']['median_total'])} |")
+    print("\n## Table III, verified pipeline (plain test split): true correspondence rate with mark k missing\n")
+    for c in cases:
+        r = plain[c]
+        if r is None:
+            continue
+        occ = r["occlusion"]
+        paper = r.get("paper", {}).get("occlusion", {})
+        print(f"- {c} ({r['occlusion_views']} views): " + ", ".join(f"#{k} {pct(v)} [paper {pct(paper.get(k))}]" for k, v in occ.items())
+              + f"; all present {pct(r['occlusion_all_present'])}; indistinguishable failures "
+              + ", ".join(f"#{k}: {v}" for k, v in r["occlusion_indistinguishable"].items()))
+    print("\n## Tables IV and V (accuracy: plain test split; precision: repeated poses)\n")
+    names = ["e_t", "e_x", "e_y", "e_z", "e_R", "e_a", "e_b", "e_c"]
+    print("| use case | " + " | ".join(f"{n} acc mean/max" for n in names) + " |")
+    print("|---|" + "---|" * len(names))
+    for c in cases:
+        r = plain[c]
+        if r is None:
+            continue
+        acc = r["pose"]["accuracy"]
+        print(f"| {c} | " + " | ".join(f"{num(acc[n]['mean'])}/{num(acc[n]['max'])}" for n in names) + " |")
+    print("\n| use case | " + " | ".join(f"{n} prec mean/max" for n in names) + " |")
+    print("|---|" + "---|" * len(names))
+    for c in cases:
+        r = load(root, f"{c}_repeats_evaluation")
+        if r is None:
+            continue
+        pr = r["pose"]["precision"]
+        print(f"| {c} | " + " | ".join(f"{num(pr[n]['mean'])}/{num(pr[n]['max'])}" for n in names) + " |")
+    print("\nPaper Tables IV/V (knuckle / pipe flange): e_t accuracy 1.26/0.82 mm mean, 2.50/1.44 max; "
+          "precision 0.71/0.26 mean; e_R accuracy 1.84/1.50 deg mean. Full per-use-case tables with the paper's "
+          "figures beside ours: reports/<use_case>*_evaluation/report.md")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1] if len(sys.argv) > 1 else "reports")
