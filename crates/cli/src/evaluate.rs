@@ -38,6 +38,10 @@ pub(crate) struct EvaluateArgs {
     /// Annotated examples per kind (identified, rejected, wrong).
     #[arg(long, default_value_t = 3)]
     examples: usize,
+    /// Skip Table III (the costliest part: N + 1 more pipeline runs per
+    /// complete test image); its figures are then null in report.json.
+    #[arg(long)]
+    skip_table3: bool,
 }
 
 fn pct(v: &Value) -> String {
@@ -170,6 +174,7 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     let progress = bar(n_test * (2 + pipeline.bundle().constellation.markers.len()), "evaluating");
     let options = EvaluationOptions {
         tolerance_override_px: args.tolerance,
+        table3: !args.skip_table3,
         ..EvaluationOptions::default()
     };
     let e = evaluate(&pipeline, &dataset, &args.dataset.display().to_string(), &options, &|| progress.inc(1));

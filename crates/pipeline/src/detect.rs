@@ -18,8 +18,10 @@
 //!    hypotheses are many. This copes when clutter confuses the network.
 //!
 //! The identifier stage stops early only once a verified hypothesis
-//! explains every kept candidate scoring at least 0.5; otherwise all its
-//! subsets are verified, so that a competing identification is seen.
+//! explains every kept candidate scoring at least 0.5, or confirms every
+//! expected marker (at least 5) with a false-alarm bound a million times
+//! below the threshold; otherwise all its subsets are verified, so that a
+//! competing identification is seen.
 //!
 //! Every verified hypothesis is kept; the one with the smallest false-alarm
 //! bound is reported, unless another verified hypothesis gives some
@@ -404,7 +406,16 @@ impl Pipeline {
             // strong candidate (score >= 0.5) that was kept: then no other
             // subset can tell a different story with them.
             let strong: Vec<usize> = kept.iter().copied().filter(|&k| scored[k].score >= 0.5).collect();
-            if found.iter().any(|(v, _, _)| strong.iter().all(|k| v.matches.iter().any(|(c, _)| c == k))) {
+            let explains_strong = |v: &Verified| strong.iter().all(|k| v.matches.iter().any(|(c, _)| c == k));
+            // Or when one confirms every expected marker (5 or more) with a
+            // false-alarm bound a million times below the threshold: a
+            // competing identification would need the same candidates
+            // under other ids, which `itertag lint` rules out for the
+            // shipped layouts.
+            let overwhelming = |v: &Verified| {
+                v.expected >= 5 && v.matches.len() == v.expected && v.nfa < 1e-6 * params.max_false_alarms
+            };
+            if found.iter().any(|(v, _, _)| explains_strong(v) || overwhelming(v)) {
                 break;
             }
         }

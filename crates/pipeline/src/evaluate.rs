@@ -45,6 +45,9 @@ pub struct EvaluationOptions {
     pub ambiguity_tolerance_px: f64,
     /// Worker threads (0: all cores).
     pub threads: usize,
+    /// Compute Table III (costly: the pipeline runs `N + 1` more times per
+    /// complete image). Without it the `occlusion` figures are `null`.
+    pub table3: bool,
 }
 
 impl Default for EvaluationOptions {
@@ -53,6 +56,7 @@ impl Default for EvaluationOptions {
             tolerance_override_px: None,
             ambiguity_tolerance_px: 1.0,
             threads: 0,
+            table3: true,
         }
     }
 }
@@ -230,6 +234,9 @@ pub fn evaluate(
                 .collect(),
         )
     };
+    if !options.table3 {
+        views.clear();
+    }
     let occlusion_pipeline = occlusion_table(c, &views, pipeline_answer, options.ambiguity_tolerance_px, options.threads);
     let identifier = &pipeline.bundle().identifier;
     let occlusion_identifier = occlusion_table(

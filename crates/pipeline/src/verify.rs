@@ -110,7 +110,7 @@ impl Default for VerifyParams {
             max_false_alarms: 0.01,
             extra_candidates: 2,
             max_subsets: 60,
-            search_candidates: 7,
+            search_candidates: 6,
             min_search_confirmations: 5,
             null_admissible_rate: None,
         }

@@ -1,0 +1,92 @@
+//! The whole pipeline per 720 x 576 image (PNG decoding included) against
+//! bare default OpenCV MSER on the same image, and batch throughput on one
+//! thread against all cores, in one run. Compare as ratios: the pipeline
+//! issue's targets are "pipeline / bare MSER <= 0.7" and "batch speed-up
+//! with 2 cores > 1.8".
+
+use std::path::Path;
+
+use criterion::{Criterion, criterion_main};
+use itertag_candidates::{CandidateDetector, CandidateParams, bare_default_mser, decode_image};
+use itertag_core::metrics::training_labels;
+use itertag_core::{Constellation, FeatureSet, ImageLabel, Split};
+use itertag_filtering::{FilterModel, ForestParams};
+use itertag_identification::{TrainingOptions, train};
+use itertag_pipeline::verify::{VerifyParams, null_admissible_rate};
+use itertag_pipeline::{ModelBundle, Pipeline, parallel};
+use itertag_synth::{Renderer, SceneOptions};
+
+fn bench(c: &mut Criterion) {
+    let mut group = c.benchmark_group("pipeline");
+    group.sample_size(20);
+    for name in ["knuckle", "pipe_flange"] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../configs/{name}.json"));
+        let constellation = Constellation::load(path).expect("config");
+        let renderer = Renderer::new(&constellation, 1);
+        let options = SceneOptions { occlusion_probability: 0.3, no_marks: false };
+        let renders: Vec<_> = (0..28).map(|i| renderer.render(i, i, &options)).collect();
+        let pngs: Vec<Vec<u8>> = renders.iter().map(|r| Renderer::encode_png(r).expect("png")).collect();
+        // A model trained on the first 20 images.
+        let detector = CandidateDetector::new(&constellation, CandidateParams::default());
+        let mut samples = Vec::new();
+        for (r, png) in renders.iter().zip(&pngs).take(20) {
+            let image = decode_image(png, Path::new("bench.png")).expect("decode");
+            let label = ImageLabel {
+                file: String::new(),
+                split: Split::Train,
+                object_to_camera: Some(r.object_to_camera),
+                pose_group: None,
+                markers: r.markers.clone(),
+            };
+            let cands = detector.detect(&image).expect("detect");
+            let labels = training_labels(&constellation, &label, &cands);
+            samples.extend(cands.into_iter().zip(labels).filter_map(|(c, l)| l.map(|l| (c, l))));
+        }
+        let filter = FilterModel::train(&samples, FeatureSet::Extended, constellation.marker.appearance, &ForestParams::default())
+            .expect("filter");
+        let identifier = train(&constellation, &TrainingOptions { views: 2000, ..TrainingOptions::improved() }, |_, _| {})
+            .expect("identifier");
+        let pipeline = Pipeline::new(ModelBundle {
+            verification: VerifyParams {
+                null_admissible_rate: Some(null_admissible_rate(&constellation, 5000, 1)),
+                ..VerifyParams::default()
+            },
+            constellation: constellation.clone(),
+            candidates: CandidateParams::default(),
+            filter,
+            identifier,
+        });
+        let test: Vec<Vec<u8>> = pngs[20..].to_vec();
+        let image = decode_image(&test[0], Path::new("bench.png")).expect("decode");
+        group.bench_function(format!("bare_default_mser/{name}"), |b| {
+            b.iter(|| bare_default_mser(&image).expect("mser"))
+        });
+        let mut k = 0;
+        group.bench_function(format!("whole_pipeline_with_decode/{name}"), |b| {
+            b.iter(|| {
+                // Cycle through the 8 test frames (easy and hard ones alike).
+                k = (k + 1) % test.len();
+                let image = decode_image(&test[k], Path::new("bench.png")).expect("decode");
+                pipeline.detect_image(&image, "bench")
+            })
+        });
+        for (label, threads) in [("batch8_1_thread", 1), ("batch8_all_cores", 0)] {
+            group.bench_function(format!("{label}/{name}"), |b| {
+                b.iter(|| {
+                    parallel::map(&test, threads, |png| {
+                        let image = decode_image(png, Path::new("bench.png")).expect("decode");
+                        pipeline.detect_image(&image, "bench").status
+                    })
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
+#[allow(missing_docs)]
+mod group {
+    criterion::criterion_group!(benches, super::bench);
+}
+use group::benches;
+criterion_main!(benches);
