@@ -12,7 +12,8 @@
 //! region, often the mark's core, so small ones are allowed) cannot match,
 //! nor can candidates much flatter than the predicted ellipse (the
 //! fragment a mostly hidden mark leaves: its half-maximum axis ratio falls
-//! below `cos(view angle) - max(shape_tolerance, shape_tolerance_px / d)`).
+//! below `cos(view angle) - max(shape_tolerance, shape_tolerance_px / d)`;
+//! marks under `shape_min_diameter_px` are too small to judge).
 //! A fit that leaves some match outside its radius is retried without each
 //! match in turn; with 5 or more confirmations each must also be predicted
 //! by the pose fitted to the others (leave-one-out), so that a fragment of
@@ -78,6 +79,9 @@ pub struct VerifyParams {
     pub shape_tolerance: f64,
     /// See `shape_tolerance`, pixels.
     pub shape_tolerance_px: f64,
+    /// Marks smaller than this (projected diameter, pixels) are not
+    /// shape-checked: a few pixels say little about an ellipse.
+    pub shape_min_diameter_px: f64,
     /// Accepted range of a matched candidate's area over the predicted
     /// (foreshortened) area of the mark: a fragment of a mostly hidden
     /// mark, or a blob of another size, confirms nothing.
@@ -107,6 +111,7 @@ impl Default for VerifyParams {
             max_rms_fraction: 0.6,
             shape_tolerance: 0.25,
             shape_tolerance_px: 3.0,
+            shape_min_diameter_px: 10.0,
             max_false_alarms: 0.01,
             extra_candidates: 2,
             max_subsets: 60,
@@ -249,7 +254,11 @@ pub fn verify(
             let area = std::f64::consts::FRAC_PI_4 * d * d * cos_view;
             // A disc seen at this angle has axis ratio cos_view; a mark
             // mostly hidden leaves a much flatter fragment.
-            let min_axis = cos_view - params.shape_tolerance.max(params.shape_tolerance_px / d);
+            let min_axis = if d >= params.shape_min_diameter_px {
+                cos_view - params.shape_tolerance.max(params.shape_tolerance_px / d)
+            } else {
+                0.0
+            };
             let nearest = nearest_candidate(candidates, &q, gather, area, params.area_ratio, min_axis);
             if let Some((c, dist)) = nearest {
                 if claimed[c].is_none_or(|(_, best, _)| dist < best) {
