@@ -48,11 +48,18 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
     let dataset = Dataset::load(&args.dataset)?;
     let c = dataset.constellation.clone();
     if args.out.exists() && !args.force {
-        anyhow::bail!("{}: exists already; pass --force to replace it", args.out.display());
+        anyhow::bail!(
+            "{}: exists already; pass --force to replace it",
+            args.out.display()
+        );
     }
     let params = CandidateParams::default();
     let detector = CandidateDetector::new(&c, params);
-    let images: Vec<_> = dataset.images.iter().filter(|i| i.split == Split::Train).collect();
+    let images: Vec<_> = dataset
+        .images
+        .iter()
+        .filter(|i| i.split == Split::Train)
+        .collect();
     if images.is_empty() {
         anyhow::bail!(
             "{}: no image has \"split\": \"train\"; label some images for training",
@@ -60,8 +67,15 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
         );
     }
     let started = std::time::Instant::now();
-    let features = if args.features == "paper" { FeatureSet::Paper } else { FeatureSet::Extended };
-    let forest = ForestParams { seed: args.seed, ..ForestParams::default() };
+    let features = if args.features == "paper" {
+        FeatureSet::Paper
+    } else {
+        FeatureSet::Extended
+    };
+    let forest = ForestParams {
+        seed: args.seed,
+        ..ForestParams::default()
+    };
     let (filter, errors) =
         crate::candidates::train_filter(&dataset, &images, &detector, features, &forest)?;
     eprintln!(
@@ -88,7 +102,9 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
         );
     }
     let null_rate = itertag_pipeline::verify::null_admissible_rate(&c, 20_000, args.seed);
-    eprintln!("verification: {null_rate:.4} admissible poses per random hypothesis (f of the acceptance test)");
+    eprintln!(
+        "verification: {null_rate:.4} admissible poses per random hypothesis (f of the acceptance test)"
+    );
     let bundle = ModelBundle {
         constellation: c,
         candidates: params,
@@ -100,7 +116,11 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
         },
     };
     bundle.save(&args.out, args.force)?;
-    eprintln!("wrote {} in {:.1} s", args.out.display(), started.elapsed().as_secs_f64());
+    eprintln!(
+        "wrote {} in {:.1} s",
+        args.out.display(),
+        started.elapsed().as_secs_f64()
+    );
     Ok(())
 }
 
@@ -160,7 +180,8 @@ pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
     let pipeline = Pipeline::new(bundle);
     let files = expand_inputs(&args.inputs)?;
     if let Some(dir) = &args.annotate {
-        std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
     }
     let progress = bar(files.len(), "detecting");
     let results = parallel_map(&files, |path| {
@@ -168,7 +189,8 @@ pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
         let out = args.annotate.as_ref().map(|dir| {
             dir.join(format!(
                 "{}.png",
-                path.file_stem().map_or_else(|| "image".into(), |s| s.to_string_lossy())
+                path.file_stem()
+                    .map_or_else(|| "image".into(), |s| s.to_string_lossy())
             ))
         });
         let r = pipeline.detect_file_annotated(path, &name, out.as_deref());
@@ -195,7 +217,11 @@ pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
         count(Status::Error)
     );
     if count(Status::Error) > 0 {
-        anyhow::bail!("{} of {} images could not be processed (status \"error\")", count(Status::Error), results.len());
+        anyhow::bail!(
+            "{} of {} images could not be processed (status \"error\")",
+            count(Status::Error),
+            results.len()
+        );
     }
     Ok(())
 }

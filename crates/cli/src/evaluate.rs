@@ -45,7 +45,8 @@ pub(crate) struct EvaluateArgs {
 }
 
 fn pct(v: &Value) -> String {
-    v.as_f64().map_or_else(|| "n/a".into(), |v| format!("{:.1}%", 100.0 * v))
+    v.as_f64()
+        .map_or_else(|| "n/a".into(), |v| format!("{:.1}%", 100.0 * v))
 }
 
 fn pctf(v: Option<f64>) -> String {
@@ -53,14 +54,18 @@ fn pctf(v: Option<f64>) -> String {
 }
 
 fn num(v: &Value) -> String {
-    v.as_f64().map_or_else(|| "n/a".into(), |v| format!("{v:.2}"))
+    v.as_f64()
+        .map_or_else(|| "n/a".into(), |v| format!("{v:.2}"))
 }
 
 fn table3_md(use_case: &str, ours: &OcclusionTable, alone: &OcclusionTable) -> String {
     let mut s = String::from(
         "| case | paper | ours: verified pipeline | wrong | ours: identifier alone | wrong | indistinguishable |\n|---|---|---|---|---|---|---|\n",
     );
-    let mut row = |name: String, p: Option<f64>, a: &itertag_pipeline::occlusion::Cell, b: &itertag_pipeline::occlusion::Cell| {
+    let mut row = |name: String,
+                   p: Option<f64>,
+                   a: &itertag_pipeline::occlusion::Cell,
+                   b: &itertag_pipeline::occlusion::Cell| {
         s.push_str(&format!(
             "| {name} | {} | {} | {} | {} | {} | {} of {} |\n",
             pctf(p),
@@ -72,7 +77,12 @@ fn table3_md(use_case: &str, ours: &OcclusionTable, alone: &OcclusionTable) -> S
             a.views
         ));
     };
-    row("all present".into(), paper::table2_identification(use_case), &ours.all_present, &alone.all_present);
+    row(
+        "all present".into(),
+        paper::table2_identification(use_case),
+        &ours.all_present,
+        &alone.all_present,
+    );
     for ((id, a), (_, b)) in ours.missing.iter().zip(&alone.missing) {
         row(format!("#{id} missing"), paper::table3(use_case, *id), a, b);
     }
@@ -93,15 +103,39 @@ fn markdown(e: &Evaluation, model: &str) -> String {
     );
     s.push_str("## Table II: robustness at consecutive pipeline stages\n\n| stage | measure | paper | ours |\n|---|---|---|---|\n");
     let rows = [
-        ("Candidate generation", "detection rate", 0, "candidate_detection_rate"),
+        (
+            "Candidate generation",
+            "detection rate",
+            0,
+            "candidate_detection_rate",
+        ),
         ("", "false candidate rate", 1, "false_candidate_rate"),
-        ("Filtering", "true positive rate", 2, "filter_true_positive_rate"),
+        (
+            "Filtering",
+            "true positive rate",
+            2,
+            "filter_true_positive_rate",
+        ),
         ("", "false positive rate", 3, "filter_false_positive_rate"),
-        ("Identification", "true identification rate", 4, "identification_rate"),
-        ("Full pipeline", "detection rate", 5, "full_pipeline_detection_rate"),
+        (
+            "Identification",
+            "true identification rate",
+            4,
+            "identification_rate",
+        ),
+        (
+            "Full pipeline",
+            "detection rate",
+            5,
+            "full_pipeline_detection_rate",
+        ),
     ];
     for (stage, what, i, key) in rows {
-        s.push_str(&format!("| {stage} | {what} | {} | {} |\n", pp(i), pct(&r[key])));
+        s.push_str(&format!(
+            "| {stage} | {what} | {} | {} |\n",
+            pp(i),
+            pct(&r[key])
+        ));
     }
     s.push_str(&format!(
         "| | wrong identification rate | not reported | {} |\n| | rejection rate (rejected or not found) | not reported | {} |\n\n",
@@ -119,9 +153,22 @@ fn markdown(e: &Evaluation, model: &str) -> String {
          A failure is indistinguishable when another assignment with a pose in the working range explains the remaining points within 1 px (computed from the geometry, for the failures only).\n\n",
         r["occlusion_views"]
     ));
-    s.push_str(&table3_md(uc, &e.occlusion_pipeline, &e.occlusion_identifier));
+    s.push_str(&table3_md(
+        uc,
+        &e.occlusion_pipeline,
+        &e.occlusion_identifier,
+    ));
     s.push_str("\n![per-mark occlusion rates](occlusion.png)\n\n");
-    let names = ["e_t (mm)", "e_x (mm)", "e_y (mm)", "e_z (mm)", "e_R (deg)", "e_a (deg)", "e_b (deg)", "e_c (deg)"];
+    let names = [
+        "e_t (mm)",
+        "e_x (mm)",
+        "e_y (mm)",
+        "e_z (mm)",
+        "e_R (deg)",
+        "e_a (deg)",
+        "e_b (deg)",
+        "e_c (deg)",
+    ];
     let keys = ["e_t", "e_x", "e_y", "e_z", "e_R", "e_a", "e_b", "e_c"];
     let p45 = paper::tables45(uc);
     s.push_str(&format!(
@@ -169,27 +216,55 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
         );
     }
     let pipeline = Pipeline::new(bundle);
-    let n_test = dataset.images.iter().filter(|i| i.split == itertag_core::Split::Test).count();
+    let n_test = dataset
+        .images
+        .iter()
+        .filter(|i| i.split == itertag_core::Split::Test)
+        .count();
     // Images, then up to (N + 1) Table III cases per image.
-    let progress = bar(n_test * (2 + pipeline.bundle().constellation.markers.len()), "evaluating");
+    let progress = bar(
+        n_test * (2 + pipeline.bundle().constellation.markers.len()),
+        "evaluating",
+    );
     let options = EvaluationOptions {
         tolerance_override_px: args.tolerance,
         table3: !args.skip_table3,
         ..EvaluationOptions::default()
     };
-    let e = evaluate(&pipeline, &dataset, &args.dataset.display().to_string(), &options, &|| progress.inc(1));
+    let e = evaluate(
+        &pipeline,
+        &dataset,
+        &args.dataset.display().to_string(),
+        &options,
+        &|| progress.inc(1),
+    );
     progress.finish_and_clear();
 
     let tmp = itertag_core::io::temporary_sibling(&args.report);
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp)?;
     }
-    std::fs::create_dir_all(tmp.join("examples")).with_context(|| format!("{}: cannot create", tmp.display()))?;
+    std::fs::create_dir_all(tmp.join("examples"))
+        .with_context(|| format!("{}: cannot create", tmp.display()))?;
     let c = &pipeline.bundle().constellation;
     let labels: Vec<String> = c.markers.iter().map(|m| format!("#{}", m.id)).collect();
-    let ours: Vec<Option<f64>> = e.occlusion_pipeline.missing.iter().map(|(_, cell)| cell.rate()).collect();
-    let alone: Vec<Option<f64>> = e.occlusion_identifier.missing.iter().map(|(_, cell)| cell.rate()).collect();
-    let theirs: Vec<Option<f64>> = c.markers.iter().map(|m| paper::table3(&c.name, m.id)).collect();
+    let ours: Vec<Option<f64>> = e
+        .occlusion_pipeline
+        .missing
+        .iter()
+        .map(|(_, cell)| cell.rate())
+        .collect();
+    let alone: Vec<Option<f64>> = e
+        .occlusion_identifier
+        .missing
+        .iter()
+        .map(|(_, cell)| cell.rate())
+        .collect();
+    let theirs: Vec<Option<f64>> = c
+        .markers
+        .iter()
+        .map(|m| paper::table3(&c.name, m.id))
+        .collect();
     let plots = [
         plot::bar_chart(
             &tmp.join("occlusion.png"),
@@ -220,19 +295,42 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     // Examples: a few of each kind, every wrong one up to the limit.
     let mut examples = String::from("\n## Examples\n\n");
     for (kind, pick) in [
-        ("wrong", &(|j: Judgement, _s: Status| j == Judgement::Wrong) as &dyn Fn(Judgement, Status) -> bool),
-        ("rejected", &|j, s| j == Judgement::NotIdentified && s != Status::Error),
+        (
+            "wrong",
+            &(|j: Judgement, _s: Status| j == Judgement::Wrong)
+                as &dyn Fn(Judgement, Status) -> bool,
+        ),
+        ("rejected", &|j, s| {
+            j == Judgement::NotIdentified && s != Status::Error
+        }),
         ("identified", &|j, _| j == Judgement::Right),
     ] {
-        for rec in e.images.iter().filter(|r| pick(r.judgement, r.result.status)).take(args.examples) {
+        for rec in e
+            .images
+            .iter()
+            .filter(|r| pick(r.judgement, r.result.status))
+            .take(args.examples)
+        {
             let label = &dataset.images[rec.index];
-            let name = format!("{kind}_{}.png", std::path::Path::new(&label.file).file_stem().map_or_else(|| "image".into(), |s| s.to_string_lossy()));
-            let _ = pipeline.detect_file_annotated(&dataset.image_path(label), &label.file, Some(&tmp.join("examples").join(&name)));
+            let name = format!(
+                "{kind}_{}.png",
+                std::path::Path::new(&label.file)
+                    .file_stem()
+                    .map_or_else(|| "image".into(), |s| s.to_string_lossy())
+            );
+            let _ = pipeline.detect_file_annotated(
+                &dataset.image_path(label),
+                &label.file,
+                Some(&tmp.join("examples").join(&name)),
+            );
             examples.push_str(&format!(
                 "- {kind}: `{}` ({}{}) ![](examples/{name})\n",
                 label.file,
                 rec.result.status.as_str(),
-                rec.result.reason.as_ref().map_or_else(String::new, |r| format!(": {r}"))
+                rec.result
+                    .reason
+                    .as_ref()
+                    .map_or_else(String::new, |r| format!(": {r}"))
             ));
         }
     }
@@ -241,9 +339,11 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     itertag_core::io::write_atomic(&tmp.join("report.md"), md.as_bytes())?;
     itertag_core::io::write_json_atomic(&tmp.join("report.json"), &e.report)?;
     if args.report.exists() {
-        std::fs::remove_dir_all(&args.report).with_context(|| format!("{}: cannot replace", args.report.display()))?;
+        std::fs::remove_dir_all(&args.report)
+            .with_context(|| format!("{}: cannot replace", args.report.display()))?;
     }
-    std::fs::rename(&tmp, &args.report).with_context(|| format!("{}: cannot move into place", args.report.display()))?;
+    std::fs::rename(&tmp, &args.report)
+        .with_context(|| format!("{}: cannot move into place", args.report.display()))?;
     let r = &e.report;
     println!(
         "{}: full pipeline {} | wrong {} | rejected {} | identification {} | Table III min {} | e_t mean {} mm | median {} ms -> {}",
@@ -252,7 +352,13 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
         pct(&r["wrong_identification_rate"]),
         pct(&r["rejection_rate"]),
         pct(&r["identification_rate"]),
-        pctf(e.occlusion_pipeline.missing.iter().filter_map(|(_, c)| c.rate()).reduce(f64::min)),
+        pctf(
+            e.occlusion_pipeline
+                .missing
+                .iter()
+                .filter_map(|(_, c)| c.rate())
+                .reduce(f64::min)
+        ),
         num(&r["pose"]["accuracy"]["e_t"]["mean"]),
         num(&r["timing_ms"]["median_total"]),
         args.report.display()

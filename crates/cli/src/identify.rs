@@ -109,7 +109,9 @@ pub(crate) fn run_train(args: &TrainIdentifierArgs) -> Result<()> {
     let options = args.options();
     let progress = bar(options.max_iterations, "training identifier");
     let started = std::time::Instant::now();
-    let identifier = train(&constellation, &options, |k, _| progress.set_position(k as u64))?;
+    let identifier = train(&constellation, &options, |k, _| {
+        progress.set_position(k as u64)
+    })?;
     progress.finish_and_clear();
     identifier.save(&args.out)?;
     if let Some(t) = &identifier.training {
@@ -202,7 +204,10 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
                         let (a, b) = rng.normal_pair();
                         p.map(|p| Correspondence {
                             marker: i,
-                            pixel: nalgebra::Point2::new(p.x + args.noise * a, p.y + args.noise * b),
+                            pixel: nalgebra::Point2::new(
+                                p.x + args.noise * a,
+                                p.y + args.noise * b,
+                            ),
                         })
                     })
                     .collect();
@@ -222,7 +227,10 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
     let mut tables = Vec::new();
     for path in &args.models {
         let identifier = itertag_identification::Identifier::load(path, &constellation)?;
-        let progress = bar(views.len() * (constellation.markers.len() + 1), "identifying");
+        let progress = bar(
+            views.len() * (constellation.markers.len() + 1),
+            "identifying",
+        );
         let table = occlusion_table(
             &constellation,
             &views,
@@ -236,7 +244,9 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
             0,
         );
         progress.finish_and_clear();
-        let name = path.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+        let name = path
+            .file_stem()
+            .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
         let label = format!(
             "{name} ({}, {} hidden)",
             identifier.encoding().as_str(),
@@ -244,7 +254,10 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
         );
         tables.push((label, table));
     }
-    print!("{}", render_table3(&constellation.name, &source, &tables, views.len()));
+    print!(
+        "{}",
+        render_table3(&constellation.name, &source, &tables, views.len())
+    );
     if let Some(out) = &args.json {
         let value = serde_json::json!({
             "use_case": constellation.name,
@@ -288,7 +301,11 @@ pub(crate) fn render_table3(
     let Some((_, first)) = tables.first() else {
         return s;
     };
-    let mut row = |name: String, paper: Option<f64>, pick: &dyn Fn(&itertag_pipeline::occlusion::OcclusionTable) -> itertag_pipeline::occlusion::Cell| {
+    let mut row = |name: String,
+                   paper: Option<f64>,
+                   pick: &dyn Fn(
+        &itertag_pipeline::occlusion::OcclusionTable,
+    ) -> itertag_pipeline::occlusion::Cell| {
         s.push_str(&format!("| {name} | {} |", pct(paper)));
         for (_, t) in tables {
             let c = pick(t);
@@ -308,7 +325,11 @@ pub(crate) fn render_table3(
         &|t| t.all_present,
     );
     for (k, (id, _)) in first.missing.iter().enumerate() {
-        row(format!("#{id} missing"), paper::table3(use_case, *id), &move |t| t.missing[k].1);
+        row(
+            format!("#{id} missing"),
+            paper::table3(use_case, *id),
+            &move |t| t.missing[k].1,
+        );
     }
     s
 }
@@ -390,12 +411,16 @@ pub(crate) struct LintArgs {
 }
 
 fn fmt_px(v: Option<f64>) -> String {
-    v.map_or_else(|| "none within 8x tolerance".to_string(), |v| format!("{v:.2} px"))
+    v.map_or_else(
+        || "none within 8x tolerance".to_string(),
+        |v| format!("{v:.2} px"),
+    )
 }
 
 pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
     let c = Constellation::load(&args.config)?;
-    let report = itertag_pose::ambiguity::lint(&c, args.views, args.tolerance, !args.any_pose, args.seed);
+    let report =
+        itertag_pose::ambiguity::lint(&c, args.views, args.tolerance, !args.any_pose, args.seed);
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
@@ -405,7 +430,11 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
         c.name,
         c.markers.len(),
         report.sampled_views,
-        if args.any_pose { "anywhere in front of the camera" } else { "within the working range (widened by its slack)" },
+        if args.any_pose {
+            "anywhere in front of the camera"
+        } else {
+            "within the working range (widened by its slack)"
+        },
         args.tolerance
     );
     println!("| missing | views | ambiguous | smallest margin | median margin |");
@@ -414,7 +443,11 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
         let missing = if row.missing.is_empty() {
             "none".to_string()
         } else {
-            row.missing.iter().map(|i| format!("#{i}")).collect::<Vec<_>>().join(" + ")
+            row.missing
+                .iter()
+                .map(|i| format!("#{i}"))
+                .collect::<Vec<_>>()
+                .join(" + ")
         };
         println!(
             "| {missing} | {} | {} ({:.1}%) | {} | {} |",
@@ -446,7 +479,11 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
         }
     }
     for size in [1, 2] {
-        let rows: Vec<_> = report.rows.iter().filter(|r| r.missing.len() == size).collect();
+        let rows: Vec<_> = report
+            .rows
+            .iter()
+            .filter(|r| r.missing.len() == size)
+            .collect();
         if rows.is_empty() {
             verdict_lines.push(format!(
                 "{size} missing: not checked (fewer than 4 marks would remain)"
@@ -454,12 +491,21 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
             continue;
         }
         let bad: Vec<_> = rows.iter().filter(|r| r.ambiguous > 0).collect();
-        let what = if size == 1 { "any one missing mark" } else { "any two missing marks" };
+        let what = if size == 1 {
+            "any one missing mark"
+        } else {
+            "any two missing marks"
+        };
         if bad.is_empty() {
             verdict_lines.push(format!("survives {what}"));
         } else {
             for r in bad {
-                let ids = r.missing.iter().map(|i| format!("{i}")).collect::<Vec<_>>().join(" and ");
+                let ids = r
+                    .missing
+                    .iter()
+                    .map(|i| format!("{i}"))
+                    .collect::<Vec<_>>()
+                    .join(" and ");
                 verdict_lines.push(format!(
                     "mark{} {ids} missing: ambiguous in {:.1}% of views",
                     if size == 1 { "" } else { "s" },

@@ -21,10 +21,21 @@ fn trains_an_identifier_and_reports_table_three() {
         .arg(&config)
         .arg("--out")
         .arg(&model)
-        .args(["--variant", "improved", "--views", "1500", "--max-iterations", "150"])
+        .args([
+            "--variant",
+            "improved",
+            "--views",
+            "1500",
+            "--max-iterations",
+            "150",
+        ])
         .output()
         .expect("run");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("validation views"), "{text}");
 
@@ -38,9 +49,16 @@ fn trains_an_identifier_and_reports_table_three() {
         .arg(&json)
         .output()
         .expect("run");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("#5 missing") && text.contains("all present"), "{text}");
+    assert!(
+        text.contains("#5 missing") && text.contains("all present"),
+        "{text}"
+    );
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("valid");
     let table = &v["models"][0]["table"];
@@ -85,11 +103,18 @@ fn lint_names_the_ambiguous_cases_of_symmetric_layouts() {
         .args(["--views", "10"])
         .output()
         .expect("run");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8_lossy(&out.stdout);
     // All five seen: a mirror image is not a pose, so unambiguous.
     assert!(text.contains("every mark seen: unambiguous"), "{text}");
-    assert!(text.contains("mark 5 missing: ambiguous in 100.0% of views"), "{text}");
+    assert!(
+        text.contains("mark 5 missing: ambiguous in 100.0% of views"),
+        "{text}"
+    );
 
     // A square with a mark at its centre: a quarter turn maps it onto
     // itself, so it is ambiguous even with every mark seen.
@@ -101,10 +126,18 @@ fn lint_names_the_ambiguous_cases_of_symmetric_layouts() {
         { "id": 5, "position_mm": [0.0, 0.0, 0.0] }
     ]);
     std::fs::write(&path, v.to_string()).expect("write");
-    let out = itertag().arg("lint").arg(&path).args(["--views", "10"]).output().expect("run");
+    let out = itertag()
+        .arg("lint")
+        .arg(&path)
+        .args(["--views", "10"])
+        .output()
+        .expect("run");
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("WARNING: ambiguous with every mark seen in 100.0%"), "{text}");
+    assert!(
+        text.contains("WARNING: ambiguous with every mark seen in 100.0%"),
+        "{text}"
+    );
 
     // The shipped bridging link survives any one missing mark.
     let out = itertag()

@@ -121,10 +121,16 @@ mod tests {
             let roll = pose_roll_deg(&pose);
             assert!((-30.0 - 1e-6..=60.0 + 1e-6).contains(&roll), "roll {roll}");
         }
-        let far = WorkingRange { distance_mm: [2000.0, 2100.0], ..range.clone() };
+        let far = WorkingRange {
+            distance_mm: [2000.0, 2100.0],
+            ..range.clone()
+        };
         let pose = far.sample_object_to_camera(&mut rng);
         assert!(!range.admits(&pose));
-        let rolled = WorkingRange { roll_deg: [150.0, 170.0], ..range.clone() };
+        let rolled = WorkingRange {
+            roll_deg: [150.0, 170.0],
+            ..range.clone()
+        };
         let pose = rolled.sample_object_to_camera(&mut rng);
         assert!(!range.admits(&pose));
     }

@@ -2,12 +2,15 @@
 //! 8-mark pipe flange, against the 50 us target of the identification issue.
 
 use criterion::Criterion;
-use std::hint::black_box;
 use itertag_core::{Constellation, Rng};
 use itertag_identification::{TrainingOptions, synthetic_views, train};
+use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {
-    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/pipe_flange.json");
+    let root = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../configs/pipe_flange.json"
+    );
     let constellation = Constellation::load(root).expect("config");
     let options = TrainingOptions {
         views: 400,
@@ -21,7 +24,11 @@ fn bench(c: &mut Criterion) {
         .find(|v| v.points.len() == 8)
         .expect("a view with all 8 marks");
     c.bench_function("identify 8 marks (pipe flange)", |b| {
-        b.iter(|| identifier.identify(black_box(&view.points)).expect("identify"))
+        b.iter(|| {
+            identifier
+                .identify(black_box(&view.points))
+                .expect("identify")
+        })
     });
 }
 

@@ -125,7 +125,10 @@ mod tests {
                 seen[c] = true;
             }
             let best = brute_force_best(&score);
-            assert!((total - best).abs() < 1e-9, "trial {trial}: {total} vs {best}");
+            assert!(
+                (total - best).abs() < 1e-9,
+                "trial {trial}: {total} vs {best}"
+            );
         }
     }
 

@@ -94,7 +94,10 @@ pub fn check_points(pixels: &[Point2<f64>], n_ids: usize) -> Result<()> {
 pub fn rows(q: &[Point2<f64>], n_ids: usize, encoding: Encoding) -> DMatrix<f64> {
     let m = q.len();
     let width = 2 * (n_ids - 1);
-    let centroid = q.iter().fold(nalgebra::Vector2::zeros(), |a, p| a + p.coords) / m as f64;
+    let centroid = q
+        .iter()
+        .fold(nalgebra::Vector2::zeros(), |a, p| a + p.coords)
+        / m as f64;
     let scale = match encoding {
         Encoding::Paper => 1.0,
         Encoding::Scaled | Encoding::Canonical => {
@@ -115,7 +118,11 @@ pub fn rows(q: &[Point2<f64>], n_ids: usize, encoding: Encoding) -> DMatrix<f64>
             Encoding::Canonical => {
                 let d = centroid - q[i].coords;
                 let len = d.norm();
-                if len > 0.0 { (d.x / len, d.y / len) } else { (1.0, 0.0) }
+                if len > 0.0 {
+                    (d.x / len, d.y / len)
+                } else {
+                    (1.0, 0.0)
+                }
             }
             _ => (1.0, 0.0),
         };

@@ -155,7 +155,9 @@ impl Identifier {
         let n = self.constellation.markers.len();
         features::check_points(pixels, n)?;
         let q = features::normalise(&self.constellation.camera, pixels);
-        let x = self.standardiser.apply(&features::rows(&q, n, self.encoding));
+        let x = self
+            .standardiser
+            .apply(&features::rows(&q, n, self.encoding));
         Ok(self.net.probabilities(&x))
     }
 

@@ -120,7 +120,10 @@ mod tests {
             (v, g)
         };
         let w = minimise(vec![-1.2, 1.0], f, 5000, |_, _, _| Control::Continue);
-        assert!((w[0] - 1.0).abs() < 1e-4 && (w[1] - 1.0).abs() < 1e-4, "{w:?}");
+        assert!(
+            (w[0] - 1.0).abs() < 1e-4 && (w[1] - 1.0).abs() < 1e-4,
+            "{w:?}"
+        );
     }
 
     #[test]
@@ -128,7 +131,11 @@ mod tests {
         // Conjugate directions: an n-dimensional quadratic in about n steps.
         let a = [4.0, 1.0, 9.0, 2.5];
         let f = |w: &[f64], _: bool| {
-            let v: f64 = w.iter().zip(&a).map(|(x, k)| 0.5 * k * (x - 1.0) * (x - 1.0)).sum();
+            let v: f64 = w
+                .iter()
+                .zip(&a)
+                .map(|(x, k)| 0.5 * k * (x - 1.0) * (x - 1.0))
+                .sum();
             let g = w.iter().zip(&a).map(|(x, k)| k * (x - 1.0)).collect();
             (v, g)
         };

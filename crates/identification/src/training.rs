@@ -218,7 +218,12 @@ fn row_accuracy(net: &Mlp, x: &DMatrix<f64>, y: &[usize]) -> f64 {
     let right = y
         .iter()
         .enumerate()
-        .filter(|&(r, &c)| p.row(r).iter().enumerate().all(|(k, &v)| k == c || v < p[(r, c)]))
+        .filter(|&(r, &c)| {
+            p.row(r)
+                .iter()
+                .enumerate()
+                .all(|(k, &v)| k == c || v < p[(r, c)])
+        })
         .count();
     right as f64 / y.len().max(1) as f64
 }
@@ -257,13 +262,18 @@ pub fn train(
 
     let inputs = 2 * (n - 1);
     let shape = (inputs, options.hidden_units, n);
-    let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).min(4);
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |t| t.get())
+        .min(4);
     let per = x.nrows().div_ceil(threads);
     let blocks: Vec<(DMatrix<f64>, Vec<usize>)> = (0..threads)
         .map(|t| {
             let start = (t * per).min(x.nrows());
             let len = per.min(x.nrows() - start);
-            (x.rows(start, len).into_owned(), y[start..start + len].to_vec())
+            (
+                x.rows(start, len).into_owned(),
+                y[start..start + len].to_vec(),
+            )
         })
         .filter(|(_, y)| !y.is_empty())
         .collect();
@@ -311,7 +321,11 @@ pub fn train(
     );
     let right_views = val_views
         .iter()
-        .filter(|v| identifier.identify(&v.points).is_ok_and(|id| view_is_right(constellation, v, &id.ids)))
+        .filter(|v| {
+            identifier
+                .identify(&v.points)
+                .is_ok_and(|id| view_is_right(constellation, v, &id.ids))
+        })
         .count();
     identifier.training = Some(TrainingSummary {
         options: options.clone(),

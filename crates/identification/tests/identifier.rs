@@ -45,7 +45,11 @@ fn a_trained_identifier_names_the_marks_of_unseen_views() {
                 .all(|(l, id)| c.markers[l.expect("no spurious")].id == *id)
         })
         .count();
-    assert!(right as f64 >= 0.97 * views.len() as f64, "{right} of {}", views.len());
+    assert!(
+        right as f64 >= 0.97 * views.len() as f64,
+        "{right} of {}",
+        views.len()
+    );
     // Ids are distinct and scores are the chosen probabilities.
     let got = id.identify(&views[0].points).expect("identify");
     let mut ids = got.ids.clone();
@@ -88,7 +92,10 @@ fn training_is_deterministic_and_models_round_trip() {
     match Identifier::load(&path, &other) {
         Err(e @ IdentificationError::WrongConstellation { .. }) => {
             let msg = e.to_string();
-            assert!(msg.contains("knuckle") && msg.contains("bridging_link"), "{msg}");
+            assert!(
+                msg.contains("knuckle") && msg.contains("bridging_link"),
+                "{msg}"
+            );
         }
         other => panic!("expected WrongConstellation, got {other:?}"),
     }
@@ -100,10 +107,18 @@ fn training_is_deterministic_and_models_round_trip() {
     // Corrupt files name the field.
     let text = std::fs::read_to_string(&path).expect("read");
     let mut value: serde_json::Value = serde_json::from_str(&text).expect("json");
-    value["network"]["params"].as_array_mut().expect("params").pop();
+    value["network"]["params"]
+        .as_array_mut()
+        .expect("params")
+        .pop();
     std::fs::write(&path, value.to_string()).expect("write");
-    let msg = Identifier::load(&path, &c).expect_err("short params").to_string();
-    assert!(msg.contains("network.params") && msg.contains("id.json"), "{msg}");
+    let msg = Identifier::load(&path, &c)
+        .expect_err("short params")
+        .to_string();
+    assert!(
+        msg.contains("network.params") && msg.contains("id.json"),
+        "{msg}"
+    );
     value["format"] = "itertag-identifier/9".into();
     std::fs::write(&path, value.to_string()).expect("write");
     let msg = Identifier::load(&path, &c).expect_err("format").to_string();
@@ -131,13 +146,24 @@ fn bad_point_sets_get_clear_errors() {
         (0..6).map(|i| p(10.0 * i as f64, 5.0)).collect(),
     ];
     for pts in cases {
-        assert!(matches!(id.identify(&pts), Err(IdentificationError::BadPoints(_))), "{pts:?}");
+        assert!(
+            matches!(id.identify(&pts), Err(IdentificationError::BadPoints(_))),
+            "{pts:?}"
+        );
     }
     // Two points: a defined (if weak) answer.
-    let two = id.identify(&[p(300.0, 200.0), p(400.0, 260.0)]).expect("two points");
+    let two = id
+        .identify(&[p(300.0, 200.0), p(400.0, 260.0)])
+        .expect("two points");
     assert_eq!(two.ids.len(), 2);
     assert_ne!(two.ids[0], two.ids[1]);
     // Bad options are refused.
-    let bad = TrainingOptions { hidden_units: 0, ..TrainingOptions::default() };
-    assert!(matches!(train(&c, &bad, |_, _| {}), Err(IdentificationError::BadOptions(_))));
+    let bad = TrainingOptions {
+        hidden_units: 0,
+        ..TrainingOptions::default()
+    };
+    assert!(matches!(
+        train(&c, &bad, |_, _| {}),
+        Err(IdentificationError::BadOptions(_))
+    ));
 }

@@ -23,9 +23,15 @@ fn bench(c: &mut Criterion) {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../configs/{name}.json"));
         let constellation = Constellation::load(path).expect("config");
         let renderer = Renderer::new(&constellation, 1);
-        let options = SceneOptions { occlusion_probability: 0.3, no_marks: false };
+        let options = SceneOptions {
+            occlusion_probability: 0.3,
+            no_marks: false,
+        };
         let renders: Vec<_> = (0..28).map(|i| renderer.render(i, i, &options)).collect();
-        let pngs: Vec<Vec<u8>> = renders.iter().map(|r| Renderer::encode_png(r).expect("png")).collect();
+        let pngs: Vec<Vec<u8>> = renders
+            .iter()
+            .map(|r| Renderer::encode_png(r).expect("png"))
+            .collect();
         // A model trained on the first 20 images.
         let detector = CandidateDetector::new(&constellation, CandidateParams::default());
         let mut samples = Vec::new();
@@ -40,12 +46,29 @@ fn bench(c: &mut Criterion) {
             };
             let cands = detector.detect(&image).expect("detect");
             let labels = training_labels(&constellation, &label, &cands);
-            samples.extend(cands.into_iter().zip(labels).filter_map(|(c, l)| l.map(|l| (c, l))));
+            samples.extend(
+                cands
+                    .into_iter()
+                    .zip(labels)
+                    .filter_map(|(c, l)| l.map(|l| (c, l))),
+            );
         }
-        let filter = FilterModel::train(&samples, FeatureSet::Extended, constellation.marker.appearance, &ForestParams::default())
-            .expect("filter");
-        let identifier = train(&constellation, &TrainingOptions { views: 2000, ..TrainingOptions::improved() }, |_, _| {})
-            .expect("identifier");
+        let filter = FilterModel::train(
+            &samples,
+            FeatureSet::Extended,
+            constellation.marker.appearance,
+            &ForestParams::default(),
+        )
+        .expect("filter");
+        let identifier = train(
+            &constellation,
+            &TrainingOptions {
+                views: 2000,
+                ..TrainingOptions::improved()
+            },
+            |_, _| {},
+        )
+        .expect("identifier");
         let pipeline = Pipeline::new(ModelBundle {
             verification: VerifyParams {
                 null_admissible_rate: Some(null_admissible_rate(&constellation, 5000, 1)),

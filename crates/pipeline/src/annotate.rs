@@ -23,12 +23,9 @@ pub fn write_detection(
     candidates: &[(f64, f64, bool)],
 ) -> Result<(), String> {
     let err = |e: opencv::Error| e.message;
-    let grey = Mat::new_rows_cols_with_data(
-        image.height() as i32,
-        image.width() as i32,
-        image.pixels(),
-    )
-    .map_err(err)?;
+    let grey =
+        Mat::new_rows_cols_with_data(image.height() as i32, image.width() as i32, image.pixels())
+            .map_err(err)?;
     let mut colour = Mat::default();
     imgproc::cvt_color_def(&grey, &mut colour, imgproc::COLOR_GRAY2BGR).map_err(err)?;
     let p = |x: f64, y: f64| Point::new(x.round() as i32, y.round() as i32);
@@ -58,8 +55,16 @@ pub fn write_detection(
             }
         }
         for q in pts.iter().flatten() {
-            imgproc::draw_marker(&mut colour, *q, blue, imgproc::MARKER_CROSS, 10, 1, imgproc::LINE_AA)
-                .map_err(err)?;
+            imgproc::draw_marker(
+                &mut colour,
+                *q,
+                blue,
+                imgproc::MARKER_CROSS,
+                10,
+                1,
+                imgproc::LINE_AA,
+            )
+            .map_err(err)?;
         }
     }
     let green = Scalar::new(0.0, 255.0, 0.0, 0.0);

@@ -79,8 +79,11 @@ impl ModelBundle {
         } else {
             path.to_path_buf()
         };
-        let dir = index_path.parent().map_or_else(PathBuf::new, Path::to_path_buf);
-        let text = std::fs::read_to_string(&index_path).map_err(io(&index_path, "cannot read model"))?;
+        let dir = index_path
+            .parent()
+            .map_or_else(PathBuf::new, Path::to_path_buf);
+        let text =
+            std::fs::read_to_string(&index_path).map_err(io(&index_path, "cannot read model"))?;
         let bad = |message: String| PipelineError::BadBundle {
             path: index_path.clone(),
             message,

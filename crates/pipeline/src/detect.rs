@@ -118,10 +118,7 @@ impl Pipeline {
     }
 
     /// Candidates and filter scores of an image, with their times (ms).
-    pub fn score(
-        &self,
-        image: &GrayImage,
-    ) -> Result<(Vec<ScoredCandidate>, f64, f64), String> {
+    pub fn score(&self, image: &GrayImage) -> Result<(Vec<ScoredCandidate>, f64, f64), String> {
         let t0 = Instant::now();
         let candidates = self.detector.detect(image).map_err(|e| e.to_string())?;
         let t1 = Instant::now();
@@ -153,9 +150,12 @@ impl Pipeline {
         let image = match read_image(path) {
             Ok(image) => image,
             Err(e) => {
-                let mut timing = Timing::default();
-                timing.decode = ms(t0.elapsed());
-                timing.total = timing.decode;
+                let decode = ms(t0.elapsed());
+                let timing = Timing {
+                    decode,
+                    total: decode,
+                    ..Timing::default()
+                };
                 return DetectionResult::error(name, e.to_string(), timing);
             }
         };
@@ -168,10 +168,17 @@ impl Pipeline {
                 .iter()
                 .map(|s| (s.candidate.centre_px.x, s.candidate.centre_px.y, s.kept))
                 .collect();
-            if let Err(e) =
-                crate::annotate::write_detection(out, &image, &self.bundle.constellation, &result, &marks)
-            {
-                eprintln!("warning: {}: cannot write annotated image: {e}", out.display());
+            if let Err(e) = crate::annotate::write_detection(
+                out,
+                &image,
+                &self.bundle.constellation,
+                &result,
+                &marks,
+            ) {
+                eprintln!(
+                    "warning: {}: cannot write annotated image: {e}",
+                    out.display()
+                );
             }
         }
         result
@@ -179,15 +186,25 @@ impl Pipeline {
 
     /// As [`Pipeline::detect_file`], also returning the scored candidates
     /// (empty on error), for evaluation.
-    pub fn detect_file_scored(&self, path: &Path, name: &str) -> (DetectionResult, Vec<ScoredCandidate>) {
+    pub fn detect_file_scored(
+        &self,
+        path: &Path,
+        name: &str,
+    ) -> (DetectionResult, Vec<ScoredCandidate>) {
         let t0 = Instant::now();
         let image = match read_image(path) {
             Ok(image) => image,
             Err(e) => {
-                let mut timing = Timing::default();
-                timing.decode = ms(t0.elapsed());
-                timing.total = timing.decode;
-                return (DetectionResult::error(name, e.to_string(), timing), Vec::new());
+                let decode = ms(t0.elapsed());
+                let timing = Timing {
+                    decode,
+                    total: decode,
+                    ..Timing::default()
+                };
+                return (
+                    DetectionResult::error(name, e.to_string(), timing),
+                    Vec::new(),
+                );
             }
         };
         let decode = ms(t0.elapsed());
@@ -206,8 +223,10 @@ impl Pipeline {
         let t0 = Instant::now();
         let cam = &self.bundle.constellation.camera;
         if image.width() != cam.width as usize || image.height() != cam.height as usize {
-            let mut timing = Timing::default();
-            timing.total = ms(t0.elapsed());
+            let timing = Timing {
+                total: ms(t0.elapsed()),
+                ..Timing::default()
+            };
             let message = format!(
                 "image is {}x{} but the model's camera is {}x{}: use the camera the model was made for (no rescaling: it would change the intrinsics)",
                 image.width(),
@@ -220,8 +239,10 @@ impl Pipeline {
         let (scored, t_cand, t_filter) = match self.score(image) {
             Ok(s) => s,
             Err(e) => {
-                let mut timing = Timing::default();
-                timing.total = ms(t0.elapsed());
+                let timing = Timing {
+                    total: ms(t0.elapsed()),
+                    ..Timing::default()
+                };
                 return (DetectionResult::error(name, e, timing), Vec::new());
             }
         };
@@ -239,7 +260,12 @@ impl Pipeline {
     }
 
     /// The detection result object for an outcome (timings left at zero).
-    pub fn result(&self, name: &str, scored: &[ScoredCandidate], outcome: &Outcome) -> DetectionResult {
+    pub fn result(
+        &self,
+        name: &str,
+        scored: &[ScoredCandidate],
+        outcome: &Outcome,
+    ) -> DetectionResult {
         let c = &self.bundle.constellation;
         let (markers, pose) = match (&outcome.status, &outcome.verified) {
             (Status::Identified, Some(v)) => {
@@ -281,7 +307,11 @@ impl Pipeline {
                 .as_ref()
                 .filter(|_| identified)
                 .map(|v| (1.0 - v.nfa).clamp(0.0, 1.0)),
-            false_alarm_bound: outcome.verified.as_ref().filter(|_| identified).map(|v| v.nfa),
+            false_alarm_bound: outcome
+                .verified
+                .as_ref()
+                .filter(|_| identified)
+                .map(|v| v.nfa),
             method: outcome.method.filter(|_| identified),
             pose_ambiguous: identified.then_some(outcome.pose_ambiguous),
             reason: outcome.reason.clone(),
@@ -317,7 +347,10 @@ impl Pipeline {
         let mut best_refusal: Option<Refusal> = None;
         let note = |r: Refusal, best: &mut Option<Refusal>| {
             if let Refusal::Chance(v) = r {
-                if best.as_ref().is_none_or(|b| !matches!(b, Refusal::Chance(w) if *w <= v)) {
+                if best
+                    .as_ref()
+                    .is_none_or(|b| !matches!(b, Refusal::Chance(w) if *w <= v))
+                {
                     *best = Some(r);
                 }
             } else if best.is_none() {
@@ -354,14 +387,19 @@ impl Pipeline {
                 .zip(&answer.ids)
                 .filter_map(|(&k, id)| {
                     let m = c.markers.iter().position(|m| m.id == *id)?;
-                    Some(Correspondence { marker: m, pixel: scored[k].candidate.centre_px })
+                    Some(Correspondence {
+                        marker: m,
+                        pixel: scored[k].candidate.centre_px,
+                    })
                 })
                 .collect();
             let family = choose(kept.len(), set.len()) * falling(n, set.len());
             // An answer that an accepted hypothesis already contains adds
             // nothing: skip its (costly) verification.
             let known = found.iter().any(|(v, _, _)| {
-                set.iter().zip(&corr).all(|(&k, cc)| v.matches.contains(&(k, cc.marker)))
+                set.iter()
+                    .zip(&corr)
+                    .all(|(&k, cc)| v.matches.contains(&(k, cc.marker)))
             });
             if known {
                 outcome.pose_ms += ms(t.elapsed());
@@ -372,7 +410,10 @@ impl Pipeline {
             let fits = |e: &itertag_pose::PoseEstimate| {
                 e.reprojection_rms_px <= params.gather_factor * params.min_radius_px
             };
-            if let Ok(est) = estimate(c, &corr, &options).map_err(|_| ()).and_then(|e| if fits(&e) { Ok(e) } else { Err(()) }) {
+            if let Ok(est) = estimate(c, &corr, &options)
+                .map_err(|_| ())
+                .and_then(|e| if fits(&e) { Ok(e) } else { Err(()) })
+            {
                 let mut poses = vec![est.object_to_camera];
                 if let Some((alt, _)) = est.alternative {
                     poses.push(alt);
@@ -405,17 +446,27 @@ impl Pipeline {
             // Stop early only when a verified hypothesis explains every
             // strong candidate (score >= 0.5) that was kept: then no other
             // subset can tell a different story with them.
-            let strong: Vec<usize> = kept.iter().copied().filter(|&k| scored[k].score >= 0.5).collect();
-            let explains_strong = |v: &Verified| strong.iter().all(|k| v.matches.iter().any(|(c, _)| c == k));
+            let strong: Vec<usize> = kept
+                .iter()
+                .copied()
+                .filter(|&k| scored[k].score >= 0.5)
+                .collect();
+            let explains_strong =
+                |v: &Verified| strong.iter().all(|k| v.matches.iter().any(|(c, _)| c == k));
             // Or when one confirms every expected marker (5 or more) with a
             // false-alarm bound a million times below the threshold: a
             // competing identification would need the same candidates
             // under other ids, which `itertag lint` rules out for the
             // shipped layouts.
             let overwhelming = |v: &Verified| {
-                v.expected >= 5 && v.matches.len() == v.expected && v.nfa < 1e-6 * params.max_false_alarms
+                v.expected >= 5
+                    && v.matches.len() == v.expected
+                    && v.nfa < 1e-6 * params.max_false_alarms
             };
-            if found.iter().any(|(v, _, _)| explains_strong(v) || overwhelming(v)) {
+            if found
+                .iter()
+                .any(|(v, _, _)| explains_strong(v) || overwhelming(v))
+            {
                 break;
             }
         }
@@ -486,7 +537,10 @@ impl Pipeline {
         let n = c.markers.len();
         let pool = &kept[..kept.len().min(self.bundle.verification.search_candidates)];
         let mut scoredposes: Vec<(usize, f64, Isometry3<f64>)> = Vec::new();
-        let kept_pts: Vec<_> = kept.iter().map(|&k| scored[k].candidate.centre_px).collect();
+        let kept_pts: Vec<_> = kept
+            .iter()
+            .map(|&k| scored[k].candidate.centre_px)
+            .collect();
         for t in subsets(pool.len(), 3) {
             let px = [
                 scored[pool[t[0]]].candidate.centre_px,
@@ -500,9 +554,18 @@ impl Pipeline {
                             continue;
                         }
                         let triple = [
-                            Correspondence { marker: a, pixel: px[0] },
-                            Correspondence { marker: b, pixel: px[1] },
-                            Correspondence { marker: d, pixel: px[2] },
+                            Correspondence {
+                                marker: a,
+                                pixel: px[0],
+                            },
+                            Correspondence {
+                                marker: b,
+                                pixel: px[1],
+                            },
+                            Correspondence {
+                                marker: d,
+                                pixel: px[2],
+                            },
                         ];
                         let Ok(poses) = p3p(c, &triple) else { continue };
                         for pose in poses {
@@ -516,7 +579,12 @@ impl Pipeline {
                                 }
                                 let Some(q) = cam.project(&p) else { continue };
                                 let dpx = cam.fx * c.marker.diameter_mm / p.z;
-                                let r = 3.0 * self.bundle.verification.min_radius_px.max(self.bundle.verification.radius_fraction * dpx);
+                                let r = 3.0
+                                    * self
+                                        .bundle
+                                        .verification
+                                        .min_radius_px
+                                        .max(self.bundle.verification.radius_fraction * dpx);
                                 if let Some(dist) = kept_pts
                                     .iter()
                                     .map(|k| (k - q).norm())

@@ -160,21 +160,37 @@ pub fn evaluate(
         if result.status != Status::Error {
             counts.add_image(c, label, scored, tol);
         }
-        let reported: Vec<(u32, Point2<f64>)> =
-            result.markers.iter().map(|m| (m.id, Point2::new(m.x, m.y))).collect();
-        let judgement = judge_identification(c, label, result.status == Status::Identified, &reported, tol);
+        let reported: Vec<(u32, Point2<f64>)> = result
+            .markers
+            .iter()
+            .map(|m| (m.id, Point2::new(m.x, m.y)))
+            .collect();
+        let judgement = judge_identification(
+            c,
+            label,
+            result.status == Status::Identified,
+            &reported,
+            tol,
+        );
         let pose_errors = match (judgement, &label.object_to_camera, &result.pose) {
-            (Judgement::Right, Some(truth), Some(p)) => {
-                Some(accuracy(truth, &object_to_camera_from_rvec_tvec(p.rvec, p.tvec)))
-            }
+            (Judgement::Right, Some(truth), Some(p)) => Some(accuracy(
+                truth,
+                &object_to_camera_from_rvec_tvec(p.rvec, p.tvec),
+            )),
             _ => None,
         };
         // Identification rate: every mark visible, detected and kept.
         let all_visible = label.markers.iter().all(|m| m.visible);
         if all_visible && result.status != Status::Error {
             let kept: Vec<usize> = (0..scored.len()).filter(|&i| scored[i].kept).collect();
-            let kept_centres: Vec<Point2<f64>> = kept.iter().map(|&i| scored[i].candidate.centre_px).collect();
-            if detected_marks(c, label, &kept_centres, tol).iter().all(Option::is_some) {
+            let kept_centres: Vec<Point2<f64>> = kept
+                .iter()
+                .map(|&i| scored[i].candidate.centre_px)
+                .collect();
+            if detected_marks(c, label, &kept_centres, tol)
+                .iter()
+                .all(Option::is_some)
+            {
                 id_marks += c.markers.len();
                 if result.status == Status::Identified {
                     id_right += reported
@@ -193,7 +209,10 @@ pub fn evaluate(
                     per_marker
                         .iter()
                         .enumerate()
-                        .map(|(m, &k)| Correspondence { marker: m, pixel: centres[k] })
+                        .map(|(m, &k)| Correspondence {
+                            marker: m,
+                            pixel: centres[k],
+                        })
                         .collect(),
                 );
                 view_candidates.push((run, per_marker));
@@ -220,16 +239,25 @@ pub fn evaluate(
         let subset: Vec<ScoredCandidate> = keep.iter().map(|&i| scored[i].clone()).collect();
         let outcome = pipeline.identify(&subset);
         if std::env::var_os("ITERTAG_DEBUG").is_some() && outcome.status != Status::Identified {
-            eprintln!("table3 view {v} dropped {:?}: {:?}", dropped, outcome.reason);
+            eprintln!(
+                "table3 view {v} dropped {:?}: {:?}",
+                dropped, outcome.reason
+            );
         }
-        let verified = outcome.verified.filter(|_| outcome.status == Status::Identified)?;
+        let verified = outcome
+            .verified
+            .filter(|_| outcome.status == Status::Identified)?;
         Some(
             observed
                 .iter()
                 .map(|o| {
                     let original = per_marker[o.marker];
                     let new = keep.iter().position(|&i| i == original)?;
-                    verified.matches.iter().find(|(k, _)| *k == new).map(|(_, m)| *m)
+                    verified
+                        .matches
+                        .iter()
+                        .find(|(k, _)| *k == new)
+                        .map(|(_, m)| *m)
                 })
                 .collect(),
         )
@@ -237,7 +265,13 @@ pub fn evaluate(
     if !options.table3 {
         views.clear();
     }
-    let occlusion_pipeline = occlusion_table(c, &views, pipeline_answer, options.ambiguity_tolerance_px, options.threads);
+    let occlusion_pipeline = occlusion_table(
+        c,
+        &views,
+        pipeline_answer,
+        options.ambiguity_tolerance_px,
+        options.threads,
+    );
     let identifier = &pipeline.bundle().identifier;
     let occlusion_identifier = occlusion_table(
         c,
@@ -256,7 +290,9 @@ pub fn evaluate(
     let mut groups: BTreeMap<i64, Vec<Isometry3<f64>>> = BTreeMap::new();
     for r in &records {
         let label = &dataset.images[r.index];
-        if let (Judgement::Right, Some(g), Some(p)) = (r.judgement, label.pose_group, &r.result.pose) {
+        if let (Judgement::Right, Some(g), Some(p)) =
+            (r.judgement, label.pose_group, &r.result.pose)
+        {
             groups
                 .entry(g)
                 .or_default()
@@ -271,7 +307,10 @@ pub fn evaluate(
         .iter()
         .filter(|r| matches!(r.result.status, Status::Rejected | Status::NotFound))
         .count();
-    let errors = records.iter().filter(|r| r.result.status == Status::Error).count();
+    let errors = records
+        .iter()
+        .filter(|r| r.result.status == Status::Error)
+        .count();
     let rates = counts.rates();
     let opt = |v: Option<f64>| v.map_or(Value::Null, |v| json!(v));
     let mut occlusion = serde_json::Map::new();

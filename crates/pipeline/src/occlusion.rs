@@ -82,12 +82,15 @@ fn judge(
         a.len() == observed.len() && a.iter().zip(observed).all(|(m, o)| *m == Some(o.marker))
     });
     let wrong = answer.as_ref().is_some_and(|a| {
-        a.iter().zip(observed).any(|(m, o)| m.is_some_and(|m| m != o.marker))
+        a.iter()
+            .zip(observed)
+            .any(|(m, o)| m.is_some_and(|m| m != o.marker))
     });
     // The geometry is consulted for the failures only (it is costly): a
     // right answer shows the case was distinguishable.
     let indistinguishable = !right
-        && margin(constellation, observed, tolerance_px, true).is_some_and(|(m, _)| m < tolerance_px);
+        && margin(constellation, observed, tolerance_px, true)
+            .is_some_and(|(m, _)| m < tolerance_px);
     Cell {
         views: 1,
         right: usize::from(right),
@@ -111,7 +114,12 @@ pub fn occlusion_table(
     let n = constellation.markers.len();
     let indexed: Vec<(usize, &Vec<Correspondence>)> = views.iter().enumerate().collect();
     let per_view: Vec<(Cell, Vec<Cell>)> = parallel::map(&indexed, threads, |&(v, view)| {
-        let all = judge(constellation, view, &identify(v, view), ambiguity_tolerance_px);
+        let all = judge(
+            constellation,
+            view,
+            &identify(v, view),
+            ambiguity_tolerance_px,
+        );
         let missing = (0..n)
             .map(|k| {
                 let rest: Vec<Correspondence> =
@@ -119,14 +127,23 @@ pub fn occlusion_table(
                 if rest.len() != n - 1 {
                     return Cell::default();
                 }
-                judge(constellation, &rest, &identify(v, &rest), ambiguity_tolerance_px)
+                judge(
+                    constellation,
+                    &rest,
+                    &identify(v, &rest),
+                    ambiguity_tolerance_px,
+                )
             })
             .collect();
         (all, missing)
     });
     let mut table = OcclusionTable {
         all_present: Cell::default(),
-        missing: constellation.markers.iter().map(|m| (m.id, Cell::default())).collect(),
+        missing: constellation
+            .markers
+            .iter()
+            .map(|m| (m.id, Cell::default()))
+            .collect(),
     };
     for (all, missing) in &per_view {
         table.all_present.add(all);

@@ -42,8 +42,24 @@ fn canvas(title: &str) -> opencv::Result<Mat> {
     let mut img = Mat::new_rows_cols_with_default(H, W, CV_8UC3, Scalar::all(255.0))?;
     text(&mut img, title, LEFT, 28, 0.6)?;
     let axis = Scalar::new(60.0, 60.0, 60.0, 0.0);
-    imgproc::line(&mut img, Point::new(LEFT, TOP), Point::new(LEFT, H - BOTTOM), axis, 1, imgproc::LINE_8, 0)?;
-    imgproc::line(&mut img, Point::new(LEFT, H - BOTTOM), Point::new(W - RIGHT, H - BOTTOM), axis, 1, imgproc::LINE_8, 0)?;
+    imgproc::line(
+        &mut img,
+        Point::new(LEFT, TOP),
+        Point::new(LEFT, H - BOTTOM),
+        axis,
+        1,
+        imgproc::LINE_8,
+        0,
+    )?;
+    imgproc::line(
+        &mut img,
+        Point::new(LEFT, H - BOTTOM),
+        Point::new(W - RIGHT, H - BOTTOM),
+        axis,
+        1,
+        imgproc::LINE_8,
+        0,
+    )?;
     Ok(img)
 }
 
@@ -67,7 +83,15 @@ pub fn bar_chart(
         for k in 0..=4 {
             let v = f64::from(k) * 0.25;
             let y = H - BOTTOM - (v * plot_h) as i32;
-            imgproc::line(&mut img, Point::new(LEFT - 4, y), Point::new(W - RIGHT, y), Scalar::all(225.0), 1, imgproc::LINE_8, 0)?;
+            imgproc::line(
+                &mut img,
+                Point::new(LEFT - 4, y),
+                Point::new(W - RIGHT, y),
+                Scalar::all(225.0),
+                1,
+                imgproc::LINE_8,
+                0,
+            )?;
             text(&mut img, &format!("{:.0}%", v * 100.0), 8, y + 4, 0.4)?;
         }
         let groups = labels.len().max(1) as i32;
@@ -78,7 +102,8 @@ pub fn bar_chart(
             for (s, (_, values)) in series.iter().enumerate() {
                 if let Some(Some(v)) = values.get(g) {
                     let h = (v.clamp(0.0, 1.0) * plot_h) as i32;
-                    let rect = Rect::new(x0 + s as i32 * bar_w, H - BOTTOM - h, bar_w - 2, h.max(1));
+                    let rect =
+                        Rect::new(x0 + s as i32 * bar_w, H - BOTTOM - h, bar_w - 2, h.max(1));
                     imgproc::rectangle(&mut img, rect, colour(s), -1, imgproc::LINE_8, 0)?;
                 }
             }
@@ -87,7 +112,14 @@ pub fn bar_chart(
         for (s, (name, _)) in series.iter().enumerate() {
             let y = H - 18;
             let x = LEFT + s as i32 * 240;
-            imgproc::rectangle(&mut img, Rect::new(x, y - 10, 12, 12), colour(s), -1, imgproc::LINE_8, 0)?;
+            imgproc::rectangle(
+                &mut img,
+                Rect::new(x, y - 10, 12, 12),
+                colour(s),
+                -1,
+                imgproc::LINE_8,
+                0,
+            )?;
             text(&mut img, name, x + 18, y, 0.45)?;
         }
         Ok(img)
@@ -107,7 +139,16 @@ pub fn histogram(path: &Path, title: &str, unit: &str, values: &[f64]) -> Result
         }
         let max = values.iter().copied().fold(0.0f64, f64::max).max(1e-9);
         let mean = values.iter().sum::<f64>() / values.len() as f64;
-        text(&mut img, &format!("n = {}, mean {mean:.3} {unit}, max {max:.3} {unit}", values.len()), LEFT, 46, 0.45)?;
+        text(
+            &mut img,
+            &format!(
+                "n = {}, mean {mean:.3} {unit}, max {max:.3} {unit}",
+                values.len()
+            ),
+            LEFT,
+            46,
+            0.45,
+        )?;
         let bins = 20usize;
         let mut counts = vec![0usize; bins];
         for v in values {
@@ -123,7 +164,13 @@ pub fn histogram(path: &Path, title: &str, unit: &str, values: &[f64]) -> Result
         }
         for k in 0..=4 {
             let x = LEFT + (f64::from(k) / 4.0 * f64::from(W - LEFT - RIGHT)) as i32;
-            text(&mut img, &format!("{:.2}", max * f64::from(k) / 4.0), x - 10, H - BOTTOM + 18, 0.4)?;
+            text(
+                &mut img,
+                &format!("{:.2}", max * f64::from(k) / 4.0),
+                x - 10,
+                H - BOTTOM + 18,
+                0.4,
+            )?;
         }
         text(&mut img, unit, W - RIGHT - 40, H - BOTTOM + 40, 0.45)?;
         text(&mut img, &format!("{}", top as usize), 8, TOP + 14, 0.4)?;

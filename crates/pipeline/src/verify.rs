@@ -141,7 +141,10 @@ impl VerifyParams {
         if !(positive(self.max_false_alarms) && self.max_false_alarms < 1.0) {
             return Err("max_false_alarms`: expected a number in (0, 1)".into());
         }
-        if !(self.area_ratio[0] >= 0.0 && self.area_ratio[0] < self.area_ratio[1] && self.area_ratio[1].is_finite()) {
+        if !(self.area_ratio[0] >= 0.0
+            && self.area_ratio[0] < self.area_ratio[1]
+            && self.area_ratio[1].is_finite())
+        {
             return Err("area_ratio`: expected [low, high] with 0 <= low < high".into());
         }
         if self.search_candidates < 3 {
@@ -248,7 +251,11 @@ pub fn verify(
             expected += 1;
             let d = cam.fx * constellation.marker.diameter_mm / p.z;
             let r = params.min_radius_px.max(params.radius_fraction * d);
-            let gather = if round == 0 { params.gather_factor * r } else { 1.5 * r };
+            let gather = if round == 0 {
+                params.gather_factor * r
+            } else {
+                1.5 * r
+            };
             // Foreshortened disc area; the candidate's must be comparable.
             let cos_view = (-n.dot(&p.coords.normalize())).clamp(0.05, 1.0);
             let area = std::f64::consts::FRAC_PI_4 * d * d * cos_view;
@@ -259,7 +266,8 @@ pub fn verify(
             } else {
                 0.0
             };
-            let nearest = nearest_candidate(candidates, &q, gather, area, params.area_ratio, min_axis);
+            let nearest =
+                nearest_candidate(candidates, &q, gather, area, params.area_ratio, min_axis);
             if let Some((c, dist)) = nearest {
                 if claimed[c].is_none_or(|(_, best, _)| dist < best) {
                     claimed[c] = Some((m, dist, r));
@@ -293,8 +301,9 @@ pub fn verify(
     // outside its radius then confirms nothing.
     let residual = |pose: &Isometry3<f64>, c: usize, m: usize| -> f64 {
         let p: Point3<f64> = pose * constellation.markers[m].position_mm;
-        cam.project(&p)
-            .map_or(f64::INFINITY, |q| (q - candidates[c].candidate.centre_px).norm())
+        cam.project(&p).map_or(f64::INFINITY, |q| {
+            (q - candidates[c].candidate.centre_px).norm()
+        })
     };
     let within = |pose: &Isometry3<f64>, skip: Option<usize>| -> usize {
         matches
@@ -359,7 +368,11 @@ pub fn verify(
         })
         .collect();
     let mut loo_ok = vec![true; confirmed.len()];
-    for i in 0..if confirmed.len() >= 5 { confirmed.len() } else { 0 } {
+    for i in 0..if confirmed.len() >= 5 {
+        confirmed.len()
+    } else {
+        0
+    } {
         let others: Vec<Correspondence> = all
             .iter()
             .enumerate()
@@ -370,8 +383,9 @@ pub fn verify(
         let r = radii[i];
         let ok = refine_minimal(constellation, &others, &pose).is_some_and(|p| {
             let q: Point3<f64> = p * constellation.markers[m].position_mm;
-            cam.project(&q)
-                .is_some_and(|q| (q - candidates[c].candidate.centre_px).norm() <= params.gather_factor * r)
+            cam.project(&q).is_some_and(|q| {
+                (q - candidates[c].candidate.centre_px).norm() <= params.gather_factor * r
+            })
         });
         loo_ok[i] = ok;
     }
@@ -412,14 +426,22 @@ pub fn verify(
         .zip(&radii)
         .map(|(&(c, m, _), &r)| candidates[c].kept || residual(&pose, c, m) <= r)
         .collect();
-    let radii: Vec<f64> = radii.iter().zip(&keep).filter(|(_, k)| **k).map(|(r, _)| *r).collect();
+    let radii: Vec<f64> = radii
+        .iter()
+        .zip(&keep)
+        .filter(|(_, k)| **k)
+        .map(|(r, _)| *r)
+        .collect();
     let confirmed: Vec<(usize, usize, f64)> = confirmed
         .into_iter()
         .zip(&keep)
         .filter(|(_, k)| **k)
         .map(|(x, _)| x)
         .collect();
-    let residuals: Vec<f64> = confirmed.iter().map(|&(c, m, _)| residual(&pose, c, m)).collect();
+    let residuals: Vec<f64> = confirmed
+        .iter()
+        .map(|&(c, m, _)| residual(&pose, c, m))
+        .collect();
     let rms = (residuals.iter().map(|r| r * r).sum::<f64>() / residuals.len() as f64).sqrt();
     let mean_radius = radii.iter().sum::<f64>() / radii.len().max(1) as f64;
     if rms > params.max_rms_fraction * mean_radius {
@@ -491,7 +513,10 @@ pub fn null_admissible_rate(constellation: &Constellation, trials: usize, seed: 
                 )
             })
             .collect();
-        if (pts[0] - pts[1]).norm() < 10.0 || (pts[1] - pts[2]).norm() < 10.0 || (pts[0] - pts[2]).norm() < 10.0 {
+        if (pts[0] - pts[1]).norm() < 10.0
+            || (pts[1] - pts[2]).norm() < 10.0
+            || (pts[0] - pts[2]).norm() < 10.0
+        {
             continue;
         }
         let a = rng.below(n);
@@ -507,9 +532,18 @@ pub fn null_admissible_rate(constellation: &Constellation, trials: usize, seed: 
         }
         done += 1;
         let triple = [
-            Correspondence { marker: a, pixel: pts[0] },
-            Correspondence { marker: b, pixel: pts[1] },
-            Correspondence { marker: c, pixel: pts[2] },
+            Correspondence {
+                marker: a,
+                pixel: pts[0],
+            },
+            Correspondence {
+                marker: b,
+                pixel: pts[1],
+            },
+            Correspondence {
+                marker: c,
+                pixel: pts[2],
+            },
         ];
         if let Ok(poses) = itertag_pose::p3p(constellation, &triple) {
             admitted += poses

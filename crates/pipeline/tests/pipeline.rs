@@ -20,7 +20,14 @@ fn config_path(name: &str) -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../configs/{name}.json"))
 }
 
-fn render(dir: &Path, name: &str, images: usize, train: usize, seed: u64, no_marks: bool) -> Dataset {
+fn render(
+    dir: &Path,
+    name: &str,
+    images: usize,
+    train: usize,
+    seed: u64,
+    no_marks: bool,
+) -> Dataset {
     let request = DatasetRequest {
         config_path: config_path(name),
         out: dir.to_path_buf(),
@@ -54,10 +61,17 @@ fn train_bundle(dataset: &Dataset) -> ModelBundle {
             }
         }
     }
-    let forest = ForestParams { trees: 30, ..ForestParams::default() };
+    let forest = ForestParams {
+        trees: 30,
+        ..ForestParams::default()
+    };
     let filter = FilterModel::train(&samples, FeatureSet::Extended, c.marker.appearance, &forest)
         .expect("filter");
-    let options = TrainingOptions { views: 2000, max_iterations: 200, ..TrainingOptions::improved() };
+    let options = TrainingOptions {
+        views: 2000,
+        max_iterations: 200,
+        ..TrainingOptions::improved()
+    };
     let identifier = train(&c, &options, |_, _| {}).expect("identifier");
     ModelBundle {
         verification: VerifyParams {
@@ -79,18 +93,39 @@ fn identifies_rendered_images_and_never_lies() {
     bundle.save(tmp.path().join("model"), false).expect("save");
     let pipeline = Pipeline::new(ModelBundle::load(tmp.path().join("model")).expect("load"));
 
-    let e = evaluate(&pipeline, &dataset, "ds", &EvaluationOptions::default(), &|| {});
+    let e = evaluate(
+        &pipeline,
+        &dataset,
+        "ds",
+        &EvaluationOptions::default(),
+        &|| {},
+    );
     let r = &e.report;
     for key in [
-        "use_case", "dataset", "images", "test_images", "candidate_detection_rate",
-        "false_candidate_rate", "filter_true_positive_rate", "filter_false_positive_rate",
-        "identification_rate", "full_pipeline_detection_rate", "wrong_identification_rate",
-        "rejection_rate", "occlusion", "pose", "centre_error_px", "timing_ms",
+        "use_case",
+        "dataset",
+        "images",
+        "test_images",
+        "candidate_detection_rate",
+        "false_candidate_rate",
+        "filter_true_positive_rate",
+        "filter_false_positive_rate",
+        "identification_rate",
+        "full_pipeline_detection_rate",
+        "wrong_identification_rate",
+        "rejection_rate",
+        "occlusion",
+        "pose",
+        "centre_error_px",
+        "timing_ms",
     ] {
         assert!(r.get(key).is_some(), "report lacks {key}");
     }
     for id in ["1", "2", "3", "4", "5", "6"] {
-        assert!(r["occlusion"].get(id).is_some(), "occlusion lacks mark {id}");
+        assert!(
+            r["occlusion"].get(id).is_some(),
+            "occlusion lacks mark {id}"
+        );
     }
     for k in ["e_t", "e_x", "e_y", "e_z", "e_R", "e_a", "e_b", "e_c"] {
         assert!(r["pose"]["accuracy"][k].get("mean").is_some());
@@ -109,7 +144,12 @@ fn identifies_rendered_images_and_never_lies() {
     let empty = render(&tmp.path().join("empty"), "bridging_link", 20, 0, 9, true);
     for label in &empty.images {
         let r = pipeline.detect_file(&empty.image_path(label), &label.file);
-        assert_ne!(r.status, Status::Identified, "{}: identified on a target-free image", label.file);
+        assert_ne!(
+            r.status,
+            Status::Identified,
+            "{}: identified on a target-free image",
+            label.file
+        );
         assert!(r.markers.is_empty() && r.pose.is_none());
     }
 
@@ -138,20 +178,30 @@ fn bad_bundles_are_refused_naming_the_file() {
     let bundle = train_bundle(&dataset);
     let dir = tmp.path().join("model");
     bundle.save(&dir, false).expect("save");
-    assert!(bundle.save(&dir, false).is_err(), "refuses to overwrite without force");
+    assert!(
+        bundle.save(&dir, false).is_err(),
+        "refuses to overwrite without force"
+    );
     bundle.save(&dir, true).expect("force");
     ModelBundle::load(&dir).expect("loads");
 
     // Another constellation's config in the bundle: the identifier refuses.
     let other = Constellation::load(config_path("bridging_link")).expect("config");
-    std::fs::write(dir.join("constellation.json"), other.to_json_value().to_string()).expect("write");
+    std::fs::write(
+        dir.join("constellation.json"),
+        other.to_json_value().to_string(),
+    )
+    .expect("write");
     let err = ModelBundle::load(&dir).expect_err("mismatch").to_string();
     assert!(err.contains("identifier.json"), "{err}");
 
     // Bad index.
     std::fs::write(dir.join("model.json"), r#"{"format": "itertag-model/9"}"#).expect("write");
     let err = ModelBundle::load(&dir).expect_err("format").to_string();
-    assert!(err.contains("model.json") && err.contains("format"), "{err}");
+    assert!(
+        err.contains("model.json") && err.contains("format"),
+        "{err}"
+    );
     std::fs::write(dir.join("model.json"), "{").expect("write");
     assert!(ModelBundle::load(&dir).is_err());
 }

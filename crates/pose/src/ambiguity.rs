@@ -86,9 +86,18 @@ pub fn margin(
                     continue;
                 }
                 let triple = [
-                    Correspondence { marker: a, pixel: observed[i0].pixel },
-                    Correspondence { marker: b, pixel: observed[i1].pixel },
-                    Correspondence { marker: c, pixel: observed[i2].pixel },
+                    Correspondence {
+                        marker: a,
+                        pixel: observed[i0].pixel,
+                    },
+                    Correspondence {
+                        marker: b,
+                        pixel: observed[i1].pixel,
+                    },
+                    Correspondence {
+                        marker: c,
+                        pixel: observed[i2].pixel,
+                    },
                 ];
                 let Ok(poses) = p3p(constellation, &triple) else {
                     continue;
@@ -127,7 +136,10 @@ pub fn margin(
                     let alt: Vec<Correspondence> = observed
                         .iter()
                         .zip(&assignment)
-                        .map(|(o, &m)| Correspondence { marker: m, pixel: o.pixel })
+                        .map(|(o, &m)| Correspondence {
+                            marker: m,
+                            pixel: o.pixel,
+                        })
                         .collect();
                     let Ok(est) = refine(constellation, &alt, &pose, &options) else {
                         continue;
@@ -214,16 +226,13 @@ pub fn lint(
 ) -> LintReport {
     let n = constellation.markers.len();
     let mut sets: Vec<Vec<usize>> = vec![Vec::new()];
-    for i in 0..n {
-        if n - 1 >= 4 {
-            sets.push(vec![i]);
-        }
+    // Single marks missing while 4 remain (n >= 5), pairs while 4 remain (n >= 6).
+    if n >= 5 {
+        sets.extend((0..n).map(|i| vec![i]));
     }
-    for i in 0..n {
-        for j in i + 1..n {
-            if n - 2 >= 4 {
-                sets.push(vec![i, j]);
-            }
+    if n >= 6 {
+        for i in 0..n {
+            sets.extend((i + 1..n).map(|j| vec![i, j]));
         }
     }
     let mut rng = Rng::for_stream(seed, 0x11_47);
@@ -231,7 +240,9 @@ pub fn lint(
     let mut attempts = 0;
     while poses.len() < views && attempts < views * 50 {
         attempts += 1;
-        let pose = constellation.working_range.sample_object_to_camera(&mut rng);
+        let pose = constellation
+            .working_range
+            .sample_object_to_camera(&mut rng);
         let seen = expected_visible_markers(constellation, &pose);
         if seen.iter().all(Option::is_some) {
             poses.push(seen);
@@ -244,8 +255,10 @@ pub fn lint(
         .collect();
     let threads = std::thread::available_parallelism().map_or(1, |t| t.get());
     let next = std::sync::atomic::AtomicUsize::new(0);
-    let results: Vec<std::sync::Mutex<f64>> =
-        jobs.iter().map(|_| std::sync::Mutex::new(f64::INFINITY)).collect();
+    let results: Vec<std::sync::Mutex<f64>> = jobs
+        .iter()
+        .map(|_| std::sync::Mutex::new(f64::INFINITY))
+        .collect();
     std::thread::scope(|scope| {
         for _ in 0..threads {
             scope.spawn(|| {
@@ -279,7 +292,10 @@ pub fn lint(
             margins.sort_by(f64::total_cmp);
             let finite = |v: f64| v.is_finite().then_some(v);
             LintRow {
-                missing: missing.iter().map(|&i| constellation.markers[i].id).collect(),
+                missing: missing
+                    .iter()
+                    .map(|&i| constellation.markers[i].id)
+                    .collect(),
                 views: margins.len(),
                 ambiguous: margins.iter().filter(|&&m| m < tolerance_px).count(),
                 min_margin_px: margins.first().copied().and_then(finite),

@@ -94,10 +94,16 @@ pub fn precision(estimates: &[Isometry3<f64>]) -> Option<PoseErrors> {
     }) / n;
     // Mean rotation: normalised sum of sign-aligned quaternions.
     let first = estimates[0].rotation;
-    let sum = estimates.iter().fold(Quaternion::new(0.0, 0.0, 0.0, 0.0), |a, e| {
-        let q = e.rotation.into_inner();
-        if q.dot(&first.into_inner()) < 0.0 { a - q } else { a + q }
-    });
+    let sum = estimates
+        .iter()
+        .fold(Quaternion::new(0.0, 0.0, 0.0, 0.0), |a, e| {
+            let q = e.rotation.into_inner();
+            if q.dot(&first.into_inner()) < 0.0 {
+                a - q
+            } else {
+                a + q
+            }
+        });
     let mean_r = UnitQuaternion::from_quaternion(sum);
     let (mut r2, mut a2, mut b2, mut c2) = (0.0, 0.0, 0.0, 0.0);
     for e in estimates {

@@ -14,4 +14,6 @@ pub mod errors;
 pub mod solve;
 
 pub use error::{PoseError, Result};
-pub use solve::{Correspondence, PoseEstimate, PoseOptions, Solver, estimate, p3p, refine, refine_minimal};
+pub use solve::{
+    Correspondence, PoseEstimate, PoseOptions, Solver, estimate, p3p, refine, refine_minimal,
+};

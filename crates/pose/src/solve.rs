@@ -17,9 +17,9 @@
 //! `max_depth_uncertainty` of itself.
 
 use nalgebra::{DMatrix, Isometry3, Matrix3, Point2, Point3, SymmetricEigen, Vector3};
+use opencv::calib3d;
 use opencv::core::{Mat, Point2d, Point3d, TermCriteria, TermCriteria_Type, Vector};
 use opencv::prelude::*;
-use opencv::calib3d;
 
 use itertag_core::Constellation;
 use itertag_core::pose::{object_to_camera_from_rvec_tvec, rvec_tvec};
@@ -106,7 +106,9 @@ fn object_points(constellation: &Constellation, c: &[Correspondence]) -> Vector<
 }
 
 fn image_points(c: &[Correspondence]) -> Vector<Point2d> {
-    c.iter().map(|c| Point2d::new(c.pixel.x, c.pixel.y)).collect()
+    c.iter()
+        .map(|c| Point2d::new(c.pixel.x, c.pixel.y))
+        .collect()
 }
 
 fn camera_mats(constellation: &Constellation) -> Result<(Mat, Mat)> {
@@ -185,14 +187,20 @@ fn check_input(
         }
     }
     let n = c.len() as f64;
-    let mean = c.iter().fold(nalgebra::Vector2::zeros(), |a, c| a + c.pixel.coords) / n;
+    let mean = c
+        .iter()
+        .fold(nalgebra::Vector2::zeros(), |a, c| a + c.pixel.coords)
+        / n;
     let mut cov = nalgebra::Matrix2::zeros();
     for c in c {
         let d = c.pixel.coords - mean;
         cov += d * d.transpose() / n;
     }
     let eig = SymmetricEigen::new(cov);
-    let (lo, hi) = (eig.eigenvalues.min().max(0.0), eig.eigenvalues.max().max(0.0));
+    let (lo, hi) = (
+        eig.eigenvalues.min().max(0.0),
+        eig.eigenvalues.max().max(0.0),
+    );
     let spread = (lo + hi).sqrt();
     if spread < options.min_spread_px {
         return Err(PoseError::Degenerate(format!(
@@ -388,14 +396,21 @@ fn uncertainty(
         c.iter()
             .flat_map(|c| {
                 let q: Point3<f64> = iso * constellation.markers[c.marker].position_mm;
-                let px = constellation.camera.project(&q).unwrap_or(Point2::new(f64::NAN, f64::NAN));
+                let px = constellation
+                    .camera
+                    .project(&q)
+                    .unwrap_or(Point2::new(f64::NAN, f64::NAN));
                 [px.x, px.y]
             })
             .collect()
     };
     let mut j = DMatrix::zeros(2 * c.len(), 6);
     for k in 0..6 {
-        let h = if k < 3 { 1e-6 } else { 1e-4 * t[2].abs().max(1.0) };
+        let h = if k < 3 {
+            1e-6
+        } else {
+            1e-4 * t[2].abs().max(1.0)
+        };
         let (mut plus, mut minus) = (params, params);
         plus[k] += h;
         minus[k] -= h;
@@ -433,7 +448,8 @@ fn finish(
     }
     let (depth_std_mm, rotation_std_deg) = uncertainty(constellation, c, &pose, options.noise_px);
     let distance = pose.translation.vector.norm();
-    if !(depth_std_mm <= options.max_depth_uncertainty * distance) {
+    let well_conditioned = depth_std_mm <= options.max_depth_uncertainty * distance;
+    if !well_conditioned {
         return Err(PoseError::Implausible(format!(
             "ill-conditioned: distance {distance:.0} mm uncertain by {depth_std_mm:.1} mm at {} px noise (at most {:.0}% accepted)",
             options.noise_px,
@@ -504,7 +520,14 @@ pub fn estimate(
     };
     let alternative = solutions.get(1).copied();
     let solver = if planar { Solver::Ippe } else { Solver::Sqpnp };
-    finish(constellation, correspondences, best, solver, alternative, options)
+    finish(
+        constellation,
+        correspondences,
+        best,
+        solver,
+        alternative,
+        options,
+    )
 }
 
 /// Refines a pose from an initial guess (Levenberg-Marquardt, in Rust) and
@@ -517,7 +540,14 @@ pub fn refine(
 ) -> Result<PoseEstimate> {
     check_input(constellation, correspondences, options, 4)?;
     let pose = refine_lm_native(constellation, correspondences, initial);
-    finish(constellation, correspondences, pose, Solver::Refined, None, options)
+    finish(
+        constellation,
+        correspondences,
+        pose,
+        Solver::Refined,
+        None,
+        options,
+    )
 }
 
 /// Levenberg-Marquardt refinement from `initial` on as few as 3
@@ -548,7 +578,10 @@ pub fn p3p(
 ) -> Result<Vec<Isometry3<f64>>> {
     for (i, c) in correspondences.iter().enumerate() {
         if c.marker >= constellation.markers.len() {
-            return Err(PoseError::BadCorrespondence(format!("marker index {}", c.marker)));
+            return Err(PoseError::BadCorrespondence(format!(
+                "marker index {}",
+                c.marker
+            )));
         }
         if !c.pixel.x.is_finite() || !c.pixel.y.is_finite() {
             return Err(PoseError::NonFinite(i));

@@ -65,7 +65,10 @@ fn noisy_centres_give_small_errors_and_honest_uncertainty() {
     let rms = (depth_errors.iter().map(|e| e * e).sum::<f64>() / 200.0).sqrt();
     let predicted = (stds.iter().map(|s| s * s).sum::<f64>() / 200.0).sqrt();
     // The first-order covariance predicts the real spread within a factor 1.5.
-    assert!(rms < 1.5 * predicted && rms > predicted / 1.5, "rms {rms} vs predicted {predicted}");
+    assert!(
+        rms < 1.5 * predicted && rms > predicted / 1.5,
+        "rms {rms} vs predicted {predicted}"
+    );
 }
 
 #[test]
@@ -74,22 +77,40 @@ fn bad_inputs_and_meaningless_poses_are_refused() {
     let mut rng = Rng::new(2);
     let (_, corr) = seen(&c, &mut rng);
     let o = PoseOptions::default();
-    assert!(matches!(estimate(&c, &corr[..3], &o), Err(PoseError::TooFewPoints(3))));
+    assert!(matches!(
+        estimate(&c, &corr[..3], &o),
+        Err(PoseError::TooFewPoints(3))
+    ));
     let mut nan = corr.clone();
     nan[1].pixel.x = f64::NAN;
-    assert!(matches!(estimate(&c, &nan, &o), Err(PoseError::NonFinite(1))));
+    assert!(matches!(
+        estimate(&c, &nan, &o),
+        Err(PoseError::NonFinite(1))
+    ));
     let mut twice = corr.clone();
     twice[1].marker = twice[0].marker;
-    assert!(matches!(estimate(&c, &twice, &o), Err(PoseError::BadCorrespondence(_))));
+    assert!(matches!(
+        estimate(&c, &twice, &o),
+        Err(PoseError::BadCorrespondence(_))
+    ));
     let collinear: Vec<Correspondence> = corr
         .iter()
         .enumerate()
-        .map(|(i, k)| Correspondence { marker: k.marker, pixel: Point2::new(100.0 + 30.0 * i as f64, 200.0 + 10.0 * i as f64) })
+        .map(|(i, k)| Correspondence {
+            marker: k.marker,
+            pixel: Point2::new(100.0 + 30.0 * i as f64, 200.0 + 10.0 * i as f64),
+        })
         .collect();
-    assert!(matches!(estimate(&c, &collinear, &o), Err(PoseError::Degenerate(_))));
+    assert!(matches!(
+        estimate(&c, &collinear, &o),
+        Err(PoseError::Degenerate(_))
+    ));
     let bunched: Vec<Correspondence> = corr
         .iter()
-        .map(|k| Correspondence { marker: k.marker, pixel: Point2::new(300.0 + 0.01 * k.pixel.x, 200.0 + 0.01 * k.pixel.y) })
+        .map(|k| Correspondence {
+            marker: k.marker,
+            pixel: Point2::new(300.0 + 0.01 * k.pixel.x, 200.0 + 0.01 * k.pixel.y),
+        })
         .collect();
     assert!(estimate(&c, &bunched, &o).is_err());
 }
@@ -102,7 +123,10 @@ fn a_tiny_far_constellation_is_ill_conditioned() {
     c.working_range.distance_mm = [12_000.0, 12_001.0];
     let mut rng = Rng::new(3);
     let (_, corr) = seen(&c, &mut rng);
-    let o = PoseOptions { min_spread_px: 0.0, ..PoseOptions::default() };
+    let o = PoseOptions {
+        min_spread_px: 0.0,
+        ..PoseOptions::default()
+    };
     match estimate(&c, &corr, &o) {
         Err(PoseError::Implausible(why)) => assert!(why.contains("ill-conditioned"), "{why}"),
         other => panic!("expected ill-conditioned, got {other:?}"),
@@ -116,7 +140,11 @@ fn p3p_hypotheses_contain_the_truth() {
     for _ in 0..30 {
         let (truth, corr) = seen(&c, &mut rng);
         let poses = p3p(&c, &[corr[0], corr[3], corr[5]]).expect("p3p");
-        assert!(poses.iter().any(|p| accuracy(&truth, p).e_t < 0.05), "truth not among {} poses", poses.len());
+        assert!(
+            poses.iter().any(|p| accuracy(&truth, p).e_t < 0.05),
+            "truth not among {} poses",
+            poses.len()
+        );
     }
 }
 
@@ -125,7 +153,12 @@ fn a_square_layout_is_ambiguous_and_the_shipped_ones_are_not() {
     // Four marks on a square: any rotation by 90 degrees explains the image.
     let mut square = config("pipe_flange");
     square.markers.truncate(4);
-    for (m, (x, y)) in square.markers.iter_mut().zip([(50.0, 50.0), (-50.0, 50.0), (-50.0, -50.0), (50.0, -50.0)]) {
+    for (m, (x, y)) in
+        square
+            .markers
+            .iter_mut()
+            .zip([(50.0, 50.0), (-50.0, 50.0), (-50.0, -50.0), (50.0, -50.0)])
+    {
         m.position_mm = nalgebra::Point3::new(x, y, 0.0);
     }
     let mut rng = Rng::new(1);

@@ -596,7 +596,11 @@ fn draw_marks(
             // grazing angle the two differ by more than the tolerance.
             let ray = rays.at(cx, cy);
             let denom = n.dot(&ray);
-            let t_plane = if denom < -1e-12 { plane / denom } else { p.coords.norm() };
+            let t_plane = if denom < -1e-12 {
+                plane / denom
+            } else {
+                p.coords.norm()
+            };
             buf.depth[idx] + DEPTH_TOLERANCE_MM >= t_plane as f32
         };
         label.visible = centre_seen
