@@ -250,17 +250,7 @@ pub(crate) fn run_train_filter(args: &TrainFilterArgs) -> Result<()> {
     let dataset = Dataset::load(&args.dataset)?;
     let c = &dataset.constellation;
     let detector = CandidateDetector::new(c, parse_params(&args.params)?);
-    let images: Vec<_> = dataset
-        .images
-        .iter()
-        .filter(|i| i.split == Split::Train)
-        .collect();
-    if images.is_empty() {
-        anyhow::bail!(
-            "{}: no image has \"split\": \"train\"; label some images for training",
-            dataset.labels_path().display()
-        );
-    }
+    let images = train_images(&dataset)?;
     let started = std::time::Instant::now();
     let feature_set = if args.features == "paper" {
         FeatureSet::Paper
@@ -323,4 +313,20 @@ pub(crate) fn train_filter(
     }
     let model = FilterModel::train(&samples, feature_set, c.marker.appearance, params)?;
     Ok((model, errors))
+}
+
+/// The dataset's `train` images; an error naming `labels.json` when none.
+pub(crate) fn train_images(dataset: &Dataset) -> Result<Vec<&itertag_core::ImageLabel>> {
+    let images: Vec<_> = dataset
+        .images
+        .iter()
+        .filter(|i| i.split == Split::Train)
+        .collect();
+    if images.is_empty() {
+        anyhow::bail!(
+            "{}: no image has \"split\": \"train\"; label some images for training",
+            dataset.labels_path().display()
+        );
+    }
+    Ok(images)
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Args;
 use itertag_candidates::{CandidateDetector, CandidateParams};
-use itertag_core::{Dataset, FeatureSet, Split};
+use itertag_core::{Dataset, FeatureSet};
 use itertag_filtering::ForestParams;
 use itertag_identification::{TrainingOptions, train};
 use itertag_pipeline::verify::VerifyParams;
@@ -55,17 +55,7 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
     }
     let params = CandidateParams::default();
     let detector = CandidateDetector::new(&c, params);
-    let images: Vec<_> = dataset
-        .images
-        .iter()
-        .filter(|i| i.split == Split::Train)
-        .collect();
-    if images.is_empty() {
-        anyhow::bail!(
-            "{}: no image has \"split\": \"train\"; label some images for training",
-            dataset.labels_path().display()
-        );
-    }
+    let images = crate::candidates::train_images(&dataset)?;
     let started = std::time::Instant::now();
     let features = if args.features == "paper" {
         FeatureSet::Paper

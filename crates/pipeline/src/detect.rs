@@ -146,24 +146,8 @@ impl Pipeline {
         name: &str,
         annotate: Option<&Path>,
     ) -> DetectionResult {
-        let t0 = Instant::now();
-        let image = match read_image(path) {
-            Ok(image) => image,
-            Err(e) => {
-                let decode = ms(t0.elapsed());
-                let timing = Timing {
-                    decode,
-                    total: decode,
-                    ..Timing::default()
-                };
-                return DetectionResult::error(name, e.to_string(), timing);
-            }
-        };
-        let decode = ms(t0.elapsed());
-        let (mut result, scored) = self.run_image(&image, name);
-        result.timing_ms.decode = decode;
-        result.timing_ms.total += decode;
-        if let Some(out) = annotate {
+        let (result, scored, image) = self.decode_and_run(path, name);
+        if let (Some(out), Some(image)) = (annotate, image) {
             let marks: Vec<(f64, f64, bool)> = scored
                 .iter()
                 .map(|s| (s.candidate.centre_px.x, s.candidate.centre_px.y, s.kept))
@@ -191,6 +175,17 @@ impl Pipeline {
         path: &Path,
         name: &str,
     ) -> (DetectionResult, Vec<ScoredCandidate>) {
+        let (result, scored, _) = self.decode_and_run(path, name);
+        (result, scored)
+    }
+
+    /// Decodes a file and runs the pipeline, with the decoding time in the
+    /// result; the image is returned when it could be decoded.
+    fn decode_and_run(
+        &self,
+        path: &Path,
+        name: &str,
+    ) -> (DetectionResult, Vec<ScoredCandidate>, Option<GrayImage>) {
         let t0 = Instant::now();
         let image = match read_image(path) {
             Ok(image) => image,
@@ -204,6 +199,7 @@ impl Pipeline {
                 return (
                     DetectionResult::error(name, e.to_string(), timing),
                     Vec::new(),
+                    None,
                 );
             }
         };
@@ -211,7 +207,7 @@ impl Pipeline {
         let (mut result, scored) = self.run_image(&image, name);
         result.timing_ms.decode = decode;
         result.timing_ms.total += decode;
-        (result, scored)
+        (result, scored, Some(image))
     }
 
     /// Runs the pipeline on a decoded image.
