@@ -1,0 +1,153 @@
+//! `itertag train`, `detect` and `evaluate` end to end on a small rendered
+//! dataset: JSON Lines per the contract, a bad file gets status "error"
+//! and the batch goes on, the report folder has every contract key.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn itertag() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_itertag"))
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn run(cmd: &mut Command) -> std::process::Output {
+    let out = cmd.output().expect("run");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+#[test]
+fn train_detect_evaluate() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let ds = tmp.path().join("ds");
+    run(itertag()
+        .args(["synth", "--config"])
+        .arg(repo().join("configs/bridging_link.json"))
+        .arg("--out")
+        .arg(&ds)
+        .args(["--images", "30", "--train", "15", "--seed", "4"]));
+    let model = tmp.path().join("model");
+    run(itertag()
+        .args(["train", "--dataset"])
+        .arg(&ds)
+        .arg("--out")
+        .arg(&model));
+    for f in [
+        "model.json",
+        "constellation.json",
+        "filter.json",
+        "identifier.json",
+    ] {
+        assert!(model.join(f).is_file(), "bundle lacks {f}");
+    }
+
+    // A batch with a bad file: status error for it, the rest go on, exit 1.
+    let bad = tmp.path().join("bad.png");
+    std::fs::write(&bad, b"\x89PNG broken").expect("write");
+    let results = tmp.path().join("results.jsonl");
+    let out = itertag()
+        .args(["detect", "--model"])
+        .arg(&model)
+        .arg(ds.join("images/000020.png"))
+        .arg(&bad)
+        .arg(ds.join("images/000021.png"))
+        .arg("--out")
+        .arg(&results)
+        .output()
+        .expect("run");
+    assert_eq!(out.status.code(), Some(1));
+    let text = std::fs::read_to_string(&results).expect("results");
+    let lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("json line"))
+        .collect();
+    assert_eq!(lines.len(), 3);
+    assert_eq!(lines[1]["status"], "error");
+    assert!(
+        lines[1]["error"]
+            .as_str()
+            .is_some_and(|e| e.contains("bad.png"))
+    );
+    for r in [&lines[0], &lines[2]] {
+        let status = r["status"].as_str().expect("status");
+        assert!(
+            ["identified", "rejected", "not_found"].contains(&status),
+            "{status}"
+        );
+        for key in ["file", "markers", "candidates", "kept", "timing_ms"] {
+            assert!(r.get(key).is_some(), "result lacks {key}");
+        }
+        for key in [
+            "decode",
+            "candidates",
+            "filter",
+            "identify",
+            "pose",
+            "total",
+        ] {
+            assert!(r["timing_ms"][key].is_number(), "timing lacks {key}");
+        }
+        assert_eq!(r.get("pose").is_some(), status == "identified");
+        if status == "identified" {
+            assert!(r["markers"].as_array().expect("markers").len() >= 4);
+            assert!(r["pose"]["rvec"].as_array().is_some_and(|v| v.len() == 3));
+        }
+    }
+
+    // Evaluate: the folder appears with every file; report.json has the keys.
+    let report = tmp.path().join("report");
+    run(itertag()
+        .args(["evaluate", "--model"])
+        .arg(&model)
+        .arg("--dataset")
+        .arg(&ds)
+        .arg("--report")
+        .arg(&report));
+    for f in [
+        "report.md",
+        "report.json",
+        "occlusion.png",
+        "pose_e_t.png",
+        "pose_e_R.png",
+    ] {
+        assert!(report.join(f).is_file(), "report lacks {f}");
+    }
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report.join("report.json")).expect("read"))
+            .expect("json");
+    assert_eq!(r["use_case"], "bridging_link");
+    assert_eq!(r["test_images"], 15);
+    assert_eq!(r["wrong_identification_rate"].as_f64(), Some(0.0));
+    let md = std::fs::read_to_string(report.join("report.md")).expect("md");
+    assert!(md.contains("Table II") && md.contains("Table III") && md.contains("Tables IV and V"));
+
+    // A dataset of another constellation is refused.
+    let other = tmp.path().join("other");
+    run(itertag()
+        .args(["synth", "--config"])
+        .arg(repo().join("configs/knuckle.json"))
+        .arg("--out")
+        .arg(&other)
+        .args(["--images", "2", "--train", "0"]));
+    let out = itertag()
+        .args(["evaluate", "--model"])
+        .arg(&model)
+        .arg("--dataset")
+        .arg(&other)
+        .arg("--report")
+        .arg(tmp.path().join("r2"))
+        .output()
+        .expect("run");
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        !tmp.path().join("r2").exists(),
+        "no report for a refused evaluation"
+    );
+}
