@@ -423,7 +423,13 @@ impl Pipeline {
                                 first = Some(v);
                             } else if let Some(f) = first.take() {
                                 let same = same_ids(&f, &v);
-                                found.push((f, "identifier", same));
+                                // Both IPPE poses verify with the same ids: the
+                                // pose is ambiguous when they stayed apart.
+                                let apart = (f.object_to_camera.rotation.inverse()
+                                    * v.object_to_camera.rotation)
+                                    .angle()
+                                    > 1f64.to_radians();
+                                found.push((f, "identifier", same && apart));
                                 if !same {
                                     found.push((v, "identifier", false));
                                 }
