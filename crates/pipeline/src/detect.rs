@@ -508,7 +508,7 @@ impl Pipeline {
                 }
                 Some(Refusal::Pose(e)) => format!("no hypothesis verified: {e}"),
                 Some(Refusal::Inconsistent) => {
-                    "no hypothesis verified: candidates just outside the predicted marks".into()
+                    "no hypothesis verified: the confirmed marks fit the pose too loosely".into()
                 }
                 None => "no hypothesis could be formed".into(),
             });

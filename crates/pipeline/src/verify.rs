@@ -212,8 +212,8 @@ pub enum Refusal {
     OutOfRange,
     /// The agreement could be chance.
     Chance(f64),
-    /// A candidate lies just outside a predicted mark's radius: the pose
-    /// does not explain the image.
+    /// The confirmed marks fit the pose too loosely: their reprojection RMS
+    /// exceeds `max_rms_fraction` of their mean radius.
     Inconsistent,
 }
 
