@@ -17,7 +17,7 @@ pub fn write_annotated(
     candidates: &[ScoredCandidate],
     scored: bool,
 ) -> Result<()> {
-    let grey = gray_to_mat(image)?;
+    let grey = gray_to_mat(image.view())?;
     let mut colour = opencv::core::Mat::default();
     imgproc::cvt_color_def(&grey, &mut colour, imgproc::COLOR_GRAY2BGR)?;
     for s in candidates {

@@ -6,8 +6,9 @@
 
 use std::path::Path;
 
-use itertag_core::GrayImage;
-use opencv::core::{CV_8U, CV_16U, Mat, Vector};
+use itertag_core::{GrayImage, GrayView};
+use opencv::boxed_ref::BoxedRef;
+use opencv::core::{CV_8U, CV_8UC1, CV_16U, Mat, Vector};
 use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc};
 
@@ -75,11 +76,33 @@ pub(crate) fn mat_to_gray(mat: &Mat) -> Result<GrayImage> {
     Ok(GrayImage::new(w, h, pixels).expect("size matches by construction"))
 }
 
-/// Wraps a [`GrayImage`] as a `Mat` without copying.
-pub(crate) fn gray_to_mat(image: &GrayImage) -> Result<opencv::boxed_ref::BoxedRef<'_, Mat>> {
-    Ok(Mat::new_rows_cols_with_data(
-        image.height() as i32,
-        image.width() as i32,
-        image.pixels(),
-    )?)
+/// Wraps a [`GrayView`] as a read-only `Mat` without copying (OpenCV's
+/// `Mat` takes a row step, so strided buffers are read in place).
+pub(crate) fn gray_to_mat<'a>(image: GrayView<'a>) -> Result<BoxedRef<'a, Mat>> {
+    let (rows, cols) = (to_i32(image.height())?, to_i32(image.width())?);
+    if image.is_contiguous() {
+        let data = &image.data()[..image.width() * image.height()];
+        return Ok(Mat::new_rows_cols_with_data(rows, cols, data)?);
+    }
+    // SAFETY: `GrayView::new` guarantees `data` holds
+    // `(height - 1) * stride + width` bytes, exactly what OpenCV reads for
+    // a `rows x cols` 8-bit matrix with this step. The `Mat` is returned
+    // as a `BoxedRef` tied to the view's lifetime, which gives only shared
+    // (read-only) access, so the borrowed bytes are never written and
+    // outlive the header.
+    #[allow(unsafe_code)]
+    let mat = unsafe {
+        Mat::new_rows_cols_with_data_unsafe(
+            rows,
+            cols,
+            CV_8UC1,
+            image.data().as_ptr().cast::<std::ffi::c_void>().cast_mut(),
+            image.stride(),
+        )
+    }?;
+    Ok(BoxedRef::from(mat))
+}
+
+fn to_i32(n: usize) -> Result<i32> {
+    i32::try_from(n).map_err(|_| CandidateError::TooLarge(n))
 }

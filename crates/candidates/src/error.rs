@@ -39,6 +39,9 @@ pub enum CandidateError {
     /// An output file could not be written.
     #[error(transparent)]
     Write(#[from] itertag_core::CoreError),
+    /// An image side does not fit OpenCV's 32-bit sizes.
+    #[error("image side of {0} pixels is too large (at most 2147483647)")]
+    TooLarge(usize),
     /// OpenCV failed.
     #[error("OpenCV: {0}")]
     OpenCv(#[from] opencv::Error),

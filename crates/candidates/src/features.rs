@@ -1,7 +1,7 @@
 //! Per-region features and the sub-pixel centre.
 
 use itertag_core::geometry::{convex_hull, polygon_area};
-use itertag_core::{Appearance, Candidate, CandidateFeatures, GrayImage};
+use itertag_core::{Appearance, Candidate, CandidateFeatures, GrayView};
 use nalgebra::Point2;
 
 use crate::mser::Region;
@@ -25,7 +25,7 @@ fn median(values: &mut [f64]) -> f64 {
 
 /// Grey levels in the annulus `r0..r1` around `c`, excluding region pixels.
 fn annulus(
-    image: &GrayImage,
+    image: GrayView<'_>,
     c: (f64, f64),
     r0: f64,
     r1: f64,
@@ -56,7 +56,7 @@ fn hull_area(pts: Vec<(i64, i64)>) -> f64 {
 
 /// Describes one region; `None` when it has the wrong polarity.
 pub(crate) fn describe(
-    image: &GrayImage,
+    image: GrayView<'_>,
     region: &Region,
     appearance: Appearance,
     typical_area_px: f64,
@@ -214,7 +214,7 @@ pub(crate) fn describe(
 /// Grey-level profile around a centre, independent of the MSER region:
 /// `(flatness, half-max area / typical area, half-max axis ratio)`.
 fn profile_features(
-    image: &GrayImage,
+    image: GrayView<'_>,
     centre: Point2<f64>,
     r_eq: f64,
     sign: f64,
@@ -284,8 +284,8 @@ mod tests {
                 }
             }
         }
-        let img = GrayImage::new(w, h, pixels).expect("img");
-        let c = describe(&img, &region, Appearance::Bright, 78.5).expect("bright");
+        let img = itertag_core::GrayImage::new(w, h, pixels).expect("img");
+        let c = describe(img.view(), &region, Appearance::Bright, 78.5).expect("bright");
         assert!(
             (c.centre_px.x - cx).abs() < 0.05 && (c.centre_px.y - cy).abs() < 0.05,
             "{:?}",
@@ -300,7 +300,7 @@ mod tests {
         assert!(f.solidity > 0.85 && f.axis_ratio > 0.95, "{f:?}");
         assert!(f.contrast > 0.7, "{f:?}");
         // The same region read as a dark mark has the wrong polarity.
-        assert!(describe(&img, &region, Appearance::Dark, 78.5).is_none());
+        assert!(describe(img.view(), &region, Appearance::Dark, 78.5).is_none());
     }
 
     #[test]

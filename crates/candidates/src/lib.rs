@@ -1,6 +1,6 @@
 //! `itertag-candidates`: the first stage. Finds regions that may be marks.
 //!
-//! Input: an 8-bit [`GrayImage`] and the constellation config. Output: a
+//! Input: an 8-bit [`GrayImage`](itertag_core::GrayImage) (or a strided [`GrayView`]) and the constellation config. Output: a
 //! list of [`Candidate`]s, each with a sub-pixel centre and the features the
 //! filter needs. Method (paper section III-A): OpenCV MSER, one polarity
 //! only (the config's appearance), area limits derived from the expected
@@ -28,7 +28,7 @@ pub use itertag_core::Candidate;
 pub use mser::bare_default_mser;
 pub use params::{CandidateParams, ExpectedMarkSize};
 
-use itertag_core::{Constellation, GrayImage};
+use itertag_core::{Constellation, GrayView};
 
 /// The candidate stage, configured for one constellation.
 #[derive(Debug, Clone)]
@@ -67,14 +67,19 @@ impl CandidateDetector {
     /// The pre-smoothing this image gets: enough to bring its estimated
     /// noise to `noise_to_delta * mser_delta`, at most
     /// `max_smoothing_fraction` of the far face-on mark diameter.
-    pub fn smoothing_sigma_px(&self, image: &GrayImage) -> f64 {
+    pub fn smoothing_sigma_px<'a>(&self, image: impl Into<GrayView<'a>>) -> f64 {
+        let image = image.into();
         let target = self.params.noise_to_delta * f64::from(self.params.mser_delta);
         let cap = self.params.max_smoothing_fraction * self.expected.far_diameter_px;
         params::smoothing_for(params::estimate_noise(image), target).min(cap)
     }
 
     /// Finds the candidates of an image (empty when there are none).
-    pub fn detect(&self, image: &GrayImage) -> Result<Vec<Candidate>> {
+    ///
+    /// Takes an owned image (`&GrayImage`) or a strided view of a buffer
+    /// the caller holds ([`GrayView`]), read in place.
+    pub fn detect<'a>(&self, image: impl Into<GrayView<'a>>) -> Result<Vec<Candidate>> {
+        let image = image.into();
         if image.width() < 3 || image.height() < 3 {
             return Ok(Vec::new());
         }

@@ -133,10 +133,9 @@ impl ExpectedMarkSize {
 /// the median absolute difference of horizontal neighbours (every other
 /// row), scaled for a Gaussian (`1.4826 / sqrt(2)`). Edges and texture
 /// barely move the median.
-pub fn estimate_noise(image: &itertag_core::GrayImage) -> f64 {
+pub fn estimate_noise(image: itertag_core::GrayView<'_>) -> f64 {
     let mut histogram = [0u64; 256];
-    let w = image.width();
-    for row in image.pixels().chunks_exact(w.max(1)).step_by(2) {
+    for row in image.rows().step_by(2) {
         for pair in row.windows(2) {
             histogram[usize::from(pair[0].abs_diff(pair[1]))] += 1;
         }

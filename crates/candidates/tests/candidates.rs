@@ -186,3 +186,27 @@ fn large_noise_frames_stay_bounded_and_annotation_writes_a_png() {
     assert_eq!((back.width(), back.height()), (img.width, img.height));
     assert_ne!(back.pixels(), grey.pixels(), "circles were drawn");
 }
+
+#[test]
+fn a_strided_view_gives_the_same_candidates_as_the_image() {
+    // Bright (one MSER pass on the image) and dark (on its inverse) marks.
+    for name in ["knuckle", "pipe_flange"] {
+        let c = config(name);
+        let img = Renderer::new(&c, 4).render(3, 3, &SceneOptions::default());
+        let grey = GrayImage::new(img.width, img.height, img.pixels.clone()).expect("img");
+        let stride = img.width + 29;
+        // Padding bytes that would change the result if they were read;
+        // the last row is left unpadded, as in a region of a larger buffer.
+        let mut buffer = vec![255u8; stride * (img.height - 1) + img.width];
+        for (y, row) in img.pixels.chunks_exact(img.width).enumerate() {
+            buffer[y * stride..y * stride + img.width].copy_from_slice(row);
+        }
+        let view = itertag_core::GrayView::new(img.width, img.height, stride, &buffer)
+            .expect("valid view");
+        let detector = CandidateDetector::new(&c, CandidateParams::default());
+        let from_image = detector.detect(&grey).expect("detect");
+        let from_view = detector.detect(view).expect("detect");
+        assert!(!from_image.is_empty());
+        assert_eq!(from_image, from_view, "{name}");
+    }
+}

@@ -31,5 +31,5 @@ pub use candidate::{Candidate, CandidateFeatures, FeatureSet, ScoredCandidate};
 pub use config::{Appearance, Constellation, Marker, MarkerStyle, WorkingRange};
 pub use dataset::{Dataset, ImageLabel, MarkerLabel, Split};
 pub use error::{CoreError, Result};
-pub use image::GrayImage;
+pub use image::{GrayImage, GrayView};
 pub use rng::Rng;

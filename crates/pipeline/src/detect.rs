@@ -35,7 +35,7 @@ use nalgebra::{Isometry3, Point3};
 
 use itertag_candidates::{CandidateDetector, read_image};
 use itertag_core::pose::rvec_tvec;
-use itertag_core::{GrayImage, ScoredCandidate};
+use itertag_core::{GrayImage, GrayView, ScoredCandidate};
 use itertag_pose::{Correspondence, PoseOptions, estimate, p3p};
 
 use crate::bundle::ModelBundle;
@@ -118,7 +118,11 @@ impl Pipeline {
     }
 
     /// Candidates and filter scores of an image, with their times (ms).
-    pub fn score(&self, image: &GrayImage) -> Result<(Vec<ScoredCandidate>, f64, f64), String> {
+    pub fn score<'a>(
+        &self,
+        image: impl Into<GrayView<'a>>,
+    ) -> Result<(Vec<ScoredCandidate>, f64, f64), String> {
+        let image = image.into();
         let t0 = Instant::now();
         let candidates = self.detector.detect(image).map_err(|e| e.to_string())?;
         let t1 = Instant::now();
@@ -204,18 +208,23 @@ impl Pipeline {
             }
         };
         let decode = ms(t0.elapsed());
-        let (mut result, scored) = self.run_image(&image, name);
+        let (mut result, scored) = self.run_image(image.view(), name);
         result.timing_ms.decode = decode;
         result.timing_ms.total += decode;
         (result, scored, Some(image))
     }
 
-    /// Runs the pipeline on a decoded image.
-    pub fn detect_image(&self, image: &GrayImage, name: &str) -> DetectionResult {
-        self.run_image(image, name).0
+    /// Runs the pipeline on a decoded image: an owned [`GrayImage`] or a
+    /// strided [`GrayView`] of a buffer the caller holds (read in place).
+    pub fn detect_image<'a>(&self, image: impl Into<GrayView<'a>>, name: &str) -> DetectionResult {
+        self.run_image(image.into(), name).0
     }
 
-    fn run_image(&self, image: &GrayImage, name: &str) -> (DetectionResult, Vec<ScoredCandidate>) {
+    fn run_image(
+        &self,
+        image: GrayView<'_>,
+        name: &str,
+    ) -> (DetectionResult, Vec<ScoredCandidate>) {
         let t0 = Instant::now();
         let cam = &self.bundle.constellation.camera;
         if image.width() != cam.width as usize || image.height() != cam.height as usize {
