@@ -4,8 +4,9 @@
 //! A C or C++ program opens a model bundle once ([`itertag_model_open`]),
 //! then detects in 8-bit greyscale frames it already holds in memory
 //! ([`itertag_detect`]: pointer, width, height, row stride; the pixels are
-//! read in place, never copied by us — OpenCV's pre-smoothing writes its
-//! own buffer) or in image files ([`itertag_detect_file`]). A result is
+//! read in place as an OpenCV `Mat` with that step — the only new buffers
+//! are the stage's own intermediates: the pre-smoothed frame and, for dark
+//! marks, its inverse) or in image files ([`itertag_detect_file`]). A result is
 //! read through plain structs ([`ItertagResult`]) and freed with
 //! [`itertag_result_free`]; [`itertag_result_json`] gives the data
 //! contract's detection-result JSON, byte for byte what `itertag detect`
@@ -648,6 +649,12 @@ mod tests {
         assert_eq!(guard(|| Ok(())), ItertagCode::Ok);
         // SAFETY: as above.
         assert!(unsafe { CStr::from_ptr(itertag_last_error()) }.is_empty());
+    }
+
+    #[test]
+    fn a_model_handle_can_be_shared_between_threads() {
+        fn shareable<T: Send + Sync>() {}
+        shareable::<ItertagModel>();
     }
 
     #[test]
