@@ -166,6 +166,7 @@ pub(crate) fn run_report(args: &CandidateReportArgs) -> Result<()> {
     let images: Vec<_> = dataset
         .images
         .iter()
+        .filter(|i| i.labelled)
         .filter(|i| match args.split.as_str() {
             "train" => i.split == Split::Train,
             "test" => i.split == Split::Test,
@@ -317,15 +318,24 @@ pub(crate) fn train_filter(
 
 /// The dataset's `train` images; an error naming `labels.json` when none.
 pub(crate) fn train_images(dataset: &Dataset) -> Result<Vec<&itertag_core::ImageLabel>> {
-    let images: Vec<_> = dataset
+    let train: Vec<_> = dataset
         .images
         .iter()
         .filter(|i| i.split == Split::Train)
         .collect();
+    let images: Vec<_> = train.iter().copied().filter(|i| i.labelled).collect();
     if images.is_empty() {
         anyhow::bail!(
-            "{}: no image has \"split\": \"train\"; label some images for training",
-            dataset.labels_path().display()
+            "{}: no labelled image has \"split\": \"train\" ({} train images, none labelled); label some with `itertag label`",
+            dataset.labels_path().display(),
+            train.len()
+        );
+    }
+    if images.len() < train.len() {
+        eprintln!(
+            "note: {} of {} train images are not labelled yet (\"labelled\": false) and are skipped",
+            train.len() - images.len(),
+            train.len()
         );
     }
     Ok(images)

@@ -219,7 +219,7 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     let n_test = dataset
         .images
         .iter()
-        .filter(|i| i.split == itertag_core::Split::Test)
+        .filter(|i| i.split == itertag_core::Split::Test && i.labelled)
         .count();
     // Images, then up to (N + 1) Table III cases per image.
     let progress = bar(

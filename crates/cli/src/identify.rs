@@ -347,7 +347,7 @@ fn dataset_views(
     let images: Vec<_> = dataset
         .images
         .iter()
-        .filter(|i| i.split == Split::Test && i.markers.iter().all(|m| m.visible))
+        .filter(|i| i.split == Split::Test && i.labelled && i.markers.iter().all(|m| m.visible))
         .collect();
     let progress = bar(images.len(), "candidates");
     let found = crate::progress::parallel_map(&images, |label| {

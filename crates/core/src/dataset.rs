@@ -69,6 +69,11 @@ pub struct ImageLabel {
     pub pose_group: Option<i64>,
     /// One label per constellation marker, in the constellation's order.
     pub markers: Vec<MarkerLabel>,
+    /// Whether the marker labels have been given (an extension field,
+    /// `"labelled": false`, written only when false): a dataset started
+    /// from bare images (`itertag label`) holds unlabelled entries, whose
+    /// markers say nothing yet and which training skips. Default true.
+    pub labelled: bool,
 }
 
 impl ImageLabel {
@@ -231,6 +236,9 @@ fn image_json(image: &ImageLabel) -> Value {
     if let (Some(group), Some(o)) = (image.pose_group, v.as_object_mut()) {
         o.insert("pose_group".into(), json!(group));
     }
+    if let (false, Some(o)) = (image.labelled, v.as_object_mut()) {
+        o.insert("labelled".into(), json!(false));
+    }
     v
 }
 
@@ -256,6 +264,7 @@ fn parse_image(node: Node<'_>, constellation: &Constellation) -> Result<ImageLab
         Ok(object_to_camera_from_rvec_tvec(rvec, tvec))
     })?;
     let pose_group = node.optional("pose_group", |n| n.i64())?;
+    let labelled = node.optional("labelled", |n| n.bool())?.unwrap_or(true);
     let markers = node.required("markers", |list| {
         let markers = list.each(|_, m| {
             let id = m.required("id", |n| n.positive_u32())?;
@@ -295,6 +304,7 @@ fn parse_image(node: Node<'_>, constellation: &Constellation) -> Result<ImageLab
         object_to_camera,
         pose_group,
         markers,
+        labelled,
     })
 }
 

@@ -317,6 +317,7 @@ mod tests {
                 mark(4, 400.0, true),
                 mark(5, 500.0, true),
             ],
+            labelled: true,
         };
         let scored = [
             candidate(101.0, 0.95, true),  // mark 1, kept

@@ -71,6 +71,7 @@ fn match_tolerance_follows_the_contract() {
             centre_px: Some(Point2::new(0.0, 0.0)),
             visible: true,
         }],
+        labelled: true,
     };
     assert_eq!(far.match_tolerance_px(c, 1), 2.0);
 }

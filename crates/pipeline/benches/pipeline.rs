@@ -43,6 +43,7 @@ fn bench(c: &mut Criterion) {
                 object_to_camera: Some(r.object_to_camera),
                 pose_group: None,
                 markers: r.markers.clone(),
+                labelled: true,
             };
             let cands = detector.detect(&image).expect("detect");
             let labels = training_labels(&constellation, &label, &cands);

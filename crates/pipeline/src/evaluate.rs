@@ -141,7 +141,7 @@ pub fn evaluate(
         .images
         .iter()
         .enumerate()
-        .filter(|(_, l)| l.split == Split::Test)
+        .filter(|(_, l)| l.split == Split::Test && l.labelled)
         .collect();
     let runs: Vec<(DetectionResult, Vec<ScoredCandidate>)> =
         parallel::map(&test, options.threads, |(_, label)| {

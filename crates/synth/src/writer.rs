@@ -218,5 +218,6 @@ fn render_one(
         object_to_camera: Some(image.object_to_camera),
         pose_group: (request.repeats > 1).then_some(group as i64),
         markers: image.markers,
+        labelled: true,
     })
 }
