@@ -106,3 +106,11 @@ pub(crate) fn gray_to_mat<'a>(image: GrayView<'a>) -> Result<BoxedRef<'a, Mat>> 
 fn to_i32(n: usize) -> Result<i32> {
     i32::try_from(n).map_err(|_| CandidateError::TooLarge(n))
 }
+
+/// Encodes an image as an 8-bit greyscale PNG.
+pub fn encode_png(image: &GrayImage) -> Result<Vec<u8>> {
+    let mat = gray_to_mat(image.view())?;
+    let mut buf = Vector::<u8>::new();
+    imgcodecs::imencode_def(".png", &mat, &mut buf)?;
+    Ok(buf.to_vec())
+}

@@ -22,7 +22,7 @@ mod mser;
 pub mod params;
 
 pub use annotate::write_annotated;
-pub use decode::{decode_image, read_image};
+pub use decode::{decode_image, encode_png, read_image};
 pub use error::{CandidateError, Result};
 pub use itertag_core::Candidate;
 pub use mser::bare_default_mser;

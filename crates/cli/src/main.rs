@@ -8,6 +8,7 @@ mod candidates;
 mod detect;
 mod evaluate;
 mod identify;
+mod label;
 mod progress;
 mod synth;
 
@@ -44,6 +45,7 @@ enum Command {
     Train(detect::TrainArgs),
     Detect(detect::DetectArgs),
     Evaluate(evaluate::EvaluateArgs),
+    Label(label::LabelArgs),
 }
 
 fn main() {
@@ -59,6 +61,7 @@ fn main() {
         Command::Train(args) => detect::run_train(&args),
         Command::Detect(args) => detect::run_detect(&args),
         Command::Evaluate(args) => evaluate::run(&args),
+        Command::Label(args) => label::run(&args),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
