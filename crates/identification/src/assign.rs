@@ -7,9 +7,22 @@
 
 use nalgebra::DMatrix;
 
+/// Costs beyond this magnitude (and NaN, as the largest) are clamped, so
+/// the potentials stay finite and the search always ends.
+const COST_LIMIT: f64 = 1e12;
+
 /// For a cost matrix with `rows <= cols`, the column assigned to each row
-/// (all distinct) minimising the total cost. Costs must be finite.
+/// (all distinct) minimising the total cost. Non-finite costs are clamped
+/// to `[-1e12, 1e12]` (NaN counts as the largest): with NaN the search
+/// would never end (found by fuzzing).
 pub fn min_cost_assignment(cost: &DMatrix<f64>) -> Vec<usize> {
+    let cost = cost.map(|c| {
+        if c.is_nan() {
+            COST_LIMIT
+        } else {
+            c.clamp(-COST_LIMIT, COST_LIMIT)
+        }
+    });
     let (n, m) = cost.shape();
     assert!(n <= m, "min_cost_assignment needs rows <= cols");
     if n == 0 {
@@ -52,7 +65,8 @@ pub fn min_cost_assignment(cost: &DMatrix<f64>) -> Vec<usize> {
                 }
             }
             j0 = j1;
-            if owner[j0] == 0 {
+            // With finite costs some free column is always found (j1 > 0).
+            if owner[j0] == 0 || j1 == 0 {
                 break;
             }
         }
@@ -107,6 +121,35 @@ pub fn brute_force_best(score: &DMatrix<f64>) -> f64 {
 mod tests {
     use super::*;
     use itertag_core::Rng;
+
+    #[test]
+    fn non_finite_scores_end_with_distinct_columns() {
+        // NaN made the search loop forever before the clamp (found by fuzzing).
+        let score = DMatrix::from_row_slice(
+            3,
+            4,
+            &[
+                f64::NAN,
+                0.2,
+                f64::INFINITY,
+                0.1, //
+                0.5,
+                f64::NAN,
+                0.3,
+                f64::NEG_INFINITY, //
+                f64::NAN,
+                f64::NAN,
+                f64::NAN,
+                f64::NAN,
+            ],
+        );
+        let (cols, _) = max_score_assignment(&score);
+        let mut sorted = cols.clone();
+        sorted.sort_unstable();
+        sorted.dedup();
+        assert_eq!(sorted.len(), 3, "{cols:?}");
+        assert_eq!(cols[0], 2, "the infinite score wins its row");
+    }
 
     #[test]
     fn equals_brute_force_for_up_to_seven_marks() {

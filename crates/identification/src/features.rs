@@ -52,8 +52,12 @@ pub fn normalise(camera: &Camera, pixels: &[Point2<f64>]) -> Vec<Point2<f64>> {
     pixels.iter().map(|p| camera.undistort(p)).collect()
 }
 
+/// Largest coordinate magnitude accepted, pixels.
+pub const MAX_COORDINATE_PX: f64 = 1e6;
+
 /// Checks that a point set can be identified against `n_ids` marks: at
-/// least 2 points, at most `n_ids`, all finite, no two at the same place.
+/// least 2 points, at most `n_ids`, all finite and within
+/// [`MAX_COORDINATE_PX`], no two at the same place.
 pub fn check_points(pixels: &[Point2<f64>], n_ids: usize) -> Result<()> {
     if pixels.len() < 2 {
         return Err(IdentificationError::BadPoints(format!(
@@ -73,6 +77,16 @@ pub fn check_points(pixels: &[Point2<f64>], n_ids: usize) -> Result<()> {
     {
         return Err(IdentificationError::BadPoints(format!(
             "point {i} is not finite ({}, {})",
+            pixels[i].x, pixels[i].y
+        )));
+    }
+    // Far outside any image: the network's inputs would overflow.
+    if let Some(i) = pixels
+        .iter()
+        .position(|p| p.x.abs() > MAX_COORDINATE_PX || p.y.abs() > MAX_COORDINATE_PX)
+    {
+        return Err(IdentificationError::BadPoints(format!(
+            "point {i} ({}, {}) is more than {MAX_COORDINATE_PX} px from the image origin",
             pixels[i].x, pixels[i].y
         )));
     }

@@ -1,0 +1,4 @@
+//! cargo-fuzz target: see `itertag_fuzz::model_json`.
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| itertag_fuzz::model_json(data));
