@@ -94,6 +94,16 @@ pub fn prepare(root: &Path, config: Option<&Path>) -> Result<(Dataset, usize)> {
                 root.display()
             )));
         };
+        let images: Vec<ImageLabel> = find_images(root)?
+            .into_iter()
+            .map(|f| unlabelled(f, &constellation))
+            .collect();
+        if images.is_empty() {
+            return Err(LabelError::Usage(format!(
+                "{}: no PNG, JPEG or TIFF images in this folder or its sub-folders",
+                root.display()
+            )));
+        }
         let copy = root.join(CONSTELLATION_COPY);
         if copy.exists() {
             let existing = Constellation::load(&copy)?;
@@ -111,16 +121,6 @@ pub fn prepare(root: &Path, config: Option<&Path>) -> Result<(Dataset, usize)> {
                 source,
             })?;
             itertag_core::io::write_atomic(&copy, &text)?;
-        }
-        let images: Vec<ImageLabel> = find_images(root)?
-            .into_iter()
-            .map(|f| unlabelled(f, &constellation))
-            .collect();
-        if images.is_empty() {
-            return Err(LabelError::Usage(format!(
-                "{}: no PNG, JPEG or TIFF images in this folder or its sub-folders",
-                root.display()
-            )));
         }
         write_json_atomic(&labels, &labels_json(CONSTELLATION_COPY, &images))?;
     }

@@ -325,3 +325,17 @@ fn the_server_answers_on_loopback_refuses_foreign_hosts_and_locks_the_folder() {
     );
     LabelServer::start(&options).expect("free again").stop();
 }
+
+#[test]
+fn a_folder_without_images_is_refused_and_left_untouched() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    std::fs::write(tmp.path().join("notes.txt"), "no images here").expect("write");
+    let err = setup::prepare(tmp.path(), Some(&config())).expect_err("no images");
+    assert!(err.to_string().contains("no PNG"), "{err}");
+    let names: Vec<_> = std::fs::read_dir(tmp.path())
+        .expect("list")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names, vec!["notes.txt".to_string()], "nothing written");
+}
