@@ -176,3 +176,27 @@ fn identification_survives_arbitrary_point_sets() {
     seeds.push(nan);
     run("identify_points", &seeds, 400, fuzz::identify_points, 5);
 }
+
+#[test]
+fn inputs_that_once_crashed_stay_fixed() {
+    // fuzz/regressions/<target>-<what>: crashes libFuzzer found, kept.
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("regressions");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&dir)
+        .expect("regressions folder")
+        .flatten()
+    {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let data = std::fs::read(entry.path()).expect("read");
+        let body: fn(&[u8]) = match name.split('-').next() {
+            Some("config_json") => fuzz::config_json,
+            Some("model_json") => fuzz::model_json,
+            Some("dataset_json") => fuzz::dataset_json,
+            Some("identify_points") => fuzz::identify_points,
+            _ => panic!("{name}: name it <target>-<what>"),
+        };
+        body(&data);
+        seen += 1;
+    }
+    assert!(seen > 0, "no regression inputs in {}", dir.display());
+}

@@ -153,6 +153,35 @@ impl RandomForest {
         ))
     }
 
+    /// Checks a loaded forest: every tree's feature columns exist, and
+    /// every tree evaluates probe rows without failing (smartcore's tree
+    /// internals are private, so a corrupt node can only be caught by
+    /// running it; fuzzing found a column past the last feature panicking
+    /// at scoring time).
+    pub fn check(&self) -> std::result::Result<(), String> {
+        if self.members.is_empty() || self.n_features == 0 {
+            return Err("no trees or no features".into());
+        }
+        for (t, m) in self.members.iter().enumerate() {
+            let ordered = m.columns.windows(2).all(|w| w[0] < w[1]);
+            if m.columns.is_empty() || !ordered || m.columns.iter().any(|&c| c >= self.n_features) {
+                return Err(format!(
+                    "tree {t}: feature columns {:?} are not distinct columns below {}",
+                    m.columns, self.n_features
+                ));
+            }
+        }
+        let probes: Vec<Vec<f64>> = [-1e9, 0.0, 0.5, 1.0, 1e9]
+            .iter()
+            .map(|&v| vec![v; self.n_features])
+            .collect();
+        let p = self.probabilities(&probes).map_err(|e| e.to_string())?;
+        if p.iter().any(|v| !(0.0..=1.0).contains(v)) {
+            return Err("a tree gives probabilities outside [0, 1]".into());
+        }
+        Ok(())
+    }
+
     /// Number of features a row must have.
     pub fn n_features(&self) -> usize {
         self.n_features
@@ -177,11 +206,23 @@ impl RandomForest {
 
 impl Member {
     fn positive_probabilities(&self, rows: &[Vec<f64>], idx: &[usize]) -> Result<Vec<f64>> {
+        if self
+            .columns
+            .iter()
+            .any(|&c| rows.iter().any(|r| c >= r.len()))
+        {
+            return Err(FilterError::Forest(format!(
+                "a tree reads feature column {:?}, beyond the row",
+                self.columns.iter().max()
+            )));
+        }
         let x = select(rows, idx, &self.columns)?;
-        let proba = self
-            .tree
-            .predict_proba(&x)
-            .map_err(|e| FilterError::Forest(e.to_string()))?;
+        // A corrupt tree from a hand-edited file may index out of its node
+        // list inside smartcore: report it instead of crashing.
+        let proba =
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.tree.predict_proba(&x)))
+                .map_err(|_| FilterError::Forest("a tree of the model is corrupt".into()))?
+                .map_err(|e| FilterError::Forest(e.to_string()))?;
         // Column order follows the sorted class labels seen in training: [0, 1].
         let (_, cols) = proba.shape();
         Ok((0..idx.len())

@@ -267,6 +267,16 @@ impl FilterModel {
                 "field `features`: the model was trained on features {names:?}, but this build computes {expected:?}; retrain the filter"
             )));
         }
+        if !model.threshold.is_finite() {
+            return Err(err(format!(
+                "field `threshold`: expected a number, found {}",
+                model.threshold
+            )));
+        }
+        model
+            .forest
+            .check()
+            .map_err(|m| err(format!("field `forest`: {m}")))?;
         Ok(model)
     }
 }
