@@ -182,6 +182,69 @@ impl RandomForest {
         Ok(())
     }
 
+    /// Checks the trees of a forest's JSON (`{"members": [{"columns": [..],
+    /// "tree": {..}}], ..}`) before it is deserialised: smartcore walks its
+    /// nodes with unchecked `unwrap`s and indexing, so a hand-edited or
+    /// corrupt file could panic or loop at scoring time. Every node must be
+    /// a leaf (no children) or have both children after itself (so every
+    /// walk ends at a leaf), split on one of the tree's columns, and give
+    /// an output class the tree knows.
+    pub fn check_json(forest: &serde_json::Value) -> std::result::Result<(), String> {
+        use serde_json::Value;
+        let members = forest
+            .get("members")
+            .and_then(Value::as_array)
+            .ok_or("`members`: expected an array")?;
+        for (t, m) in members.iter().enumerate() {
+            let columns = m
+                .get("columns")
+                .and_then(Value::as_array)
+                .map_or(0, Vec::len);
+            let tree = m
+                .get("tree")
+                .ok_or(format!("`members[{t}].tree`: missing"))?;
+            let classes = tree
+                .get("classes")
+                .and_then(Value::as_array)
+                .map_or(0, Vec::len);
+            let nodes = tree
+                .get("nodes")
+                .and_then(Value::as_array)
+                .ok_or(format!("`members[{t}].tree.nodes`: expected an array"))?;
+            let bad = |k: usize, what: &str| format!("`members[{t}].tree.nodes[{k}]`: {what}");
+            if nodes.is_empty() || classes == 0 {
+                return Err(format!("`members[{t}].tree`: no nodes or no classes"));
+            }
+            if tree.get("num_features").and_then(Value::as_u64) != Some(columns as u64) {
+                return Err(format!(
+                    "`members[{t}].tree.num_features`: expected {columns} (its columns)"
+                ));
+            }
+            for (k, node) in nodes.iter().enumerate() {
+                let child = |name: &str| node.get(name).and_then(Value::as_u64);
+                match (child("true_child"), child("false_child")) {
+                    (None, None) => {}
+                    (Some(a), Some(b)) => {
+                        let ok = |c: u64| c as usize > k && (c as usize) < nodes.len();
+                        if !ok(a) || !ok(b) {
+                            return Err(bad(k, "children must be later nodes of the tree"));
+                        }
+                        let feature = node.get("split_feature").and_then(Value::as_u64);
+                        if !feature.is_some_and(|f| (f as usize) < columns) {
+                            return Err(bad(k, "split_feature must be one of the tree's columns"));
+                        }
+                    }
+                    _ => return Err(bad(k, "a split needs both children")),
+                }
+                let output = node.get("output").and_then(Value::as_u64);
+                if !output.is_some_and(|o| (o as usize) < classes) {
+                    return Err(bad(k, "output must be one of the tree's classes"));
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Number of features a row must have.
     pub fn n_features(&self) -> usize {
         self.n_features

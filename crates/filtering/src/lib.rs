@@ -245,6 +245,9 @@ impl FilterModel {
                 )));
             }
         }
+        if let Some(forest) = value.get("forest") {
+            RandomForest::check_json(forest).map_err(|m| err(format!("field `forest`: {m}")))?;
+        }
         let model: FilterModel = serde_json::from_value(value.clone())
             .map_err(|e| err(format!("not a filter model: {e}")))?;
         let names: Vec<String> = value
