@@ -230,14 +230,14 @@ impl RandomForest {
                             return Err(bad(k, "children must be later nodes of the tree"));
                         }
                         let feature = node.get("split_feature").and_then(Value::as_u64);
-                        if !feature.is_some_and(|f| (f as usize) < columns) {
+                        if feature.is_none_or(|f| (f as usize) >= columns) {
                             return Err(bad(k, "split_feature must be one of the tree's columns"));
                         }
                     }
                     _ => return Err(bad(k, "a split needs both children")),
                 }
                 let output = node.get("output").and_then(Value::as_u64);
-                if !output.is_some_and(|o| (o as usize) < classes) {
+                if output.is_none_or(|o| (o as usize) >= classes) {
                     return Err(bad(k, "output must be one of the tree's classes"));
                 }
             }
