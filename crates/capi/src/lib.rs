@@ -384,18 +384,8 @@ pub unsafe extern "C" fn itertag_detect(
 ) -> ItertagCode {
     guard(|| {
         const F: &str = "itertag_detect";
-        if out_result.is_null() {
-            return fail(
-                ItertagCode::NullArgument,
-                format!("{F}: `out_result` is NULL"),
-            );
-        }
-        // SAFETY: non-NULL and writable (documented).
-        unsafe { *out_result = std::ptr::null_mut() };
-        // SAFETY: NULL or live (documented).
-        let Some(model) = (unsafe { model.as_ref() }) else {
-            return fail(ItertagCode::NullArgument, format!("{F}: `model` is NULL"));
-        };
+        // SAFETY: the documented contracts of `model` and `out_result`.
+        let model = unsafe { begin_detect(F, model, out_result) }?;
         if pixels.is_null() {
             return fail(ItertagCode::NullArgument, format!("{F}: `pixels` is NULL"));
         }
@@ -432,9 +422,8 @@ pub unsafe extern "C" fn itertag_detect(
             message: format!("{F}: bad frame geometry"),
         })?;
         let detection = model.pipeline.detect_image(view, "");
-        let result = into_result(detection)?;
-        // SAFETY: as above.
-        unsafe { *out_result = result };
+        // SAFETY: `out_result` was checked by `begin_detect`.
+        unsafe { *out_result = into_result(detection)? };
         Ok(())
     })
 }
@@ -454,26 +443,43 @@ pub unsafe extern "C" fn itertag_detect_file(
 ) -> ItertagCode {
     guard(|| {
         const F: &str = "itertag_detect_file";
-        if out_result.is_null() {
-            return fail(
-                ItertagCode::NullArgument,
-                format!("{F}: `out_result` is NULL"),
-            );
-        }
-        // SAFETY: non-NULL and writable (documented).
-        unsafe { *out_result = std::ptr::null_mut() };
-        // SAFETY: NULL or live (documented).
-        let Some(model) = (unsafe { model.as_ref() }) else {
-            return fail(ItertagCode::NullArgument, format!("{F}: `model` is NULL"));
-        };
+        // SAFETY: the documented contracts of `model` and `out_result`.
+        let model = unsafe { begin_detect(F, model, out_result) }?;
         // SAFETY: documented contract of `path`.
         let path = unsafe { c_str_arg(F, "path", path) }?;
         let detection = model.pipeline.detect_file(Path::new(path), path);
-        let result = into_result(detection)?;
-        // SAFETY: as above.
-        unsafe { *out_result = result };
+        // SAFETY: `out_result` was checked by `begin_detect`.
+        unsafe { *out_result = into_result(detection)? };
         Ok(())
     })
+}
+
+/// The checks every detect call starts with: `out_result` is not NULL
+/// (and is cleared), `model` is not NULL. Returns the model.
+///
+/// # Safety
+/// `model` is NULL or a live model; `out_result` is NULL or writable.
+unsafe fn begin_detect<'a>(
+    func: &str,
+    model: *const ItertagModel,
+    out_result: *mut *mut ItertagResult,
+) -> Result<&'a ItertagModel, Failure> {
+    if out_result.is_null() {
+        return fail(
+            ItertagCode::NullArgument,
+            format!("{func}: `out_result` is NULL"),
+        );
+    }
+    // SAFETY: non-NULL and writable (documented).
+    unsafe { *out_result = std::ptr::null_mut() };
+    // SAFETY: NULL or live (documented).
+    match unsafe { model.as_ref() } {
+        Some(model) => Ok(model),
+        None => fail(
+            ItertagCode::NullArgument,
+            format!("{func}: `model` is NULL"),
+        ),
+    }
 }
 
 /// Turns a pipeline result into the C result (or the error it reports).
