@@ -3,7 +3,11 @@
 //! Solver: all used marks coplanar -> `SOLVEPNP_IPPE` (both of its
 //! solutions are refined and the runner-up is reported, since a planar
 //! target seen small is often ambiguous); otherwise `SOLVEPNP_SQPNP`; then
-//! Levenberg-Marquardt refinement (`solvePnPRefineLM`) on all points.
+//! Levenberg-Marquardt refinement (`solvePnPRefineLM`) on all points. When
+//! SQPnP's answer fits worse than `FALLBACK_RMS_PX` (OpenCV 4.6's SQPnP
+//! can land in a wrong minimum with few points, depending on their order),
+//! the refinement also starts from the P3P solutions of point triples and
+//! the best fit wins.
 //! [`refine`] (from a given pose, used thousands of times per image by the
 //! verification) runs the same Levenberg-Marquardt minimisation in Rust.
 //! Distortion comes from the config.
@@ -512,6 +516,37 @@ pub fn estimate(
         }
     }
     solutions.sort_by(|a, b| a.1.total_cmp(&b.1));
+    // OpenCV 4.6's SQPnP can return a wrong local minimum for few points,
+    // depending on their order (measured: 4 knuckle marks fitted to 4.3 px
+    // RMS in one order, 0.04 px in another). When its answer does not fit,
+    // start the refinement also from every P3P solution of every triple
+    // and keep the best fit.
+    if !planar && solutions.first().is_none_or(|s| s.1 > FALLBACK_RMS_PX) {
+        for triple in triples(correspondences.len()) {
+            let three = [
+                correspondences[triple[0]],
+                correspondences[triple[1]],
+                correspondences[triple[2]],
+            ];
+            let Ok(poses) = p3p(constellation, &three) else {
+                continue;
+            };
+            for pose in poses {
+                let Ok(refined) = refine_lm(&objects, &images, &k, &d, &pose) else {
+                    continue;
+                };
+                if implausibility(constellation, correspondences, &refined).is_none() {
+                    let e = rms(&residuals(constellation, correspondences, &refined));
+                    solutions.push((refined, e));
+                }
+            }
+        }
+        solutions.sort_by(|a, b| a.1.total_cmp(&b.1));
+        solutions.dedup_by(|a, b| {
+            (a.0.translation.vector - b.0.translation.vector).norm() < 1e-6
+                && (a.0.rotation.inverse() * b.0.rotation).angle() < 1e-9
+        });
+    }
     let Some(&(best, _)) = solutions.first() else {
         return Err(PoseError::Implausible(format!(
             "{} returned no physical pose ({found} solutions)",
@@ -528,6 +563,28 @@ pub fn estimate(
         alternative,
         options,
     )
+}
+
+/// Reprojection RMS (pixels) above which [`estimate`] distrusts SQPnP's
+/// answer and also starts from P3P solutions.
+const FALLBACK_RMS_PX: f64 = 0.5;
+
+/// Most point triples the P3P fallback tries.
+const MAX_FALLBACK_TRIPLES: usize = 20;
+
+/// Index triples of `n` points (first [`MAX_FALLBACK_TRIPLES`]).
+fn triples(n: usize) -> Vec<[usize; 3]> {
+    let mut out = Vec::new();
+    for a in 0..n {
+        for b in a + 1..n {
+            for c in b + 1..n {
+                if out.len() < MAX_FALLBACK_TRIPLES {
+                    out.push([a, b, c]);
+                }
+            }
+        }
+    }
+    out
 }
 
 /// Refines a pose from an initial guess (Levenberg-Marquardt, in Rust) and

@@ -174,3 +174,35 @@ fn a_square_layout_is_ambiguous_and_the_shipped_ones_are_not() {
         assert_eq!(all.ambiguous, 0, "{name}: all marks seen yet ambiguous");
     }
 }
+
+/// OpenCV 4.6's SQPnP returned a 4.3 px RMS pose for these four knuckle
+/// marks (rendered image 91, candidate centres) in this order, and a
+/// 0.04 px one in another: the estimate must not depend on the order.
+#[test]
+fn four_marks_fit_in_any_order() {
+    let c = config("knuckle");
+    let pts = [
+        (0usize, 325.6512291831879, 253.9524187153053),
+        (2, 421.0012805523078, 240.00161460943156),
+        (4, 533.5748893360161, 242.4619718309859),
+        (1, 431.5, 318.5),
+    ];
+    for rotate in 0..4 {
+        let corr: Vec<Correspondence> = (0..4)
+            .map(|i| {
+                let (m, x, y) = pts[(i + rotate) % 4];
+                Correspondence {
+                    marker: m,
+                    pixel: Point2::new(x, y),
+                }
+            })
+            .collect();
+        let e = estimate(&c, &corr, &PoseOptions::default()).expect("pose");
+        assert!(
+            e.reprojection_rms_px < 0.2,
+            "order {rotate}: rms {}",
+            e.reprojection_rms_px
+        );
+        assert!((e.object_to_camera.translation.vector.z - 781.8).abs() < 2.0);
+    }
+}
