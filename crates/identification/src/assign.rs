@@ -96,6 +96,75 @@ pub fn max_score_assignment(score: &DMatrix<f64>) -> (Vec<usize>, f64) {
     (cols, total)
 }
 
+/// The `k` best assignments of rows to distinct columns by summed
+/// `score`, best first (Murty's partitioning: each further solution is the
+/// best of the subproblems that keep a prefix of a found solution and
+/// forbid its next choice). Scores must be finite; fewer than `k` come back
+/// when there are fewer injective maps.
+pub fn k_best_assignments(score: &DMatrix<f64>, k: usize) -> Vec<(Vec<usize>, f64)> {
+    let (rows, cols) = score.shape();
+    if k == 0 || rows > cols {
+        return Vec::new();
+    }
+    // Entries outside a subproblem get this score: no feasible solution
+    // uses them, and one that must is infeasible.
+    const BANNED: f64 = -1e9;
+    let solve = |fixed: &[usize], banned: &[(usize, usize)]| -> Option<(Vec<usize>, f64)> {
+        let mut m = score.clone();
+        for (r, &c) in fixed.iter().enumerate() {
+            for j in 0..cols {
+                if j != c {
+                    m[(r, j)] = BANNED;
+                }
+            }
+            for i in fixed.len()..rows {
+                m[(i, c)] = BANNED;
+            }
+        }
+        for &(r, c) in banned {
+            m[(r, c)] = BANNED;
+        }
+        let (assignment, _) = max_score_assignment(&m);
+        if assignment
+            .iter()
+            .enumerate()
+            .any(|(r, &c)| m[(r, c)] <= BANNED)
+        {
+            return None;
+        }
+        let total = assignment
+            .iter()
+            .enumerate()
+            .map(|(r, &c)| score[(r, c)])
+            .sum();
+        Some((assignment, total))
+    };
+    // A subproblem: fixed prefix, banned entries, and its best solution.
+    type Node = (Vec<usize>, Vec<(usize, usize)>, Vec<usize>, f64);
+    let mut open: Vec<Node> = Vec::new();
+    if let Some((a, t)) = solve(&[], &[]) {
+        open.push((Vec::new(), Vec::new(), a, t));
+    }
+    let mut out = Vec::new();
+    while out.len() < k {
+        let Some(best) = (0..open.len()).max_by(|&a, &b| open[a].3.total_cmp(&open[b].3)) else {
+            break;
+        };
+        let (fixed, banned, assignment, total) = open.swap_remove(best);
+        for i in fixed.len()..rows {
+            let prefix: Vec<usize> = assignment[..i].to_vec();
+            let mut ban: Vec<(usize, usize)> =
+                banned.iter().copied().filter(|&(r, _)| r >= i).collect();
+            ban.push((i, assignment[i]));
+            if let Some((a, t)) = solve(&prefix, &ban) {
+                open.push((prefix, ban, a, t));
+            }
+        }
+        out.push((assignment, total));
+    }
+    out
+}
+
 /// Brute force over all injective maps rows -> columns (for tests and tiny
 /// problems): the best total score.
 pub fn brute_force_best(score: &DMatrix<f64>) -> f64 {
@@ -149,6 +218,54 @@ mod tests {
         sorted.dedup();
         assert_eq!(sorted.len(), 3, "{cols:?}");
         assert_eq!(cols[0], 2, "the infinite score wins its row");
+    }
+
+    #[test]
+    fn k_best_equals_sorted_enumeration() {
+        fn all(
+            score: &DMatrix<f64>,
+            row: usize,
+            used: &mut Vec<bool>,
+            acc: f64,
+            out: &mut Vec<f64>,
+        ) {
+            if row == score.nrows() {
+                out.push(acc);
+                return;
+            }
+            for c in 0..score.ncols() {
+                if !used[c] {
+                    used[c] = true;
+                    all(score, row + 1, used, acc + score[(row, c)], out);
+                    used[c] = false;
+                }
+            }
+        }
+        let mut rng = Rng::new(5);
+        for trial in 0..200 {
+            let cols = 2 + trial % 5;
+            let rows = 1 + rng.below(cols);
+            let score = DMatrix::from_fn(rows, cols, |_, _| rng.uniform());
+            let mut totals = Vec::new();
+            all(&score, 0, &mut vec![false; cols], 0.0, &mut totals);
+            totals.sort_by(|a, b| b.total_cmp(a));
+            let k = 1 + rng.below(8);
+            let got = k_best_assignments(&score, k);
+            assert_eq!(got.len(), k.min(totals.len()), "trial {trial}");
+            let mut seen = std::collections::BTreeSet::new();
+            for (i, (a, t)) in got.iter().enumerate() {
+                assert!(
+                    (t - totals[i]).abs() < 1e-9,
+                    "trial {trial} rank {i}: {t} vs {}",
+                    totals[i]
+                );
+                let mut d = a.clone();
+                d.sort_unstable();
+                d.dedup();
+                assert_eq!(d.len(), rows, "distinct columns");
+                assert!(seen.insert(a.clone()), "each assignment once");
+            }
+        }
     }
 
     #[test]

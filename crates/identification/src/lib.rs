@@ -161,6 +161,31 @@ impl Identifier {
         Ok(self.net.probabilities(&x))
     }
 
+    /// The `k` best identifications of the points by summed probability,
+    /// best first (the first is [`Identifier::identify`]'s answer): when
+    /// the best does not verify, the runner-up often does (the network
+    /// confusing two marks).
+    pub fn identify_ranked(&self, pixels: &[Point2<f64>], k: usize) -> Result<Vec<Identification>> {
+        let probabilities = self.probabilities(pixels)?;
+        let finite = probabilities.map(|p| if p.is_finite() { p } else { 0.0 });
+        Ok(assign::k_best_assignments(&finite, k)
+            .into_iter()
+            .map(|(cols, total)| Identification {
+                ids: cols
+                    .iter()
+                    .map(|&c| self.constellation.markers[c].id)
+                    .collect(),
+                scores: cols
+                    .iter()
+                    .enumerate()
+                    .map(|(r, &c)| probabilities[(r, c)])
+                    .collect(),
+                total,
+                probabilities: probabilities.clone(),
+            })
+            .collect())
+    }
+
     /// Identifies the points: distinct ids maximising the summed
     /// probability (the paper's rule, solved exactly).
     pub fn identify(&self, pixels: &[Point2<f64>]) -> Result<Identification> {

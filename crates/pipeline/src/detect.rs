@@ -380,105 +380,123 @@ impl Pipeline {
         sets.sort_by(|a, b| total(b).total_cmp(&total(a)).then(b.len().cmp(&a.len())));
         sets.truncate(params.max_subsets);
         let options = PoseOptions::default();
-        for set in &sets {
-            let t = Instant::now();
-            let points: Vec<_> = set.iter().map(|&k| scored[k].candidate.centre_px).collect();
-            let answer = self.bundle.identifier.identify(&points);
-            outcome.identify_ms += ms(t.elapsed());
-            let Ok(answer) = answer else { continue };
-            let t = Instant::now();
-            let corr: Vec<Correspondence> = set
-                .iter()
-                .zip(&answer.ids)
-                .filter_map(|(&k, id)| {
-                    let m = c.markers.iter().position(|m| m.id == *id)?;
-                    Some(Correspondence {
-                        marker: m,
-                        pixel: scored[k].candidate.centre_px,
-                    })
-                })
-                .collect();
-            let family = choose(kept.len(), set.len()) * falling(n, set.len());
-            // An answer that an accepted hypothesis already contains adds
-            // nothing: skip its (costly) verification.
-            let known = found.iter().any(|(v, _, _)| {
-                set.iter()
-                    .zip(&corr)
-                    .all(|(&k, cc)| v.matches.contains(&(k, cc.marker)))
-            });
-            if known {
-                outcome.pose_ms += ms(t.elapsed());
-                continue;
+        // Pass 0 tries the network's best assignment of every subset; only
+        // when none verifies, pass 1 tries the runners-up
+        // (`assignments_per_subset`; `T` already counts every assignment).
+        let ranked = params.assignments_per_subset.max(1);
+        'search: for pass in 0..2 {
+            if pass == 1 && (!found.is_empty() || ranked < 2) {
+                break;
             }
-            // An answer its own points do not fit (one spurious point, or
-            // ids mixed up) is left to the subsets without that point.
-            let fits = |e: &itertag_pose::PoseEstimate| {
-                e.reprojection_rms_px <= params.gather_factor * params.min_radius_px
-            };
-            if let Ok(est) = estimate(c, &corr, &options)
-                .map_err(|_| ())
-                .and_then(|e| if fits(&e) { Ok(e) } else { Err(()) })
-            {
-                let mut poses = vec![est.object_to_camera];
-                if let Some((alt, _)) = est.alternative {
-                    poses.push(alt);
-                }
-                let mut first: Option<Verified> = None;
-                for (i, pose) in poses.iter().enumerate() {
-                    outcome.hypotheses += 1;
-                    match verify(c, params, &background, scored, pose, family) {
-                        Ok(v) => {
-                            if i == 0 {
-                                first = Some(v);
-                            } else if let Some(f) = first.take() {
-                                let same = same_ids(&f, &v);
-                                // Both IPPE poses verify with the same ids: the
-                                // pose is ambiguous when they stayed apart.
-                                let apart = (f.object_to_camera.rotation.inverse()
-                                    * v.object_to_camera.rotation)
-                                    .angle()
-                                    > 1f64.to_radians();
-                                found.push((f, "identifier", same && apart));
-                                if !same {
-                                    found.push((v, "identifier", false));
+            for set in &sets {
+                let t = Instant::now();
+                let points: Vec<_> = set.iter().map(|&k| scored[k].candidate.centre_px).collect();
+                let answers = if pass == 0 {
+                    self.bundle.identifier.identify(&points).map(|a| vec![a])
+                } else {
+                    self.bundle
+                        .identifier
+                        .identify_ranked(&points, ranked)
+                        .map(|a| a.into_iter().skip(1).collect())
+                };
+                outcome.identify_ms += ms(t.elapsed());
+                let Ok(answers) = answers else { continue };
+                for answer in answers {
+                    let t = Instant::now();
+                    let corr: Vec<Correspondence> = set
+                        .iter()
+                        .zip(&answer.ids)
+                        .filter_map(|(&k, id)| {
+                            let m = c.markers.iter().position(|m| m.id == *id)?;
+                            Some(Correspondence {
+                                marker: m,
+                                pixel: scored[k].candidate.centre_px,
+                            })
+                        })
+                        .collect();
+                    let family = choose(kept.len(), set.len()) * falling(n, set.len());
+                    // An answer that an accepted hypothesis already contains adds
+                    // nothing: skip its (costly) verification.
+                    let known = found.iter().any(|(v, _, _)| {
+                        set.iter()
+                            .zip(&corr)
+                            .all(|(&k, cc)| v.matches.contains(&(k, cc.marker)))
+                    });
+                    if known {
+                        outcome.pose_ms += ms(t.elapsed());
+                        continue;
+                    }
+                    // An answer its own points do not fit (one spurious point, or
+                    // ids mixed up) is left to the subsets without that point.
+                    let fits = |e: &itertag_pose::PoseEstimate| {
+                        e.reprojection_rms_px <= params.gather_factor * params.min_radius_px
+                    };
+                    if let Ok(est) = estimate(c, &corr, &options)
+                        .map_err(|_| ())
+                        .and_then(|e| if fits(&e) { Ok(e) } else { Err(()) })
+                    {
+                        let mut poses = vec![est.object_to_camera];
+                        if let Some((alt, _)) = est.alternative {
+                            poses.push(alt);
+                        }
+                        let mut first: Option<Verified> = None;
+                        for (i, pose) in poses.iter().enumerate() {
+                            outcome.hypotheses += 1;
+                            match verify(c, params, &background, scored, pose, family) {
+                                Ok(v) => {
+                                    if i == 0 {
+                                        first = Some(v);
+                                    } else if let Some(f) = first.take() {
+                                        let same = same_ids(&f, &v);
+                                        // Both IPPE poses verify with the same ids: the
+                                        // pose is ambiguous when they stayed apart.
+                                        let apart = (f.object_to_camera.rotation.inverse()
+                                            * v.object_to_camera.rotation)
+                                            .angle()
+                                            > 1f64.to_radians();
+                                        found.push((f, "identifier", same && apart));
+                                        if !same {
+                                            found.push((v, "identifier", false));
+                                        }
+                                    } else {
+                                        found.push((v, "identifier", false));
+                                    }
                                 }
-                            } else {
-                                found.push((v, "identifier", false));
+                                Err(r) => note(r, &mut best_refusal),
                             }
                         }
-                        Err(r) => note(r, &mut best_refusal),
+                        if let Some(f) = first {
+                            found.push((f, "identifier", false));
+                        }
+                    }
+                    outcome.pose_ms += ms(t.elapsed());
+                    // Stop early only when a verified hypothesis explains every
+                    // strong candidate (score >= 0.5) that was kept: then no other
+                    // subset can tell a different story with them.
+                    let strong: Vec<usize> = kept
+                        .iter()
+                        .copied()
+                        .filter(|&k| scored[k].score >= 0.5)
+                        .collect();
+                    let explains_strong =
+                        |v: &Verified| strong.iter().all(|k| v.matches.iter().any(|(c, _)| c == k));
+                    // Or when one confirms every expected marker (5 or more) with a
+                    // false-alarm bound a million times below the threshold: a
+                    // competing identification would need the same candidates
+                    // under other ids, which `itertag lint` rules out for the
+                    // shipped layouts.
+                    let overwhelming = |v: &Verified| {
+                        v.expected >= 5
+                            && v.matches.len() == v.expected
+                            && v.nfa < 1e-6 * params.max_false_alarms
+                    };
+                    if found
+                        .iter()
+                        .any(|(v, _, _)| explains_strong(v) || overwhelming(v))
+                    {
+                        break 'search;
                     }
                 }
-                if let Some(f) = first {
-                    found.push((f, "identifier", false));
-                }
-            }
-            outcome.pose_ms += ms(t.elapsed());
-            // Stop early only when a verified hypothesis explains every
-            // strong candidate (score >= 0.5) that was kept: then no other
-            // subset can tell a different story with them.
-            let strong: Vec<usize> = kept
-                .iter()
-                .copied()
-                .filter(|&k| scored[k].score >= 0.5)
-                .collect();
-            let explains_strong =
-                |v: &Verified| strong.iter().all(|k| v.matches.iter().any(|(c, _)| c == k));
-            // Or when one confirms every expected marker (5 or more) with a
-            // false-alarm bound a million times below the threshold: a
-            // competing identification would need the same candidates
-            // under other ids, which `itertag lint` rules out for the
-            // shipped layouts.
-            let overwhelming = |v: &Verified| {
-                v.expected >= 5
-                    && v.matches.len() == v.expected
-                    && v.nfa < 1e-6 * params.max_false_alarms
-            };
-            if found
-                .iter()
-                .any(|(v, _, _)| explains_strong(v) || overwhelming(v))
-            {
-                break;
             }
         }
 

@@ -20,7 +20,10 @@
 //! a hidden mark cannot pull the pose onto itself; the pose must rest on at
 //! least 4 candidates the filter kept (others are only recovered where that
 //! pose predicts them); and the confirmations' reprojection RMS must stay
-//! below `max_rms_fraction` of their radius.
+//! below `max_rms_fraction` of their radius (with 5 or more, when it does
+//! not, the tightest refit without one of them may stand in if it passes
+//! and keeps the rest inside their radii: the one dropped is typically the
+//! fragment of a partly hidden mark dragging the pose).
 //!
 //! **The acceptance test (a-contrario).** Under the null hypothesis that
 //! the candidates are clutter unrelated to the constellation, a predicted
@@ -91,6 +94,9 @@ pub struct VerifyParams {
     pub extra_candidates: usize,
     /// Most candidate subsets given to the identifier per image.
     pub max_subsets: usize,
+    /// Assignments per subset tried when no subset's best verifies: the
+    /// network's runners-up by summed probability (1: the best only).
+    pub assignments_per_subset: usize,
     /// Kept candidates (best first) whose triples seed the P3P search.
     pub search_candidates: usize,
     /// Markers a P3P-search identification must confirm (at most `N`).
@@ -115,6 +121,7 @@ impl Default for VerifyParams {
             max_false_alarms: 0.01,
             extra_candidates: 2,
             max_subsets: 60,
+            assignments_per_subset: 3,
             search_candidates: 6,
             min_search_confirmations: 5,
             null_admissible_rate: None,
@@ -438,13 +445,68 @@ pub fn verify(
         .filter(|(_, k)| **k)
         .map(|(x, _)| x)
         .collect();
-    let residuals: Vec<f64> = confirmed
-        .iter()
-        .map(|&(c, m, _)| residual(&pose, c, m))
-        .collect();
-    let rms = (residuals.iter().map(|r| r * r).sum::<f64>() / residuals.len() as f64).sqrt();
-    let mean_radius = radii.iter().sum::<f64>() / radii.len().max(1) as f64;
-    if rms > params.max_rms_fraction * mean_radius {
+    let fit_rms = |pose: &Isometry3<f64>, set: &[(usize, usize, f64)]| -> f64 {
+        let sum: f64 = set
+            .iter()
+            .map(|&(c, m, _)| residual(pose, c, m).powi(2))
+            .sum();
+        (sum / set.len().max(1) as f64).sqrt()
+    };
+    let mut confirmed = confirmed;
+    let mut radii = radii;
+    let mut rms = fit_rms(&pose, &confirmed);
+    let limit = |radii: &[f64]| {
+        params.max_rms_fraction * radii.iter().sum::<f64>() / radii.len().max(1) as f64
+    };
+    // Too loose with 5 or more: one confirmation (typically the fragment of
+    // a partly hidden mark, still inside its radius) may be dragging the
+    // pose. Refit without each in turn; keep the tightest fit if it passes.
+    if rms > limit(&radii) && confirmed.len() >= 5 {
+        let mut best: Option<(f64, usize, Isometry3<f64>)> = None;
+        for j in 0..confirmed.len() {
+            let rest: Vec<(usize, usize, f64)> = confirmed
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| *i != j)
+                .map(|(_, x)| *x)
+                .collect();
+            let corr: Vec<Correspondence> = rest
+                .iter()
+                .filter(|&&(c, _, _)| candidates[c].kept)
+                .map(|&(c, m, _)| Correspondence {
+                    marker: m,
+                    pixel: candidates[c].candidate.centre_px,
+                })
+                .collect();
+            if corr.len() < 4 {
+                continue;
+            }
+            let Ok(est) = refine(constellation, &corr, &pose, &options) else {
+                continue;
+            };
+            let e = fit_rms(&est.object_to_camera, &rest);
+            if best.as_ref().is_none_or(|b| e < b.0) {
+                best = Some((e, j, est.object_to_camera));
+            }
+        }
+        if let Some((e, j, p)) = best {
+            let mut r = radii.clone();
+            r.remove(j);
+            let rest_ok = confirmed
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| *i != j)
+                .zip(r.iter())
+                .all(|((_, &(c, m, _)), &rad)| residual(&p, c, m) <= rad);
+            if e <= limit(&r) && rest_ok {
+                confirmed.remove(j);
+                radii = r;
+                pose = p;
+                rms = e;
+            }
+        }
+    }
+    if rms > limit(&radii) {
         return Err(Refusal::Inconsistent);
     }
     if !constellation.working_range.admits(&pose) {
@@ -471,6 +533,8 @@ pub fn verify(
     })
 }
 
+/// The candidate nearest `q` within `radius` that passes the size and shape
+/// gates.
 fn nearest_candidate(
     candidates: &[ScoredCandidate],
     q: &Point2<f64>,
