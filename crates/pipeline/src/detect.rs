@@ -9,10 +9,14 @@
 //!    pose) is verified. Subsets of `N` and of `N - 1` candidates (at least
 //!    4) among the best `N + extra_candidates` kept ones are tried, best
 //!    summed score first, at most `max_subsets` (so a spurious point can be
-//!    dropped and a missing mark tolerated).
+//!    dropped and a missing mark tolerated). When no subset's best
+//!    assignment verifies, the network's runners-up (Murty's k-best
+//!    assignments, `assignments_per_subset` in all) are tried for the best
+//!    `RUNNER_UP_SUBSETS` subsets.
 //! 2. **P3P search** (only when nothing above verified): every triple of the
 //!    best `search_candidates` kept candidates against every ordered triple
-//!    of markers; each P3P pose is scored by how many other expected markers
+//!    of markers (P3P in Rust, [`itertag_pose::native_p3p`]: the search makes
+//!    thousands of calls per frame); each P3P pose is scored by how many other expected markers
 //!    land on kept candidates, and the best few are verified; a search
 //!    result must confirm `min_search_confirmations` markers (5), since its
 //!    hypotheses are many. This copes when clutter confuses the network.
@@ -31,12 +35,17 @@
 use std::path::Path;
 use std::time::Instant;
 
+/// Subsets (best summed score first) whose runner-up assignments are tried
+/// when no subset's best assignment verified.
+const RUNNER_UP_SUBSETS: usize = 10;
+
 use nalgebra::{Isometry3, Point3};
 
 use itertag_candidates::{CandidateDetector, read_image};
 use itertag_core::pose::rvec_tvec;
 use itertag_core::{GrayImage, GrayView, ScoredCandidate};
-use itertag_pose::{Correspondence, PoseOptions, estimate, p3p};
+use itertag_pose::native_p3p::grunert;
+use itertag_pose::{Correspondence, PoseOptions, estimate};
 
 use crate::bundle::ModelBundle;
 use crate::result::{DetectionResult, IdentifiedMarker, PoseResult, Status, Timing};
@@ -388,7 +397,15 @@ impl Pipeline {
             if pass == 1 && (!found.is_empty() || ranked < 2) {
                 break;
             }
-            for set in &sets {
+            // The runners-up only for the best-scored subsets: they cost a
+            // pose fit each, and the gain is in the subsets most likely to
+            // be marks.
+            let limit = if pass == 0 {
+                sets.len()
+            } else {
+                RUNNER_UP_SUBSETS
+            };
+            for set in sets.iter().take(limit) {
                 let t = Instant::now();
                 let points: Vec<_> = set.iter().map(|&k| scored[k].candidate.centre_px).collect();
                 let answers = if pass == 0 {
@@ -570,11 +587,13 @@ impl Pipeline {
             .iter()
             .map(|&k| scored[k].candidate.centre_px)
             .collect();
+        let models: Vec<Point3<f64>> = c.markers.iter().map(|m| m.position_mm).collect();
         for t in subsets(pool.len(), 3) {
-            let px = [
-                scored[pool[t[0]]].candidate.centre_px,
-                scored[pool[t[1]]].candidate.centre_px,
-                scored[pool[t[2]]].candidate.centre_px,
+            // Rays through the three candidates (distortion removed once).
+            let rays = [
+                cam.ray(&scored[pool[t[0]]].candidate.centre_px),
+                cam.ray(&scored[pool[t[1]]].candidate.centre_px),
+                cam.ray(&scored[pool[t[2]]].candidate.centre_px),
             ];
             for a in 0..n {
                 for b in 0..n {
@@ -582,21 +601,17 @@ impl Pipeline {
                         if a == b || b == d || a == d {
                             continue;
                         }
-                        let triple = [
-                            Correspondence {
-                                marker: a,
-                                pixel: px[0],
-                            },
-                            Correspondence {
-                                marker: b,
-                                pixel: px[1],
-                            },
-                            Correspondence {
-                                marker: d,
-                                pixel: px[2],
-                            },
-                        ];
-                        let Ok(poses) = p3p(c, &triple) else { continue };
+                        let triple = [a, b, d];
+                        let poses = grunert(&[models[a], models[b], models[d]], &rays);
+                        // Physical only: the three marks in front and facing
+                        // the camera.
+                        let poses = poses.into_iter().filter(|pose| {
+                            triple.iter().all(|&m| {
+                                let p: Point3<f64> = pose * models[m];
+                                let nrm = pose.rotation * c.markers[m].normal.into_inner();
+                                p.z > 0.0 && nrm.dot(&p.coords) < 0.0
+                            })
+                        });
                         for pose in poses {
                             let mut hits = 0usize;
                             let mut err = 0.0;

@@ -3,6 +3,8 @@
 //! - [`solve`]: OpenCV `solvePnP` (IPPE for coplanar marks, SQPnP
 //!   otherwise, Levenberg-Marquardt refinement) with the checks OpenCV
 //!   skips, and P3P hypotheses for hypothesise-and-verify;
+//! - [`native_p3p`]: P3P in Rust (Grunert), for the search that calls it
+//!   thousands of times per frame;
 //! - [`errors`]: accuracy and precision against ground truth, as the
 //!   paper's Tables IV and V;
 //! - [`ambiguity`]: whether another assignment of ids explains the same
@@ -11,6 +13,7 @@
 pub mod ambiguity;
 pub mod error;
 pub mod errors;
+pub mod native_p3p;
 pub mod solve;
 
 pub use error::{PoseError, Result};

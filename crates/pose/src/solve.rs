@@ -519,8 +519,9 @@ pub fn estimate(
     // OpenCV 4.6's SQPnP can return a wrong local minimum for few points,
     // depending on their order (measured: 4 knuckle marks fitted to 4.3 px
     // RMS in one order, 0.04 px in another). When its answer does not fit,
-    // start the refinement also from every P3P solution of every triple
-    // and keep the best fit.
+    // refine also from the best P3P solution of each of the first
+    // MAX_FALLBACK_TRIPLES point triples (all of them for 4 points) and keep
+    // the best fit. (A wrong assignment pays this too, so it stays small.)
     if !planar && solutions.first().is_none_or(|s| s.1 > FALLBACK_RMS_PX) {
         for triple in triples(correspondences.len()) {
             let three = [
@@ -531,14 +532,25 @@ pub fn estimate(
             let Ok(poses) = p3p(constellation, &three) else {
                 continue;
             };
-            for pose in poses {
-                let Ok(refined) = refine_lm(&objects, &images, &k, &d, &pose) else {
-                    continue;
-                };
-                if implausibility(constellation, correspondences, &refined).is_none() {
-                    let e = rms(&residuals(constellation, correspondences, &refined));
-                    solutions.push((refined, e));
-                }
+            // Only the P3P pose fitting all points best is refined.
+            let best = poses
+                .into_iter()
+                .filter(|p| implausibility(constellation, correspondences, p).is_none())
+                .map(|p| {
+                    let e = rms(&residuals(constellation, correspondences, &p));
+                    (p, e)
+                })
+                .filter(|(_, e)| e.is_finite())
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            let Some((pose, _)) = best else {
+                continue;
+            };
+            let Ok(refined) = refine_lm(&objects, &images, &k, &d, &pose) else {
+                continue;
+            };
+            if implausibility(constellation, correspondences, &refined).is_none() {
+                let e = rms(&residuals(constellation, correspondences, &refined));
+                solutions.push((refined, e));
             }
         }
         solutions.sort_by(|a, b| a.1.total_cmp(&b.1));
@@ -570,7 +582,7 @@ pub fn estimate(
 const FALLBACK_RMS_PX: f64 = 0.5;
 
 /// Most point triples the P3P fallback tries.
-const MAX_FALLBACK_TRIPLES: usize = 20;
+const MAX_FALLBACK_TRIPLES: usize = 4;
 
 /// Index triples of `n` points (first [`MAX_FALLBACK_TRIPLES`]).
 fn triples(n: usize) -> Vec<[usize; 3]> {
