@@ -17,10 +17,16 @@ use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaterni
 /// treated as spurious.
 const MAX_SIDE_ERROR: f64 = 1e-6;
 
+/// Iteration cap of the companion matrix's Schur decomposition.
+const MAX_SCHUR_ITERATIONS: usize = 200;
+
 /// Real roots of `a4 x^4 + a3 x^3 + a2 x^2 + a1 x + a0` (companion matrix
 /// eigenvalues, then Newton polishing). Lower degrees when leading
 /// coefficients vanish.
 fn quartic_roots(a: [f64; 5]) -> Vec<f64> {
+    if a.iter().any(|v| !v.is_finite()) {
+        return Vec::new();
+    }
     let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     if scale == 0.0 || !scale.is_finite() {
         return Vec::new();
@@ -41,7 +47,15 @@ fn quartic_roots(a: [f64; 5]) -> Vec<f64> {
     for i in 1..degree {
         companion[(i, i - 1)] = 1.0;
     }
-    let eig = companion.complex_eigenvalues();
+    // Bounded iterations: nalgebra's `complex_eigenvalues` iterates without
+    // limit and never ended on a degenerate input (found by the fuzz smoke
+    // test).
+    let Some(schur) =
+        nalgebra::linalg::Schur::try_new(companion, f64::EPSILON, MAX_SCHUR_ITERATIONS)
+    else {
+        return Vec::new();
+    };
+    let eig = schur.complex_eigenvalues();
     let poly = |x: f64| c.iter().fold(0.0, |acc, k| acc * x + k);
     let dpoly = |x: f64| {
         c.iter()
@@ -263,6 +277,18 @@ mod tests {
             }
         }
         assert!(worst < 1e-6);
+    }
+
+    #[test]
+    fn degenerate_input_ends_with_no_roots() {
+        assert!(quartic_roots([f64::NAN, 1.0, 0.0, 0.0, 1.0]).is_empty());
+        assert!(quartic_roots([1e308, f64::INFINITY, 0.0, 0.0, 1.0]).is_empty());
+        assert!(quartic_roots([0.0; 5]).is_empty());
+        let nan = Vector3::new(f64::NAN, 0.0, 1.0);
+        let p = Point3::new(1.0, 2.0, 3.0);
+        let q = Point3::new(-1.0, 0.0, 3.0);
+        let r = Point3::new(0.0, -2.0, 3.0);
+        assert!(grunert(&[p, q, r], &[nan, nan, nan]).is_empty());
     }
 
     #[test]
