@@ -22,10 +22,11 @@
 //!    hypotheses are many. This copes when clutter confuses the network.
 //!
 //! The identifier stage stops early only once a verified hypothesis
-//! explains every kept candidate scoring at least 0.5, or confirms every
-//! expected marker (at least 5) with a false-alarm bound a million times
-//! below the threshold; otherwise all its subsets are verified, so that a
-//! competing identification is seen.
+//! explains every kept candidate scoring at least 0.5 (or finds it where it
+//! expects a mark it did not confirm), or confirms every expected marker but
+//! at most one (at least 4 of 5 or more) with a false-alarm bound a million
+//! times below the threshold; otherwise all its subsets are verified, so
+//! that a competing identification is seen.
 //!
 //! Every verified hypothesis is kept; the one with the smallest false-alarm
 //! bound is reported, unless another verified hypothesis gives some
@@ -489,22 +490,32 @@ impl Pipeline {
                     outcome.pose_ms += ms(t.elapsed());
                     // Stop early only when a verified hypothesis explains every
                     // strong candidate (score >= 0.5) that was kept: then no other
-                    // subset can tell a different story with them.
+                    // subset can tell a different story with them. A strong
+                    // candidate lying where the hypothesis expects a mark it
+                    // did not confirm (the refused fragment of a partly
+                    // hidden mark) counts as explained.
                     let strong: Vec<usize> = kept
                         .iter()
                         .copied()
                         .filter(|&k| scored[k].score >= 0.5)
                         .collect();
-                    let explains_strong =
-                        |v: &Verified| strong.iter().all(|k| v.matches.iter().any(|(c, _)| c == k));
-                    // Or when one confirms every expected marker (5 or more) with a
-                    // false-alarm bound a million times below the threshold: a
-                    // competing identification would need the same candidates
-                    // under other ids, which `itertag lint` rules out for the
-                    // shipped layouts.
+                    let explains_strong = |v: &Verified| {
+                        strong.iter().all(|&k| {
+                            v.matches.iter().any(|&(c, _)| c == k)
+                                || at_unconfirmed_mark(c, params, v, &scored[k].candidate.centre_px)
+                        })
+                    };
+                    // Or when one confirms every expected marker but at most
+                    // one (at least 4, of 5 or more expected) with a
+                    // false-alarm bound a million times below the threshold:
+                    // a competing identification would need the same
+                    // candidates under other ids, which `itertag lint` rules
+                    // out for the shipped layouts even with any one mark
+                    // missing.
                     let overwhelming = |v: &Verified| {
                         v.expected >= 5
-                            && v.matches.len() == v.expected
+                            && v.matches.len() >= 4
+                            && v.matches.len() + 1 >= v.expected
                             && v.nfa < 1e-6 * params.max_false_alarms
                     };
                     if found
@@ -651,6 +662,34 @@ impl Pipeline {
         scoredposes.truncate(6);
         scoredposes.into_iter().map(|(_, _, p)| p).collect()
     }
+}
+
+/// Whether `pixel` lies within the gathering radius of where `v`'s pose
+/// puts a mark it expects (in front, facing the camera, in the image) but
+/// did not confirm.
+fn at_unconfirmed_mark(
+    c: &itertag_core::Constellation,
+    params: &crate::verify::VerifyParams,
+    v: &Verified,
+    pixel: &nalgebra::Point2<f64>,
+) -> bool {
+    let cam = &c.camera;
+    c.markers.iter().enumerate().any(|(m, marker)| {
+        if v.matches.iter().any(|&(_, mm)| mm == m) {
+            return false;
+        }
+        let p: Point3<f64> = v.object_to_camera * marker.position_mm;
+        let n = v.object_to_camera.rotation * marker.normal.into_inner();
+        if p.z <= 0.0 || n.dot(&p.coords) >= 0.0 {
+            return false;
+        }
+        let Some(q) = cam.project(&p).filter(|q| cam.contains(q)) else {
+            return false;
+        };
+        let d = cam.fx * c.marker.diameter_mm / p.z;
+        let r = params.min_radius_px.max(params.radius_fraction * d);
+        (q - pixel).norm() <= params.gather_factor * r
+    })
 }
 
 /// Whether two verified hypotheses give the same ids to the same candidates.
