@@ -504,16 +504,17 @@ pub fn estimate(
         &Mat::default(),
         &mut errors,
     )?;
+    // A start refined on all points, with its RMS, when physical.
+    let refined = |pose: &Isometry3<f64>| -> Option<(Isometry3<f64>, f64)> {
+        let r = refine_lm(&objects, &images, &k, &d, pose).ok()?;
+        implausibility(constellation, correspondences, &r)
+            .is_none()
+            .then(|| (r, rms(&residuals(constellation, correspondences, &r))))
+    };
     let mut solutions: Vec<(Isometry3<f64>, f64)> = Vec::new();
     for i in 0..found.max(0) as usize {
         let pose = object_to_camera_from_rvec_tvec(vec3(&rvecs.get(i)?)?, vec3(&tvecs.get(i)?)?);
-        let Ok(refined) = refine_lm(&objects, &images, &k, &d, &pose) else {
-            continue;
-        };
-        if implausibility(constellation, correspondences, &refined).is_none() {
-            let e = rms(&residuals(constellation, correspondences, &refined));
-            solutions.push((refined, e));
-        }
+        solutions.extend(refined(&pose));
     }
     solutions.sort_by(|a, b| a.1.total_cmp(&b.1));
     // OpenCV 4.6's SQPnP can return a wrong local minimum for few points,
@@ -542,15 +543,8 @@ pub fn estimate(
                 })
                 .filter(|(_, e)| e.is_finite())
                 .min_by(|a, b| a.1.total_cmp(&b.1));
-            let Some((pose, _)) = best else {
-                continue;
-            };
-            let Ok(refined) = refine_lm(&objects, &images, &k, &d, &pose) else {
-                continue;
-            };
-            if implausibility(constellation, correspondences, &refined).is_none() {
-                let e = rms(&residuals(constellation, correspondences, &refined));
-                solutions.push((refined, e));
+            if let Some((pose, _)) = best {
+                solutions.extend(refined(&pose));
             }
         }
         solutions.sort_by(|a, b| a.1.total_cmp(&b.1));
