@@ -34,6 +34,8 @@ def main(root):
         ("false candidate rate", "false_candidate_rate"),
         ("filter true positive rate", "filter_true_positive_rate"),
         ("filter false positive rate", "filter_false_positive_rate"),
+        ("after verification: marks reported right / marks detected", "verified_mark_true_positive_rate"),
+        ("after verification: marks reported wrong / marks reported", "verified_mark_false_positive_rate"),
         ("true identification rate", "identification_rate"),
         ("full pipeline detection rate", "full_pipeline_detection_rate"),
     ]
@@ -44,7 +46,7 @@ def main(root):
         for c in cases:
             r = plain[c]
             paper = (r or {}).get("paper", {}).get("table2") or {}
-            cells += [pct(paper.get(key)), pct(r[key]) if r else "n/a"]
+            cells += [pct(paper.get(key)), pct(r.get(key)) if r else "n/a"]
         print(f"| {name} | " + " | ".join(cells) + " |")
     print("\n## Wrong identification and rejection rates, every dataset (target-free: any identification is wrong)\n")
     print("| use case | dataset | test images | full pipeline | wrong | rejected | median ms |")

@@ -138,6 +138,11 @@ fn markdown(e: &Evaluation, model: &str) -> String {
         ));
     }
     s.push_str(&format!(
+        "| After verification | marks reported right / marks detected | not reported | {} |\n| | marks reported wrong / marks reported | not reported | {} |\n",
+        pct(&r["verified_mark_true_positive_rate"]),
+        pct(&r["verified_mark_false_positive_rate"])
+    ));
+    s.push_str(&format!(
         "| | wrong identification rate | not reported | {} |\n| | rejection rate (rejected or not found) | not reported | {} |\n\n",
         pct(&r["wrong_identification_rate"]),
         pct(&r["rejection_rate"])

@@ -154,6 +154,9 @@ pub fn evaluate(
     let mut counts = CandidateCounts::default();
     let mut records = Vec::with_capacity(test.len());
     let (mut id_right, mut id_marks) = (0usize, 0usize);
+    // Marks reported by identified frames: right and wrong (the candidate
+    // selection after verification, beside the filter's).
+    let (mut reported_right, mut reported_wrong) = (0usize, 0usize);
     let mut views: Vec<Vec<Correspondence>> = Vec::new();
     let mut view_candidates: Vec<(usize, Vec<usize>)> = Vec::new(); // (run, candidate per marker)
     for (run, ((index, label), (result, scored))) in test.iter().zip(&runs).enumerate() {
@@ -172,6 +175,15 @@ pub fn evaluate(
             &reported,
             tol,
         );
+        if result.status == Status::Identified {
+            for (id, p) in &reported {
+                if itertag_core::metrics::reported_marker_is_right(c, label, *id, p, tol) {
+                    reported_right += 1;
+                } else {
+                    reported_wrong += 1;
+                }
+            }
+        }
         let pose_errors = match (judgement, &label.object_to_camera, &result.pose) {
             (Judgement::Right, Some(truth), Some(p)) => Some(accuracy(
                 truth,
@@ -341,6 +353,10 @@ pub fn evaluate(
         "timing_ms": { "median_total": percentile(&totals, 0.5), "p95_total": percentile(&totals, 0.95) },
         // Optional extras (the contract allows added fields).
         "error_images": errors,
+        // After verification: reported marks that are right / visible
+        // marks some candidate detected, and wrong / reported.
+        "verified_mark_true_positive_rate": ratio(reported_right, counts.detected_marks),
+        "verified_mark_false_positive_rate": ratio(reported_wrong, reported_right + reported_wrong),
         "identified_with_too_few_marks": count(Judgement::TooFew),
         "identification_images": id_marks / c.markers.len().max(1),
         "occlusion_views": views.len(),

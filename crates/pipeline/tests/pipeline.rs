@@ -137,6 +137,12 @@ fn identifies_rendered_images_and_never_lies() {
     let full = r["full_pipeline_detection_rate"].as_f64().expect("rate");
     assert!(full >= 0.8, "full pipeline detection rate {full}");
     assert_eq!(r["wrong_identification_rate"].as_f64(), Some(0.0));
+    // After verification: no reported mark wrong, most detected marks reported.
+    assert_eq!(r["verified_mark_false_positive_rate"].as_f64(), Some(0.0));
+    let tpr = r["verified_mark_true_positive_rate"]
+        .as_f64()
+        .expect("rate");
+    assert!(tpr >= 0.8 * full, "verified mark TPR {tpr}");
     let e_t = r["pose"]["accuracy"]["e_t"]["mean"].as_f64().expect("e_t");
     assert!(e_t < 5.0, "mean translation error {e_t} mm");
 
