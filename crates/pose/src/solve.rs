@@ -3,13 +3,14 @@
 //! Solver: all used marks coplanar -> `SOLVEPNP_IPPE` (both of its
 //! solutions are refined and the runner-up is reported, since a planar
 //! target seen small is often ambiguous); otherwise `SOLVEPNP_SQPNP`; then
-//! Levenberg-Marquardt refinement (`solvePnPRefineLM`) on all points. When
+//! Levenberg-Marquardt refinement on all points (in Rust: the same
+//! minimisation as `solvePnPRefineLM` without its per-call overhead). When
 //! SQPnP's answer fits worse than `FALLBACK_RMS_PX` (OpenCV 4.6's SQPnP
 //! can land in a wrong minimum with few points, depending on their order),
 //! the refinement also starts from the P3P solutions of point triples and
 //! the best fit wins.
 //! [`refine`] (from a given pose, used thousands of times per image by the
-//! verification) runs the same Levenberg-Marquardt minimisation in Rust.
+//! verification) runs the same Levenberg-Marquardt minimisation.
 //! Distortion comes from the config.
 //!
 //! OpenCV may report success with a meaningless pose, so every estimate is
@@ -22,7 +23,7 @@
 
 use nalgebra::{DMatrix, Isometry3, Matrix3, Point2, Point3, SymmetricEigen, Vector3};
 use opencv::calib3d;
-use opencv::core::{Mat, Point2d, Point3d, TermCriteria, TermCriteria_Type, Vector};
+use opencv::core::{Mat, Point2d, Point3d, Vector};
 use opencv::prelude::*;
 
 use itertag_core::Constellation;
@@ -134,10 +135,6 @@ fn vec3(m: &Mat) -> Result<[f64; 3]> {
     Ok(out)
 }
 
-fn mat3(v: [f64; 3]) -> Result<Mat> {
-    Ok(Mat::from_slice(&v)?.reshape(1, 3)?.try_clone()?)
-}
-
 /// Reprojection distance of each correspondence under a pose.
 pub fn residuals(
     constellation: &Constellation,
@@ -237,26 +234,6 @@ pub fn coplanar(constellation: &Constellation, c: &[Correspondence]) -> bool {
     }
     let e = SymmetricEigen::new(cov).eigenvalues;
     e.min().max(0.0).sqrt() <= 1e-3 * e.max().max(0.0).sqrt()
-}
-
-/// Levenberg-Marquardt refinement (OpenCV `solvePnPRefineLM`) from `pose`.
-fn refine_lm(
-    objects: &Vector<Point3d>,
-    images: &Vector<Point2d>,
-    k: &Mat,
-    d: &Mat,
-    pose: &Isometry3<f64>,
-) -> Result<Isometry3<f64>> {
-    let (r, t) = rvec_tvec(pose);
-    let mut rvec = mat3(r)?;
-    let mut tvec = mat3(t)?;
-    let criteria = TermCriteria::new(
-        TermCriteria_Type::COUNT as i32 + TermCriteria_Type::EPS as i32,
-        50,
-        1e-10,
-    )?;
-    calib3d::solve_pnp_refine_lm(objects, images, k, d, &mut rvec, &mut tvec, criteria)?;
-    Ok(object_to_camera_from_rvec_tvec(vec3(&rvec)?, vec3(&tvec)?))
 }
 
 /// Levenberg-Marquardt refinement of the reprojection error in Rust (no
@@ -506,7 +483,7 @@ pub fn estimate(
     )?;
     // A start refined on all points, with its RMS, when physical.
     let refined = |pose: &Isometry3<f64>| -> Option<(Isometry3<f64>, f64)> {
-        let r = refine_lm(&objects, &images, &k, &d, pose).ok()?;
+        let r = refine_lm_native(constellation, correspondences, pose);
         implausibility(constellation, correspondences, &r)
             .is_none()
             .then(|| (r, rms(&residuals(constellation, correspondences, &r))))
