@@ -626,7 +626,12 @@ impl Pipeline {
                         for pose in poses {
                             let mut hits = 0usize;
                             let mut err = 0.0;
-                            for m in &c.markers {
+                            for (mi, m) in c.markers.iter().enumerate() {
+                                // The seed marks sit on their own candidates.
+                                if triple.contains(&mi) {
+                                    hits += 1;
+                                    continue;
+                                }
                                 let p: Point3<f64> = pose * m.position_mm;
                                 let nrm = pose.rotation * m.normal.into_inner();
                                 if p.z <= 0.0 || nrm.dot(&p.coords) >= 0.0 {

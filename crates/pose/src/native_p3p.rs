@@ -7,9 +7,10 @@
 //! Inputs are unit bearing vectors in the camera frame (distortion already
 //! removed) and the three model points. The distance `s1` along the first
 //! ray and the ratios `v = s3 / s1`, `u = s2 / s1` follow from a quartic in
-//! `v`; the rotation and translation from the three camera-frame points
-//! by the Kabsch (SVD) fit. Every real root gives a candidate; those with
-//! a point behind the camera or a poor fit are dropped.
+//! `v`; the rotation and translation from the orthonormal frames the
+//! model and camera-frame triangles span. Every real root gives a
+//! candidate; those with a point behind the camera or a poor fit are
+//! dropped.
 
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
@@ -40,22 +41,38 @@ fn quartic_roots(a: [f64; 5]) -> Vec<f64> {
         return Vec::new();
     }
     let monic: Vec<f64> = c[1..].iter().map(|v| v / c[0]).collect();
-    let mut companion = nalgebra::DMatrix::<f64>::zeros(degree, degree);
-    for (j, coefficient) in monic.iter().enumerate() {
-        companion[(0, j)] = -coefficient;
-    }
-    for i in 1..degree {
-        companion[(i, i - 1)] = 1.0;
-    }
     // Bounded iterations: nalgebra's `complex_eigenvalues` iterates without
     // limit and never ended on a degenerate input (found by the fuzz smoke
-    // test).
-    let Some(schur) =
-        nalgebra::linalg::Schur::try_new(companion, f64::EPSILON, MAX_SCHUR_ITERATIONS)
-    else {
-        return Vec::new();
+    // test). The quartic (the usual case) uses a fixed-size matrix: no heap.
+    let eig: Vec<nalgebra::Complex<f64>> = if degree == 4 {
+        let mut companion = nalgebra::Matrix4::<f64>::zeros();
+        for (j, coefficient) in monic.iter().enumerate() {
+            companion[(0, j)] = -coefficient;
+        }
+        for i in 1..4 {
+            companion[(i, i - 1)] = 1.0;
+        }
+        let Some(schur) =
+            nalgebra::linalg::Schur::try_new(companion, f64::EPSILON, MAX_SCHUR_ITERATIONS)
+        else {
+            return Vec::new();
+        };
+        schur.complex_eigenvalues().iter().copied().collect()
+    } else {
+        let mut companion = nalgebra::DMatrix::<f64>::zeros(degree, degree);
+        for (j, coefficient) in monic.iter().enumerate() {
+            companion[(0, j)] = -coefficient;
+        }
+        for i in 1..degree {
+            companion[(i, i - 1)] = 1.0;
+        }
+        let Some(schur) =
+            nalgebra::linalg::Schur::try_new(companion, f64::EPSILON, MAX_SCHUR_ITERATIONS)
+        else {
+            return Vec::new();
+        };
+        schur.complex_eigenvalues().iter().copied().collect()
     };
-    let eig = schur.complex_eigenvalues();
     let poly = |x: f64| c.iter().fold(0.0, |acc, k| acc * x + k);
     let dpoly = |x: f64| {
         c.iter()
@@ -126,24 +143,29 @@ fn polish(s: [f64; 3], sides2: [f64; 3], cos: [f64; 3]) -> (f64, f64, f64) {
     (x[0], x[1], x[2])
 }
 
-/// The rigid motion taking `model` points onto `camera` points (Kabsch).
-fn absolute_orientation(model: &[Point3<f64>; 3], camera: &[Vector3<f64>; 3]) -> Isometry3<f64> {
+/// The rigid motion taking `model` points onto `camera` points. P3P's
+/// camera points reproduce the model's side lengths exactly, so the
+/// orthonormal frames the two triangles span give the rotation directly
+/// (no SVD); the centroids give the translation.
+fn absolute_orientation(
+    model: &[Point3<f64>; 3],
+    camera: &[Vector3<f64>; 3],
+) -> Option<Isometry3<f64>> {
+    let frame = |a: Vector3<f64>, b: Vector3<f64>, c: Vector3<f64>| -> Option<Matrix3<f64>> {
+        let e1 = (b - a).try_normalize(1e-12)?;
+        let u = c - a;
+        let e2 = (u - e1 * u.dot(&e1)).try_normalize(1e-12)?;
+        let e3 = e1.cross(&e2);
+        Some(Matrix3::from_columns(&[e1, e2, e3]))
+    };
+    let fm = frame(model[0].coords, model[1].coords, model[2].coords)?;
+    let fc = frame(camera[0], camera[1], camera[2])?;
+    let r = fc * fm.transpose();
+    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
     let pm = (model[0].coords + model[1].coords + model[2].coords) / 3.0;
     let pc = (camera[0] + camera[1] + camera[2]) / 3.0;
-    let mut h = Matrix3::zeros();
-    for i in 0..3 {
-        h += (model[i].coords - pm) * (camera[i] - pc).transpose();
-    }
-    let svd = h.svd(true, true);
-    let (u, v_t) = (svd.u.expect("u"), svd.v_t.expect("v_t"));
-    let mut d = Matrix3::identity();
-    if (v_t.transpose() * u.transpose()).determinant() < 0.0 {
-        d[(2, 2)] = -1.0;
-    }
-    let r = v_t.transpose() * d * u.transpose();
-    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
     let t = pc - rotation * pm;
-    Isometry3::from_parts(Translation3::from(t), rotation)
+    Some(Isometry3::from_parts(Translation3::from(t), rotation))
 }
 
 /// The poses (up to 4) putting `model[i]` on the ray `bearing[i]` (unit
@@ -201,7 +223,9 @@ pub fn grunert(model: &[Point3<f64>; 3], bearing: &[Vector3<f64>; 3]) -> Vec<Iso
         if side_err.is_nan() || side_err >= MAX_SIDE_ERROR {
             continue;
         }
-        let pose = absolute_orientation(model, &cam);
+        let Some(pose) = absolute_orientation(model, &cam) else {
+            continue;
+        };
         if pose.translation.vector.iter().all(|x| x.is_finite())
             && model.iter().all(|p| (pose * p).z > 0.0)
         {
