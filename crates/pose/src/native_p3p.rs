@@ -44,34 +44,30 @@ fn quartic_roots(a: [f64; 5]) -> Vec<f64> {
     // Bounded iterations: nalgebra's `complex_eigenvalues` iterates without
     // limit and never ended on a degenerate input (found by the fuzz smoke
     // test). The quartic (the usual case) uses a fixed-size matrix: no heap.
-    let eig: Vec<nalgebra::Complex<f64>> = if degree == 4 {
-        let mut companion = nalgebra::Matrix4::<f64>::zeros();
-        for (j, coefficient) in monic.iter().enumerate() {
-            companion[(0, j)] = -coefficient;
+    let entry = |i: usize, j: usize| {
+        if i == 0 {
+            -monic[j]
+        } else if i == j + 1 {
+            1.0
+        } else {
+            0.0
         }
-        for i in 1..4 {
-            companion[(i, i - 1)] = 1.0;
-        }
-        let Some(schur) =
-            nalgebra::linalg::Schur::try_new(companion, f64::EPSILON, MAX_SCHUR_ITERATIONS)
-        else {
-            return Vec::new();
-        };
-        schur.complex_eigenvalues().iter().copied().collect()
+    };
+    use nalgebra::linalg::Schur;
+    let eig: Option<Vec<nalgebra::Complex<f64>>> = if degree == 4 {
+        Schur::try_new(
+            nalgebra::Matrix4::from_fn(entry),
+            f64::EPSILON,
+            MAX_SCHUR_ITERATIONS,
+        )
+        .map(|s| s.complex_eigenvalues().iter().copied().collect())
     } else {
-        let mut companion = nalgebra::DMatrix::<f64>::zeros(degree, degree);
-        for (j, coefficient) in monic.iter().enumerate() {
-            companion[(0, j)] = -coefficient;
-        }
-        for i in 1..degree {
-            companion[(i, i - 1)] = 1.0;
-        }
-        let Some(schur) =
-            nalgebra::linalg::Schur::try_new(companion, f64::EPSILON, MAX_SCHUR_ITERATIONS)
-        else {
-            return Vec::new();
-        };
-        schur.complex_eigenvalues().iter().copied().collect()
+        let m = nalgebra::DMatrix::from_fn(degree, degree, entry);
+        Schur::try_new(m, f64::EPSILON, MAX_SCHUR_ITERATIONS)
+            .map(|s| s.complex_eigenvalues().iter().copied().collect())
+    };
+    let Some(eig) = eig else {
+        return Vec::new();
     };
     let poly = |x: f64| c.iter().fold(0.0, |acc, k| acc * x + k);
     let dpoly = |x: f64| {
