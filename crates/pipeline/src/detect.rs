@@ -36,10 +36,6 @@
 use std::path::Path;
 use std::time::Instant;
 
-/// Subsets (best summed score first) whose runner-up assignments are tried
-/// when no subset's best assignment verified.
-const RUNNER_UP_SUBSETS: usize = 10;
-
 use nalgebra::{Isometry3, Point3};
 
 use itertag_candidates::{CandidateDetector, read_image};
@@ -51,6 +47,10 @@ use itertag_pose::{Correspondence, PoseOptions, estimate};
 use crate::bundle::ModelBundle;
 use crate::result::{DetectionResult, IdentifiedMarker, PoseResult, Status, Timing};
 use crate::verify::{Background, Refusal, Verified, verify};
+
+/// Subsets (best summed score first) whose runner-up assignments are tried
+/// when no subset's best assignment verified.
+const RUNNER_UP_SUBSETS: usize = 10;
 
 /// A loaded model, ready to detect. Immutable: one `Pipeline` can serve
 /// many threads at once (it is `Sync`).
@@ -501,7 +501,7 @@ impl Pipeline {
                         .collect();
                     let explains_strong = |v: &Verified| {
                         strong.iter().all(|&k| {
-                            v.matches.iter().any(|&(c, _)| c == k)
+                            v.matches.iter().any(|&(cand, _)| cand == k)
                                 || at_unconfirmed_mark(c, params, v, &scored[k].candidate.centre_px)
                         })
                     };
