@@ -151,6 +151,10 @@ pub fn k_best_assignments(score: &DMatrix<f64>, k: usize) -> Vec<(Vec<usize>, f6
             break;
         };
         let (fixed, banned, assignment, total) = open.swap_remove(best);
+        out.push((assignment.clone(), total));
+        if out.len() == k {
+            break;
+        }
         for i in fixed.len()..rows {
             let prefix: Vec<usize> = assignment[..i].to_vec();
             let mut ban: Vec<(usize, usize)> =
@@ -160,7 +164,6 @@ pub fn k_best_assignments(score: &DMatrix<f64>, k: usize) -> Vec<(Vec<usize>, f6
                 open.push((prefix, ban, a, t));
             }
         }
-        out.push((assignment, total));
     }
     out
 }

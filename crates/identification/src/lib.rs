@@ -170,20 +170,25 @@ impl Identifier {
         let finite = probabilities.map(|p| if p.is_finite() { p } else { 0.0 });
         Ok(assign::k_best_assignments(&finite, k)
             .into_iter()
-            .map(|(cols, total)| Identification {
-                ids: cols
-                    .iter()
-                    .map(|&c| self.constellation.markers[c].id)
-                    .collect(),
-                scores: cols
-                    .iter()
-                    .enumerate()
-                    .map(|(r, &c)| probabilities[(r, c)])
-                    .collect(),
-                total,
-                probabilities: probabilities.clone(),
-            })
+            .map(|(cols, total)| self.answer(&cols, total, probabilities.clone()))
             .collect())
+    }
+
+    /// The identification giving row `r` the id of column `cols[r]`.
+    fn answer(&self, cols: &[usize], total: f64, probabilities: DMatrix<f64>) -> Identification {
+        Identification {
+            ids: cols
+                .iter()
+                .map(|&c| self.constellation.markers[c].id)
+                .collect(),
+            scores: cols
+                .iter()
+                .enumerate()
+                .map(|(r, &c)| probabilities[(r, c)])
+                .collect(),
+            total,
+            probabilities,
+        }
     }
 
     /// Identifies the points: distinct ids maximising the summed
@@ -191,21 +196,7 @@ impl Identifier {
     pub fn identify(&self, pixels: &[Point2<f64>]) -> Result<Identification> {
         let probabilities = self.probabilities(pixels)?;
         let (cols, total) = assign::max_score_assignment(&probabilities);
-        let ids = cols
-            .iter()
-            .map(|&c| self.constellation.markers[c].id)
-            .collect();
-        let scores = cols
-            .iter()
-            .enumerate()
-            .map(|(r, &c)| probabilities[(r, c)])
-            .collect();
-        Ok(Identification {
-            ids,
-            scores,
-            total,
-            probabilities,
-        })
+        Ok(self.answer(&cols, total, probabilities))
     }
 
     /// The model as JSON (`itertag-identifier/1`).
