@@ -59,6 +59,18 @@ impl CandidateDetector {
         self.area_limits_px
     }
 
+    /// Rows by which neighbouring MSER bands overlap: twice the nearest
+    /// mark's diameter with its halo, so a mark region and the larger
+    /// regions MSER compares it with are seen whole by the band owning it
+    /// (measured on 200 rendered images per use case: the candidates are
+    /// those of one-band MSER in every knuckle image; in 12 pipe-flange
+    /// images 12 of 8488 candidates differ).
+    pub fn band_overlap_px(&self) -> usize {
+        (2.0 * (self.expected.max_diameter_px + 8.0))
+            .ceil()
+            .max(16.0) as usize
+    }
+
     /// The settings in use.
     pub fn params(&self) -> &CandidateParams {
         &self.params
@@ -78,21 +90,43 @@ impl CandidateDetector {
     ///
     /// Takes an owned image (`&GrayImage`) or a strided view of a buffer
     /// the caller holds ([`GrayView`]), read in place.
+    /// Runs on the calling thread only; [`detect_threads`](Self::detect_threads)
+    /// spreads one frame's MSER bands over several (same result).
     pub fn detect<'a>(&self, image: impl Into<GrayView<'a>>) -> Result<Vec<Candidate>> {
+        self.detect_threads(image, 1)
+    }
+
+    /// [`detect`](Self::detect) with up to `threads` threads for the MSER
+    /// bands of this one frame (0: all cores). The candidates are the same
+    /// for any `threads`; use 1 when frames already run in parallel.
+    pub fn detect_threads<'a>(
+        &self,
+        image: impl Into<GrayView<'a>>,
+        threads: usize,
+    ) -> Result<Vec<Candidate>> {
         let image = image.into();
         if image.width() < 3 || image.height() < 3 {
             return Ok(Vec::new());
         }
+        let threads = if threads == 0 {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        } else {
+            threads
+        };
         let mut regions = mser::regions(
             image,
             self.expected.appearance,
             &self.params,
             self.area_limits_px,
             self.smoothing_sigma_px(image),
+            self.band_overlap_px(),
+            threads,
         )?;
         // Smallest of each overlapping set: visit regions by increasing
         // area, keep one only if none of its pixels is already taken.
-        regions.sort_by_key(Vec::len);
+        // Regions of one pass are nested or disjoint, so equal areas never
+        // overlap unless equal; the first pixel fixes the order of ties.
+        regions.sort_by_key(|r| (r.len(), r.first().map(|&(x, y)| (y, x))));
         let mut taken = vec![false; image.width() * image.height()];
         let mut out = Vec::new();
         for region in &regions {

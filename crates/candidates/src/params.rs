@@ -26,6 +26,9 @@ pub const DEFAULT_NOISE_TO_DELTA: f64 = 0.5;
 pub const DEFAULT_MAX_SMOOTHING_FRACTION: f64 = 0.15;
 /// Never look at regions smaller than this, pixels.
 pub const DEFAULT_MIN_AREA_PX: i32 = 4;
+/// Default number of horizontal bands MSER runs on (see
+/// [`CandidateParams::mser_bands`]).
+pub const DEFAULT_MSER_BANDS: usize = 2;
 
 /// Algorithm knobs of the candidate stage (physical sizes come from the config).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -51,6 +54,15 @@ pub struct CandidateParams {
     /// Largest pre-smoothing sigma as a fraction of the far face-on mark
     /// diameter (0 = no smoothing). Default [`DEFAULT_MAX_SMOOTHING_FRACTION`].
     pub max_smoothing_fraction: f64,
+    /// MSER runs on this many horizontal bands of the image, overlapping by
+    /// more than a mark's extent (1 = the whole image at once), so that the
+    /// bands of one frame can run on several cores. A region is taken from
+    /// the band its bounding box's centre falls in; regions that reach a
+    /// band's cut edge (taller than the overlap: never a mark) are dropped.
+    /// The bands are part of the algorithm and fixed by this setting: the
+    /// candidates are the same however many threads run them. Default
+    /// [`DEFAULT_MSER_BANDS`].
+    pub mser_bands: usize,
 }
 
 impl Default for CandidateParams {
@@ -64,6 +76,7 @@ impl Default for CandidateParams {
             min_area_px: DEFAULT_MIN_AREA_PX,
             noise_to_delta: DEFAULT_NOISE_TO_DELTA,
             max_smoothing_fraction: DEFAULT_MAX_SMOOTHING_FRACTION,
+            mser_bands: DEFAULT_MSER_BANDS,
         }
     }
 }

@@ -210,3 +210,107 @@ fn a_strided_view_gives_the_same_candidates_as_the_image() {
         assert_eq!(from_image, from_view, "{name}");
     }
 }
+
+#[test]
+fn mser_bands_find_marks_across_the_cut_once_and_threads_do_not_matter() {
+    // Bright discs on a noisy grey field, some straddling the cut between
+    // the two bands (row h / 2) and the overlap's edges: each must give
+    // exactly one candidate, as with one band.
+    let c = config("knuckle");
+    let (w, h) = (720usize, 576usize);
+    let one = CandidateDetector::new(
+        &c,
+        CandidateParams {
+            mser_bands: 1,
+            ..CandidateParams::default()
+        },
+    );
+    let two = CandidateDetector::new(&c, CandidateParams::default());
+    let ov = two.band_overlap_px() as f64;
+    let cut = (h / 2) as f64;
+    let rows = [
+        cut,
+        cut - 0.5,
+        cut + 3.0,
+        cut - ov,
+        cut + ov,
+        cut - ov + 4.0,
+        20.0,
+    ];
+    let discs: Vec<(f64, f64)> = rows
+        .iter()
+        .enumerate()
+        .map(|(i, &y)| (60.0 + 90.0 * i as f64, y))
+        .collect();
+    let mut state = 7u64;
+    let mut pixels = vec![0u8; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let noise = ((state >> 33) % 7) as f64 - 3.0;
+            let inside = discs
+                .iter()
+                .map(|&(cx, cy)| ((x as f64 - cx).powi(2) + (y as f64 - cy).powi(2)).sqrt())
+                .fold(f64::INFINITY, f64::min);
+            let v = if inside < 6.0 { 230.0 } else { 60.0 };
+            pixels[y * w + x] = (v + noise).clamp(0.0, 255.0) as u8;
+        }
+    }
+    let grey = GrayImage::new(w, h, pixels).expect("img");
+    let a = one.detect(&grey).expect("one band");
+    let b = two.detect(&grey).expect("two bands");
+    let b2 = two
+        .detect_threads(&grey, 2)
+        .expect("two bands, two threads");
+    assert_eq!(b, b2, "threads change nothing");
+    for &(cx, cy) in &discs {
+        let near = |v: &Vec<itertag_candidates::Candidate>| {
+            v.iter()
+                .filter(|k| (k.centre_px.x - cx).abs() < 4.0 && (k.centre_px.y - cy).abs() < 4.0)
+                .count()
+        };
+        assert_eq!(near(&a), 1, "one band, disc at ({cx}, {cy})");
+        assert_eq!(near(&b), 1, "two bands, disc at ({cx}, {cy})");
+    }
+    // Rendered scenes: the same candidates on every thread count, and the
+    // marks' candidates of one band all present with two.
+    for name in ["knuckle", "pipe_flange"] {
+        let c = config(name);
+        let renderer = Renderer::new(&c, 5);
+        let one = CandidateDetector::new(
+            &c,
+            CandidateParams {
+                mser_bands: 1,
+                ..CandidateParams::default()
+            },
+        );
+        let two = CandidateDetector::new(&c, CandidateParams::default());
+        let options = SceneOptions {
+            occlusion_probability: 0.3,
+            no_marks: false,
+        };
+        for i in 0..6u64 {
+            let img = renderer.render(i, i, &options);
+            let grey = GrayImage::new(img.width, img.height, img.pixels.clone()).expect("img");
+            let a = one.detect(&grey).expect("one band");
+            let b = two.detect(&grey).expect("two bands");
+            assert_eq!(
+                b,
+                two.detect_threads(&grey, 0).expect("all cores"),
+                "{name} {i}"
+            );
+            for m in img.markers.iter().filter(|m| m.visible) {
+                let truth = m.centre_px.expect("centre");
+                let at = |v: &Vec<itertag_candidates::Candidate>| {
+                    v.iter()
+                        .filter(|k| (k.centre_px - truth).norm() < 2.0)
+                        .map(|k| k.centre_px)
+                        .collect::<Vec<_>>()
+                };
+                assert_eq!(at(&a), at(&b), "{name} image {i} mark {}", m.id);
+            }
+        }
+    }
+}

@@ -16,6 +16,11 @@ use itertag_pipeline::verify::{VerifyParams, null_admissible_rate};
 use itertag_pipeline::{ModelBundle, Pipeline, parallel};
 use itertag_synth::{Renderer, SceneOptions};
 
+/// Training images per use case (as `scripts/reproduce`'s train splits).
+const TRAIN: usize = 80;
+/// Test frames per use case, occluders included.
+const TEST: usize = 16;
+
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("pipeline");
     group.sample_size(20);
@@ -27,15 +32,18 @@ fn bench(c: &mut Criterion) {
             occlusion_probability: 0.3,
             no_marks: false,
         };
-        let renders: Vec<_> = (0..28).map(|i| renderer.render(i, i, &options)).collect();
+        let renders: Vec<_> = (0..(TRAIN + TEST) as u64)
+            .map(|i| renderer.render(i, i, &options))
+            .collect();
         let pngs: Vec<Vec<u8>> = renders
             .iter()
             .map(|r| Renderer::encode_png(r).expect("png"))
             .collect();
-        // A model trained on the first 20 images.
+        // A model trained like `itertag train` does: the filter on the
+        // first 80 images, the identifier with its default views.
         let detector = CandidateDetector::new(&constellation, CandidateParams::default());
         let mut samples = Vec::new();
-        for (r, png) in renders.iter().zip(&pngs).take(20) {
+        for (r, png) in renders.iter().zip(&pngs).take(TRAIN) {
             let image = decode_image(png, Path::new("bench.png")).expect("decode");
             let label = ImageLabel {
                 file: String::new(),
@@ -61,15 +69,8 @@ fn bench(c: &mut Criterion) {
             &ForestParams::default(),
         )
         .expect("filter");
-        let identifier = train(
-            &constellation,
-            &TrainingOptions {
-                views: 2000,
-                ..TrainingOptions::improved()
-            },
-            |_, _| {},
-        )
-        .expect("identifier");
+        let identifier =
+            train(&constellation, &TrainingOptions::improved(), |_, _| {}).expect("identifier");
         let pipeline = Pipeline::new(ModelBundle {
             verification: VerifyParams {
                 null_admissible_rate: Some(null_admissible_rate(&constellation, 5000, 1)),
@@ -80,7 +81,7 @@ fn bench(c: &mut Criterion) {
             filter,
             identifier,
         });
-        let test: Vec<Vec<u8>> = pngs[20..].to_vec();
+        let test: Vec<Vec<u8>> = pngs[TRAIN..].to_vec();
         let image = decode_image(&test[0], Path::new("bench.png")).expect("decode");
         group.bench_function(format!("bare_default_mser/{name}"), |b| {
             b.iter(|| bare_default_mser(&image).expect("mser"))
@@ -88,13 +89,13 @@ fn bench(c: &mut Criterion) {
         let mut k = 0;
         group.bench_function(format!("whole_pipeline_with_decode/{name}"), |b| {
             b.iter(|| {
-                // Cycle through the 8 test frames (easy and hard ones alike).
+                // Cycle through the test frames (easy and hard ones alike).
                 k = (k + 1) % test.len();
                 let image = decode_image(&test[k], Path::new("bench.png")).expect("decode");
                 pipeline.detect_image(&image, "bench")
             })
         });
-        for (label, threads) in [("batch8_1_thread", 1), ("batch8_all_cores", 0)] {
+        for (label, threads) in [("batch16_1_thread", 1), ("batch16_all_cores", 0)] {
             group.bench_function(format!("{label}/{name}"), |b| {
                 b.iter(|| {
                     parallel::map(&test, threads, |png| {

@@ -128,13 +128,22 @@ impl Pipeline {
     }
 
     /// Candidates and filter scores of an image, with their times (ms).
+    ///
+    /// Outside [`parallel::map`](crate::parallel::map)'s workers the MSER
+    /// bands of the frame run on all cores (lower latency for one camera);
+    /// inside them on the worker's thread only (frames already fill the
+    /// cores). The result is the same either way.
     pub fn score<'a>(
         &self,
         image: impl Into<GrayView<'a>>,
     ) -> Result<(Vec<ScoredCandidate>, f64, f64), String> {
         let image = image.into();
         let t0 = Instant::now();
-        let candidates = self.detector.detect(image).map_err(|e| e.to_string())?;
+        let threads = if crate::parallel::in_worker() { 1 } else { 0 };
+        let candidates = self
+            .detector
+            .detect_threads(image, threads)
+            .map_err(|e| e.to_string())?;
         let t1 = Instant::now();
         let scored = self
             .bundle

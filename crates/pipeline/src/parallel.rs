@@ -1,7 +1,18 @@
 //! A small order-keeping parallel map over a slice (scoped threads).
 
+use std::cell::Cell;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
+
+thread_local! {
+    static IN_WORKER: Cell<bool> = const { Cell::new(false) };
+}
+
+/// True on a thread [`map`] runs work on (so nested work should not spawn
+/// more threads of its own).
+pub fn in_worker() -> bool {
+    IN_WORKER.with(Cell::get)
+}
 
 /// Maps `f` over `items` on up to `threads` threads (0: all cores), keeping
 /// the order of the results. `f` must not depend on which thread runs it,
@@ -17,6 +28,7 @@ pub fn map<T: Sync, R: Send>(items: &[T], threads: usize, f: impl Fn(&T) -> R + 
     std::thread::scope(|s| {
         for _ in 0..threads.min(items.len()).max(1) {
             s.spawn(|| {
+                IN_WORKER.with(|w| w.set(true));
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     if i >= items.len() {
