@@ -9,7 +9,10 @@
 //! bring its estimated noise below the MSER delta
 //! ([`CandidateDetector::smoothing_sigma_px`]), so a noisier camera needs
 //! no retuning. A region of the wrong polarity against its
-//! surrounding ring is dropped.
+//! surrounding ring is dropped. MSER runs on overlapping horizontal bands
+//! ([`CandidateParams::mser_bands`]) that
+//! [`CandidateDetector::detect_threads`] can run on several cores; the
+//! candidates do not depend on the thread count.
 //!
 //! Also here: reading image files ([`read_image`]), because it is OpenCV I/O.
 //! Not here: deciding which candidates are marks (the `filtering` crate).
