@@ -79,6 +79,7 @@ fn candidate(x: f64, y: f64, v: f64) -> Candidate {
             7,
         ],
         features: feature(v),
+        half_max_blob_axis_ratio: Some(v),
     }
 }
 

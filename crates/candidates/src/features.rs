@@ -208,11 +208,13 @@ pub(crate) fn describe(
             half_max_area: profile.1,
             half_max_axis_ratio: profile.2,
         },
+        half_max_blob_axis_ratio: Some(profile.3),
     })
 }
 
 /// Grey-level profile around a centre, independent of the MSER region:
-/// `(flatness, half-max area / typical area, half-max axis ratio)`.
+/// `(flatness, half-max area / typical area, half-max axis ratio, axis
+/// ratio of the half-max blob holding the centre)`.
 fn profile_features(
     image: GrayView<'_>,
     centre: Point2<f64>,
@@ -220,11 +222,14 @@ fn profile_features(
     sign: f64,
     background: f64,
     typical_area_px: f64,
-) -> (f64, f64, f64) {
+) -> (f64, f64, f64, f64) {
     let reach = (3.0 * r_eq + 3.0).clamp(4.0, 40.0);
     let (cx, cy) = (centre.x.round() as i64, centre.y.round() as i64);
     let r = reach.ceil() as i64;
-    let mut values = Vec::with_capacity(((2 * r + 1) * (2 * r + 1)) as usize);
+    let side = (2 * r + 1) as usize;
+    // The window as a grid (None outside the image), contrasts by sign.
+    let mut grid: Vec<Option<f64>> = vec![None; side * side];
+    let mut values = Vec::with_capacity(side * side);
     let mut peak = 0.0f64;
     for y in cy - r..=cy + r {
         for x in cx - r..=cx + r {
@@ -234,34 +239,81 @@ fn profile_features(
             if dx * dx + dy * dy <= (r_eq + 1.0).powi(2) {
                 peak = peak.max(c);
             }
+            grid[(y - cy + r) as usize * side + (x - cx + r) as usize] = Some(c);
             values.push((dx, dy, c));
         }
     }
     if peak <= 0.0 {
-        return (0.0, 0.0, 0.0);
+        return (0.0, 0.0, 0.0, 0.0);
     }
     let count = |level: f64| values.iter().filter(|v| v.2 >= level * peak).count() as f64;
     let (a20, a80) = (count(0.2), count(0.8));
-    let half: Vec<&(f64, f64, f64)> = values.iter().filter(|v| v.2 >= 0.5 * peak).collect();
-    let n = half.len().max(1) as f64;
+    let half: Vec<(f64, f64)> = values
+        .iter()
+        .filter(|v| v.2 >= 0.5 * peak)
+        .map(|v| (v.0, v.1))
+        .collect();
+    // The 4-connected part of the half-maximum set that holds the pixel
+    // nearest the centre (or, below half-maximum, the first 8-neighbour
+    // above it): a neighbouring
+    // blob inside the window does not flatten it.
+    let level = 0.5 * peak;
+    let at = |i: usize| grid[i].is_some_and(|c| c >= level);
+    let middle = r as usize * side + r as usize;
+    let seed = std::iter::once(middle)
+        .chain((0..9).map(|k| (r as usize + k / 3 - 1) * side + r as usize + k % 3 - 1))
+        .find(|&i| at(i));
+    let mut blob: Vec<(f64, f64)> = Vec::new();
+    if let Some(seed) = seed {
+        let mut seen = vec![false; side * side];
+        let mut stack = vec![seed];
+        seen[seed] = true;
+        while let Some(i) = stack.pop() {
+            let (gx, gy) = ((i % side) as i64, (i / side) as i64);
+            blob.push((
+                (gx + cx - r) as f64 - centre.x,
+                (gy + cy - r) as f64 - centre.y,
+            ));
+            for (nx, ny) in [(gx - 1, gy), (gx + 1, gy), (gx, gy - 1), (gx, gy + 1)] {
+                if nx < 0 || ny < 0 || nx >= side as i64 || ny >= side as i64 {
+                    continue;
+                }
+                let j = ny as usize * side + nx as usize;
+                if !seen[j] && at(j) {
+                    seen[j] = true;
+                    stack.push(j);
+                }
+            }
+        }
+    }
+    (
+        a80 / a20.max(1.0),
+        half.len() as f64 / typical_area_px.max(1.0),
+        moment_axis_ratio(&half),
+        moment_axis_ratio(&blob),
+    )
+}
+
+/// Minor over major axis of a point set's second moments (pixel squares:
+/// 1/12 added per axis); 0 for an empty set.
+fn moment_axis_ratio(points: &[(f64, f64)]) -> f64 {
+    if points.is_empty() {
+        return 0.0;
+    }
+    let n = points.len() as f64;
     let (mx, my) = (
-        half.iter().map(|v| v.0).sum::<f64>() / n,
-        half.iter().map(|v| v.1).sum::<f64>() / n,
+        points.iter().map(|v| v.0).sum::<f64>() / n,
+        points.iter().map(|v| v.1).sum::<f64>() / n,
     );
     let (mut sxx, mut syy, mut sxy) = (1.0 / 12.0, 1.0 / 12.0, 0.0);
-    for v in &half {
+    for v in points {
         sxx += (v.0 - mx).powi(2) / n;
         syy += (v.1 - my).powi(2) / n;
         sxy += (v.0 - mx) * (v.1 - my) / n;
     }
     let tr = sxx + syy;
     let disc = ((sxx - syy).powi(2) + 4.0 * sxy * sxy).sqrt();
-    let ratio = (((tr - disc) / 2.0).max(1e-12) / ((tr + disc) / 2.0)).sqrt();
-    (
-        a80 / a20.max(1.0),
-        half.len() as f64 / typical_area_px.max(1.0),
-        ratio,
-    )
+    (((tr - disc) / 2.0).max(1e-12) / ((tr + disc) / 2.0)).sqrt()
 }
 
 #[cfg(test)]
@@ -301,6 +353,49 @@ mod tests {
         assert!(f.contrast > 0.7, "{f:?}");
         // The same region read as a dark mark has the wrong polarity.
         assert!(describe(img.view(), &region, Appearance::Dark, 78.5).is_none());
+    }
+
+    #[test]
+    fn a_neighbouring_blob_flattens_the_window_not_the_connected_blob() {
+        // A disc with an equally bright disc 13 px away, inside the
+        // profile window: the window's half-maximum set holds both (axis
+        // ratio about 0.4), the blob holding the centre only the first.
+        // A half disc (a fragment) is flat in both.
+        let (w, h) = (60usize, 40usize);
+        let paint = |discs: &[(f64, f64)], half: bool| {
+            let mut pixels = vec![30u8; w * h];
+            let mut region = Vec::new();
+            for y in 0..h {
+                for x in 0..w {
+                    let mut v = 30.0f64;
+                    for (k, &(cx, cy)) in discs.iter().enumerate() {
+                        let d = ((x as f64 - cx).powi(2) + (y as f64 - cy).powi(2)).sqrt();
+                        let mut cover = (5.5 - d).clamp(0.0, 1.0);
+                        if half && (x as f64) < cx {
+                            cover = 0.0;
+                        }
+                        v += 200.0 * cover;
+                        if k == 0 && cover > 0.5 {
+                            region.push((x as i32, y as i32));
+                        }
+                    }
+                    pixels[y * w + x] = v.min(255.0) as u8;
+                }
+            }
+            let img = itertag_core::GrayImage::new(w, h, pixels).expect("img");
+            describe(img.view(), &region, Appearance::Bright, 78.5).expect("bright")
+        };
+        let pair = paint(&[(20.0, 20.0), (33.0, 20.0)], false);
+        let window = pair.features.half_max_axis_ratio;
+        let blob = pair.half_max_blob_axis_ratio.expect("measured");
+        assert!(window < 0.6, "window {window}");
+        assert!(blob > 0.9, "blob {blob}");
+        let fragment = paint(&[(20.0, 20.0)], true);
+        let blob = fragment.half_max_blob_axis_ratio.expect("measured");
+        assert!(
+            blob < 0.65 && fragment.features.half_max_axis_ratio < 0.65,
+            "{fragment:?}"
+        );
     }
 
     #[test]

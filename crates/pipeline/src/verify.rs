@@ -533,6 +533,16 @@ pub fn verify(
     })
 }
 
+/// How round a candidate's half-maximum profile is: the larger of the
+/// window's half-maximum axis ratio (lowered when a neighbouring blob falls
+/// in the window) and the connected blob's (lowered when noise cuts a faint
+/// mark's blob apart). A fragment of a hidden mark is flat in both.
+fn half_max_roundness(c: &itertag_core::Candidate) -> f64 {
+    let window = c.features.half_max_axis_ratio;
+    c.half_max_blob_axis_ratio
+        .map_or(window, |blob| blob.max(window))
+}
+
 /// The candidate nearest `q` within `radius` that passes the size and shape
 /// gates.
 fn nearest_candidate(
@@ -549,7 +559,7 @@ fn nearest_candidate(
         let ratio = c.candidate.area_px as f64 / area_px.max(1.0);
         let sized = ratio >= area_ratio[0]
             && ratio <= area_ratio[1]
-            && c.candidate.features.half_max_axis_ratio >= min_axis_ratio;
+            && half_max_roundness(&c.candidate) >= min_axis_ratio;
         if d <= radius && sized && best.is_none_or(|(_, b)| d < b) {
             best = Some((i, d));
         }
