@@ -15,7 +15,8 @@
 //! below `cos(view angle) - max(shape_tolerance, shape_tolerance_px / d)`;
 //! marks under `shape_min_diameter_px` are too small to judge).
 //! A fit that leaves some match outside its radius is retried without each
-//! match in turn; with 5 or more confirmations each must also be predicted
+//! match in turn (the refit confirming the most wins; of equals, the one
+//! fitting its matches tightest); with 5 or more confirmations each must also be predicted
 //! by the pose fitted to the others (leave-one-out), so that a fragment of
 //! a hidden mark cannot pull the pose onto itself; the pose must rest on at
 //! least 4 candidates the filter kept (others are only recovered where that
@@ -304,7 +305,8 @@ pub fn verify(
     // Final confirmations under the refined pose. When some gathered
     // match misses its radius, the pose may have been dragged by one bad
     // match (e.g. the fragment of a mostly hidden mark): refit without each
-    // match in turn and keep the fit confirming the most; a match still
+    // match in turn and keep the fit confirming the most (ties: the
+    // tightest); a match still
     // outside its radius then confirms nothing.
     let residual = |pose: &Isometry3<f64>, c: usize, m: usize| -> f64 {
         let p: Point3<f64> = pose * constellation.markers[m].position_mm;
@@ -321,7 +323,18 @@ pub fn verify(
     };
     let mut skip: Option<usize> = None;
     if within(&pose, None) < matches.len() && matches.len() >= 5 {
-        let mut best = (within(&pose, None), 0usize, pose);
+        // Ties (as many confirmed) go to the tighter fit: leaving out a
+        // clutter candidate gathered at a hidden mark fits the marks far
+        // better than leaving out a good mark and keeping the clutter.
+        let spread = |pose: &Isometry3<f64>, skip: Option<usize>| -> f64 {
+            matches
+                .iter()
+                .enumerate()
+                .filter(|&(i, _)| Some(i) != skip)
+                .map(|(_, &(c, m, _, _))| residual(pose, c, m).powi(2))
+                .sum::<f64>()
+        };
+        let mut best = (within(&pose, None), 0usize, pose, f64::INFINITY);
         for j in 0..matches.len() {
             let others: Vec<Correspondence> = matches
                 .iter()
@@ -334,8 +347,9 @@ pub fn verify(
                 .collect();
             if let Ok(est) = refine(constellation, &others, &pose, &options) {
                 let k = within(&est.object_to_camera, Some(j));
-                if k > best.0 {
-                    best = (k, j + 1, est.object_to_camera);
+                let e = spread(&est.object_to_camera, Some(j));
+                if k > best.0 || (k == best.0 && best.1 > 0 && e < best.3) {
+                    best = (k, j + 1, est.object_to_camera, e);
                 }
             }
         }
