@@ -42,13 +42,13 @@ use nalgebra::{Isometry3, Point3};
 
 use itertag_candidates::{CandidateDetector, read_image};
 use itertag_core::pose::rvec_tvec;
-use itertag_core::{GrayImage, GrayView, ScoredCandidate};
+use itertag_core::{Constellation, GrayImage, GrayView, ScoredCandidate};
 use itertag_pose::native_p3p::grunert;
 use itertag_pose::{Correspondence, PoseOptions, estimate};
 
 use crate::bundle::ModelBundle;
 use crate::result::{DetectionResult, IdentifiedMarker, PoseResult, Status, Timing};
-use crate::verify::{Background, Refusal, Verified, verify};
+use crate::verify::{Background, Refusal, Verified, VerifyParams, verify};
 
 /// Subsets (best summed score first) whose runner-up assignments are tried
 /// when no subset's best assignment verified.
@@ -369,20 +369,7 @@ impl Pipeline {
             return outcome;
         }
         let background = Background::new(c, scored);
-        let mut found: Vec<(Verified, &'static str, bool)> = Vec::new();
-        let mut best_refusal: Option<Refusal> = None;
-        let note = |r: Refusal, best: &mut Option<Refusal>| {
-            if let Refusal::Chance(v) = r {
-                if best
-                    .as_ref()
-                    .is_none_or(|b| !matches!(b, Refusal::Chance(w) if *w <= v))
-                {
-                    *best = Some(r);
-                }
-            } else if best.is_none() {
-                *best = Some(r);
-            }
-        };
+        let mut findings = Findings::default();
 
         // 1. The identifier on subsets of the best kept candidates.
         let pool = &kept[..kept.len().min(n + params.extra_candidates)];
@@ -400,13 +387,12 @@ impl Pipeline {
         let total = |set: &Vec<usize>| set.iter().map(|&k| scored[k].score).sum::<f64>();
         sets.sort_by(|a, b| total(b).total_cmp(&total(a)).then(b.len().cmp(&a.len())));
         sets.truncate(params.max_subsets);
-        let options = PoseOptions::default();
         // Pass 0 tries the network's best assignment of every subset; only
         // when none verifies, pass 1 tries the runners-up
         // (`assignments_per_subset`; `T` already counts every assignment).
         let ranked = params.assignments_per_subset.max(1);
         'search: for pass in 0..2 {
-            if pass == 1 && (!found.is_empty() || ranked < 2) {
+            if pass == 1 && (!findings.found.is_empty() || ranked < 2) {
                 break;
             }
             // The runners-up only for the best-scored subsets: they cost a
@@ -432,107 +418,17 @@ impl Pipeline {
                 let Ok(answers) = answers else { continue };
                 for answer in answers {
                     let t = Instant::now();
-                    let corr: Vec<Correspondence> = set
-                        .iter()
-                        .zip(&answer.ids)
-                        .filter_map(|(&k, id)| {
-                            let m = c.markers.iter().position(|m| m.id == *id)?;
-                            Some(Correspondence {
-                                marker: m,
-                                pixel: scored[k].candidate.centre_px,
-                            })
-                        })
-                        .collect();
                     let family = choose(kept.len(), set.len()) * falling(n, set.len());
-                    // An answer that an accepted hypothesis already contains adds
-                    // nothing: skip its (costly) verification.
-                    let known = found.iter().any(|(v, _, _)| {
-                        set.iter()
-                            .zip(&corr)
-                            .all(|(&k, cc)| v.matches.contains(&(k, cc.marker)))
-                    });
-                    if known {
-                        outcome.pose_ms += ms(t.elapsed());
-                        continue;
-                    }
-                    // An answer its own points do not fit (one spurious point, or
-                    // ids mixed up) is left to the subsets without that point.
-                    let fits = |e: &itertag_pose::PoseEstimate| {
-                        e.reprojection_rms_px <= params.gather_factor * params.min_radius_px
-                    };
-                    if let Ok(est) = estimate(c, &corr, &options)
-                        .map_err(|_| ())
-                        .and_then(|e| if fits(&e) { Ok(e) } else { Err(()) })
-                    {
-                        let mut poses = vec![est.object_to_camera];
-                        if let Some((alt, _)) = est.alternative {
-                            poses.push(alt);
-                        }
-                        let mut first: Option<Verified> = None;
-                        for (i, pose) in poses.iter().enumerate() {
-                            outcome.hypotheses += 1;
-                            match verify(c, params, &background, scored, pose, family) {
-                                Ok(v) => {
-                                    if i == 0 {
-                                        first = Some(v);
-                                    } else if let Some(f) = first.take() {
-                                        let same = same_ids(&f, &v);
-                                        // Both IPPE poses verify with the same ids: the
-                                        // pose is ambiguous when they stayed apart.
-                                        let apart = (f.object_to_camera.rotation.inverse()
-                                            * v.object_to_camera.rotation)
-                                            .angle()
-                                            > 1f64.to_radians();
-                                        found.push((f, "identifier", same && apart));
-                                        if !same {
-                                            found.push((v, "identifier", false));
-                                        }
-                                    } else {
-                                        found.push((v, "identifier", false));
-                                    }
-                                }
-                                Err(r) => note(r, &mut best_refusal),
-                            }
-                        }
-                        if let Some(f) = first {
-                            found.push((f, "identifier", false));
-                        }
-                    }
+                    self.verify_answer(
+                        scored,
+                        &background,
+                        set,
+                        &answer.ids,
+                        family,
+                        &mut findings,
+                    );
                     outcome.pose_ms += ms(t.elapsed());
-                    // Stop early only when a verified hypothesis explains every
-                    // strong candidate (score >= 0.5) that was kept: then no other
-                    // subset can tell a different story with them. A strong
-                    // candidate lying where the hypothesis expects a mark it
-                    // did not confirm (the refused fragment of a partly
-                    // hidden mark) counts as explained.
-                    let strong: Vec<usize> = kept
-                        .iter()
-                        .copied()
-                        .filter(|&k| scored[k].score >= 0.5)
-                        .collect();
-                    let explains_strong = |v: &Verified| {
-                        strong.iter().all(|&k| {
-                            v.matches.iter().any(|&(cand, _)| cand == k)
-                                || at_unconfirmed_mark(c, params, v, &scored[k].candidate.centre_px)
-                        })
-                    };
-                    // Or when one confirms every expected marker but at most
-                    // one (at least 4, of 5 or more expected) with a
-                    // false-alarm bound a million times below the threshold:
-                    // a competing identification would need the same
-                    // candidates under other ids, which `itertag lint` rules
-                    // out for the shipped layouts even with any one mark
-                    // missing.
-                    let overwhelming = |v: &Verified| {
-                        v.expected >= 5
-                            && v.matches.len() >= 4
-                            && v.matches.len() + 1 >= v.expected
-                            && v.nfa < 1e-6 * params.max_false_alarms
-                    };
-                    if found
-                        .iter()
-                        .any(|(v, _, _)| explains_strong(v) || overwhelming(v))
-                    {
+                    if stops_early(c, params, scored, &kept, &findings.found) {
                         break 'search;
                     }
                 }
@@ -540,25 +436,31 @@ impl Pipeline {
         }
 
         // 2. P3P search.
-        if found.is_empty() {
+        if findings.found.is_empty() {
             let t = Instant::now();
             let hypotheses = self.p3p_search(scored, &kept);
             outcome.identify_ms += ms(t.elapsed());
             let t = Instant::now();
             let family = choose(kept.len(), 3) * falling(n, 3);
             for pose in hypotheses {
-                outcome.hypotheses += 1;
+                findings.hypotheses += 1;
                 match verify(c, params, &background, scored, &pose, family) {
                     Ok(v) if v.matches.len() >= params.min_search_confirmations.min(n) => {
-                        found.push((v, "p3p_search", false));
+                        findings.found.push((v, "p3p_search", false));
                     }
-                    Ok(v) => note(Refusal::TooFewConfirmed(v.matches.len()), &mut best_refusal),
-                    Err(r) => note(r, &mut best_refusal),
+                    Ok(v) => findings.note(Refusal::TooFewConfirmed(v.matches.len())),
+                    Err(r) => findings.note(r),
                 }
             }
             outcome.pose_ms += ms(t.elapsed());
         }
 
+        let Findings {
+            mut found,
+            best_refusal,
+            hypotheses,
+        } = findings;
+        outcome.hypotheses = hypotheses;
         if found.is_empty() {
             outcome.status = Status::Rejected;
             outcome.reason = Some(match best_refusal {
@@ -602,6 +504,86 @@ impl Pipeline {
         outcome.method = Some(method);
         outcome.pose_ambiguous = pose_ambiguous;
         outcome
+    }
+
+    /// Fits, verifies and records one identifier answer (`ids` for the
+    /// candidates `set`): both IPPE poses when the fit has an alternative.
+    fn verify_answer(
+        &self,
+        scored: &[ScoredCandidate],
+        background: &Background,
+        set: &[usize],
+        ids: &[u32],
+        family: f64,
+        findings: &mut Findings,
+    ) {
+        let c = &self.bundle.constellation;
+        let params = &self.bundle.verification;
+        let corr: Vec<Correspondence> = set
+            .iter()
+            .zip(ids)
+            .filter_map(|(&k, id)| {
+                let m = c.markers.iter().position(|m| m.id == *id)?;
+                Some(Correspondence {
+                    marker: m,
+                    pixel: scored[k].candidate.centre_px,
+                })
+            })
+            .collect();
+        // An answer that an accepted hypothesis already contains adds
+        // nothing: skip its (costly) verification.
+        let known = findings.found.iter().any(|(v, _, _)| {
+            set.iter()
+                .zip(&corr)
+                .all(|(&k, cc)| v.matches.contains(&(k, cc.marker)))
+        });
+        if known {
+            return;
+        }
+        // An answer its own points do not fit (one spurious point, or ids
+        // mixed up) is left to the subsets without that point.
+        let fits = |e: &itertag_pose::PoseEstimate| {
+            e.reprojection_rms_px <= params.gather_factor * params.min_radius_px
+        };
+        let Ok(est) = estimate(c, &corr, &PoseOptions::default())
+            .map_err(|_| ())
+            .and_then(|e| if fits(&e) { Ok(e) } else { Err(()) })
+        else {
+            return;
+        };
+        let mut poses = vec![est.object_to_camera];
+        if let Some((alt, _)) = est.alternative {
+            poses.push(alt);
+        }
+        let mut first: Option<Verified> = None;
+        for (i, pose) in poses.iter().enumerate() {
+            findings.hypotheses += 1;
+            match verify(c, params, background, scored, pose, family) {
+                Ok(v) => {
+                    if i == 0 {
+                        first = Some(v);
+                    } else if let Some(f) = first.take() {
+                        let same = same_ids(&f, &v);
+                        // Both IPPE poses verify with the same ids: the pose
+                        // is ambiguous when they stayed apart.
+                        let apart = (f.object_to_camera.rotation.inverse()
+                            * v.object_to_camera.rotation)
+                            .angle()
+                            > 1f64.to_radians();
+                        findings.found.push((f, "identifier", same && apart));
+                        if !same {
+                            findings.found.push((v, "identifier", false));
+                        }
+                    } else {
+                        findings.found.push((v, "identifier", false));
+                    }
+                }
+                Err(r) => findings.note(r),
+            }
+        }
+        if let Some(f) = first {
+            findings.found.push((f, "identifier", false));
+        }
     }
 
     /// P3P hypotheses from triples of the best kept candidates, best first
@@ -690,9 +672,77 @@ impl Pipeline {
 /// Whether `pixel` lies within the gathering radius of where `v`'s pose
 /// puts a mark it expects (in front, facing the camera, in the image) but
 /// did not confirm.
+/// Verified hypotheses so far (with how each was found and whether its pose
+/// is ambiguous), and the most telling refusal.
+#[derive(Default)]
+struct Findings {
+    found: Vec<(Verified, &'static str, bool)>,
+    best_refusal: Option<Refusal>,
+    /// Poses verified (a count for the result).
+    hypotheses: usize,
+}
+
+impl Findings {
+    /// Remembers a refusal: the closest call on chance wins, else the first.
+    fn note(&mut self, r: Refusal) {
+        if let Refusal::Chance(v) = r {
+            if self
+                .best_refusal
+                .as_ref()
+                .is_none_or(|b| !matches!(b, Refusal::Chance(w) if *w <= v))
+            {
+                self.best_refusal = Some(r);
+            }
+        } else if self.best_refusal.is_none() {
+            self.best_refusal = Some(r);
+        }
+    }
+}
+
+/// Whether the identifier stage may stop: some verified hypothesis
+/// explains every strong (score >= 0.5) kept candidate, or is overwhelming.
+fn stops_early(
+    c: &Constellation,
+    params: &VerifyParams,
+    scored: &[ScoredCandidate],
+    kept: &[usize],
+    found: &[(Verified, &'static str, bool)],
+) -> bool {
+    // Stop early only when a verified hypothesis explains every strong
+    // candidate (score >= 0.5) that was kept: then no other subset can tell
+    // a different story with them. A strong candidate lying where the
+    // hypothesis expects a mark it did not confirm (the refused fragment of
+    // a partly hidden mark) counts as explained.
+    let strong: Vec<usize> = kept
+        .iter()
+        .copied()
+        .filter(|&k| scored[k].score >= 0.5)
+        .collect();
+    let explains_strong = |v: &Verified| {
+        strong.iter().all(|&k| {
+            v.matches.iter().any(|&(cand, _)| cand == k)
+                || at_unconfirmed_mark(c, params, v, &scored[k].candidate.centre_px)
+        })
+    };
+    // Or when one confirms every expected marker but at most one (at least
+    // 4, of 5 or more expected) with a false-alarm bound a million times
+    // below the threshold: a competing identification would need the same
+    // candidates under other ids, which `itertag lint` rules out for the
+    // shipped layouts even with any one mark missing.
+    let overwhelming = |v: &Verified| {
+        v.expected >= 5
+            && v.matches.len() >= 4
+            && v.matches.len() + 1 >= v.expected
+            && v.nfa < 1e-6 * params.max_false_alarms
+    };
+    found
+        .iter()
+        .any(|(v, _, _)| explains_strong(v) || overwhelming(v))
+}
+
 fn at_unconfirmed_mark(
-    c: &itertag_core::Constellation,
-    params: &crate::verify::VerifyParams,
+    c: &Constellation,
+    params: &VerifyParams,
     v: &Verified,
     pixel: &nalgebra::Point2<f64>,
 ) -> bool {
