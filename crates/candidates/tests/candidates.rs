@@ -211,6 +211,18 @@ fn a_strided_view_gives_the_same_candidates_as_the_image() {
     }
 }
 
+/// Detectors with MSER on the whole frame and on the default two bands.
+fn one_and_two_bands(c: &Constellation) -> (CandidateDetector, CandidateDetector) {
+    let one = CandidateParams {
+        mser_bands: 1,
+        ..CandidateParams::default()
+    };
+    (
+        CandidateDetector::new(c, one),
+        CandidateDetector::new(c, CandidateParams::default()),
+    )
+}
+
 #[test]
 fn mser_bands_find_marks_across_the_cut_once_and_threads_do_not_matter() {
     // Bright discs on a noisy grey field, some straddling the cut between
@@ -218,14 +230,7 @@ fn mser_bands_find_marks_across_the_cut_once_and_threads_do_not_matter() {
     // exactly one candidate, as with one band.
     let c = config("knuckle");
     let (w, h) = (720usize, 576usize);
-    let one = CandidateDetector::new(
-        &c,
-        CandidateParams {
-            mser_bands: 1,
-            ..CandidateParams::default()
-        },
-    );
-    let two = CandidateDetector::new(&c, CandidateParams::default());
+    let (one, two) = one_and_two_bands(&c);
     let ov = two.band_overlap_px() as f64;
     let cut = (h / 2) as f64;
     let rows = [
@@ -279,14 +284,7 @@ fn mser_bands_find_marks_across_the_cut_once_and_threads_do_not_matter() {
     for name in ["knuckle", "pipe_flange"] {
         let c = config(name);
         let renderer = Renderer::new(&c, 5);
-        let one = CandidateDetector::new(
-            &c,
-            CandidateParams {
-                mser_bands: 1,
-                ..CandidateParams::default()
-            },
-        );
-        let two = CandidateDetector::new(&c, CandidateParams::default());
+        let (one, two) = one_and_two_bands(&c);
         let options = SceneOptions {
             occlusion_probability: 0.3,
             no_marks: false,
