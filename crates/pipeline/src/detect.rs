@@ -18,10 +18,8 @@
 //!    of markers (P3P in Rust, [`itertag_pose::native_p3p`]: the search makes
 //!    thousands of calls per frame); each P3P pose is scored by how many other expected markers
 //!    land on kept candidates, and the best few are verified; a search
-//!    result must confirm `min_search_confirmations` markers (default 4,
-//!    as an identifier answer must: the search's many hypotheses are
-//!    counted in the false-alarm bound's `T`). This copes when clutter
-//!    confuses the network.
+//!    result must confirm `min_search_confirmations` markers (5), since its
+//!    hypotheses are many. This copes when clutter confuses the network.
 //!
 //! The identifier stage stops early only once a verified hypothesis
 //! explains every kept candidate scoring at least 0.5 (or finds it where it
@@ -469,14 +467,7 @@ impl Pipeline {
                     params.max_false_alarms
                 ),
                 Some(Refusal::TooFewConfirmed(k)) => {
-                    let search = params.min_search_confirmations.min(n);
-                    if search > 4 {
-                        format!(
-                            "no hypothesis verified: at most {k} markers confirmed, 4 needed ({search} for a P3P-search pose)"
-                        )
-                    } else {
-                        format!("no hypothesis verified: at most {k} markers confirmed, 4 needed")
-                    }
+                    format!("no hypothesis verified: at most {k} markers confirmed, 4 needed")
                 }
                 Some(Refusal::OutOfRange) => {
                     "no hypothesis verified: poses outside the working range".into()

@@ -124,7 +124,7 @@ impl Default for VerifyParams {
             max_subsets: 60,
             assignments_per_subset: 3,
             search_candidates: 6,
-            min_search_confirmations: 4,
+            min_search_confirmations: 5,
             null_admissible_rate: None,
         }
     }
