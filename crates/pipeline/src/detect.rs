@@ -19,7 +19,10 @@
 //!    thousands of calls per frame); each P3P pose is scored by how many other expected markers
 //!    land on kept candidates, and the best few are verified; a search
 //!    result must confirm `min_search_confirmations` markers (5), since its
-//!    hypotheses are many. This copes when clutter confuses the network.
+//!    hypotheses are many (with 4 allowed, a rendered pipe-flange frame
+//!    gave a wrong pose through three right marks and one clutter
+//!    candidate at a false-alarm bound of 2e-3). This copes when clutter
+//!    confuses the network.
 //!
 //! The identifier stage stops early only once a verified hypothesis
 //! explains every kept candidate scoring at least 0.5 (or finds it where it
@@ -467,7 +470,14 @@ impl Pipeline {
                     params.max_false_alarms
                 ),
                 Some(Refusal::TooFewConfirmed(k)) => {
-                    format!("no hypothesis verified: at most {k} markers confirmed, 4 needed")
+                    let search = params.min_search_confirmations.min(n);
+                    if search > 4 {
+                        format!(
+                            "no hypothesis verified: at most {k} markers confirmed, 4 needed ({search} for a P3P-search pose)"
+                        )
+                    } else {
+                        format!("no hypothesis verified: at most {k} markers confirmed, 4 needed")
+                    }
                 }
                 Some(Refusal::OutOfRange) => {
                     "no hypothesis verified: poses outside the working range".into()
