@@ -19,9 +19,10 @@
 //!    thousands of calls per frame); each P3P pose is scored by how many other expected markers
 //!    land on kept candidates, and the best few are verified; a search
 //!    result must confirm `min_search_confirmations` markers (5), since its
-//!    hypotheses are many (with 4 allowed, a rendered pipe-flange frame
-//!    gave a wrong pose through three right marks and one clutter
-//!    candidate at a false-alarm bound of 2e-3). This copes when clutter
+//!    hypotheses are many (with 4 allowed, and candidates from a trial
+//!    choice of MSER region, a rendered pipe-flange frame gave a wrong pose
+//!    through three right marks and one clutter candidate at a false-alarm
+//!    bound of 2e-3). This copes when clutter
 //!    confuses the network.
 //!
 //! The identifier stage stops early only once a verified hypothesis
