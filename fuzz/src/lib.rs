@@ -79,7 +79,10 @@ fn candidate(x: f64, y: f64, v: f64) -> Candidate {
             7,
         ],
         features: feature(v),
-        half_max_blob_axis_ratio: Some(v),
+        half_max_blob: Some(itertag_core::HalfMaxBlob {
+            axis_ratio: v,
+            area_px: 40.0 * v,
+        }),
     }
 }
 

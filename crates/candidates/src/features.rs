@@ -1,7 +1,7 @@
 //! Per-region features and the sub-pixel centre.
 
 use itertag_core::geometry::{convex_hull, polygon_area};
-use itertag_core::{Appearance, Candidate, CandidateFeatures, GrayView};
+use itertag_core::{Appearance, Candidate, CandidateFeatures, GrayView, HalfMaxBlob};
 use nalgebra::Point2;
 
 use crate::mser::Region;
@@ -52,6 +52,40 @@ fn annulus(
 fn hull_area(pts: Vec<(i64, i64)>) -> f64 {
     let pts = pts.into_iter().map(|(x, y)| [x as f64, y as f64]).collect();
     polygon_area(&convex_hull(pts))
+}
+
+/// Samples on the ring of [`quick_contrast`].
+const QUICK_RING_SAMPLES: usize = 32;
+
+/// A cheap stand-in for [`describe`]'s `contrast`, to choose among the
+/// nested regions of one place: the region's mean grey level minus the
+/// median of 32 samples on a circle through the middle of `describe`'s
+/// inner ring (signed by `sign`, scaled to `[-1, 1]`).
+pub(crate) fn quick_contrast(image: GrayView<'_>, region: &Region, sign: f64) -> f64 {
+    if region.is_empty() {
+        return f64::NEG_INFINITY;
+    }
+    let n = region.len() as f64;
+    let (mut sx, mut sy, mut sum) = (0.0, 0.0, 0.0);
+    for &(x, y) in region {
+        sx += f64::from(x);
+        sy += f64::from(y);
+        sum += f64::from(image.get(i64::from(x), i64::from(y)).unwrap_or(0));
+    }
+    let (cx, cy) = (sx / n, sy / n);
+    let r_eq = (n / std::f64::consts::PI).sqrt();
+    let radius = RING_SCALE * r_eq + 0.5 * (RING_INNER_PX + RING_OUTER_PX);
+    let mut ring: Vec<f64> = (0..QUICK_RING_SAMPLES)
+        .filter_map(|k| {
+            let a = std::f64::consts::TAU * k as f64 / QUICK_RING_SAMPLES as f64;
+            let (x, y) = (cx + radius * a.cos(), cy + radius * a.sin());
+            image.get(x.round() as i64, y.round() as i64).map(f64::from)
+        })
+        .collect();
+    if ring.is_empty() {
+        return f64::NEG_INFINITY;
+    }
+    sign * (sum / n - median(&mut ring)) / 255.0
 }
 
 /// Describes one region; `None` when it has the wrong polarity.
@@ -208,13 +242,16 @@ pub(crate) fn describe(
             half_max_area: profile.1,
             half_max_axis_ratio: profile.2,
         },
-        half_max_blob_axis_ratio: Some(profile.3),
+        half_max_blob: Some(HalfMaxBlob {
+            axis_ratio: profile.3,
+            area_px: profile.4,
+        }),
     })
 }
 
 /// Grey-level profile around a centre, independent of the MSER region:
 /// `(flatness, half-max area / typical area, half-max axis ratio, axis
-/// ratio of the half-max blob holding the centre)`.
+/// ratio and area (pixels) of the half-max blob holding the centre)`.
 fn profile_features(
     image: GrayView<'_>,
     centre: Point2<f64>,
@@ -222,7 +259,7 @@ fn profile_features(
     sign: f64,
     background: f64,
     typical_area_px: f64,
-) -> (f64, f64, f64, f64) {
+) -> (f64, f64, f64, f64, f64) {
     let reach = (3.0 * r_eq + 3.0).clamp(4.0, 40.0);
     let (cx, cy) = (centre.x.round() as i64, centre.y.round() as i64);
     let r = reach.ceil() as i64;
@@ -244,7 +281,7 @@ fn profile_features(
         }
     }
     if peak <= 0.0 {
-        return (0.0, 0.0, 0.0, 0.0);
+        return (0.0, 0.0, 0.0, 0.0, 0.0);
     }
     let count = |level: f64| values.iter().filter(|v| v.2 >= level * peak).count() as f64;
     let (a20, a80) = (count(0.2), count(0.8));
@@ -291,6 +328,7 @@ fn profile_features(
         half.len() as f64 / typical_area_px.max(1.0),
         moment_axis_ratio(&half),
         moment_axis_ratio(&blob),
+        blob.len() as f64,
     )
 }
 
@@ -387,11 +425,11 @@ mod tests {
         };
         let pair = paint(&[(20.0, 20.0), (33.0, 20.0)], false);
         let window = pair.features.half_max_axis_ratio;
-        let blob = pair.half_max_blob_axis_ratio.expect("measured");
+        let blob = pair.half_max_blob.expect("measured").axis_ratio;
         assert!(window < 0.6, "window {window}");
         assert!(blob > 0.9, "blob {blob}");
         let fragment = paint(&[(20.0, 20.0)], true);
-        let blob = fragment.half_max_blob_axis_ratio.expect("measured");
+        let blob = fragment.half_max_blob.expect("measured").axis_ratio;
         assert!(
             blob < 0.65 && fragment.features.half_max_axis_ratio < 0.65,
             "{fragment:?}"

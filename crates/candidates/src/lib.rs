@@ -4,8 +4,12 @@
 //! list of [`Candidate`]s, each with a sub-pixel centre and the features the
 //! filter needs. Method (paper section III-A): OpenCV MSER, one polarity
 //! only (the config's appearance), area limits derived from the expected
-//! mark size ([`ExpectedMarkSize`]); of each set of overlapping regions only
-//! the smallest is kept. Before MSER the image is smoothed just enough to
+//! mark size ([`ExpectedMarkSize`]); of each set of overlapping (nested)
+//! regions one is kept: by default the one standing out most from its
+//! surrounding ring ([`NestChoice::HighestContrast`]: the mark's whole disc,
+//! where the paper's smallest region is often a speck inside a dim or
+//! textured mark), or the smallest as the paper does
+//! ([`NestChoice::Smallest`], `CandidateParams::nest_choice`). Before MSER the image is smoothed just enough to
 //! bring its estimated noise below the MSER delta
 //! ([`CandidateDetector::smoothing_sigma_px`]), so a noisier camera needs
 //! no retuning. A region of the wrong polarity against its
@@ -29,9 +33,9 @@ pub use decode::{decode_image, encode_png, read_image};
 pub use error::{CandidateError, Result};
 pub use itertag_core::Candidate;
 pub use mser::bare_default_mser;
-pub use params::{CandidateParams, ExpectedMarkSize};
+pub use params::{CandidateParams, ExpectedMarkSize, NestChoice};
 
-use itertag_core::{Constellation, GrayView};
+use itertag_core::{Appearance, Constellation, GrayView};
 
 /// The candidate stage, configured for one constellation.
 #[derive(Debug, Clone)]
@@ -125,29 +129,70 @@ impl CandidateDetector {
             self.band_overlap_px(),
             threads,
         )?;
-        // Smallest of each overlapping set: visit regions by increasing
-        // area, keep one only if none of its pixels is already taken.
-        // Regions of one pass are nested or disjoint, so equal areas never
-        // overlap unless equal; the first pixel fixes the order of ties.
+        // Overlapping sets ("nests"): regions of one pass are nested or
+        // disjoint, so visiting them by increasing area, a region either
+        // touches no earlier one (it starts a nest), lies over the regions
+        // of one nest (it joins it) or over several (it spans marks: no
+        // candidate). The first pixel fixes the order of equal areas.
         regions.sort_by_key(|r| (r.len(), r.first().map(|&(x, y)| (y, x))));
-        let mut taken = vec![false; image.width() * image.height()];
-        let mut out = Vec::new();
-        for region in &regions {
-            let idx = |&(x, y): &(i32, i32)| y as usize * image.width() + x as usize;
-            if region.iter().any(|p| taken[idx(p)]) {
+        let width = image.width();
+        let idx = |&(x, y): &(i32, i32)| y as usize * width + x as usize;
+        let mut owner = vec![u32::MAX; width * image.height()];
+        let mut nests: Vec<Vec<usize>> = Vec::new();
+        for (ri, region) in regions.iter().enumerate() {
+            let mut nest: Option<u32> = None;
+            let mut several = false;
+            for p in region {
+                let o = owner[idx(p)];
+                if o == u32::MAX {
+                    continue;
+                }
+                match nest {
+                    None => nest = Some(o),
+                    Some(n) if n != o => {
+                        several = true;
+                        break;
+                    }
+                    Some(_) => {}
+                }
+            }
+            if several {
                 continue;
             }
+            let id = nest.unwrap_or_else(|| {
+                nests.push(Vec::new());
+                (nests.len() - 1) as u32
+            });
+            nests[id as usize].push(ri);
             for p in region {
-                taken[idx(p)] = true;
+                owner[idx(p)] = id;
             }
-            if let Some(c) = features::describe(
+        }
+        let sign = match self.expected.appearance {
+            Appearance::Bright => 1.0,
+            Appearance::Dark => -1.0,
+        };
+        let mut out = Vec::with_capacity(nests.len());
+        for nest in &nests {
+            let chosen = match self.params.nest_choice {
+                NestChoice::Smallest => nest[0],
+                NestChoice::HighestContrast => {
+                    let mut best = (f64::NEG_INFINITY, nest[0]);
+                    for &ri in nest {
+                        let c = features::quick_contrast(image, &regions[ri], sign);
+                        if c > best.0 {
+                            best = (c, ri);
+                        }
+                    }
+                    best.1
+                }
+            };
+            out.extend(features::describe(
                 image,
-                region,
+                &regions[chosen],
                 self.expected.appearance,
                 self.expected.typical_area_px(),
-            ) {
-                out.push(c);
-            }
+            ));
         }
         Ok(out)
     }

@@ -63,6 +63,25 @@ pub struct CandidateParams {
     /// candidates are the same however many threads run them. Default
     /// [`DEFAULT_MSER_BANDS`].
     pub mser_bands: usize,
+    /// Which region of each set of overlapping (nested) regions becomes
+    /// the candidate. Default [`NestChoice::HighestContrast`].
+    pub nest_choice: NestChoice,
+}
+
+/// Which region of a nest of overlapping MSER regions is the candidate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum NestChoice {
+    /// The smallest, as the paper does. A mark whose interior is not flat
+    /// (a dim or textured mark, a foreshortened one) then often gives a
+    /// speck of a few pixels inside itself, whose ring lies on the mark:
+    /// its features look like noise.
+    Smallest,
+    /// The one standing out most from its surrounding ring (largest
+    /// contrast, ties to the smaller): the mark's whole disc rather than a
+    /// speck inside it or the disc with its halo.
+    #[default]
+    HighestContrast,
 }
 
 impl Default for CandidateParams {
@@ -77,6 +96,7 @@ impl Default for CandidateParams {
             noise_to_delta: DEFAULT_NOISE_TO_DELTA,
             max_smoothing_fraction: DEFAULT_MAX_SMOOTHING_FRACTION,
             mser_bands: DEFAULT_MSER_BANDS,
+            nest_choice: NestChoice::default(),
         }
     }
 }

@@ -2,7 +2,9 @@
 
 use std::path::{Path, PathBuf};
 
-use itertag_candidates::{CandidateDetector, CandidateParams, decode_image, read_image};
+use itertag_candidates::{
+    CandidateDetector, CandidateParams, NestChoice, decode_image, read_image,
+};
 use itertag_core::{Constellation, GrayImage};
 use itertag_synth::{Renderer, SceneOptions};
 
@@ -311,4 +313,60 @@ fn mser_bands_find_marks_across_the_cut_once_and_threads_do_not_matter() {
             }
         }
     }
+}
+
+#[test]
+fn the_highest_contrast_region_of_a_nest_is_the_whole_mark_not_a_speck() {
+    // A bright disc (radius 6) with a brighter speck inside it: the
+    // smallest region of the nest is the speck (the paper's choice), the
+    // highest-contrast one the disc.
+    let c = config("knuckle");
+    let (w, h) = (200usize, 160usize);
+    let mut state = 11u64;
+    let mut pixels = vec![0u8; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let noise = ((state >> 33) % 5) as f64 - 2.0;
+            let d = ((x as f64 - 100.0).powi(2) + (y as f64 - 80.0).powi(2)).sqrt();
+            let s = ((x as f64 - 102.0).powi(2) + (y as f64 - 79.0).powi(2)).sqrt();
+            let v = if s < 1.6 {
+                250.0
+            } else if d < 6.0 {
+                170.0
+            } else {
+                40.0
+            };
+            pixels[y * w + x] = (v + noise).clamp(0.0, 255.0) as u8;
+        }
+    }
+    let grey = GrayImage::new(w, h, pixels).expect("img");
+    let detect = |choice| {
+        let params = CandidateParams {
+            nest_choice: choice,
+            ..CandidateParams::default()
+        };
+        let found = CandidateDetector::new(&c, params)
+            .detect(&grey)
+            .expect("detect");
+        // One candidate for the mark's nest (the noise makes a few more
+        // far from it).
+        let at: Vec<_> = found
+            .into_iter()
+            .filter(|k| (k.centre_px.x - 100.0).abs() < 7.0 && (k.centre_px.y - 80.0).abs() < 7.0)
+            .collect();
+        assert_eq!(at.len(), 1, "{choice:?}: one candidate per nest: {at:?}");
+        at[0].clone()
+    };
+    let speck = detect(NestChoice::Smallest);
+    let disc = detect(NestChoice::HighestContrast);
+    assert!(speck.area_px < 20, "smallest: {} px", speck.area_px);
+    assert!(disc.area_px > 90, "highest contrast: {} px", disc.area_px);
+    assert!(
+        (disc.centre_px.x - 100.0).abs() < 0.3 && (disc.centre_px.y - 80.0).abs() < 0.3,
+        "{:?}",
+        disc.centre_px
+    );
 }

@@ -132,13 +132,21 @@ pub struct Candidate {
     pub bbox_px: [i32; 4],
     /// Shape and appearance.
     pub features: CandidateFeatures,
-    /// Minor over major axis of the 4-connected half-maximum blob holding
-    /// the centre (unlike `features.half_max_axis_ratio`, a neighbouring
-    /// blob within the profile window does not flatten it); used by the
-    /// verifier's shape check, not by the filter. `None` when not measured
-    /// (files written before it existed).
+    /// The 4-connected half-maximum blob holding the centre (unlike
+    /// `features.half_max_*`, a neighbouring blob within the profile window
+    /// does not enter it); used by the verifier's gates, not by the filter.
+    /// `None` when not measured (files written before it existed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub half_max_blob_axis_ratio: Option<f64>,
+    pub half_max_blob: Option<HalfMaxBlob>,
+}
+
+/// The half-maximum blob around a candidate's centre.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct HalfMaxBlob {
+    /// Minor over major axis of its second moments (1 for a disc).
+    pub axis_ratio: f64,
+    /// Its area, pixels.
+    pub area_px: f64,
 }
 
 /// A candidate with the filter's verdict.

@@ -287,7 +287,7 @@ mod tests {
                 area_px: 9,
                 bbox_px: [0, 0, 3, 3],
                 features: f,
-                half_max_blob_axis_ratio: None,
+                half_max_blob: None,
             },
             score,
             kept,

@@ -32,7 +32,7 @@ fn sample(rng: &mut Rng, mark: bool) -> (Candidate, bool) {
             area_px: 20,
             bbox_px: [0, 0, 5, 5],
             features: f,
-            half_max_blob_axis_ratio: None,
+            half_max_blob: None,
         },
         mark,
     )

@@ -99,6 +99,18 @@ impl ModelBundle {
                 )));
             }
         }
+        // Bundles written before `candidates.nest_choice` existed had their
+        // filters trained on the smallest region of each nest.
+        let mut value = value;
+        if let Some(index) = value.as_object_mut() {
+            let c = index
+                .entry("candidates")
+                .or_insert_with(|| Value::Object(Default::default()));
+            if let Some(c) = c.as_object_mut() {
+                c.entry("nest_choice")
+                    .or_insert_with(|| Value::from("smallest"));
+            }
+        }
         let index: Index = serde_json::from_value(value)
             .map_err(|e| bad(format!("not a model bundle index: {e}")))?;
         let constellation = Constellation::load(dir.join(&index.constellation))?;

@@ -13,7 +13,10 @@
 //! nor can candidates much flatter than the predicted ellipse (the
 //! fragment a mostly hidden mark leaves: its half-maximum axis ratio falls
 //! below `cos(view angle) - max(shape_tolerance, shape_tolerance_px / d)`;
-//! marks under `shape_min_diameter_px` are too small to judge).
+//! marks under `shape_min_diameter_px` are too small to judge), nor
+//! candidates whose half-maximum blob covers less than
+//! `min_visible_fraction` (0.5) of the predicted disc (a mark more than half
+//! hidden is not visible by the labels' rule, whatever its size).
 //! A fit that leaves some match outside its radius is retried without each
 //! match in turn (the refit confirming the most wins; of equals, the one
 //! fitting its matches tightest); with 5 or more confirmations each must also be predicted
@@ -86,6 +89,10 @@ pub struct VerifyParams {
     /// Marks smaller than this (projected diameter, pixels) are not
     /// shape-checked: a few pixels say little about an ellipse.
     pub shape_min_diameter_px: f64,
+    /// Smallest share of the predicted (foreshortened) disc a matched
+    /// candidate's half-maximum blob must cover: a sliver of a mark more
+    /// than half hidden confirms nothing.
+    pub min_visible_fraction: f64,
     /// Accepted range of a matched candidate's area over the predicted
     /// (foreshortened) area of the mark: a fragment of a mostly hidden
     /// mark, or a blob of another size, confirms nothing.
@@ -115,6 +122,7 @@ impl Default for VerifyParams {
             radius_fraction: 0.08,
             gather_factor: 3.0,
             area_ratio: [0.02, 2.0],
+            min_visible_fraction: 0.5,
             max_rms_fraction: 0.6,
             shape_tolerance: 0.25,
             shape_tolerance_px: 3.0,
@@ -154,6 +162,11 @@ impl VerifyParams {
             && self.area_ratio[1].is_finite())
         {
             return Err("area_ratio`: expected [low, high] with 0 <= low < high".into());
+        }
+        if !(self.min_visible_fraction.is_finite()
+            && (0.0..1.0).contains(&self.min_visible_fraction))
+        {
+            return Err("min_visible_fraction`: expected a number in [0, 1)".into());
         }
         if self.search_candidates < 3 {
             return Err("search_candidates`: expected at least 3".into());
@@ -274,8 +287,15 @@ pub fn verify(
             } else {
                 0.0
             };
-            let nearest =
-                nearest_candidate(candidates, &q, gather, area, params.area_ratio, min_axis);
+            let nearest = nearest_candidate(
+                candidates,
+                &q,
+                gather,
+                area,
+                params.area_ratio,
+                min_axis,
+                params.min_visible_fraction,
+            );
             if let Some((c, dist)) = nearest {
                 if claimed[c].is_none_or(|(_, best, _)| dist < best) {
                     claimed[c] = Some((m, dist, r));
@@ -553,8 +573,8 @@ pub fn verify(
 /// mark's blob apart). A fragment of a hidden mark is flat in both.
 fn half_max_roundness(c: &itertag_core::Candidate) -> f64 {
     let window = c.features.half_max_axis_ratio;
-    c.half_max_blob_axis_ratio
-        .map_or(window, |blob| blob.max(window))
+    c.half_max_blob
+        .map_or(window, |blob| blob.axis_ratio.max(window))
 }
 
 /// The candidate nearest `q` within `radius` that passes the size and shape
@@ -566,13 +586,22 @@ fn nearest_candidate(
     area_px: f64,
     area_ratio: [f64; 2],
     min_axis_ratio: f64,
+    min_visible_fraction: f64,
 ) -> Option<(usize, f64)> {
     let mut best: Option<(usize, f64)> = None;
     for (i, c) in candidates.iter().enumerate() {
         let d = (c.candidate.centre_px - q).norm();
         let ratio = c.candidate.area_px as f64 / area_px.max(1.0);
+        // Less than this share of the predicted disc at half maximum: a
+        // sliver of a mostly hidden mark (hidden by the labels' rule, more
+        // than half of the disc covered), whatever its size.
+        let shown = c
+            .candidate
+            .half_max_blob
+            .is_none_or(|b| b.area_px >= min_visible_fraction * area_px);
         let sized = ratio >= area_ratio[0]
             && ratio <= area_ratio[1]
+            && shown
             && half_max_roundness(&c.candidate) >= min_axis_ratio;
         if d <= radius && sized && best.is_none_or(|(_, b)| d < b) {
             best = Some((i, d));

@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use itertag_candidates::{CandidateDetector, CandidateParams, read_image};
+use itertag_candidates::{CandidateDetector, CandidateParams, NestChoice, read_image};
 use itertag_core::metrics::training_labels;
 use itertag_core::{Constellation, Dataset, FeatureSet, Split};
 use itertag_filtering::{FilterModel, ForestParams};
@@ -189,7 +189,21 @@ fn bad_bundles_are_refused_naming_the_file() {
         "refuses to overwrite without force"
     );
     bundle.save(&dir, true).expect("force");
-    ModelBundle::load(&dir).expect("loads");
+    let loaded = ModelBundle::load(&dir).expect("loads");
+    assert_eq!(loaded.candidates.nest_choice, NestChoice::HighestContrast);
+
+    // A bundle written before `nest_choice` existed keeps the rule its
+    // filter was trained on.
+    let index_path = dir.join("model.json");
+    let mut index: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&index_path).expect("read")).expect("json");
+    index["candidates"]
+        .as_object_mut()
+        .expect("candidates")
+        .remove("nest_choice");
+    std::fs::write(&index_path, index.to_string()).expect("write");
+    let old = ModelBundle::load(&dir).expect("loads");
+    assert_eq!(old.candidates.nest_choice, NestChoice::Smallest);
 
     // Another constellation's config in the bundle: the identifier refuses.
     let other = Constellation::load(config_path("bridging_link")).expect("config");

@@ -11,6 +11,11 @@
 //!   four right ids, all five are gathered; leaving out the clutter and
 //!   leaving out mark 2 both leave four inside their radii, and only the
 //!   first fits (0.10 px against 0.47 px RMS): it must be the one kept.
+//! - occluded bridging link image 234: mark 6 is mostly behind an occluder
+//!   (labelled not visible); a 5-pixel sliver of it lies 2 px from its
+//!   centre, inside its confirmation radius once the fit bends to it. Its
+//!   half-maximum blob covers far less than half the predicted disc: it
+//!   must confirm nothing.
 
 use std::path::Path;
 
@@ -42,8 +47,13 @@ struct Fixture {
 }
 
 fn load(name: &str) -> (Constellation, Fixture) {
+    load_for("knuckle", name)
+}
+
+fn load_for(use_case: &str, name: &str) -> (Constellation, Fixture) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let c = Constellation::load(root.join("../../configs/knuckle.json")).expect("config");
+    let c =
+        Constellation::load(root.join(format!("../../configs/{use_case}.json"))).expect("config");
     let text = std::fs::read_to_string(root.join("tests/fixtures").join(name)).expect("fixture");
     (c, serde_json::from_str(&text).expect("fixture json"))
 }
@@ -127,4 +137,29 @@ fn a_fragment_dragging_the_fit_is_left_out() {
     assert!(v.matches.len() >= 4, "{:?}", v.matches);
     assert_right(&c, &f, &v.matches);
     assert!(v.nfa < params.max_false_alarms, "{}", v.nfa);
+}
+
+#[test]
+fn a_sliver_of_a_hidden_mark_confirms_nothing() {
+    let (c, f) = load_for("bridging_link", "bridging_link_occluded_000234.json");
+    let params = VerifyParams {
+        null_admissible_rate: Some(0.0022),
+        ..VerifyParams::default()
+    };
+    let background = Background::new(&c, &f.candidates);
+    let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
+    let kept = f.candidates.iter().filter(|s| s.kept).count() as f64;
+    let family = kept * (kept - 1.0) * (kept - 2.0) * (kept - 3.0) * 6.0 * 5.0 * 4.0 * 3.0;
+    let v = verify(&c, &params, &background, &f.candidates, &pose, family)
+        .expect("the four visible marks verify");
+    assert_right(&c, &f, &v.matches);
+    assert_eq!(v.matches.len(), 4, "{:?}", v.matches);
+    // Without the visibility gate the sliver is confirmed (the check
+    // checks something).
+    let loose = VerifyParams {
+        min_visible_fraction: 0.0,
+        ..params.clone()
+    };
+    let w = verify(&c, &loose, &background, &f.candidates, &pose, family).expect("verifies");
+    assert_eq!(w.matches.len(), 5, "{:?}", w.matches);
 }
