@@ -13,10 +13,11 @@
 //! nor can candidates much flatter than the predicted ellipse (the
 //! fragment a mostly hidden mark leaves: its half-maximum axis ratio falls
 //! below `cos(view angle) - max(shape_tolerance, shape_tolerance_px / d)`;
-//! marks under `shape_min_diameter_px` are too small to judge), nor
-//! candidates whose half-maximum blob covers less than
-//! `min_visible_fraction` (0.5) of the predicted disc (a mark more than half
-//! hidden is not visible by the labels' rule, whatever its size).
+//! marks under `shape_min_diameter_px` are too small to judge). A
+//! confirmation whose half-maximum blob covers, of its predicted disc, less
+//! than `min_visible_fraction` (0.5) of the median share over the
+//! confirmations is dropped (a mark more than half hidden is not visible by
+//! the labels' rule, whatever its size).
 //! A fit that leaves some match outside its radius is retried without each
 //! match in turn (the refit confirming the most wins; of equals, the one
 //! fitting its matches tightest); with 5 or more confirmations each must also be predicted
@@ -89,9 +90,10 @@ pub struct VerifyParams {
     /// Marks smaller than this (projected diameter, pixels) are not
     /// shape-checked: a few pixels say little about an ellipse.
     pub shape_min_diameter_px: f64,
-    /// Smallest share of the predicted (foreshortened) disc a matched
-    /// candidate's half-maximum blob must cover: a sliver of a mark more
-    /// than half hidden confirms nothing.
+    /// Smallest share a confirmation's half-maximum blob may cover of its
+    /// predicted (foreshortened) disc, relative to the median share over
+    /// the hypothesis' confirmations: a sliver of a mark more than half
+    /// hidden confirms nothing.
     pub min_visible_fraction: f64,
     /// Accepted range of a matched candidate's area over the predicted
     /// (foreshortened) area of the mark: a fragment of a mostly hidden
@@ -287,15 +289,8 @@ pub fn verify(
             } else {
                 0.0
             };
-            let nearest = nearest_candidate(
-                candidates,
-                &q,
-                gather,
-                area,
-                params.area_ratio,
-                min_axis,
-                params.min_visible_fraction,
-            );
+            let nearest =
+                nearest_candidate(candidates, &q, gather, area, params.area_ratio, min_axis);
             if let Some((c, dist)) = nearest {
                 if claimed[c].is_none_or(|(_, best, _)| dist < best) {
                     claimed[c] = Some((m, dist, r));
@@ -391,6 +386,35 @@ pub fn verify(
             confirmed.push((c, m, prob));
             radii.push(r);
         }
+    }
+    // Visibility: a confirmation's half-maximum blob over its predicted
+    // (foreshortened) disc, against the median of that ratio over the
+    // confirmations (the marks of one image share blur and appearance):
+    // below `min_visible_fraction` of it, the mark is more than half hidden
+    // (not visible by the labels' rule), whatever its size.
+    let shown: Vec<Option<f64>> = confirmed
+        .iter()
+        .map(|&(c, m, _)| {
+            let blob = candidates[c].candidate.half_max_blob?;
+            let p: Point3<f64> = pose * constellation.markers[m].position_mm;
+            let n = pose.rotation * constellation.markers[m].normal.into_inner();
+            let d = cam.fx * constellation.marker.diameter_mm / p.z;
+            let cos_view = (-n.dot(&p.coords.normalize())).clamp(0.05, 1.0);
+            Some(blob.area_px / (std::f64::consts::FRAC_PI_4 * d * d * cos_view))
+        })
+        .collect();
+    let mut known: Vec<f64> = shown.iter().flatten().copied().collect();
+    if known.len() >= 3 {
+        known.sort_by(f64::total_cmp);
+        let median = known[known.len() / 2];
+        let keep: Vec<bool> = shown
+            .iter()
+            .map(|s| s.is_none_or(|v| v >= params.min_visible_fraction * median))
+            .collect();
+        let mut k = keep.iter();
+        confirmed.retain(|_| *k.next().unwrap_or(&true));
+        let mut k = keep.iter();
+        radii.retain(|_| *k.next().unwrap_or(&true));
     }
     if confirmed.len() < 4 {
         return Err(Refusal::TooFewConfirmed(confirmed.len()));
@@ -586,22 +610,13 @@ fn nearest_candidate(
     area_px: f64,
     area_ratio: [f64; 2],
     min_axis_ratio: f64,
-    min_visible_fraction: f64,
 ) -> Option<(usize, f64)> {
     let mut best: Option<(usize, f64)> = None;
     for (i, c) in candidates.iter().enumerate() {
         let d = (c.candidate.centre_px - q).norm();
         let ratio = c.candidate.area_px as f64 / area_px.max(1.0);
-        // Less than this share of the predicted disc at half maximum: a
-        // sliver of a mostly hidden mark (hidden by the labels' rule, more
-        // than half of the disc covered), whatever its size.
-        let shown = c
-            .candidate
-            .half_max_blob
-            .is_none_or(|b| b.area_px >= min_visible_fraction * area_px);
         let sized = ratio >= area_ratio[0]
             && ratio <= area_ratio[1]
-            && shown
             && half_max_roundness(&c.candidate) >= min_axis_ratio;
         if d <= radius && sized && best.is_none_or(|(_, b)| d < b) {
             best = Some((i, d));
