@@ -213,6 +213,29 @@ fn a_strided_view_gives_the_same_candidates_as_the_image() {
     }
 }
 
+/// A `w` x `h` image of `value(x, y)` plus uniform integer noise in
+/// `-amplitude..=amplitude` (a fixed LCG from `seed`).
+fn noisy_image(
+    w: usize,
+    h: usize,
+    seed: u64,
+    amplitude: u64,
+    value: impl Fn(f64, f64) -> f64,
+) -> GrayImage {
+    let mut state = seed;
+    let mut pixels = vec![0u8; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let noise = ((state >> 33) % (2 * amplitude + 1)) as f64 - amplitude as f64;
+            pixels[y * w + x] = (value(x as f64, y as f64) + noise).clamp(0.0, 255.0) as u8;
+        }
+    }
+    GrayImage::new(w, h, pixels).expect("img")
+}
+
 /// Detectors with MSER on the whole frame and on the default two bands.
 fn one_and_two_bands(c: &Constellation) -> (CandidateDetector, CandidateDetector) {
     let one = CandidateParams {
@@ -249,23 +272,13 @@ fn mser_bands_find_marks_across_the_cut_once_and_threads_do_not_matter() {
         .enumerate()
         .map(|(i, &y)| (60.0 + 90.0 * i as f64, y))
         .collect();
-    let mut state = 7u64;
-    let mut pixels = vec![0u8; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            let noise = ((state >> 33) % 7) as f64 - 3.0;
-            let inside = discs
-                .iter()
-                .map(|&(cx, cy)| ((x as f64 - cx).powi(2) + (y as f64 - cy).powi(2)).sqrt())
-                .fold(f64::INFINITY, f64::min);
-            let v = if inside < 6.0 { 230.0 } else { 60.0 };
-            pixels[y * w + x] = (v + noise).clamp(0.0, 255.0) as u8;
-        }
-    }
-    let grey = GrayImage::new(w, h, pixels).expect("img");
+    let grey = noisy_image(w, h, 7, 3, |x, y| {
+        let inside = discs
+            .iter()
+            .map(|&(cx, cy)| ((x - cx).powi(2) + (y - cy).powi(2)).sqrt())
+            .fold(f64::INFINITY, f64::min);
+        if inside < 6.0 { 230.0 } else { 60.0 }
+    });
     let a = one.detect(&grey).expect("one band");
     let b = two.detect(&grey).expect("two bands");
     let b2 = two
@@ -322,27 +335,17 @@ fn the_highest_contrast_region_of_a_nest_is_the_whole_mark_not_a_speck() {
     // highest-contrast one the disc.
     let c = config("knuckle");
     let (w, h) = (200usize, 160usize);
-    let mut state = 11u64;
-    let mut pixels = vec![0u8; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            let noise = ((state >> 33) % 5) as f64 - 2.0;
-            let d = ((x as f64 - 100.0).powi(2) + (y as f64 - 80.0).powi(2)).sqrt();
-            let s = ((x as f64 - 102.0).powi(2) + (y as f64 - 79.0).powi(2)).sqrt();
-            let v = if s < 1.6 {
-                250.0
-            } else if d < 6.0 {
-                170.0
-            } else {
-                40.0
-            };
-            pixels[y * w + x] = (v + noise).clamp(0.0, 255.0) as u8;
+    let grey = noisy_image(w, h, 11, 2, |x, y| {
+        let d = ((x - 100.0).powi(2) + (y - 80.0).powi(2)).sqrt();
+        let s = ((x - 102.0).powi(2) + (y - 79.0).powi(2)).sqrt();
+        if s < 1.6 {
+            250.0
+        } else if d < 6.0 {
+            170.0
+        } else {
+            40.0
         }
-    }
-    let grey = GrayImage::new(w, h, pixels).expect("img");
+    });
     let detect = |choice| {
         let params = CandidateParams {
             nest_choice: choice,
