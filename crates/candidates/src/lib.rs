@@ -9,8 +9,9 @@
 //! surrounding ring ([`NestChoice::HighestContrast`]: the mark's whole disc,
 //! where the paper's smallest region is often a speck inside a dim or
 //! textured mark), or the smallest as the paper does
-//! ([`NestChoice::Smallest`], `CandidateParams::nest_choice`). Before MSER the image is smoothed just enough to
-//! bring its estimated noise below the MSER delta
+//! ([`NestChoice::Smallest`], `CandidateParams::nest_choice`). Before MSER
+//! the image is smoothed just enough to bring its estimated noise below the
+//! MSER delta
 //! ([`CandidateDetector::smoothing_sigma_px`]), so a noisier camera needs
 //! no retuning. A region of the wrong polarity against its
 //! surrounding ring is dropped. MSER runs on overlapping horizontal bands
@@ -96,9 +97,9 @@ impl CandidateDetector {
     /// Finds the candidates of an image (empty when there are none).
     ///
     /// Takes an owned image (`&GrayImage`) or a strided view of a buffer
-    /// the caller holds ([`GrayView`]), read in place.
-    /// Runs on the calling thread only; [`detect_threads`](Self::detect_threads)
-    /// spreads one frame's MSER bands over several (same result).
+    /// the caller holds ([`GrayView`]), read in place. Runs on the calling
+    /// thread only; [`detect_threads`](Self::detect_threads) spreads one
+    /// frame's MSER bands over several (same result).
     pub fn detect<'a>(&self, image: impl Into<GrayView<'a>>) -> Result<Vec<Candidate>> {
         self.detect_threads(image, 1)
     }
