@@ -20,11 +20,11 @@
 //! the labels' rule, whatever its size).
 //! A fit that leaves some match outside its radius is retried without each
 //! match in turn (the refit confirming the most wins; of equals, the one
-//! fitting its matches tightest); with 5 or more confirmations each must also be predicted
-//! by the pose fitted to the others (leave-one-out), so that a fragment of
-//! a hidden mark cannot pull the pose onto itself; the pose must rest on at
-//! least 4 candidates the filter kept (others are only recovered where that
-//! pose predicts them); and the confirmations' reprojection RMS must stay
+//! fitting its matches tightest); with 5 or more confirmations each must
+//! also be predicted by the pose fitted to the others (leave-one-out), so
+//! that a fragment of a hidden mark cannot pull the pose onto itself; the
+//! pose must rest on at least 4 candidates the filter kept (others are
+//! only recovered where that pose predicts them); and the confirmations' reprojection RMS must stay
 //! below `max_rms_fraction` of their radius (with 5 or more, when it does
 //! not, the tightest refit without one of them may stand in if it passes
 //! and keeps the rest inside their radii: the one dropped is typically the
@@ -272,17 +272,15 @@ pub fn verify(
                 continue;
             };
             expected += 1;
-            let d = cam.fx * constellation.marker.diameter_mm / p.z;
+            let View { d, cos_view, area } = view(constellation, &pose, m);
             let r = params.min_radius_px.max(params.radius_fraction * d);
             let gather = if round == 0 {
                 params.gather_factor * r
             } else {
                 1.5 * r
             };
-            // Foreshortened disc area; the candidate's must be comparable.
-            let cos_view = (-n.dot(&p.coords.normalize())).clamp(0.05, 1.0);
-            let area = std::f64::consts::FRAC_PI_4 * d * d * cos_view;
-            // A disc seen at this angle has axis ratio cos_view; a mark
+            // The candidate's area must be comparable with the disc's; a
+            // disc seen at this angle has axis ratio cos_view, and a mark
             // mostly hidden leaves a much flatter fragment.
             let min_axis = if d >= params.shape_min_diameter_px {
                 cos_view - params.shape_tolerance.max(params.shape_tolerance_px / d)
@@ -321,8 +319,7 @@ pub fn verify(
     // match misses its radius, the pose may have been dragged by one bad
     // match (e.g. the fragment of a mostly hidden mark): refit without each
     // match in turn and keep the fit confirming the most (ties: the
-    // tightest); a match still
-    // outside its radius then confirms nothing.
+    // tightest); a match still outside its radius then confirms nothing.
     let residual = |pose: &Isometry3<f64>, c: usize, m: usize| -> f64 {
         let p: Point3<f64> = pose * constellation.markers[m].position_mm;
         cam.project(&p).map_or(f64::INFINITY, |q| {
@@ -396,25 +393,20 @@ pub fn verify(
         .iter()
         .map(|&(c, m, _)| {
             let blob = candidates[c].candidate.half_max_blob?;
-            let p: Point3<f64> = pose * constellation.markers[m].position_mm;
-            let n = pose.rotation * constellation.markers[m].normal.into_inner();
-            let d = cam.fx * constellation.marker.diameter_mm / p.z;
-            let cos_view = (-n.dot(&p.coords.normalize())).clamp(0.05, 1.0);
-            Some(blob.area_px / (std::f64::consts::FRAC_PI_4 * d * d * cos_view))
+            Some(blob.area_px / view(constellation, &pose, m).area)
         })
         .collect();
     let mut known: Vec<f64> = shown.iter().flatten().copied().collect();
     if known.len() >= 3 {
         known.sort_by(f64::total_cmp);
-        let median = known[known.len() / 2];
-        let keep: Vec<bool> = shown
-            .iter()
-            .map(|s| s.is_none_or(|v| v >= params.min_visible_fraction * median))
-            .collect();
-        let mut k = keep.iter();
-        confirmed.retain(|_| *k.next().unwrap_or(&true));
-        let mut k = keep.iter();
-        radii.retain(|_| *k.next().unwrap_or(&true));
+        let floor = params.min_visible_fraction * known[known.len() / 2];
+        (confirmed, radii) = confirmed
+            .into_iter()
+            .zip(radii)
+            .zip(&shown)
+            .filter(|(_, s)| s.is_none_or(|v| v >= floor))
+            .map(|(x, _)| x)
+            .unzip();
     }
     if confirmed.len() < 4 {
         return Err(Refusal::TooFewConfirmed(confirmed.len()));
@@ -589,6 +581,28 @@ pub fn verify(
         nfa,
         expected,
     })
+}
+
+/// How a marker appears under a pose: its projected diameter `d` (pixels),
+/// the cosine of its viewing angle (clamped to `[0.05, 1]`) and the area of
+/// its foreshortened disc (pixels).
+struct View {
+    d: f64,
+    cos_view: f64,
+    area: f64,
+}
+
+fn view(constellation: &Constellation, pose: &Isometry3<f64>, m: usize) -> View {
+    let marker = &constellation.markers[m];
+    let p: Point3<f64> = pose * marker.position_mm;
+    let n = pose.rotation * marker.normal.into_inner();
+    let d = constellation.camera.fx * constellation.marker.diameter_mm / p.z;
+    let cos_view = (-n.dot(&p.coords.normalize())).clamp(0.05, 1.0);
+    View {
+        d,
+        cos_view,
+        area: std::f64::consts::FRAC_PI_4 * d * d * cos_view,
+    }
 }
 
 /// How round a candidate's half-maximum profile is: the larger of the
