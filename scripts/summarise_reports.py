@@ -58,6 +58,17 @@ def main(root):
                 continue
             print(f"| {c} | {variant.strip('_') or 'plain'} | {r['test_images']} | {pct(r['full_pipeline_detection_rate'])} | "
                   f"{pct(r['wrong_identification_rate'])} | {pct(r['rejection_rate'])} | {num(r['timing_ms']['median_total'])} |")
+    print("\n## Another part's marks in view (test images of one use case, labelled for another's model: any identification is wrong)\n")
+    print("| model | images of | test images | wrong | rejected |")
+    print("|---|---|---|---|---|")
+    for c in cases:
+        for other in cases:
+            for variant in ["", "_occluded"]:
+                r = load(root, f"{c}_sees_{other}{variant}_evaluation")
+                if r is None:
+                    continue
+                print(f"| {c} | {other}{variant.replace('_', ' ')} | {r['test_images']} | "
+                      f"{pct(r['wrong_identification_rate'])} | {pct(r['rejection_rate'])} |")
     print("\n## Table III, verified pipeline (plain test split): true correspondence rate with mark k missing\n")
     for c in cases:
         r = plain[c]

@@ -91,7 +91,11 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
             100.0 * t.validation_view_accuracy
         );
     }
-    let null_rate = itertag_pipeline::verify::null_admissible_rate(&c, 20_000, args.seed);
+    let null_rate = itertag_pipeline::verify::null_admissible_rate(
+        &c,
+        itertag_pipeline::bundle::NULL_TRIALS,
+        args.seed,
+    );
     eprintln!(
         "verification: {null_rate:.4} admissible poses per random hypothesis (f of the acceptance test)"
     );

@@ -27,12 +27,16 @@ use itertag_filtering::FilterModel;
 use itertag_identification::Identifier;
 
 use crate::error::{PipelineError, Result};
-use crate::verify::VerifyParams;
+use crate::verify::{VerifyParams, null_admissible_rate};
 
 /// Format tag of a bundle's `model.json`.
 pub const BUNDLE_FORMAT: &str = "itertag-model/1";
 /// Name of the index file inside a bundle folder.
 pub const INDEX_FILE: &str = "model.json";
+
+/// Random hypotheses `itertag train` draws to measure `f` of the acceptance
+/// test ([`null_admissible_rate`]), seed 1 unless told.
+pub const NULL_TRIALS: usize = 20_000;
 
 /// Everything the pipeline needs for one use case.
 #[derive(Debug)]
@@ -122,12 +126,20 @@ impl ModelBundle {
             .verification
             .check()
             .map_err(|m| bad(format!("field `verification.{m}")))?;
+        let mut verification = index.verification;
+        if verification.null_admissible_rate.is_some() && !verification.null_part_sized {
+            // Written before `f` was measured on part-sized clutter: the
+            // stored one understates chance (module docs of `verify`).
+            verification.null_admissible_rate =
+                Some(null_admissible_rate(&constellation, NULL_TRIALS, 1));
+            verification.null_part_sized = true;
+        }
         Ok(ModelBundle {
             constellation,
             candidates: index.candidates,
             filter,
             identifier,
-            verification: index.verification,
+            verification,
         })
     }
 

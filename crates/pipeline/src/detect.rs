@@ -56,6 +56,19 @@ use crate::verify::{Background, Refusal, Verified, VerifyParams, verify};
 /// when no subset's best assignment verified.
 const RUNNER_UP_SUBSETS: usize = 10;
 
+/// A P3P-search pose and how well the candidates agree with it.
+struct SearchPose {
+    /// Expected markers on a kept candidate, the three seeds included.
+    kept_hits: usize,
+    /// Other expected markers on any candidate.
+    hits: usize,
+    /// Summed distance of those candidates from their predictions, pixels.
+    err: f64,
+    pose: Isometry3<f64>,
+    /// The three seed candidates.
+    seeds: [usize; 3],
+}
+
 /// A loaded model, ready to detect. Immutable: one `Pipeline` can serve
 /// many threads at once (it is `Sync`).
 #[derive(Debug)]
@@ -363,9 +376,9 @@ impl Pipeline {
             pose_ms: 0.0,
             hypotheses: 0,
         };
-        if kept.len() < 4 {
+        if kept.len() < 3 {
             outcome.reason = Some(format!(
-                "{} candidates kept by the filter; a pose needs 4",
+                "{} candidates kept by the filter; a pose needs 4 (3 kept and the rest doubted for a P3P-search pose)",
                 kept.len()
             ));
             return outcome;
@@ -444,10 +457,13 @@ impl Pipeline {
             outcome.identify_ms += ms(t.elapsed());
             let t = Instant::now();
             let family = choose(kept.len(), 3) * falling(n, 3);
-            for pose in hypotheses {
+            for (pose, seeds) in hypotheses {
                 findings.hypotheses += 1;
-                match verify(c, params, &background, scored, &pose, family) {
-                    Ok(v) if v.matches.len() >= params.min_search_confirmations.min(n) => {
+                match verify(c, params, &background, scored, &pose, family, &seeds) {
+                    Ok(v)
+                        if v.matches.len() >= params.min_search_confirmations.min(n)
+                            || v.expected <= v.matches.len() + params.thin_max_unconfirmed =>
+                    {
                         findings.found.push((v, "p3p_search", false));
                     }
                     Ok(v) => findings.note(Refusal::TooFewConfirmed(v.matches.len())),
@@ -560,7 +576,7 @@ impl Pipeline {
         let mut first: Option<Verified> = None;
         for (i, pose) in poses.iter().enumerate() {
             findings.hypotheses += 1;
-            match verify(c, params, background, scored, pose, family) {
+            match verify(c, params, background, scored, pose, family, &[]) {
                 Ok(v) => {
                     if i == 0 {
                         first = Some(v);
@@ -589,16 +605,21 @@ impl Pipeline {
     }
 
     /// P3P hypotheses from triples of the best kept candidates, best first
-    /// (by how many further expected markers land on kept candidates).
-    fn p3p_search(&self, scored: &[ScoredCandidate], kept: &[usize]) -> Vec<Isometry3<f64>> {
+    /// (by how many further expected markers land on kept candidates, then
+    /// on any candidate), each with its three seed candidates.
+    fn p3p_search(
+        &self,
+        scored: &[ScoredCandidate],
+        kept: &[usize],
+    ) -> Vec<(Isometry3<f64>, [usize; 3])> {
         let c = &self.bundle.constellation;
         let cam = &c.camera;
         let n = c.markers.len();
         let pool = &kept[..kept.len().min(self.bundle.verification.search_candidates)];
-        let mut scoredposes: Vec<(usize, f64, Isometry3<f64>)> = Vec::new();
-        let kept_pts: Vec<_> = kept
+        let mut scoredposes: Vec<SearchPose> = Vec::new();
+        let points: Vec<(nalgebra::Point2<f64>, bool)> = scored
             .iter()
-            .map(|&k| scored[k].candidate.centre_px)
+            .map(|s| (s.candidate.centre_px, s.kept))
             .collect();
         let models: Vec<Point3<f64>> = c.markers.iter().map(|m| m.position_mm).collect();
         for t in subsets(pool.len(), 3) {
@@ -626,7 +647,7 @@ impl Pipeline {
                             })
                         });
                         for pose in poses {
-                            let mut hits = 0usize;
+                            let (mut hits, mut any) = (0usize, 0usize);
                             let mut err = 0.0;
                             for (mi, m) in c.markers.iter().enumerate() {
                                 // The seed marks sit on their own candidates.
@@ -647,27 +668,46 @@ impl Pipeline {
                                         .verification
                                         .min_radius_px
                                         .max(self.bundle.verification.radius_fraction * dpx);
-                                if let Some(dist) = kept_pts
-                                    .iter()
-                                    .map(|k| (k - q).norm())
-                                    .filter(|&dd| dd <= r)
-                                    .min_by(f64::total_cmp)
-                                {
-                                    hits += 1;
-                                    err += dist;
+                                // The nearest kept candidate in reach, else
+                                // the nearest doubted one.
+                                let mut near = (f64::INFINITY, false);
+                                for &(k, is_kept) in &points {
+                                    let dd = (k - q).norm();
+                                    let better =
+                                        (is_kept && !near.1) || (is_kept == near.1 && dd < near.0);
+                                    if dd <= r && better {
+                                        near = (dd, is_kept);
+                                    }
+                                }
+                                if near.0.is_finite() {
+                                    any += 1;
+                                    hits += usize::from(near.1);
+                                    err += near.0;
                                 }
                             }
-                            if hits >= 4 {
-                                scoredposes.push((hits, err, pose));
+                            if any >= 1 {
+                                let seeds = [pool[t[0]], pool[t[1]], pool[t[2]]];
+                                scoredposes.push(SearchPose {
+                                    kept_hits: hits,
+                                    hits: any,
+                                    err,
+                                    pose,
+                                    seeds,
+                                });
                             }
                         }
                     }
                 }
             }
         }
-        scoredposes.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.total_cmp(&b.1)));
+        scoredposes.sort_by(|a, b| {
+            b.kept_hits
+                .cmp(&a.kept_hits)
+                .then(b.hits.cmp(&a.hits))
+                .then(a.err.total_cmp(&b.err))
+        });
         scoredposes.truncate(6);
-        scoredposes.into_iter().map(|(_, _, p)| p).collect()
+        scoredposes.into_iter().map(|p| (p.pose, p.seeds)).collect()
     }
 }
 

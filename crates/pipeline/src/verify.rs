@@ -24,24 +24,40 @@
 //! also be predicted by the pose fitted to the others (leave-one-out), so
 //! that a fragment of a hidden mark cannot pull the pose onto itself; the
 //! pose must rest on at least 4 candidates the filter kept (others are
-//! only recovered where that pose predicts them); and the confirmations' reprojection RMS must stay
-//! below `max_rms_fraction` of their radius (with 5 or more, when it does
-//! not, the tightest refit without one of them may stand in if it passes
-//! and keeps the rest inside their radii: the one dropped is typically the
+//! only recovered where that pose predicts them) or, for a *thin*
+//! hypothesis, on 3: these fix the pose exactly, every doubted
+//! confirmation must lie within its radius of where that exact pose
+//! predicts it (no fit bends to it), at least 4 must be confirmed and at
+//! most `thin_max_unconfirmed` (1) expected markers may go unconfirmed;
+//! and the confirmations' reprojection RMS must stay below
+//! `max_rms_fraction` of their radius (with 5 or more, when it does not,
+//! the tightest refit without one of them may stand in if it passes and
+//! keeps the rest inside their radii: the one dropped is typically the
 //! fragment of a partly hidden mark dragging the pose).
 //!
 //! **The acceptance test (a-contrario).** Under the null hypothesis that
 //! the candidates are clutter unrelated to the constellation, a predicted
-//! position lands within `r` of a candidate scoring at least `s` with
-//! probability `p(r, s) = 1 - exp(-rho(s) pi r^2)`, where `rho(s)` is the
-//! image's density of candidates scoring `>= s` (so a confirmation by a
-//! candidate the filter trusts is strong evidence, one by a doubtful
-//! candidate weak). Three confirmations can always be had (a pose has six
-//! degrees of freedom), so the three weakest are discounted. With `m`
-//! expected markers and `c` further confirmations of probabilities `p_i`,
-//! the number of false alarms is bounded by
+//! position lands within `eps` of a candidate scoring at least `s` with
+//! probability `p(eps, s) = 1 - exp(-rho(s) pi eps^2)`. `rho(s)` is the
+//! density of candidates scoring `>= s`: image-wide, or around the
+//! hypothesis (the bounding box of the projected marks widened by two mark
+//! diameters, not counting the three anchoring confirmations) where it is
+//! higher there: another part's marks or a dotted pattern crowd where the
+//! hypothesis is, and make chance agreement likelier than an image-wide
+//! density says. A confirmation by a candidate the filter trusts is thus
+//! strong evidence, one by a doubtful candidate weak. `eps` is the largest
+//! residual of the confirmations, at least `precision_floor_px` (0.1 px)
+//! and at most each one's confirmation radius: a fit as tight as the
+//! centres' precision is strong evidence, a loose one weak (as in
+//! a-contrario RANSAC; choosing `eps` from the data costs a factor of the
+//! number of confirmations `k`). Three confirmations can always be had (a
+//! pose has six degrees of freedom), so three are discounted: a P3P
+//! hypothesis' seeds (its pose sits on them by construction), otherwise
+//! the weakest. With `m` expected markers and `c = k - 3` further
+//! confirmations of probabilities `p_i`, the number of false alarms is
+//! bounded by
 //!
-//! `NFA = T * f * C(m - 3, c) * prod p_i`,
+//! `NFA = T * f * k * C(m - 3, c) * prod p_i`,
 //!
 //! where `T` counts every hypothesis the search could have produced (for an
 //! identifier answer: the candidate subsets it was shown times the
@@ -49,13 +65,14 @@
 //! search: candidate triples times ordered marker triples), and `f` is the
 //! expected number of *admissible* poses per hypothesis under the null (in
 //! front of the camera, marks facing it, admitted by the working range),
-//! measured once per model by [`null_admissible_rate`] from random image
-//! triples and random marker triples through P3P (up to 4 poses each; 1
-//! when not measured). A hypothesis is accepted when `NFA < max_false_alarms`
-//! (default 0.01: fewer than one false identification per hundred
-//! clutter-only frames even before the further checks), when at least 4
-//! markers are confirmed, when the refined pose passes the pose checks
-//! (finite, in front, identified marks facing the camera, well conditioned)
+//! measured once per model by [`null_admissible_rate`] from random triples
+//! of part-sized clutter and random marker triples through P3P (up to 4
+//! poses each; 1 when not measured). A hypothesis is accepted when
+//! `NFA < max_false_alarms` (default 1e-3: fewer than one false
+//! identification per thousand clutter-only frames even before the further
+//! checks), when at least 4 markers are confirmed, when the refined pose
+//! passes the pose checks (finite, in front, identified marks facing the
+//! camera, well conditioned)
 //! and when the working range admits it. `confidence = 1 - NFA`.
 
 use nalgebra::{Isometry3, Point2, Point3};
@@ -109,12 +126,27 @@ pub struct VerifyParams {
     pub assignments_per_subset: usize,
     /// Kept candidates (best first) whose triples seed the P3P search.
     pub search_candidates: usize,
-    /// Markers a P3P-search identification must confirm (at most `N`).
+    /// Markers a P3P-search identification must confirm (at most `N`),
+    /// unless it is *complete*: at least 4 confirmed and at most
+    /// `thin_max_unconfirmed` expected markers unconfirmed.
     pub min_search_confirmations: usize,
+    /// Expected markers a thin hypothesis may leave unconfirmed: one whose
+    /// pose rests on only 3 candidates the filter kept (the others
+    /// doubted), or a P3P-search pose below `min_search_confirmations`.
+    pub thin_max_unconfirmed: usize,
+    /// Smallest `eps` of the test, pixels: fits tighter than the centres'
+    /// precision earn no more.
+    pub precision_floor_px: f64,
     /// `f` of the test: expected admissible poses per hypothesis under the
     /// null, measured by [`null_admissible_rate`] (`None`: 1, the most
     /// conservative).
     pub null_admissible_rate: Option<f64>,
+    /// Whether `null_admissible_rate` was measured on part-sized clutter
+    /// (as [`null_admissible_rate`] now does). Bundles written before lack
+    /// the field: their `f`, measured on points spread over the whole
+    /// image, understates chance, and loading re-measures it.
+    #[serde(default)]
+    pub null_part_sized: bool,
 }
 
 impl Default for VerifyParams {
@@ -129,13 +161,16 @@ impl Default for VerifyParams {
             shape_tolerance: 0.25,
             shape_tolerance_px: 3.0,
             shape_min_diameter_px: 10.0,
-            max_false_alarms: 0.01,
+            max_false_alarms: 1e-3,
             extra_candidates: 2,
             max_subsets: 60,
             assignments_per_subset: 3,
             search_candidates: 6,
             min_search_confirmations: 5,
+            thin_max_unconfirmed: 1,
+            precision_floor_px: 0.1,
             null_admissible_rate: None,
+            null_part_sized: true,
         }
     }
 }
@@ -170,6 +205,9 @@ impl VerifyParams {
         {
             return Err("min_visible_fraction`: expected a number in [0, 1)".into());
         }
+        if !positive(self.precision_floor_px) {
+            return Err("precision_floor_px`: expected a positive number".into());
+        }
         if self.search_candidates < 3 {
             return Err("search_candidates`: expected at least 3".into());
         }
@@ -187,7 +225,32 @@ impl VerifyParams {
 pub struct Background {
     /// Candidate scores, best first.
     sorted_scores: Vec<f64>,
+    /// Every candidate's centre and score, in candidate order.
+    points: Vec<(Point2<f64>, f64)>,
     area_px: f64,
+}
+
+/// An image rectangle `[x0, x1] x [y0, y1]`, pixels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Window {
+    /// Left edge.
+    pub x0: f64,
+    /// Top edge.
+    pub y0: f64,
+    /// Right edge.
+    pub x1: f64,
+    /// Bottom edge.
+    pub y1: f64,
+}
+
+impl Window {
+    fn area(&self) -> f64 {
+        (self.x1 - self.x0).max(0.0) * (self.y1 - self.y0).max(0.0)
+    }
+
+    fn contains(&self, p: &Point2<f64>) -> bool {
+        (self.x0..=self.x1).contains(&p.x) && (self.y0..=self.y1).contains(&p.y)
+    }
 }
 
 impl Background {
@@ -198,6 +261,10 @@ impl Background {
         let cam = &constellation.camera;
         Background {
             sorted_scores,
+            points: candidates
+                .iter()
+                .map(|c| (c.candidate.centre_px, c.score))
+                .collect(),
             area_px: f64::from(cam.width) * f64::from(cam.height),
         }
     }
@@ -206,6 +273,56 @@ impl Background {
     pub fn density(&self, score: f64) -> f64 {
         let n = self.sorted_scores.partition_point(|&s| s >= score);
         n.max(1) as f64 / self.area_px
+    }
+
+    /// The larger of [`Background::density`] and the density of candidates
+    /// scoring at least `score` inside `window`, not counting `exclude`
+    /// (the hypothesis' own confirmations): where candidates crowd around a
+    /// hypothesis (another part's marks, a dotted pattern) chance agreement
+    /// is that much likelier than the image-wide density says.
+    pub fn density_near(&self, score: f64, window: &Window, exclude: &[usize]) -> f64 {
+        let area = window.area();
+        let global = self.density(score);
+        if area < 1.0 {
+            return global;
+        }
+        let n = self
+            .points
+            .iter()
+            .enumerate()
+            .filter(|(i, (p, s))| *s >= score && window.contains(p) && !exclude.contains(i))
+            .count();
+        global.max(n as f64 / area)
+    }
+}
+
+/// Where a pose puts the constellation: the bounding box of the markers'
+/// projections, widened on each side by two projected mark diameters,
+/// clipped to the image.
+pub fn footprint(constellation: &Constellation, pose: &Isometry3<f64>) -> Window {
+    let cam = &constellation.camera;
+    let (mut x0, mut y0, mut x1, mut y1) = (
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    );
+    let mut d_max: f64 = 0.0;
+    for m in &constellation.markers {
+        let p: Point3<f64> = pose * m.position_mm;
+        if p.z <= 0.0 {
+            continue;
+        }
+        let Some(q) = cam.project(&p) else { continue };
+        (x0, y0, x1, y1) = (x0.min(q.x), y0.min(q.y), x1.max(q.x), y1.max(q.y));
+        d_max = d_max.max(cam.fx * constellation.marker.diameter_mm / p.z);
+    }
+    let margin = 2.0 * d_max;
+    Window {
+        x0: (x0 - margin).max(0.0),
+        y0: (y0 - margin).max(0.0),
+        x1: (x1 + margin).min(f64::from(cam.width)),
+        y1: (y1 + margin).min(f64::from(cam.height)),
     }
 }
 
@@ -245,7 +362,8 @@ fn ln_choose(n: usize, k: usize) -> f64 {
 }
 
 /// Verifies a pose hypothesis (see the module docs). `family` is the `T`
-/// of the test for the search that produced it.
+/// of the test for the search that produced it; `seeds` are the candidates
+/// a P3P pose was computed from (empty for a fitted hypothesis).
 pub fn verify(
     constellation: &Constellation,
     params: &VerifyParams,
@@ -253,6 +371,7 @@ pub fn verify(
     candidates: &[ScoredCandidate],
     initial: &Isometry3<f64>,
     family: f64,
+    seeds: &[usize],
 ) -> Result<Verified, Refusal> {
     let cam = &constellation.camera;
     let options = PoseOptions::default();
@@ -370,18 +489,10 @@ pub fn verify(
             pose = best.2;
         }
     }
-    let mut confirmed: Vec<(usize, usize, f64)> = Vec::new(); // (cand, marker, p)
-    let mut radii: Vec<f64> = Vec::new();
+    let mut confirmed: Vec<(usize, usize, f64)> = Vec::new(); // (cand, marker, radius)
     for (i, &(c, m, _, r)) in matches.iter().enumerate() {
-        if Some(i) == skip {
-            continue;
-        }
-        let dist = residual(&pose, c, m);
-        if dist <= r {
-            let rho = background.density(candidates[c].score);
-            let prob = 1.0 - (-rho * std::f64::consts::PI * r * r).exp();
-            confirmed.push((c, m, prob));
-            radii.push(r);
+        if Some(i) != skip && residual(&pose, c, m) <= r {
+            confirmed.push((c, m, r));
         }
     }
     // Visibility: a confirmation's half-maximum blob over its predicted
@@ -400,13 +511,12 @@ pub fn verify(
     if known.len() >= 3 {
         known.sort_by(f64::total_cmp);
         let floor = params.min_visible_fraction * known[known.len() / 2];
-        (confirmed, radii) = confirmed
+        confirmed = confirmed
             .into_iter()
-            .zip(radii)
             .zip(&shown)
             .filter(|(_, s)| s.is_none_or(|v| v >= floor))
             .map(|(x, _)| x)
-            .unzip();
+            .collect();
     }
     if confirmed.len() < 4 {
         return Err(Refusal::TooFewConfirmed(confirmed.len()));
@@ -414,9 +524,9 @@ pub fn verify(
     // Leave-one-out (with 5 or more confirmations; with 4, three points
     // fix the pose exactly and the prediction of the fourth is too noisy
     // to judge): each confirmation must also be predicted, within
-    // `gather_factor` times its radius, by the pose fitted to the others (so no single
-    // point, e.g. the fragment of an occluded mark, drags the pose onto
-    // itself).
+    // `gather_factor` times its radius, by the pose fitted to the others (so
+    // no single point, e.g. the fragment of an occluded mark, drags the pose
+    // onto itself).
     let all: Vec<Correspondence> = confirmed
         .iter()
         .map(|&(c, m, _)| Correspondence {
@@ -424,28 +534,26 @@ pub fn verify(
             pixel: candidates[c].candidate.centre_px,
         })
         .collect();
-    let mut loo_ok = vec![true; confirmed.len()];
-    for i in 0..if confirmed.len() >= 5 {
-        confirmed.len()
-    } else {
-        0
-    } {
-        let others: Vec<Correspondence> = all
-            .iter()
-            .enumerate()
-            .filter(|(j, _)| *j != i)
-            .map(|(_, c)| *c)
-            .collect();
-        let (c, m, _) = confirmed[i];
-        let r = radii[i];
-        let ok = refine_minimal(constellation, &others, &pose).is_some_and(|p| {
-            let q: Point3<f64> = p * constellation.markers[m].position_mm;
-            cam.project(&q).is_some_and(|q| {
-                (q - candidates[c].candidate.centre_px).norm() <= params.gather_factor * r
+    let loo_ok: Vec<bool> = (0..confirmed.len())
+        .map(|i| {
+            if confirmed.len() < 5 {
+                return true;
+            }
+            let others: Vec<Correspondence> = all
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(_, c)| *c)
+                .collect();
+            let (c, m, r) = confirmed[i];
+            refine_minimal(constellation, &others, &pose).is_some_and(|p| {
+                let q: Point3<f64> = p * constellation.markers[m].position_mm;
+                cam.project(&q).is_some_and(|q| {
+                    (q - candidates[c].candidate.centre_px).norm() <= params.gather_factor * r
+                })
             })
-        });
-        loo_ok[i] = ok;
-    }
+        })
+        .collect();
     let confirmed: Vec<(usize, usize, f64)> = confirmed
         .into_iter()
         .zip(&loo_ok)
@@ -455,46 +563,61 @@ pub fn verify(
     if confirmed.len() < 4 {
         return Err(Refusal::TooFewConfirmed(confirmed.len()));
     }
-    let corr: Vec<Correspondence> = confirmed
-        .iter()
-        .map(|&(c, m, _)| Correspondence {
-            marker: m,
-            pixel: candidates[c].candidate.centre_px,
-        })
-        .collect();
+    let correspondences = |set: &[(usize, usize, f64)], kept_only: bool| -> Vec<Correspondence> {
+        set.iter()
+            .filter(|&&(c, _, _)| !kept_only || candidates[c].kept)
+            .map(|&(c, m, _)| Correspondence {
+                marker: m,
+                pixel: candidates[c].candidate.centre_px,
+            })
+            .collect()
+    };
     // The pose rests on kept candidates only: at least 4 of them. A
     // candidate the filter did not keep is reported (recovered) only when
     // that pose predicts it within its radius.
-    let kept_corr: Vec<Correspondence> = corr
-        .iter()
-        .zip(&confirmed)
-        .filter(|&(_, &(c, _, _))| candidates[c].kept)
-        .map(|(k, _)| *k)
-        .collect();
-    if kept_corr.len() < 4 {
+    let kept_corr = correspondences(&confirmed, true);
+    // A thin hypothesis: three kept candidates fix the pose exactly, so
+    // only marks the filter doubted can check it. Each must then lie where
+    // that exact pose predicts it (no fit bends to it), and at most
+    // `thin_max_unconfirmed` expected markers may go unconfirmed.
+    let thin = kept_corr.len() == 3;
+    if kept_corr.len() < 3 || (thin && expected > confirmed.len() + params.thin_max_unconfirmed) {
         return Err(Refusal::TooFewConfirmed(kept_corr.len()));
     }
-    match refine(constellation, &kept_corr, &pose, &options) {
-        Ok(est) => pose = est.object_to_camera,
-        Err(e) => return Err(Refusal::Pose(e.to_string())),
+    if thin {
+        match refine_minimal(constellation, &kept_corr, &pose) {
+            Some(p) => pose = p,
+            None => {
+                return Err(Refusal::Pose(
+                    "the three kept marks fit no physical pose".into(),
+                ));
+            }
+        }
+    } else {
+        match refine(constellation, &kept_corr, &pose, &options) {
+            Ok(est) => pose = est.object_to_camera,
+            Err(e) => return Err(Refusal::Pose(e.to_string())),
+        }
     }
-    let keep: Vec<bool> = confirmed
-        .iter()
-        .zip(&radii)
-        .map(|(&(c, m, _), &r)| candidates[c].kept || residual(&pose, c, m) <= r)
-        .collect();
-    let radii: Vec<f64> = radii
-        .iter()
-        .zip(&keep)
-        .filter(|(_, k)| **k)
-        .map(|(r, _)| *r)
-        .collect();
-    let confirmed: Vec<(usize, usize, f64)> = confirmed
+    let mut confirmed: Vec<(usize, usize, f64)> = confirmed
         .into_iter()
-        .zip(&keep)
-        .filter(|(_, k)| **k)
-        .map(|(x, _)| x)
+        .filter(|&(c, m, r)| candidates[c].kept || residual(&pose, c, m) <= r)
         .collect();
+    if thin {
+        // Still thin enough? Then the pose uses every confirmation.
+        if confirmed.len() < 4 || expected > confirmed.len() + params.thin_max_unconfirmed {
+            return Err(Refusal::TooFewConfirmed(confirmed.len()));
+        }
+        match refine(
+            constellation,
+            &correspondences(&confirmed, false),
+            &pose,
+            &options,
+        ) {
+            Ok(est) => pose = est.object_to_camera,
+            Err(e) => return Err(Refusal::Pose(e.to_string())),
+        }
+    }
     let fit_rms = |pose: &Isometry3<f64>, set: &[(usize, usize, f64)]| -> f64 {
         let sum: f64 = set
             .iter()
@@ -502,32 +625,19 @@ pub fn verify(
             .sum();
         (sum / set.len().max(1) as f64).sqrt()
     };
-    let mut confirmed = confirmed;
-    let mut radii = radii;
     let mut rms = fit_rms(&pose, &confirmed);
-    let limit = |radii: &[f64]| {
-        params.max_rms_fraction * radii.iter().sum::<f64>() / radii.len().max(1) as f64
+    let limit = |set: &[(usize, usize, f64)]| {
+        params.max_rms_fraction * set.iter().map(|x| x.2).sum::<f64>() / set.len().max(1) as f64
     };
     // Too loose with 5 or more: one confirmation (typically the fragment of
     // a partly hidden mark, still inside its radius) may be dragging the
     // pose. Refit without each in turn; keep the tightest fit if it passes.
-    if rms > limit(&radii) && confirmed.len() >= 5 {
+    if rms > limit(&confirmed) && confirmed.len() >= 5 {
         let mut best: Option<(f64, usize, Isometry3<f64>)> = None;
         for j in 0..confirmed.len() {
-            let rest: Vec<(usize, usize, f64)> = confirmed
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| *i != j)
-                .map(|(_, x)| *x)
-                .collect();
-            let corr: Vec<Correspondence> = rest
-                .iter()
-                .filter(|&&(c, _, _)| candidates[c].kept)
-                .map(|&(c, m, _)| Correspondence {
-                    marker: m,
-                    pixel: candidates[c].candidate.centre_px,
-                })
-                .collect();
+            let mut rest = confirmed.clone();
+            rest.remove(j);
+            let corr = correspondences(&rest, true);
             if corr.len() < 4 {
                 continue;
             }
@@ -540,35 +650,66 @@ pub fn verify(
             }
         }
         if let Some((e, j, p)) = best {
-            let mut r = radii.clone();
-            r.remove(j);
-            let rest_ok = confirmed
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| *i != j)
-                .zip(r.iter())
-                .all(|((_, &(c, m, _)), &rad)| residual(&p, c, m) <= rad);
-            if e <= limit(&r) && rest_ok {
-                confirmed.remove(j);
-                radii = r;
+            let mut rest = confirmed.clone();
+            rest.remove(j);
+            let rest_ok = rest.iter().all(|&(c, m, r)| residual(&p, c, m) <= r);
+            if e <= limit(&rest) && rest_ok {
+                confirmed = rest;
                 pose = p;
                 rms = e;
             }
         }
     }
-    if rms > limit(&radii) {
+    if rms > limit(&confirmed) {
         return Err(Refusal::Inconsistent);
     }
     if !constellation.working_range.admits(&pose) {
         return Err(Refusal::OutOfRange);
     }
-    let mut probs: Vec<f64> = confirmed.iter().map(|x| x.2).collect();
+    // The chance of each confirmation under the null (module docs), with
+    // the density of candidates around the hypothesis when they crowd there.
+    let window = footprint(constellation, &pose);
+    // A confirmation is as strong as the fit is tight: the chance is that
+    // of landing within `eps` of the prediction, `eps` the largest residual
+    // of the confirmations (at least `precision_floor_px`, at most the
+    // radius). Choosing `eps` from the data costs a factor of the number of
+    // confirmations in the bound.
+    let eps = confirmed
+        .iter()
+        .map(|&(c, m, _)| residual(&pose, c, m))
+        .fold(params.precision_floor_px, f64::max);
+    // Three confirmations are discounted: the hypothesis' seeds (a P3P
+    // pose sits on them by construction) first, then the weakest (by their
+    // image-wide chance). The discounted ones anchor the pose; the others
+    // could have landed on any candidate near the hypothesis, themselves
+    // included.
+    let global = |&(c, _, r): &(usize, usize, f64)| -> f64 {
+        let e = eps.min(r);
+        background.density(candidates[c].score) * std::f64::consts::PI * e * e
+    };
+    let mut order: Vec<&(usize, usize, f64)> = confirmed.iter().collect();
+    order.sort_by(|a, b| {
+        seeds
+            .contains(&b.0)
+            .cmp(&seeds.contains(&a.0))
+            .then(global(b).total_cmp(&global(a)))
+    });
+    let anchors: Vec<usize> = order[..3].iter().map(|x| x.0).collect();
+    let mut probs: Vec<f64> = order[3..]
+        .iter()
+        .map(|&&(c, _, r)| {
+            let rho = background.density_near(candidates[c].score, &window, &anchors);
+            let e = eps.min(r);
+            1.0 - (-rho * std::f64::consts::PI * e * e).exp()
+        })
+        .collect();
     probs.sort_by(f64::total_cmp);
-    let c = probs.len() - 3; // the three weakest are discounted
+    let c = confirmed.len() - 3;
     let f = params.null_admissible_rate.unwrap_or(1.0);
     let ln_nfa = family.max(1.0).ln()
         + f.ln()
-        + ln_choose(expected.max(probs.len()) - 3, c)
+        + (confirmed.len() as f64).ln()
+        + ln_choose(expected.max(confirmed.len()) - 3, c)
         + probs[..c].iter().map(|p| p.max(1e-300).ln()).sum::<f64>();
     let nfa = ln_nfa.exp();
     if nfa >= params.max_false_alarms {
@@ -640,24 +781,39 @@ fn nearest_candidate(
 }
 
 /// Measures `f` of the acceptance test: over `trials` random triples of
-/// image points (uniform on the image, at least 10 px apart) each given a
-/// random ordered triple of markers, the mean number of P3P poses that are
-/// physical (in front, those marks facing the camera) and admitted by the
-/// working range. Seeded; a floor of `1 / trials` keeps it positive.
+/// image points each given a random ordered triple of markers, the mean
+/// number of P3P poses that are physical (in front, those marks facing the
+/// camera) and admitted by the working range. The points are drawn as
+/// clutter that looks like a part would: uniformly within a square the
+/// size of the constellation's image at mid working distance, placed
+/// uniformly on the image, at least 10 px apart (another part's marks or a
+/// dotted pattern; uniform points over the whole image would rarely admit
+/// a pose, and would understate `f` tens of times). Seeded; a floor of
+/// `1 / trials` keeps it positive.
 pub fn null_admissible_rate(constellation: &Constellation, trials: usize, seed: u64) -> f64 {
     let mut rng = itertag_core::Rng::for_stream(seed, 0xadd1);
     let cam = &constellation.camera;
     let n = constellation.markers.len();
+    let w = &constellation.working_range;
+    let span = constellation
+        .markers
+        .iter()
+        .flat_map(|a| {
+            constellation
+                .markers
+                .iter()
+                .map(move |b| (a.position_mm - b.position_mm).norm())
+        })
+        .fold(0.0, f64::max);
+    let (width, height) = (f64::from(cam.width) - 1.0, f64::from(cam.height) - 1.0);
+    let side = (cam.fx * span / (0.5 * (w.distance_mm[0] + w.distance_mm[1])))
+        .clamp(20.0, width.min(height));
     let mut admitted = 0usize;
     let mut done = 0usize;
     while done < trials {
+        let (x0, y0) = (rng.range(0.0, width - side), rng.range(0.0, height - side));
         let pts: Vec<Point2<f64>> = (0..3)
-            .map(|_| {
-                Point2::new(
-                    rng.range(0.0, f64::from(cam.width) - 1.0),
-                    rng.range(0.0, f64::from(cam.height) - 1.0),
-                )
-            })
+            .map(|_| Point2::new(x0 + rng.range(0.0, side), y0 + rng.range(0.0, side)))
             .collect();
         if (pts[0] - pts[1]).norm() < 10.0
             || (pts[1] - pts[2]).norm() < 10.0

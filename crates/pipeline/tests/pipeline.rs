@@ -205,6 +205,18 @@ fn bad_bundles_are_refused_naming_the_file() {
     let old = ModelBundle::load(&dir).expect("loads");
     assert_eq!(old.candidates.nest_choice, NestChoice::Smallest);
 
+    // A bundle whose `f` was measured on whole-image clutter (no
+    // `null_part_sized`) has it re-measured on part-sized clutter.
+    let verification = index["verification"].as_object_mut().expect("verification");
+    verification.remove("null_part_sized");
+    verification.insert("null_admissible_rate".into(), 0.0022.into());
+    std::fs::write(&index_path, index.to_string()).expect("write");
+    let old = ModelBundle::load(&dir).expect("loads");
+    let c = Constellation::load(config_path("knuckle")).expect("config");
+    let f = itertag_pipeline::verify::null_admissible_rate(&c, 20_000, 1);
+    assert_eq!(old.verification.null_admissible_rate, Some(f));
+    assert!(old.verification.null_part_sized && f > 0.0022);
+
     // Another constellation's config in the bundle: the identifier refuses.
     let other = Constellation::load(config_path("bridging_link")).expect("config");
     std::fs::write(

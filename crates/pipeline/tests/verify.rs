@@ -16,12 +16,22 @@
 //!   centre, inside its confirmation radius once the fit bends to it. Its
 //!   half-maximum blob covers far less than half the predicted disc: it
 //!   must confirm nothing.
+//! - image 340: mark 4 hidden by the step, marks 1-3 kept, mark 5 (on the
+//!   bevel, a 0.56 axis-ratio ellipse) scored 0.12 by the filter, below its
+//!   threshold. A P3P pose on the three kept marks must verify as a thin
+//!   hypothesis (mark 5 lying where that exact pose predicts it), and must
+//!   not once a thin hypothesis may leave no expected mark unconfirmed.
+//! - the bridging link's image 35 seen by the knuckle bundle: four of its
+//!   six marks fit a knuckle pose in the working range at 0.40 px RMS,
+//!   which the acceptance test with an image-wide null accepted (false-alarm
+//!   bound 5e-4). Chance must now refuse it: the candidates crowd around
+//!   the hypothesis and the fit is loose for marks centred to 0.1 px.
 
 use std::path::Path;
 
 use itertag_core::pose::object_to_camera_from_rvec_tvec;
 use itertag_core::{Constellation, ScoredCandidate};
-use itertag_pipeline::verify::{Background, VerifyParams, verify};
+use itertag_pipeline::verify::{Background, Refusal, VerifyParams, verify};
 use itertag_pose::{Correspondence, PoseOptions, estimate};
 use serde::Deserialize;
 
@@ -45,6 +55,9 @@ struct Fixture {
     markers: Vec<Mark>,
     candidates: Vec<ScoredCandidate>,
 }
+
+/// `f` of the knuckle bundle (`null_admissible_rate(&c, 20_000, 1)`).
+const KNUCKLE_F: f64 = 0.01955;
 
 fn load(name: &str) -> (Constellation, Fixture) {
     load_for("knuckle", name)
@@ -76,7 +89,7 @@ fn assert_right(c: &Constellation, f: &Fixture, matches: &[(usize, usize)]) {
 fn clutter_at_a_hidden_mark_is_left_out_not_a_good_mark() {
     let (c, f) = load("knuckle_000315.json");
     let params = VerifyParams {
-        null_admissible_rate: Some(0.0022),
+        null_admissible_rate: Some(KNUCKLE_F),
         ..VerifyParams::default()
     };
     let background = Background::new(&c, &f.candidates);
@@ -104,8 +117,17 @@ fn clutter_at_a_hidden_mark_is_left_out_not_a_good_mark() {
         .collect();
     assert_eq!(corr.len(), 4);
     let start = estimate(&c, &corr, &PoseOptions::default()).expect("pose of the four");
+    // T as for a 4-point identifier answer: kept 4-subsets times the ways
+    // of giving 4 points distinct ids.
     let kept = f.candidates.iter().filter(|s| s.kept).count() as f64;
-    let family = kept * (kept - 1.0) * (kept - 2.0) * (kept - 3.0) * 5.0 * 4.0 * 3.0 * 2.0;
+    let family = kept * (kept - 1.0) * (kept - 2.0) * (kept - 3.0) / 24.0 * 5.0 * 4.0 * 3.0 * 2.0;
+    // The fixture's candidates are the smallest regions of their nests,
+    // centred less precisely than the regions the pipeline now chooses; the
+    // tie-break, not the bound, is under test here.
+    let params = VerifyParams {
+        max_false_alarms: 0.01,
+        ..params
+    };
     let v = verify(
         &c,
         &params,
@@ -113,6 +135,7 @@ fn clutter_at_a_hidden_mark_is_left_out_not_a_good_mark() {
         &f.candidates,
         &start.object_to_camera,
         family,
+        &[],
     )
     .expect("the four marks verify");
     assert_eq!(v.matches.len(), 4, "{:?}", v.matches);
@@ -124,15 +147,18 @@ fn clutter_at_a_hidden_mark_is_left_out_not_a_good_mark() {
 fn a_fragment_dragging_the_fit_is_left_out() {
     let (c, f) = load("knuckle_000230.json");
     let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
+    // The gate, not the bound, is under test (a fixture of smallest-region
+    // candidates, centred less precisely than the pipeline's).
     let params = VerifyParams {
-        null_admissible_rate: Some(0.0022),
+        null_admissible_rate: Some(KNUCKLE_F),
+        max_false_alarms: 0.01,
         ..VerifyParams::default()
     };
     let background = Background::new(&c, &f.candidates);
     // T as for a 5-point identifier answer among the kept candidates.
     let kept = f.candidates.iter().filter(|s| s.kept).count() as f64;
     let family = kept * (kept - 1.0) * (kept - 2.0) * (kept - 3.0) * (kept - 4.0);
-    let v = verify(&c, &params, &background, &f.candidates, &pose, family)
+    let v = verify(&c, &params, &background, &f.candidates, &pose, family, &[])
         .expect("the four good marks verify");
     assert!(v.matches.len() >= 4, "{:?}", v.matches);
     assert_right(&c, &f, &v.matches);
@@ -142,15 +168,17 @@ fn a_fragment_dragging_the_fit_is_left_out() {
 #[test]
 fn a_sliver_of_a_hidden_mark_confirms_nothing() {
     let (c, f) = load_for("bridging_link", "bridging_link_occluded_000234.json");
+    // The gate, not the bound, is under test.
     let params = VerifyParams {
-        null_admissible_rate: Some(0.0022),
+        null_admissible_rate: Some(0.01415),
+        max_false_alarms: 0.01,
         ..VerifyParams::default()
     };
     let background = Background::new(&c, &f.candidates);
     let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
     let kept = f.candidates.iter().filter(|s| s.kept).count() as f64;
     let family = kept * (kept - 1.0) * (kept - 2.0) * (kept - 3.0) * 6.0 * 5.0 * 4.0 * 3.0;
-    let v = verify(&c, &params, &background, &f.candidates, &pose, family)
+    let v = verify(&c, &params, &background, &f.candidates, &pose, family, &[])
         .expect("the four visible marks verify");
     assert_right(&c, &f, &v.matches);
     assert_eq!(v.matches.len(), 4, "{:?}", v.matches);
@@ -160,6 +188,97 @@ fn a_sliver_of_a_hidden_mark_confirms_nothing() {
         min_visible_fraction: 0.0,
         ..params.clone()
     };
-    let w = verify(&c, &loose, &background, &f.candidates, &pose, family).expect("verifies");
+    let w = verify(&c, &loose, &background, &f.candidates, &pose, family, &[]).expect("verifies");
     assert_eq!(w.matches.len(), 5, "{:?}", w.matches);
+}
+
+#[test]
+fn three_kept_marks_and_a_doubted_one_verify_as_a_thin_hypothesis() {
+    let (c, f) = load("knuckle_000340.json");
+    let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
+    let params = VerifyParams {
+        null_admissible_rate: Some(KNUCKLE_F),
+        ..VerifyParams::default()
+    };
+    let background = Background::new(&c, &f.candidates);
+    let kept: Vec<usize> = (0..f.candidates.len())
+        .filter(|&i| f.candidates[i].kept)
+        .collect();
+    assert_eq!(kept.len(), 3, "the fixture keeps three candidates");
+    // T as for the P3P search: kept triples times ordered marker triples.
+    let family = 5.0 * 4.0 * 3.0;
+    let v = verify(
+        &c,
+        &params,
+        &background,
+        &f.candidates,
+        &pose,
+        family,
+        &kept,
+    )
+    .expect("three kept marks and the doubted mark 5 verify");
+    assert_eq!(v.matches.len(), 4, "{:?}", v.matches);
+    assert_right(&c, &f, &v.matches);
+    assert!(
+        v.matches.iter().any(|&(k, _)| !f.candidates[k].kept),
+        "the doubted mark is among the confirmations"
+    );
+    assert!(v.nfa < params.max_false_alarms, "{}", v.nfa);
+    // Mark 4 is expected but hidden: with no expected mark allowed
+    // unconfirmed, the thin hypothesis is refused.
+    let strict = VerifyParams {
+        thin_max_unconfirmed: 0,
+        ..params.clone()
+    };
+    assert!(
+        verify(
+            &c,
+            &strict,
+            &background,
+            &f.candidates,
+            &pose,
+            family,
+            &kept
+        )
+        .is_err()
+    );
+}
+
+#[test]
+fn another_parts_marks_do_not_verify() {
+    let (c, f) = load("knuckle_model_on_bridging_link_000035.json");
+    let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
+    let params = VerifyParams {
+        null_admissible_rate: Some(KNUCKLE_F),
+        ..VerifyParams::default()
+    };
+    let background = Background::new(&c, &f.candidates);
+    // T as for a 4-point identifier answer among the 6 kept candidates.
+    let family = 15.0 * 5.0 * 4.0 * 3.0 * 2.0;
+    let refusal = verify(&c, &params, &background, &f.candidates, &pose, family, &[])
+        .expect_err("another part's marks are refused");
+    let Refusal::Chance(nfa) = refusal else {
+        panic!("refused by chance, not {refusal:?}");
+    };
+    // Every other gate passes: with a lax bound the four confirm.
+    let lax = VerifyParams {
+        max_false_alarms: 0.5,
+        ..params.clone()
+    };
+    let v = verify(&c, &lax, &background, &f.candidates, &pose, family, &[])
+        .expect("verifies under a lax bound");
+    assert_eq!(v.matches.len(), 4, "{:?}", v.matches);
+    assert!((v.nfa - nfa).abs() < 1e-12 * nfa.max(1.0));
+    assert!(nfa > params.max_false_alarms, "{nfa}");
+}
+
+#[test]
+fn f_measured_on_part_sized_clutter_exceeds_whole_image_clutter() {
+    // Uniform points over the whole image (the earlier null) gave the
+    // knuckle 0.0022 admissible poses per hypothesis; clutter the size of
+    // the part admits several times more.
+    let (c, _) = load("knuckle_000340.json");
+    let f = itertag_pipeline::verify::null_admissible_rate(&c, 20_000, 1);
+    assert!((f - KNUCKLE_F).abs() < 1e-9, "{f}");
+    assert!(f > 5.0 * 0.0022, "{f}");
 }
