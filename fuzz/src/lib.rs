@@ -65,6 +65,8 @@ fn feature(v: f64) -> CandidateFeatures {
         profile_flatness: v,
         half_max_area: v,
         half_max_axis_ratio: v,
+        area_outside_range: v,
+        half_max_area_outside_range: v,
     }
 }
 

@@ -88,12 +88,27 @@ pub(crate) fn quick_contrast(image: GrayView<'_>, region: &Region, sign: f64) ->
     sign * (sum / n - median(&mut ring)) / 255.0
 }
 
+/// How far `area` lies outside `[lo, hi]`, in log units (0 inside).
+fn outside(area: f64, (lo, hi): (f64, f64)) -> f64 {
+    let area = area.max(0.5);
+    if area > hi {
+        (area / hi).ln()
+    } else if area < lo {
+        (lo / area).ln()
+    } else {
+        0.0
+    }
+}
+
 /// Describes one region; `None` when it has the wrong polarity.
+/// `typical_area_px`: a face-on mark's area at mid working distance;
+/// `area_range_px`: the areas a whole mark can show over the range.
 pub(crate) fn describe(
     image: GrayView<'_>,
     region: &Region,
     appearance: Appearance,
     typical_area_px: f64,
+    area_range_px: (f64, f64),
 ) -> Option<Candidate> {
     let n = region.len();
     if n == 0 {
@@ -241,6 +256,11 @@ pub(crate) fn describe(
             profile_flatness: profile.0,
             half_max_area: profile.1,
             half_max_axis_ratio: profile.2,
+            area_outside_range: outside(nf, area_range_px),
+            half_max_area_outside_range: outside(
+                profile.1 * typical_area_px.max(1.0),
+                area_range_px,
+            ),
         },
         half_max_blob: Some(HalfMaxBlob {
             axis_ratio: profile.3,
@@ -375,7 +395,8 @@ mod tests {
             }
         }
         let img = itertag_core::GrayImage::new(w, h, pixels).expect("img");
-        let c = describe(img.view(), &region, Appearance::Bright, 78.5).expect("bright");
+        let c =
+            describe(img.view(), &region, Appearance::Bright, 78.5, (20.0, 300.0)).expect("bright");
         assert!(
             (c.centre_px.x - cx).abs() < 0.05 && (c.centre_px.y - cy).abs() < 0.05,
             "{:?}",
@@ -389,8 +410,27 @@ mod tests {
         );
         assert!(f.solidity > 0.85 && f.axis_ratio > 0.95, "{f:?}");
         assert!(f.contrast > 0.7, "{f:?}");
+        // A disc within the range's mark areas is not outside it, whatever
+        // its size; against a range of larger marks it is, by ln(lo / area).
+        assert_eq!(f.area_outside_range, 0.0);
+        assert_eq!(f.half_max_area_outside_range, 0.0);
+        let near = describe(
+            img.view(),
+            &region,
+            Appearance::Bright,
+            78.5,
+            (160.0, 900.0),
+        )
+        .expect("bright")
+        .features;
+        let area = region.len() as f64;
+        assert!(
+            (near.area_outside_range - (160.0 / area).ln()).abs() < 1e-9,
+            "{near:?}"
+        );
+        assert!(near.half_max_area_outside_range > 0.3, "{near:?}");
         // The same region read as a dark mark has the wrong polarity.
-        assert!(describe(img.view(), &region, Appearance::Dark, 78.5).is_none());
+        assert!(describe(img.view(), &region, Appearance::Dark, 78.5, (20.0, 300.0)).is_none());
     }
 
     #[test]
@@ -421,7 +461,7 @@ mod tests {
                 }
             }
             let img = itertag_core::GrayImage::new(w, h, pixels).expect("img");
-            describe(img.view(), &region, Appearance::Bright, 78.5).expect("bright")
+            describe(img.view(), &region, Appearance::Bright, 78.5, (20.0, 300.0)).expect("bright")
         };
         let pair = paint(&[(20.0, 20.0), (33.0, 20.0)], false);
         let window = pair.features.half_max_axis_ratio;

@@ -193,6 +193,7 @@ impl CandidateDetector {
                 &regions[chosen],
                 self.expected.appearance,
                 self.expected.typical_area_px(),
+                self.expected.mark_area_range_px(),
             ));
         }
         Ok(out)

@@ -152,6 +152,17 @@ impl ExpectedMarkSize {
         std::f64::consts::FRAC_PI_4 * self.typical_diameter_px.powi(2)
     }
 
+    /// The areas a whole mark can show over the working range, pixels:
+    /// `(min, max)`, the farthest, most tilted disc (an ellipse of the far
+    /// diameter and the smallest minor axis) and the nearest face-on one.
+    pub fn mark_area_range_px(&self) -> (f64, f64) {
+        let q = std::f64::consts::FRAC_PI_4;
+        (
+            q * self.far_diameter_px * self.min_diameter_px,
+            q * self.max_diameter_px.powi(2),
+        )
+    }
+
     /// MSER area limits `(min, max)` in pixels under `params`.
     pub fn area_limits_px(&self, params: &CandidateParams) -> (i32, i32) {
         let min_disc = std::f64::consts::FRAC_PI_4 * self.min_diameter_px.powi(2);

@@ -227,8 +227,12 @@ pub(crate) struct TrainFilterArgs {
     /// Where to write the model (JSON, itertag-filter/1).
     #[arg(long, value_name = "FILTER.json")]
     out: PathBuf,
-    /// Features: the paper's seven, or ours (the paper's plus contrast, shape and texture).
-    #[arg(long, default_value = "extended", value_parser = ["paper", "extended"])]
+    /// Features: the paper's seven; ours ("extended", the default: the
+    /// paper's plus contrast, shape, texture and the grey-level profile);
+    /// or ours with both areas measured against the working range
+    /// ("ranged": marks nearer or farther than any training mark still look
+    /// like marks, but sizes inside the range tell nothing).
+    #[arg(long, default_value = "extended", value_parser = ["paper", "extended", "ranged"])]
     features: String,
     /// Candidate settings as JSON (fields of CandidateParams).
     #[arg(long, value_name = "JSON")]
@@ -247,17 +251,22 @@ pub(crate) struct TrainFilterArgs {
     min_leaf: usize,
 }
 
+/// The feature set a `--features` value names (clap has checked it).
+pub(crate) fn feature_set(name: &str) -> FeatureSet {
+    match name {
+        "paper" => FeatureSet::Paper,
+        "extended" => FeatureSet::Extended,
+        _ => FeatureSet::Ranged,
+    }
+}
+
 pub(crate) fn run_train_filter(args: &TrainFilterArgs) -> Result<()> {
     let dataset = Dataset::load(&args.dataset)?;
     let c = &dataset.constellation;
     let detector = CandidateDetector::new(c, parse_params(&args.params)?);
     let images = train_images(&dataset)?;
     let started = std::time::Instant::now();
-    let feature_set = if args.features == "paper" {
-        FeatureSet::Paper
-    } else {
-        FeatureSet::Extended
-    };
+    let feature_set = feature_set(&args.features);
     let params = ForestParams {
         seed: args.seed,
         trees: args.trees,

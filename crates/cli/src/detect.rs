@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Args;
 use itertag_candidates::{CandidateDetector, CandidateParams};
-use itertag_core::{Dataset, FeatureSet};
+use itertag_core::Dataset;
 use itertag_filtering::ForestParams;
 use itertag_identification::{TrainingOptions, train};
 use itertag_pipeline::verify::VerifyParams;
@@ -33,8 +33,10 @@ pub(crate) struct TrainArgs {
     /// Identifier variant: the paper's encoding or ours.
     #[arg(long, value_enum, default_value = "improved")]
     identifier: VariantArg,
-    /// Filter features: the paper's seven or ours.
-    #[arg(long, default_value = "extended", value_parser = ["paper", "extended"])]
+    /// Filter features: the paper's seven, ours ("extended", the default),
+    /// or ours with both areas measured against the working range
+    /// ("ranged"; see `itertag train-filter --help`).
+    #[arg(long, default_value = "extended", value_parser = ["paper", "extended", "ranged"])]
     features: String,
     /// Seed of the forest and the identifier's training views.
     #[arg(long, default_value_t = 1)]
@@ -57,11 +59,7 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
     let detector = CandidateDetector::new(&c, params);
     let images = crate::candidates::train_images(&dataset)?;
     let started = std::time::Instant::now();
-    let features = if args.features == "paper" {
-        FeatureSet::Paper
-    } else {
-        FeatureSet::Extended
-    };
+    let features = crate::candidates::feature_set(&args.features);
     let forest = ForestParams {
         seed: args.seed,
         ..ForestParams::default()

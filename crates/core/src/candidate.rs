@@ -47,6 +47,17 @@ pub struct CandidateFeatures {
     pub half_max_area: f64,
     /// Minor over major axis of the half-maximum set.
     pub half_max_axis_ratio: f64,
+    /// How far the region's area lies outside the areas a mark can have
+    /// over the config's working range: `ln(area / max)` above it,
+    /// `ln(min / area)` below, 0 inside. Unlike `normalized_area`, it says
+    /// nothing about where in the range a mark is, so a filter trained on
+    /// a few images does not learn the sizes those images happened to hold.
+    /// 0 in files written before it existed.
+    #[serde(default)]
+    pub area_outside_range: f64,
+    /// As `area_outside_range`, for the half-maximum set's area.
+    #[serde(default)]
+    pub half_max_area_outside_range: f64,
 }
 
 /// Which features a filter model uses.
@@ -60,6 +71,12 @@ pub enum FeatureSet {
     /// inside and around, saturation, an outer ring and the grey-level
     /// profile around the centre (flatness, half-maximum area and shape).
     Extended,
+    /// `Extended` with both areas measured against the working range
+    /// (`area_outside_range`, `half_max_area_outside_range`) instead of
+    /// against the mid-range mark: a mark nearer or farther than any
+    /// training mark, but within the range, looks no different (the
+    /// filter cannot use where in the range a region's size lies).
+    Ranged,
 }
 
 impl FeatureSet {
@@ -69,6 +86,7 @@ impl FeatureSet {
         match self {
             FeatureSet::Paper => &FEATURE_NAMES[..PAPER_FEATURES],
             FeatureSet::Extended => &FEATURE_NAMES,
+            FeatureSet::Ranged => &RANGED_NAMES,
         }
     }
 
@@ -93,9 +111,40 @@ impl FeatureSet {
             f.half_max_area,
             f.half_max_axis_ratio,
         ];
+        if self == FeatureSet::Ranged {
+            let mut v = all.to_vec();
+            v[0] = f.area_outside_range;
+            v[HALF_MAX_AREA] = f.half_max_area_outside_range;
+            return v;
+        }
         all[..self.names().len()].to_vec()
     }
 }
+
+/// Position of `half_max_area` in [`FEATURE_NAMES`].
+const HALF_MAX_AREA: usize = 15;
+
+/// [`FeatureSet::Ranged`]'s features, in vector order: [`FEATURE_NAMES`]
+/// with both areas measured against the working range.
+const RANGED_NAMES: [&str; 17] = [
+    "area_outside_range",
+    "circularity",
+    "solidity",
+    "extent",
+    "mean_intensity",
+    "centroid_x",
+    "centroid_y",
+    "contrast",
+    "peak_contrast",
+    "axis_ratio",
+    "inside_std",
+    "ring_std",
+    "saturated_fraction",
+    "outer_contrast",
+    "profile_flatness",
+    "half_max_area_outside_range",
+    "half_max_axis_ratio",
+];
 
 /// How many of [`FEATURE_NAMES`] are the paper's.
 const PAPER_FEATURES: usize = 7;
@@ -184,7 +233,18 @@ mod tests {
             profile_flatness: 15.0,
             half_max_area: 16.0,
             half_max_axis_ratio: 17.0,
+            area_outside_range: 18.0,
+            half_max_area_outside_range: 19.0,
         };
+        let ranged = FeatureSet::Ranged.vector(&f);
+        assert_eq!(ranged.len(), FeatureSet::Ranged.names().len());
+        let mut expected: Vec<f64> = (1..=17).map(f64::from).collect();
+        (expected[0], expected[15]) = (18.0, 19.0);
+        assert_eq!(ranged, expected);
+        assert_eq!(
+            FeatureSet::Ranged.names()[15],
+            "half_max_area_outside_range"
+        );
         let ours = FeatureSet::Extended.vector(&f);
         let paper = FeatureSet::Paper.vector(&f);
         assert_eq!(ours.len(), FeatureSet::Extended.names().len());

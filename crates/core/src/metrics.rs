@@ -280,6 +280,8 @@ mod tests {
             profile_flatness: 0.0,
             half_max_area: 0.0,
             half_max_axis_ratio: 0.0,
+            area_outside_range: 0.0,
+            half_max_area_outside_range: 0.0,
         };
         ScoredCandidate {
             candidate: Candidate {

@@ -25,6 +25,8 @@ fn sample(rng: &mut Rng, mark: bool) -> (Candidate, bool) {
         profile_flatness: if mark { 0.6 } else { 0.2 } + noise(rng, 0.1),
         half_max_area: 1.0,
         half_max_axis_ratio: 0.8,
+        area_outside_range: 0.0,
+        half_max_area_outside_range: 0.0,
     };
     (
         Candidate {
