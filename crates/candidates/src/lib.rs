@@ -133,41 +133,87 @@ impl CandidateDetector {
         // Overlapping sets ("nests"): regions of one pass are nested or
         // disjoint, so visiting them by increasing area, a region either
         // touches no earlier one (it starts a nest), lies over the regions
-        // of one nest (it joins it) or over several (it spans marks: no
-        // candidate). The first pixel fixes the order of equal areas.
+        // of one nest (it joins it) or over several. Over several, it joins
+        // them into one when at most one of them holds a region of a
+        // quarter of its area or of half the smallest mark area or more
+        // (specks of a textured or noisy mark's interior, each a nest of
+        // its own until the mark's region spans them); otherwise it spans
+        // marks (or marks on a common halo) and is no candidate. The first
+        // pixel fixes the order of equal areas.
         regions.sort_by_key(|r| (r.len(), r.first().map(|&(x, y)| (y, x))));
         let width = image.width();
         let idx = |&(x, y): &(i32, i32)| y as usize * width + x as usize;
         let mut owner = vec![u32::MAX; width * image.height()];
-        let mut nests: Vec<Vec<usize>> = Vec::new();
+        // Below half the smallest area a whole mark can show, a nest is
+        // a speck.
+        let speck_px = 0.5 * self.expected.mark_area_range_px().0;
+        // Union-find over nest ids; `largest[root]`: its largest region.
+        let mut parent: Vec<u32> = Vec::new();
+        let mut largest: Vec<usize> = Vec::new();
+        let mut member: Vec<(usize, u32)> = Vec::new(); // (region, nest id)
+        fn root(parent: &mut [u32], mut x: u32) -> u32 {
+            while parent[x as usize] != x {
+                let up = parent[parent[x as usize] as usize];
+                parent[x as usize] = up;
+                x = up;
+            }
+            x
+        }
+        let mut touched: Vec<u32> = Vec::new();
         for (ri, region) in regions.iter().enumerate() {
-            let mut nest: Option<u32> = None;
-            let mut several = false;
+            touched.clear();
             for p in region {
                 let o = owner[idx(p)];
-                if o == u32::MAX {
-                    continue;
-                }
-                match nest {
-                    None => nest = Some(o),
-                    Some(n) if n != o => {
-                        several = true;
-                        break;
+                if o != u32::MAX {
+                    let r = root(&mut parent, o);
+                    if !touched.contains(&r) {
+                        touched.push(r);
                     }
-                    Some(_) => {}
                 }
             }
-            if several {
-                continue;
-            }
-            let id = nest.unwrap_or_else(|| {
-                nests.push(Vec::new());
-                (nests.len() - 1) as u32
-            });
-            nests[id as usize].push(ri);
+            let id = match touched.len() {
+                0 => {
+                    parent.push(parent.len() as u32);
+                    largest.push(0);
+                    (parent.len() - 1) as u32
+                }
+                1 => touched[0],
+                _ => {
+                    let big = touched
+                        .iter()
+                        .filter(|&&r| {
+                            let a = largest[r as usize];
+                            4 * a >= region.len() || a as f64 >= speck_px
+                        })
+                        .count();
+                    if big > 1 {
+                        continue;
+                    }
+                    let keep = touched[0];
+                    for &r in &touched[1..] {
+                        parent[r as usize] = keep;
+                        largest[keep as usize] = largest[keep as usize].max(largest[r as usize]);
+                    }
+                    keep
+                }
+            };
+            largest[id as usize] = largest[id as usize].max(region.len());
+            member.push((ri, id));
             for p in region {
                 owner[idx(p)] = id;
             }
+        }
+        // Nests in the order their first region was visited; regions in
+        // visiting order (smallest first).
+        let mut slot: Vec<Option<usize>> = vec![None; parent.len()];
+        let mut nests: Vec<Vec<usize>> = Vec::new();
+        for &(ri, id) in &member {
+            let r = root(&mut parent, id) as usize;
+            let k = *slot[r].get_or_insert_with(|| {
+                nests.push(Vec::new());
+                nests.len() - 1
+            });
+            nests[k].push(ri);
         }
         let sign = match self.expected.appearance {
             Appearance::Bright => 1.0,

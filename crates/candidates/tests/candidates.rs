@@ -373,3 +373,70 @@ fn the_highest_contrast_region_of_a_nest_is_the_whole_mark_not_a_speck() {
         disc.centre_px
     );
 }
+
+#[test]
+fn specks_inside_one_mark_make_one_candidate_but_two_near_marks_make_two() {
+    let c = config("knuckle");
+    let detector = CandidateDetector::new(&c, CandidateParams::default());
+    let (w, h) = (240usize, 160usize);
+    // A disc (radius 6) holding two brighter specks 5 px apart: each speck
+    // is a nest of its own until the disc's region spans both; the disc
+    // must be the candidate (it used to be refused as spanning two nests,
+    // leaving two specks 1.3-2.4 px off the mark's centre).
+    let grey = noisy_image(w, h, 5, 2, |x, y| {
+        let d = ((x - 80.0).powi(2) + (y - 80.0).powi(2)).sqrt();
+        let s1 = ((x - 77.5).powi(2) + (y - 80.0).powi(2)).sqrt();
+        let s2 = ((x - 82.5).powi(2) + (y - 80.0).powi(2)).sqrt();
+        if s1 < 1.3 || s2 < 1.3 {
+            250.0
+        } else if d < 6.0 {
+            170.0
+        } else {
+            40.0
+        }
+    });
+    let at = |found: &[itertag_core::Candidate], x: f64, y: f64| -> Vec<itertag_core::Candidate> {
+        found
+            .iter()
+            .filter(|k| (k.centre_px.x - x).abs() < 7.0 && (k.centre_px.y - y).abs() < 7.0)
+            .cloned()
+            .collect()
+    };
+    let found = detector.detect(&grey).expect("detect");
+    let mark = at(&found, 80.0, 80.0);
+    assert_eq!(mark.len(), 1, "one candidate for the mark: {mark:?}");
+    assert!(
+        mark[0].area_px > 90,
+        "the disc, not a speck: {} px",
+        mark[0].area_px
+    );
+    assert!(
+        (mark[0].centre_px.x - 80.0).abs() < 0.3 && (mark[0].centre_px.y - 80.0).abs() < 0.3,
+        "{:?}",
+        mark[0].centre_px
+    );
+    // Two discs 3 px apart (edge to edge) on a shared dim halo: a region
+    // spanning both is no candidate, each disc is one.
+    let grey = noisy_image(w, h, 6, 2, |x, y| {
+        let a = ((x - 100.0).powi(2) + (y - 80.0).powi(2)).sqrt();
+        let b = ((x - 115.0).powi(2) + (y - 80.0).powi(2)).sqrt();
+        if a < 6.0 {
+            200.0
+        } else if b < 6.0 {
+            185.0
+        } else if (x - 107.5).abs() < 16.0 && (y - 80.0).abs() < 9.0 {
+            80.0
+        } else {
+            40.0
+        }
+    });
+    let found = detector.detect(&grey).expect("detect");
+    for x in [100.0, 115.0] {
+        let near = at(&found, x, 80.0);
+        let disc: Vec<_> = near
+            .iter()
+            .filter(|k| (k.centre_px.x - x).abs() < 0.5 && (k.centre_px.y - 80.0).abs() < 0.5)
+            .collect();
+        assert_eq!(disc.len(), 1, "disc at {x}: {near:?} of {found:?}");
+    }
+}
