@@ -53,7 +53,7 @@
 //! number of confirmations `k`). Three confirmations can always be had (a
 //! pose has six degrees of freedom), so three are discounted: a P3P
 //! hypothesis' seeds (its pose sits on them by construction), otherwise
-//! the weakest. With `m` expected markers and `c = k - 3` further
+//! the strongest (the bound must hold whichever three anchor the pose). With `m` expected markers and `c = k - 3` further
 //! confirmations of probabilities `p_i`, the number of false alarms is
 //! bounded by
 //!
@@ -679,10 +679,10 @@ pub fn verify(
         .map(|&(c, m, _)| residual(&pose, c, m))
         .fold(params.precision_floor_px, f64::max);
     // Three confirmations are discounted: the hypothesis' seeds (a P3P
-    // pose sits on them by construction) first, then the weakest (by their
-    // image-wide chance). The discounted ones anchor the pose; the others
-    // could have landed on any candidate near the hypothesis, themselves
-    // included.
+    // pose sits on them by construction) first, then the strongest (by
+    // their image-wide chance): the bound must hold whichever three anchor
+    // the pose, so the weakest are the ones counted. The others could have
+    // landed on any candidate near the hypothesis, themselves included.
     let global = |&(c, _, r): &(usize, usize, f64)| -> f64 {
         let e = eps.min(r);
         background.density(candidates[c].score) * std::f64::consts::PI * e * e
@@ -692,7 +692,7 @@ pub fn verify(
         seeds
             .contains(&b.0)
             .cmp(&seeds.contains(&a.0))
-            .then(global(b).total_cmp(&global(a)))
+            .then(global(a).total_cmp(&global(b)))
     });
     let anchors: Vec<usize> = order[..3].iter().map(|x| x.0).collect();
     let mut probs: Vec<f64> = order[3..]
