@@ -162,9 +162,12 @@ impl CandidateDetector {
         let mut touched: Vec<u32> = Vec::new();
         for (ri, region) in regions.iter().enumerate() {
             touched.clear();
+            let mut last = u32::MAX;
             for p in region {
                 let o = owner[idx(p)];
-                if o != u32::MAX {
+                // Neighbouring pixels mostly share their owner.
+                if o != u32::MAX && o != last {
+                    last = o;
                     let r = root(&mut parent, o);
                     if !touched.contains(&r) {
                         touched.push(r);

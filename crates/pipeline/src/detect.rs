@@ -617,10 +617,13 @@ impl Pipeline {
         let n = c.markers.len();
         let pool = &kept[..kept.len().min(self.bundle.verification.search_candidates)];
         let mut scoredposes: Vec<SearchPose> = Vec::new();
-        let points: Vec<(nalgebra::Point2<f64>, bool)> = scored
+        // Every candidate's centre and whether it was kept, by x (each
+        // prediction looks only at the strip within its reach).
+        let mut points: Vec<(nalgebra::Point2<f64>, bool)> = scored
             .iter()
             .map(|s| (s.candidate.centre_px, s.kept))
             .collect();
+        points.sort_by(|a, b| a.0.x.total_cmp(&b.0.x));
         let models: Vec<Point3<f64>> = c.markers.iter().map(|m| m.position_mm).collect();
         for t in subsets(pool.len(), 3) {
             // Rays through the three candidates (distortion removed once).
@@ -671,7 +674,10 @@ impl Pipeline {
                                 // The nearest kept candidate in reach, else
                                 // the nearest doubted one.
                                 let mut near = (f64::INFINITY, false);
-                                for &(k, is_kept) in &points {
+                                let from = points.partition_point(|p| p.0.x < q.x - r);
+                                for &(k, is_kept) in
+                                    points[from..].iter().take_while(|p| p.0.x <= q.x + r)
+                                {
                                     let dd = (k - q).norm();
                                     let better =
                                         (is_kept && !near.1) || (is_kept == near.1 && dd < near.0);
