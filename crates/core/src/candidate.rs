@@ -126,25 +126,12 @@ const HALF_MAX_AREA: usize = 15;
 
 /// [`FeatureSet::Ranged`]'s features, in vector order: [`FEATURE_NAMES`]
 /// with both areas measured against the working range.
-const RANGED_NAMES: [&str; 17] = [
-    "area_outside_range",
-    "circularity",
-    "solidity",
-    "extent",
-    "mean_intensity",
-    "centroid_x",
-    "centroid_y",
-    "contrast",
-    "peak_contrast",
-    "axis_ratio",
-    "inside_std",
-    "ring_std",
-    "saturated_fraction",
-    "outer_contrast",
-    "profile_flatness",
-    "half_max_area_outside_range",
-    "half_max_axis_ratio",
-];
+const RANGED_NAMES: [&str; 17] = {
+    let mut names = FEATURE_NAMES;
+    names[0] = "area_outside_range";
+    names[HALF_MAX_AREA] = "half_max_area_outside_range";
+    names
+};
 
 /// How many of [`FEATURE_NAMES`] are the paper's.
 const PAPER_FEATURES: usize = 7;

@@ -13,17 +13,23 @@
 //!    assignment verifies, the network's runners-up (Murty's k-best
 //!    assignments, `assignments_per_subset` in all) are tried for the best
 //!    `RUNNER_UP_SUBSETS` subsets.
-//! 2. **P3P search** (only when nothing above verified): every triple of the
-//!    best `search_candidates` kept candidates against every ordered triple
-//!    of markers (P3P in Rust, [`itertag_pose::native_p3p`]: the search makes
-//!    thousands of calls per frame); each P3P pose is scored by how many other expected markers
-//!    land on kept candidates, and the best few are verified; a search
-//!    result must confirm `min_search_confirmations` markers (5), since its
-//!    hypotheses are many (with 4 allowed, and candidates from a trial
-//!    choice of MSER region, a rendered pipe-flange frame gave a wrong pose
-//!    through three right marks and one clutter candidate at a false-alarm
-//!    bound of 2e-3). This copes when clutter
-//!    confuses the network.
+//! 2. **P3P search** (only when nothing above verified, and also with only
+//!    3 kept candidates): every triple of the best `search_candidates` kept
+//!    candidates against every ordered triple of markers (P3P in Rust,
+//!    [`itertag_pose::native_p3p`]: the search makes thousands of calls per
+//!    frame); each P3P pose is scored by how many other expected markers
+//!    land on kept candidates, then on any candidate, and the best few are
+//!    verified, the triple's candidates as the seeds the test discounts. A
+//!    search result must confirm `min_search_confirmations` markers (5), or
+//!    at least 4 with at most `thin_max_unconfirmed` (1) expected markers
+//!    unconfirmed: its hypotheses are many (with any 4 allowed, and
+//!    candidates from a trial choice of MSER region, a rendered pipe-flange
+//!    frame gave a wrong pose through three right marks and one clutter
+//!    candidate, 4 of 8 expected markers confirmed, at a false-alarm bound
+//!    of 2e-3 under the test as it then was). A pose on three kept
+//!    candidates and a doubted one is a thin hypothesis
+//!    ([`crate::verify`]). This copes when clutter confuses the network
+//!    and when the filter doubts a good mark.
 //!
 //! The identifier stage stops early only once a verified hypothesis
 //! explains every kept candidate scoring at least 0.5 (or finds it where it
@@ -650,12 +656,12 @@ impl Pipeline {
                             })
                         });
                         for pose in poses {
-                            let (mut hits, mut any) = (0usize, 0usize);
+                            let (mut kept_hits, mut hits) = (0usize, 0usize);
                             let mut err = 0.0;
                             for (mi, m) in c.markers.iter().enumerate() {
                                 // The seed marks sit on their own candidates.
                                 if triple.contains(&mi) {
-                                    hits += 1;
+                                    kept_hits += 1;
                                     continue;
                                 }
                                 let p: Point3<f64> = pose * m.position_mm;
@@ -686,16 +692,16 @@ impl Pipeline {
                                     }
                                 }
                                 if near.0.is_finite() {
-                                    any += 1;
-                                    hits += usize::from(near.1);
+                                    hits += 1;
+                                    kept_hits += usize::from(near.1);
                                     err += near.0;
                                 }
                             }
-                            if any >= 1 {
+                            if hits >= 1 {
                                 let seeds = [pool[t[0]], pool[t[1]], pool[t[2]]];
                                 scoredposes.push(SearchPose {
-                                    kept_hits: hits,
-                                    hits: any,
+                                    kept_hits,
+                                    hits,
                                     err,
                                     pose,
                                     seeds,
