@@ -12,21 +12,30 @@ import sys
 
 
 def main() -> None:
+    if len(sys.argv) != 3:
+        sys.exit("usage: scripts/foreign_marks.py MODEL_USE_CASE IMAGES_DATASET")
     a, b = sys.argv[1], sys.argv[2]
     src = os.path.join("datasets", b)
-    with open(os.path.join(src, "labels.json"), encoding="utf-8") as f:
-        labels = json.load(f)
-    with open(os.path.join("configs", f"{a}.json"), encoding="utf-8") as f:
-        config = json.load(f)
-    ids = [m["id"] for m in config["markers"]]
+    paths = [os.path.join(src, "labels.json"), os.path.join("configs", f"{a}.json")]
+    for path in paths:
+        if not os.path.isfile(path):
+            sys.exit(f"{path}: not found (render datasets/{b} first; run from the repository root)")
+    try:
+        with open(paths[0], encoding="utf-8") as f:
+            labels = json.load(f)
+        with open(paths[1], encoding="utf-8") as f:
+            config = json.load(f)
+        ids = [m["id"] for m in config["markers"]]
+        entries = [e for e in labels["images"] if e["split"] == "test"]
+    except (ValueError, KeyError, TypeError) as e:
+        sys.exit(f"{paths[0]} or {paths[1]}: not a dataset and a constellation config ({e!r})")
     images = [
         {
             "file": os.path.join("..", b, e["file"]),
             "markers": [{"id": i, "visible": False} for i in ids],
             "split": "test",
         }
-        for e in labels["images"]
-        if e["split"] == "test"
+        for e in entries
     ]
     out = os.path.join("datasets", f"{a}_sees_{b}")
     tmp = out + ".part"
