@@ -277,7 +277,8 @@ impl Background {
 
     /// The larger of [`Background::density`] and the density of candidates
     /// scoring at least `score` inside `window`, not counting `exclude`
-    /// (the hypothesis' own confirmations): where candidates crowd around a
+    /// (the confirmations anchoring the hypothesis' pose): where candidates
+    /// crowd around a
     /// hypothesis (another part's marks, a dotted pattern) chance agreement
     /// is that much likelier than the image-wide density says.
     pub fn density_near(&self, score: f64, window: &Window, exclude: &[usize]) -> f64 {
@@ -695,22 +696,23 @@ pub fn verify(
             .then(global(a).total_cmp(&global(b)))
     });
     let anchors: Vec<usize> = order[..3].iter().map(|x| x.0).collect();
-    let mut probs: Vec<f64> = order[3..]
+    let ln_chances: f64 = order[3..]
         .iter()
         .map(|&&(c, _, r)| {
             let rho = background.density_near(candidates[c].score, &window, &anchors);
             let e = eps.min(r);
-            1.0 - (-rho * std::f64::consts::PI * e * e).exp()
+            (1.0 - (-rho * std::f64::consts::PI * e * e).exp())
+                .max(1e-300)
+                .ln()
         })
-        .collect();
-    probs.sort_by(f64::total_cmp);
+        .sum();
     let c = confirmed.len() - 3;
     let f = params.null_admissible_rate.unwrap_or(1.0);
     let ln_nfa = family.max(1.0).ln()
         + f.ln()
         + (confirmed.len() as f64).ln()
         + ln_choose(expected.max(confirmed.len()) - 3, c)
-        + probs[..c].iter().map(|p| p.max(1e-300).ln()).sum::<f64>();
+        + ln_chances;
     let nfa = ln_nfa.exp();
     if nfa >= params.max_false_alarms {
         return Err(Refusal::Chance(nfa));
