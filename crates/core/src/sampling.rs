@@ -50,8 +50,12 @@ impl WorkingRange {
 
 /// How far outside the working range a pose may lie and still be taken for
 /// a real one: the range describes planned operation, and a part is
-/// sometimes seen a little beyond it.
-pub const RANGE_SLACK_DISTANCE: [f64; 2] = [0.8, 1.25];
+/// sometimes seen a little beyond it. Distance is measured well (rendered
+/// test poses: depth errors under 1%), so 10% either way; every pose the
+/// range admits makes chance agreement likelier (`f` of the acceptance
+/// test grows with it), and another part's marks fitting a pose 22% beyond
+/// the range was a false identification with a 25% slack.
+pub const RANGE_SLACK_DISTANCE: [f64; 2] = [0.9, 1.1];
 /// Extra tilt (degrees) accepted beyond `max_tilt_deg`.
 pub const RANGE_SLACK_TILT_DEG: f64 = 10.0;
 /// Extra roll (degrees) accepted on each side of `roll_deg`.

@@ -26,6 +26,11 @@
 //!   which the acceptance test with an image-wide null accepted (false-alarm
 //!   bound 5e-4). Chance must now refuse it: the candidates crowd around
 //!   the hypothesis and the fit is loose for marks centred to 0.1 px.
+//! - the occluded bridging link's image 206 seen by the knuckle bundle:
+//!   four of its marks fit a knuckle pose at 0.065 px RMS, 1222 mm away
+//!   (the knuckle's range ends at 1000 mm), false-alarm bound 6e-4. The
+//!   working range must refuse it; widened to hold that distance, every
+//!   other gate passes.
 
 use std::path::Path;
 
@@ -52,12 +57,14 @@ struct Mark {
 #[derive(Deserialize)]
 struct Fixture {
     pose: Pose,
+    /// The labels (absent for another part's image: none is visible).
+    #[serde(default)]
     markers: Vec<Mark>,
     candidates: Vec<ScoredCandidate>,
 }
 
 /// `f` of the knuckle bundle (`null_admissible_rate(&c, 20_000, 1)`).
-const KNUCKLE_F: f64 = 0.01955;
+const KNUCKLE_F: f64 = 0.0172;
 
 fn load(name: &str) -> (Constellation, Fixture) {
     load_for("knuckle", name)
@@ -270,6 +277,30 @@ fn another_parts_marks_do_not_verify() {
     assert_eq!(v.matches.len(), 4, "{:?}", v.matches);
     assert!((v.nfa - nfa).abs() < 1e-12 * nfa.max(1.0));
     assert!(nfa > params.max_false_alarms, "{nfa}");
+}
+
+#[test]
+fn another_parts_marks_beyond_the_working_range_do_not_verify() {
+    let (c, f) = load("knuckle_model_on_bridging_link_occluded_000206.json");
+    let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
+    let params = VerifyParams {
+        null_admissible_rate: Some(KNUCKLE_F),
+        ..VerifyParams::default()
+    };
+    // T as for a 4-point identifier answer among the 6 kept candidates.
+    let family = 15.0 * 5.0 * 4.0 * 3.0 * 2.0;
+    let background = Background::new(&c, &f.candidates);
+    let refusal = verify(&c, &params, &background, &f.candidates, &pose, family, &[])
+        .expect_err("a pose 22% beyond the range is refused");
+    assert!(matches!(refusal, Refusal::OutOfRange), "{refusal:?}");
+    // The range alone refuses it: widened to 1150 mm, the four confirm
+    // tightly enough to pass the chance test.
+    let mut wide = c.clone();
+    wide.working_range.distance_mm[1] = 1150.0;
+    let v = verify(&wide, &params, &background, &f.candidates, &pose, family, &[])
+        .expect("verifies in a wider range");
+    assert_eq!(v.matches.len(), 4, "{:?}", v.matches);
+    assert!(v.reprojection_rms_px < 0.1, "{}", v.reprojection_rms_px);
 }
 
 #[test]
