@@ -439,7 +439,11 @@ impl Pipeline {
                 let Ok(answers) = answers else { continue };
                 for answer in answers {
                     let t = Instant::now();
-                    let family = choose(kept.len(), set.len()) * falling(n, set.len());
+                    // `T`: the subsets of this size the identifier is
+                    // shown (drawn from the best kept candidates, by score
+                    // alone) times every assignment of ids to them.
+                    let shown = sets.iter().filter(|s| s.len() == set.len()).count();
+                    let family = shown as f64 * falling(n, set.len());
                     self.verify_answer(
                         scored,
                         &background,
@@ -462,7 +466,10 @@ impl Pipeline {
             let hypotheses = self.p3p_search(scored, &kept);
             outcome.identify_ms += ms(t.elapsed());
             let t = Instant::now();
-            let family = choose(kept.len(), 3) * falling(n, 3);
+            // `T`: the triples of the candidates the search draws from
+            // times the ordered marker triples.
+            let drawn = kept.len().min(params.search_candidates);
+            let family = choose(drawn, 3) * falling(n, 3);
             for (pose, seeds) in hypotheses {
                 findings.hypotheses += 1;
                 match verify(c, params, &background, scored, &pose, family, &seeds) {
