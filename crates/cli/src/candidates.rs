@@ -304,14 +304,16 @@ pub(crate) fn train_filter(
     let c = &dataset.constellation;
     let results = detect_all(dataset, images, detector, "candidates");
     let mut samples = Vec::new();
+    let mut groups = Vec::new();
     let mut errors = 0;
-    for (label, result) in images.iter().zip(results) {
+    for (image, (label, result)) in images.iter().zip(results).enumerate() {
         match result {
             Ok(candidates) => {
                 let labels = itertag_core::metrics::training_labels(c, label, &candidates);
                 for (cand, is_mark) in candidates.into_iter().zip(labels) {
                     if let Some(is_mark) = is_mark {
                         samples.push((cand, is_mark));
+                        groups.push(image);
                     }
                 }
             }
@@ -321,7 +323,8 @@ pub(crate) fn train_filter(
             }
         }
     }
-    let model = FilterModel::train(&samples, feature_set, c.marker.appearance, params)?;
+    let model =
+        FilterModel::train_grouped(&samples, &groups, feature_set, c.marker.appearance, params)?;
     Ok((model, errors))
 }
 

@@ -84,9 +84,19 @@ fn select(rows: &[Vec<f64>], idx: &[usize], columns: &[usize]) -> Result<DenseMa
 
 impl RandomForest {
     /// Trains on `rows` (feature vectors) and binary `labels` (true = mark).
+    ///
+    /// With `groups` (one id per row: the image it came from), each tree's
+    /// bootstrap draws whole groups, so a row is out of bag only for trees
+    /// that saw nothing of its image: the marks of one image share pose,
+    /// blur and lighting, and a tree that saw some of them scores the
+    /// others as if they were training data (with 10 training images the
+    /// per-row estimate set the threshold at 0.33 and the test split kept
+    /// 92% of its marks). Without, rows are drawn one by one, stratified by
+    /// class.
     pub fn fit(
         rows: &[Vec<f64>],
         labels: &[bool],
+        groups: Option<&[usize]>,
         params: &ForestParams,
     ) -> Result<(Self, OutOfBag)> {
         let n = rows.len();
@@ -97,14 +107,48 @@ impl RandomForest {
         let mut members = Vec::with_capacity(params.trees);
         let (mut oob_sum, mut oob_count) = (vec![0.0; n], vec![0usize; n]);
         let y_all: Vec<u32> = labels.iter().map(|&l| u32::from(l)).collect();
+        let pos: Vec<usize> = (0..n).filter(|&i| labels[i]).collect();
+        let neg: Vec<usize> = (0..n).filter(|&i| !labels[i]).collect();
+        // The rows of each group, groups in order of first appearance.
+        let members_of: Vec<Vec<usize>> = match groups {
+            Some(g) if g.len() == n => {
+                let mut ids: Vec<usize> = g.to_vec();
+                ids.sort_unstable();
+                ids.dedup();
+                let mut out = vec![Vec::new(); ids.len()];
+                for (i, id) in g.iter().enumerate() {
+                    if let Ok(k) = ids.binary_search(id) {
+                        out[k].push(i);
+                    }
+                }
+                out
+            }
+            _ => Vec::new(),
+        };
         for t in 0..params.trees {
-            // Bootstrap, stratified so every tree sees both classes.
             let mut sample = Vec::with_capacity(n);
-            let pos: Vec<usize> = (0..n).filter(|&i| labels[i]).collect();
-            let neg: Vec<usize> = (0..n).filter(|&i| !labels[i]).collect();
-            for group in [&pos, &neg] {
-                for _ in 0..group.len() {
-                    sample.push(group[rng.below(group.len())]);
+            if members_of.len() >= 2 {
+                // Whole groups with replacement; redrawn (a few times) until
+                // both classes are in.
+                for _ in 0..8 {
+                    sample.clear();
+                    for _ in 0..members_of.len() {
+                        sample.extend_from_slice(&members_of[rng.below(members_of.len())]);
+                    }
+                    let marks = sample.iter().filter(|&&i| labels[i]).count();
+                    if marks > 0 && marks < sample.len() {
+                        break;
+                    }
+                }
+            }
+            let classes = sample.iter().filter(|&&i| labels[i]).count();
+            if classes == 0 || classes == sample.len() {
+                // Rows one by one, stratified so every tree sees both classes.
+                sample.clear();
+                for group in [&pos, &neg] {
+                    for _ in 0..group.len() {
+                        sample.push(group[rng.below(group.len())]);
+                    }
                 }
             }
             let mut in_bag = vec![false; n];
@@ -291,5 +335,59 @@ impl Member {
         Ok((0..idx.len())
             .map(|r| if cols > 1 { *proba.get((r, 1)) } else { 0.0 })
             .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Mean out-of-bag score of the marks.
+    fn mean_oob_of_marks(oob: &OutOfBag, labels: &[bool]) -> f64 {
+        let s: Vec<f64> = oob
+            .probabilities
+            .iter()
+            .zip(labels)
+            .filter(|(_, l)| **l)
+            .filter_map(|(p, _)| *p)
+            .collect();
+        s.iter().sum::<f64>() / s.len() as f64
+    }
+
+    #[test]
+    fn grouped_out_of_bag_scores_come_from_unseen_groups() {
+        // Twelve images; the marks of an image share a look of their own
+        // (near-identical rows), clutter is the same everywhere. Per row,
+        // a mark's out-of-bag score comes from trees that saw its twins;
+        // per image it does not, and marks look less sure.
+        let mut rng = Rng::new(9);
+        let (mut rows, mut labels, mut groups) = (Vec::new(), Vec::new(), Vec::new());
+        for g in 0..12 {
+            let look = [rng.range(-3.0, 3.0), rng.range(-3.0, 3.0)];
+            for k in 0..30 {
+                let mark = k < 5;
+                let row = if mark {
+                    vec![look[0] + rng.range(-0.01, 0.01), look[1] + rng.range(-0.01, 0.01)]
+                } else {
+                    vec![rng.range(-3.0, 3.0), rng.range(-3.0, 3.0)]
+                };
+                rows.push(row);
+                labels.push(mark);
+                groups.push(g);
+            }
+        }
+        let params = ForestParams {
+            trees: 40,
+            ..ForestParams::default()
+        };
+        let (_, per_row) = RandomForest::fit(&rows, &labels, None, &params).expect("fit");
+        let (_, per_image) =
+            RandomForest::fit(&rows, &labels, Some(&groups), &params).expect("fit");
+        let (a, b) = (
+            mean_oob_of_marks(&per_row, &labels),
+            mean_oob_of_marks(&per_image, &labels),
+        );
+        assert!(a > 0.8, "per row {a}");
+        assert!(b < a - 0.3, "per image {b} vs per row {a}");
     }
 }

@@ -9,7 +9,9 @@
 //!
 //! Threshold: chosen on the training data's out-of-bag probabilities (each
 //! training candidate scored only by trees that did not see it, so the
-//! estimate is honest): the highest threshold that still keeps
+//! estimate is honest; with [`FilterModel::train_grouped`], as `itertag
+//! train` does, only by trees that saw nothing of its image, since the
+//! marks of one image look alike): the highest threshold that still keeps
 //! [`TARGET_RECALL`] of the training marks. The model records the
 //! out-of-bag true and false positive rates at that threshold.
 //!
@@ -111,9 +113,42 @@ fn appearance_name(a: Appearance) -> &'static str {
 }
 
 impl FilterModel {
-    /// Trains from candidates and whether each matches a labelled mark.
+    /// Trains from candidates and whether each matches a labelled mark
+    /// (out-of-bag estimates per candidate: see [`FilterModel::train_grouped`]
+    /// for candidates from images).
     pub fn train(
         candidates: &[(Candidate, bool)],
+        feature_set: FeatureSet,
+        appearance: Appearance,
+        params: &ForestParams,
+    ) -> Result<Self> {
+        Self::train_with(candidates, None, feature_set, appearance, params)
+    }
+
+    /// As [`FilterModel::train`], with the image each candidate came from
+    /// (`images[i]` for `candidates[i]`): the forest's bootstrap draws whole
+    /// images, so the out-of-bag scores that set the threshold come from
+    /// images a tree never saw ([`forest::RandomForest::fit`]).
+    pub fn train_grouped(
+        candidates: &[(Candidate, bool)],
+        images: &[usize],
+        feature_set: FeatureSet,
+        appearance: Appearance,
+        params: &ForestParams,
+    ) -> Result<Self> {
+        if images.len() != candidates.len() {
+            return Err(FilterError::Forest(format!(
+                "{} image ids for {} candidates",
+                images.len(),
+                candidates.len()
+            )));
+        }
+        Self::train_with(candidates, Some(images), feature_set, appearance, params)
+    }
+
+    fn train_with(
+        candidates: &[(Candidate, bool)],
+        images: Option<&[usize]>,
         feature_set: FeatureSet,
         appearance: Appearance,
         params: &ForestParams,
@@ -132,7 +167,7 @@ impl FilterModel {
             .map(|(c, _)| feature_set.vector(&c.features))
             .collect();
         let labels: Vec<bool> = candidates.iter().map(|(_, l)| *l).collect();
-        let (forest, oob) = RandomForest::fit(&rows, &labels, params)?;
+        let (forest, oob) = RandomForest::fit(&rows, &labels, images, params)?;
         let (threshold, tpr, fpr) = choose_threshold(&oob.probabilities, &labels);
         Ok(FilterModel {
             feature_set,

@@ -43,7 +43,8 @@ fn bench(c: &mut Criterion) {
         // first 80 images, the identifier with its default views.
         let detector = CandidateDetector::new(&constellation, CandidateParams::default());
         let mut samples = Vec::new();
-        for (r, png) in renders.iter().zip(&pngs).take(TRAIN) {
+        let mut images = Vec::new();
+        for (i, (r, png)) in renders.iter().zip(&pngs).take(TRAIN).enumerate() {
             let image = decode_image(png, Path::new("bench.png")).expect("decode");
             let label = ImageLabel {
                 file: String::new(),
@@ -55,15 +56,18 @@ fn bench(c: &mut Criterion) {
             };
             let cands = detector.detect(&image).expect("detect");
             let labels = training_labels(&constellation, &label, &cands);
+            let before = samples.len();
             samples.extend(
                 cands
                     .into_iter()
                     .zip(labels)
                     .filter_map(|(c, l)| l.map(|l| (c, l))),
             );
+            images.resize(images.len() + samples.len() - before, i);
         }
-        let filter = FilterModel::train(
+        let filter = FilterModel::train_grouped(
             &samples,
+            &images,
             FeatureSet::Extended,
             constellation.marker.appearance,
             &ForestParams::default(),
