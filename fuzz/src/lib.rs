@@ -85,6 +85,7 @@ fn candidate(x: f64, y: f64, v: f64) -> Candidate {
             axis_ratio: v,
             area_px: 40.0 * v,
         }),
+        clipped: v > 0.5,
     }
 }
 

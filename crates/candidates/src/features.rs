@@ -234,8 +234,23 @@ pub(crate) fn describe(
         Point2::new(centroid.0, centroid.1)
     };
     let profile = profile_features(image, centre_px, r_eq, sign, background, typical_area_px);
+    // A mark cut by a straight edge: its arc gives the centre (the
+    // features above stay those of the blob as seen).
+    let plausible = nf >= 0.25 * area_range_px.0 && nf <= area_range_px.1;
+    let arc_centre = if plausible {
+        crate::arc::clipped_centre(
+            image,
+            centre_px,
+            r_eq,
+            sign,
+            background,
+            extreme - sign * background,
+        )
+    } else {
+        None
+    };
     Some(Candidate {
-        centre_px,
+        centre_px: arc_centre.unwrap_or(centre_px),
         area_px: n,
         bbox_px: [x0, y0, bw as i32, bh as i32],
         features: CandidateFeatures {
@@ -266,6 +281,7 @@ pub(crate) fn describe(
             axis_ratio: profile.3,
             area_px: profile.4,
         }),
+        clipped: arc_centre.is_some(),
     })
 }
 

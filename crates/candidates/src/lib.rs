@@ -23,6 +23,7 @@
 //! Not here: deciding which candidates are marks (the `filtering` crate).
 
 mod annotate;
+mod arc;
 mod decode;
 mod error;
 mod features;

@@ -174,6 +174,12 @@ pub struct Candidate {
     /// `None` when not measured (files written before it existed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub half_max_blob: Option<HalfMaxBlob>,
+    /// Whether `centre_px` is that of the ellipse through the visible arc
+    /// of a mark cut by a straight edge, not the blob's centroid (which a
+    /// cut moves off the centre). Such a centre is less sure: the verifier
+    /// accepts it only where the pose fitted without it predicts it.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub clipped: bool,
 }
 
 /// The half-maximum blob around a candidate's centre.

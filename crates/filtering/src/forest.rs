@@ -367,7 +367,10 @@ mod tests {
             for k in 0..30 {
                 let mark = k < 5;
                 let row = if mark {
-                    vec![look[0] + rng.range(-0.01, 0.01), look[1] + rng.range(-0.01, 0.01)]
+                    vec![
+                        look[0] + rng.range(-0.01, 0.01),
+                        look[1] + rng.range(-0.01, 0.01),
+                    ]
                 } else {
                     vec![rng.range(-3.0, 3.0), rng.range(-3.0, 3.0)]
                 };

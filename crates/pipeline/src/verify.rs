@@ -524,7 +524,8 @@ pub fn verify(
     }
     // Leave-one-out (with 5 or more confirmations; with 4, three points
     // fix the pose exactly and the prediction of the fourth is too noisy
-    // to judge): each confirmation must also be predicted, within
+    // to judge, except for a clipped mark, see below): each confirmation
+    // must also be predicted, within
     // `gather_factor` times its radius, by the pose fitted to the others (so
     // no single point, e.g. the fragment of an occluded mark, drags the pose
     // onto itself).
@@ -535,9 +536,15 @@ pub fn verify(
             pixel: candidates[c].candidate.centre_px,
         })
         .collect();
+    // A clipped mark's centre (from the arc of its outline) is checked
+    // this way whenever the others can fix a pose, and must lie within its
+    // confirmation radius of their prediction: an arc fit over little more
+    // than half the outline can be off by a pixel or more.
     let loo_ok: Vec<bool> = (0..confirmed.len())
         .map(|i| {
-            if confirmed.len() < 5 {
+            let (c, m, r) = confirmed[i];
+            let clipped = candidates[c].candidate.clipped;
+            if confirmed.len() < 5 && !clipped {
                 return true;
             }
             let others: Vec<Correspondence> = all
@@ -546,12 +553,11 @@ pub fn verify(
                 .filter(|(j, _)| *j != i)
                 .map(|(_, c)| *c)
                 .collect();
-            let (c, m, r) = confirmed[i];
+            let reach = if clipped { r } else { params.gather_factor * r };
             refine_minimal(constellation, &others, &pose).is_some_and(|p| {
                 let q: Point3<f64> = p * constellation.markers[m].position_mm;
-                cam.project(&q).is_some_and(|q| {
-                    (q - candidates[c].candidate.centre_px).norm() <= params.gather_factor * r
-                })
+                cam.project(&q)
+                    .is_some_and(|q| (q - candidates[c].candidate.centre_px).norm() <= reach)
             })
         })
         .collect();

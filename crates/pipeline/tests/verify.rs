@@ -297,8 +297,16 @@ fn another_parts_marks_beyond_the_working_range_do_not_verify() {
     // tightly enough to pass the chance test.
     let mut wide = c.clone();
     wide.working_range.distance_mm[1] = 1150.0;
-    let v = verify(&wide, &params, &background, &f.candidates, &pose, family, &[])
-        .expect("verifies in a wider range");
+    let v = verify(
+        &wide,
+        &params,
+        &background,
+        &f.candidates,
+        &pose,
+        family,
+        &[],
+    )
+    .expect("verifies in a wider range");
     assert_eq!(v.matches.len(), 4, "{:?}", v.matches);
     assert!(v.reprojection_rms_px < 0.1, "{}", v.reprojection_rms_px);
 }

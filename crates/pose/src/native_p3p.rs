@@ -411,7 +411,11 @@ mod tests {
             }
             for &o in &ours {
                 let (p, _) = eval(&a, o);
-                let size: f64 = a.iter().enumerate().map(|(i, k)| k.abs() * o.abs().powi(4 - i as i32)).sum();
+                let size: f64 = a
+                    .iter()
+                    .enumerate()
+                    .map(|(i, k)| k.abs() * o.abs().powi(4 - i as i32))
+                    .sum();
                 assert!(p.abs() <= 1e-3 * size.max(1.0), "{a:?}: {o} -> {p}");
             }
         }

@@ -1,0 +1,327 @@
+//! The centre of a partly hidden mark from the visible arc of its outline.
+//!
+//! A mark cut by a straight edge (a step of the part, a tool's edge) shows
+//! a disc minus a cap: its grey-weighted centroid moves away from the cut,
+//! by 0.6-3 px on the rendered knuckle's step-clipped mark, where whole
+//! marks are centred to 0.1 px. The outline of such a blob is an elliptic
+//! arc plus a straight chord. Here the outline is found at half maximum
+//! along rays from the centroid; when an ellipse through all of it fits
+//! badly but a straight run of it (the chord) can be split off and the rest
+//! fits an ellipse tightly, spanning more than half of it, the ellipse's
+//! centre is the mark's. Otherwise (whole marks, clutter, other shapes)
+//! there is no answer and the centroid stands.
+
+use itertag_core::GrayView;
+use nalgebra::{Matrix5, Point2, Vector5};
+
+/// Rays cast from the centroid.
+const RAYS: usize = 48;
+/// Step along a ray, pixels.
+const STEP_PX: f64 = 0.25;
+/// An ellipse through every outline point fitting this well (RMS, pixels)
+/// means an unclipped outline: nothing to do.
+const WHOLE_RMS_PX: f64 = 0.12;
+/// Outline points within this of the chord's line belong to it, pixels.
+const CHORD_TOLERANCE_PX: f64 = 0.3;
+/// Fewest rays on the chord (a shorter cut hardly moves the centroid).
+const MIN_CHORD_RAYS: usize = 6;
+/// Outline points this close to the chord's line (beyond its tolerance)
+/// are left out of the arc: where the cut meets the outline, blur mixes
+/// the two.
+const CORNER_MARGIN_PX: f64 = 1.0;
+/// Fewest arc points for the ellipse fit.
+const MIN_ARC_POINTS: usize = 16;
+/// Largest RMS of the arc about its fitted ellipse, pixels.
+const ARC_RMS_PX: f64 = 0.12;
+/// Smallest distance of the centre from the cut, pixels.
+const MIN_CENTRE_MARGIN_PX: f64 = 1.0;
+/// Smallest share of the ellipse seen.
+const MIN_SEEN_FRACTION: f64 = 0.6;
+/// Smallest marks (equivalent radius, pixels) whose outline is measured.
+const MIN_RADIUS_PX: f64 = 3.0;
+
+/// Bilinear grey level at `(x, y)`; `None` outside the image.
+fn bilinear(image: GrayView<'_>, x: f64, y: f64) -> Option<f64> {
+    let (x0, y0) = (x.floor(), y.floor());
+    let (tx, ty) = (x - x0, y - y0);
+    let (xi, yi) = (x0 as i64, y0 as i64);
+    let v = |dx: i64, dy: i64| image.get(xi + dx, yi + dy).map(f64::from);
+    let (a, b, c, d) = (v(0, 0)?, v(1, 0)?, v(0, 1)?, v(1, 1)?);
+    Some((a * (1.0 - tx) + b * tx) * (1.0 - ty) + (c * (1.0 - tx) + d * tx) * ty)
+}
+
+/// A conic `a x^2 + b xy + c y^2 + d x + e y + f = 0` with `a + c = 1`,
+/// fitted by least squares to points (relative to some origin); `None`
+/// when degenerate or not an ellipse. Returns the coefficients.
+fn fit_ellipse(points: &[(f64, f64)]) -> Option<[f64; 6]> {
+    if points.len() < 5 {
+        return None;
+    }
+    // Unknowns (a, b, d, e, f) with c = 1 - a:
+    // a (x^2 - y^2) + b xy + d x + e y + f = -y^2.
+    let mut ata = Matrix5::<f64>::zeros();
+    let mut atb = Vector5::<f64>::zeros();
+    for &(x, y) in points {
+        let row = Vector5::new(x * x - y * y, x * y, x, y, 1.0);
+        ata += row * row.transpose();
+        atb += row * (-y * y);
+    }
+    let s = ata.cholesky()?.solve(&atb);
+    let (a, b, d, e, f) = (s[0], s[1], s[2], s[3], s[4]);
+    let c = 1.0 - a;
+    let conic = [a, b, c, d, e, f];
+    (b * b - 4.0 * a * c < 0.0 && conic.iter().all(|v| v.is_finite())).then_some(conic)
+}
+
+/// Centre of a conic (where its gradient vanishes).
+fn conic_centre(q: &[f64; 6]) -> Option<(f64, f64)> {
+    let [a, b, c, d, e, _] = *q;
+    let det = 4.0 * a * c - b * b;
+    if det.abs() < 1e-12 {
+        return None;
+    }
+    Some(((b * e - 2.0 * c * d) / det, (b * d - 2.0 * a * e) / det))
+}
+
+/// Approximate geometric distance of a point from a conic (value over
+/// gradient norm).
+fn conic_distance(q: &[f64; 6], (x, y): (f64, f64)) -> f64 {
+    let [a, b, c, d, e, f] = *q;
+    let v = a * x * x + b * x * y + c * y * y + d * x + e * y + f;
+    let gx = 2.0 * a * x + b * y + d;
+    let gy = b * x + 2.0 * c * y + e;
+    v.abs() / (gx * gx + gy * gy).sqrt().max(1e-12)
+}
+
+fn rms(q: &[f64; 6], points: &[(f64, f64)]) -> f64 {
+    let s: f64 = points.iter().map(|&p| conic_distance(q, p).powi(2)).sum();
+    (s / points.len().max(1) as f64).sqrt()
+}
+
+/// The centre of a mark cut by a straight edge, from the arc of its
+/// outline (module docs), or `None` when the outline is whole, not an
+/// ellipse plus a chord, or not measurable. `centroid`: the blob's
+/// centroid; `r_eq`: its equivalent radius; `sign`: 1 for bright marks, -1
+/// for dark; `background`: the local background grey level; `peak`: the
+/// blob's contrast (signed, above background).
+pub(crate) fn clipped_centre(
+    image: GrayView<'_>,
+    centroid: Point2<f64>,
+    r_eq: f64,
+    sign: f64,
+    background: f64,
+    peak: f64,
+) -> Option<Point2<f64>> {
+    if r_eq < MIN_RADIUS_PX || peak <= 0.0 {
+        return None;
+    }
+    let level = 0.5 * peak;
+    let reach = 3.0 * r_eq + 3.0;
+    // Outline points (relative to the centroid) and their ray index.
+    let mut outline: Vec<(usize, (f64, f64))> = Vec::with_capacity(RAYS);
+    for k in 0..RAYS {
+        let angle = std::f64::consts::TAU * k as f64 / RAYS as f64;
+        let (dx, dy) = (angle.cos(), angle.sin());
+        let mut prev = (
+            0.0,
+            sign * (bilinear(image, centroid.x, centroid.y)? - background),
+        );
+        if prev.1 < level {
+            return None;
+        }
+        let mut t = STEP_PX;
+        while t <= reach {
+            let v =
+                sign * (bilinear(image, centroid.x + t * dx, centroid.y + t * dy)? - background);
+            if v < level {
+                let frac = (prev.1 - level) / (prev.1 - v).max(1e-12);
+                let r = prev.0 + frac * (t - prev.0);
+                outline.push((k, (r * dx, r * dy)));
+                break;
+            }
+            prev = (t, v);
+            t += STEP_PX;
+        }
+    }
+    if outline.len() < RAYS {
+        // Some ray never left the blob: it runs into something else.
+        return None;
+    }
+    let points: Vec<(f64, f64)> = outline.iter().map(|o| o.1).collect();
+    if fit_ellipse(&points).is_some_and(|q| rms(&q, &points) <= WHOLE_RMS_PX) {
+        return None;
+    }
+    // The chord: the line through two outline points with the most
+    // points within tolerance, found among pairs a few rays apart.
+    let mut best: Option<(usize, (f64, f64), (f64, f64))> = None; // (count, point, unit normal)
+    for i in 0..RAYS {
+        for gap in 3..=RAYS / 4 {
+            let (p, q) = (points[i], points[(i + gap) % RAYS]);
+            let (ux, uy) = (q.0 - p.0, q.1 - p.1);
+            let len = (ux * ux + uy * uy).sqrt();
+            if len < 1e-6 {
+                continue;
+            }
+            let n = (-uy / len, ux / len);
+            let count = points
+                .iter()
+                .filter(|&&s| ((s.0 - p.0) * n.0 + (s.1 - p.1) * n.1).abs() <= CHORD_TOLERANCE_PX)
+                .count();
+            if best.is_none_or(|b| count > b.0) {
+                best = Some((count, p, n));
+            }
+        }
+    }
+    let (count, p, mut n) = best?;
+    if count < MIN_CHORD_RAYS {
+        return None;
+    }
+    // Orient the normal from the line towards the centroid (the origin).
+    let offset = -(p.0 * n.0 + p.1 * n.1);
+    if offset < 0.0 {
+        n = (-n.0, -n.1);
+    }
+    let side = |s: (f64, f64)| (s.0 - p.0) * n.0 + (s.1 - p.1) * n.1;
+    // The arc: every point well on the centroid's side of the line. (A
+    // point beyond the line means the outline is not a disc minus a cap.)
+    if points
+        .iter()
+        .any(|&s| side(s) < -CHORD_TOLERANCE_PX - CORNER_MARGIN_PX)
+    {
+        return None;
+    }
+    let arc: Vec<(f64, f64)> = points
+        .iter()
+        .copied()
+        .filter(|&s| side(s) > CHORD_TOLERANCE_PX + CORNER_MARGIN_PX)
+        .collect();
+    if arc.len() < MIN_ARC_POINTS {
+        return None;
+    }
+    let q = fit_ellipse(&arc)?;
+    if rms(&q, &arc) > ARC_RMS_PX {
+        return None;
+    }
+    let (cx, cy) = conic_centre(&q)?;
+    // The cut hides a cap: the centre lies on the centroid's side of the
+    // line but nearer the line than the centroid is, within the blob's
+    // reach, and the whole ellipse is larger than what is seen.
+    let c_side = side((cx, cy));
+    if !(c_side > 0.0 && c_side < side((0.0, 0.0))) || cx.hypot(cy) > r_eq {
+        return None;
+    }
+    // Only clearly visible marks: the centre at least `MIN_CENTRE_MARGIN_PX`
+    // inside the cut, and the share of the ellipse seen at least
+    // `MIN_SEEN_FRACTION` (a mark whose centre or more than half of whose
+    // disc is hidden is not visible, and near that line the pixels cannot
+    // tell). In the ellipse's own unit-circle frame the cut lies at
+    // `h = c_side / w` from the centre (`w`: the ellipse's half-width
+    // across the cut), and a cap `acos h - h sqrt(1 - h^2)` of `pi` is hidden.
+    let [a, b, c, _, _, _] = q;
+    let det = a * c - 0.25 * b * b;
+    let inside = -(a * cx * cx + b * cx * cy + c * cy * cy + q[3] * cx + q[4] * cy + q[5]);
+    if det <= 0.0 || inside <= 0.0 {
+        return None;
+    }
+    let w = (inside * (c * n.0 * n.0 - b * n.0 * n.1 + a * n.1 * n.1) / det).sqrt();
+    let h = (c_side / w).min(1.0);
+    let seen = 1.0 - (h.acos() - h * (1.0 - h * h).sqrt()) / std::f64::consts::PI;
+    if c_side < MIN_CENTRE_MARGIN_PX || seen < MIN_SEEN_FRACTION {
+        return None;
+    }
+    Some(Point2::new(centroid.x + cx, centroid.y + cy))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use itertag_core::GrayImage;
+
+    /// A bright ellipse (semi-axes `ax`, `ay`, rotated by `rot`) on a dark
+    /// background, 4x supersampled; pixels with `hide(x, y)` show the
+    /// background.
+    fn paint(
+        centre: (f64, f64),
+        (ax, ay, rot): (f64, f64, f64),
+        hide: impl Fn(f64, f64) -> bool,
+    ) -> GrayImage {
+        let (w, h) = (64usize, 64usize);
+        let mut px = vec![0u8; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let mut cover = 0.0;
+                for sy in 0..4 {
+                    for sx in 0..4 {
+                        let (fx, fy) = (
+                            x as f64 + (sx as f64 + 0.5) / 4.0 - 0.5,
+                            y as f64 + (sy as f64 + 0.5) / 4.0 - 0.5,
+                        );
+                        let (dx, dy) = (fx - centre.0, fy - centre.1);
+                        let (u, v) = (
+                            dx * rot.cos() + dy * rot.sin(),
+                            -dx * rot.sin() + dy * rot.cos(),
+                        );
+                        if (u / ax).powi(2) + (v / ay).powi(2) <= 1.0 && !hide(fx, fy) {
+                            cover += 1.0 / 16.0;
+                        }
+                    }
+                }
+                px[y * w + x] = (30.0 + 200.0 * cover) as u8;
+            }
+        }
+        GrayImage::new(w, h, px).expect("image")
+    }
+
+    fn centroid(img: &GrayImage) -> Point2<f64> {
+        let (mut s, mut sx, mut sy) = (0.0, 0.0, 0.0);
+        for y in 0..img.height() {
+            for x in 0..img.width() {
+                let v = f64::from(img.view().get(x as i64, y as i64).unwrap_or(0)) - 30.0;
+                s += v;
+                sx += v * x as f64;
+                sy += v * y as f64;
+            }
+        }
+        Point2::new(sx / s, sy / s)
+    }
+
+    #[test]
+    fn a_disc_cut_by_an_edge_is_centred_by_its_arc() {
+        let centre = (31.3, 30.6);
+        // A straight edge 2.5 px from the centre hides the cap beyond it.
+        let img = paint(centre, (8.0, 6.5, 0.4), |x, y| {
+            0.8 * x + 0.6 * y > 0.8 * 31.3 + 0.6 * 30.6 + 2.5
+        });
+        let c = centroid(&img);
+        let off = (c - Point2::new(centre.0, centre.1)).norm();
+        assert!(off > 1.0, "the centroid moves off: {off}");
+        let r_eq = (std::f64::consts::PI * 8.0 * 6.5 * 0.8 / std::f64::consts::PI).sqrt();
+        let got = clipped_centre(img.view(), c, r_eq, 1.0, 30.0, 200.0).expect("clipped");
+        let err = (got - Point2::new(centre.0, centre.1)).norm();
+        assert!(err < 0.2, "arc centre {got} off by {err}");
+    }
+
+    #[test]
+    fn a_mark_cut_near_its_centre_gives_no_answer() {
+        // The edge 0.5 px from the centre: about half the disc is hidden,
+        // too close to the labels' line to call it visible.
+        let img = paint((31.3, 30.6), (8.0, 6.5, 0.4), |x, y| {
+            0.8 * x + 0.6 * y > 0.8 * 31.3 + 0.6 * 30.6 + 0.5
+        });
+        let c = centroid(&img);
+        assert!(clipped_centre(img.view(), c, 5.0, 1.0, 30.0, 200.0).is_none());
+    }
+
+    #[test]
+    fn whole_marks_and_other_shapes_give_no_answer() {
+        let whole = paint((31.3, 30.6), (8.0, 6.5, 0.4), |_, _| false);
+        let c = centroid(&whole);
+        assert!(clipped_centre(whole.view(), c, 6.5, 1.0, 30.0, 200.0).is_none());
+        // A square is not a disc minus a cap.
+        let square = paint((31.3, 30.6), (40.0, 40.0, 0.0), |x, y| {
+            (x - 31.3).abs() > 7.0 || (y - 30.6).abs() > 7.0
+        });
+        let c = centroid(&square);
+        assert!(clipped_centre(square.view(), c, 7.9, 1.0, 30.0, 200.0).is_none());
+    }
+}
