@@ -26,6 +26,11 @@
 //!   which the acceptance test with an image-wide null accepted (false-alarm
 //!   bound 5e-4). Chance must now refuse it: the candidates crowd around
 //!   the hypothesis and the fit is loose for marks centred to 0.1 px.
+//! - image 263: mark 4 is cut by the step edge and labelled not visible;
+//!   the ellipse through the visible arc of its outline puts its centre
+//!   1.4 px from the truth (`clipped`). Fitted with the others it stays
+//!   inside its radius, but the pose of the other four predicts it 1.4 px
+//!   away: it must not be reported.
 //! - the occluded bridging link's image 206 seen by the knuckle bundle:
 //!   four of its marks fit a knuckle pose at 0.065 px RMS, 1222 mm away
 //!   (the knuckle's range ends at 1000 mm), false-alarm bound 6e-4. The
@@ -277,6 +282,31 @@ fn another_parts_marks_do_not_verify() {
     assert_eq!(v.matches.len(), 4, "{:?}", v.matches);
     assert!((v.nfa - nfa).abs() < 1e-12 * nfa.max(1.0));
     assert!(nfa > params.max_false_alarms, "{nfa}");
+}
+
+#[test]
+fn a_clipped_mark_the_others_do_not_predict_confirms_nothing() {
+    let (c, f) = load("knuckle_000263.json");
+    let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
+    let params = VerifyParams {
+        null_admissible_rate: Some(KNUCKLE_F),
+        ..VerifyParams::default()
+    };
+    let family = 35.0 * 5.0 * 4.0 * 3.0 * 2.0;
+    let background = Background::new(&c, &f.candidates);
+    let v = verify(&c, &params, &background, &f.candidates, &pose, family, &[])
+        .expect("the four whole marks verify");
+    let ids: Vec<u32> = v.matches.iter().map(|&(_, m)| c.markers[m].id).collect();
+    assert_eq!(ids.len(), 4, "{ids:?}");
+    assert!(!ids.contains(&4), "{ids:?}");
+    assert_right(&c, &f, &v.matches);
+    // Taken for a whole mark's centroid, the arc centre would confirm.
+    let mut unflagged = f.candidates.clone();
+    for s in &mut unflagged {
+        s.candidate.clipped = false;
+    }
+    let v = verify(&c, &params, &background, &unflagged, &pose, family, &[]).expect("verifies");
+    assert!(v.matches.iter().any(|&(_, m)| c.markers[m].id == 4));
 }
 
 #[test]
