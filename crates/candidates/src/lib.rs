@@ -17,7 +17,10 @@
 //! surrounding ring is dropped. MSER runs on overlapping horizontal bands
 //! ([`CandidateParams::mser_bands`]) that
 //! [`CandidateDetector::detect_threads`] can run on several cores; the
-//! candidates do not depend on the thread count.
+//! candidates do not depend on the thread count. The centre is the
+//! grey-weighted centroid, except for a mark cut by a straight edge (a
+//! step, a tool's edge), centred by the ellipse through the visible arc of
+//! its outline and flagged `clipped` (see the `arc` module).
 //!
 //! Also here: reading image files ([`read_image`]), because it is OpenCV I/O.
 //! Not here: deciding which candidates are marks (the `filtering` crate).

@@ -22,7 +22,10 @@
 //! match in turn (the refit confirming the most wins; of equals, the one
 //! fitting its matches tightest); with 5 or more confirmations each must
 //! also be predicted by the pose fitted to the others (leave-one-out), so
-//! that a fragment of a hidden mark cannot pull the pose onto itself; the
+//! that a fragment of a hidden mark cannot pull the pose onto itself; a
+//! *clipped* candidate (centred by the arc of a cut outline) must lie
+//! within its confirmation radius of the pose fitted to the others,
+//! whenever they are at least 3; the
 //! pose must rest on at least 4 candidates the filter kept (others are
 //! only recovered where that pose predicts them) or, for a *thin*
 //! hypothesis, on 3: these fix the pose exactly, every doubted
