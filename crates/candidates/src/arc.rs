@@ -40,6 +40,15 @@ const MIN_SEEN_FRACTION: f64 = 0.6;
 /// Smallest marks (equivalent radius, pixels) whose outline is measured.
 const MIN_RADIUS_PX: f64 = 3.0;
 
+/// A line through outline points: how many lie on it, one of them, and
+/// its unit normal.
+#[derive(Clone, Copy)]
+struct Chord {
+    count: usize,
+    point: (f64, f64),
+    normal: (f64, f64),
+}
+
 /// Bilinear grey level at `(x, y)`; `None` outside the image.
 fn bilinear(image: GrayView<'_>, x: f64, y: f64) -> Option<f64> {
     let (x0, y0) = (x.floor(), y.floor());
@@ -153,7 +162,7 @@ pub(crate) fn clipped_centre(
     }
     // The chord: the line through two outline points with the most
     // points within tolerance, found among pairs a few rays apart.
-    let mut best: Option<(usize, (f64, f64), (f64, f64))> = None; // (count, point, unit normal)
+    let mut best: Option<Chord> = None;
     for i in 0..RAYS {
         for gap in 3..=RAYS / 4 {
             let (p, q) = (points[i], points[(i + gap) % RAYS]);
@@ -167,12 +176,20 @@ pub(crate) fn clipped_centre(
                 .iter()
                 .filter(|&&s| ((s.0 - p.0) * n.0 + (s.1 - p.1) * n.1).abs() <= CHORD_TOLERANCE_PX)
                 .count();
-            if best.is_none_or(|b| count > b.0) {
-                best = Some((count, p, n));
+            if best.is_none_or(|b| count > b.count) {
+                best = Some(Chord {
+                    count,
+                    point: p,
+                    normal: n,
+                });
             }
         }
     }
-    let (count, p, mut n) = best?;
+    let Chord {
+        count,
+        point: p,
+        normal: mut n,
+    } = best?;
     if count < MIN_CHORD_RAYS {
         return None;
     }
