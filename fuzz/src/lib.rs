@@ -85,7 +85,10 @@ fn candidate(x: f64, y: f64, v: f64) -> Candidate {
             axis_ratio: v,
             area_px: 40.0 * v,
         }),
-        clipped: v > 0.5,
+        cut: (v > 0.5).then_some(itertag_core::Cut {
+            point_px: nalgebra::Point2::new(3.0, 4.0),
+            normal: [0.6, 0.8],
+        }),
     }
 }
 

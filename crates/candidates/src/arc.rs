@@ -11,7 +11,7 @@
 //! centre is the mark's. Otherwise (whole marks, clutter, other shapes)
 //! there is no answer and the centroid stands.
 
-use itertag_core::GrayView;
+use itertag_core::{Cut, GrayView};
 use nalgebra::{Matrix5, Point2, Vector5};
 
 /// Rays cast from the centroid.
@@ -108,7 +108,7 @@ fn rms(q: &[f64; 6], points: &[(f64, f64)]) -> f64 {
 }
 
 /// The centre of a mark cut by a straight edge, from the arc of its
-/// outline (module docs), or `None` when the outline is whole, not an
+/// outline (module docs), and the cut; or `None` when the outline is whole, not an
 /// ellipse plus a chord, or not measurable. `centroid`: the blob's
 /// centroid; `r_eq`: its equivalent radius; `sign`: 1 for bright marks, -1
 /// for dark; `background`: the local background grey level; `peak`: the
@@ -120,7 +120,7 @@ pub(crate) fn clipped_centre(
     sign: f64,
     background: f64,
     peak: f64,
-) -> Option<Point2<f64>> {
+) -> Option<(Point2<f64>, Cut)> {
     if r_eq < MIN_RADIUS_PX || peak <= 0.0 {
         return None;
     }
@@ -246,7 +246,11 @@ pub(crate) fn clipped_centre(
     if c_side < MIN_CENTRE_MARGIN_PX || seen < MIN_SEEN_FRACTION {
         return None;
     }
-    Some(Point2::new(centroid.x + cx, centroid.y + cy))
+    let cut = Cut {
+        point_px: Point2::new(centroid.x + p.0, centroid.y + p.1),
+        normal: [n.0, n.1],
+    };
+    Some((Point2::new(centroid.x + cx, centroid.y + cy), cut))
 }
 
 #[cfg(test)]
@@ -313,9 +317,12 @@ mod tests {
         let off = (c - Point2::new(centre.0, centre.1)).norm();
         assert!(off > 1.0, "the centroid moves off: {off}");
         let r_eq = (std::f64::consts::PI * 8.0 * 6.5 * 0.8 / std::f64::consts::PI).sqrt();
-        let got = clipped_centre(img.view(), c, r_eq, 1.0, 30.0, 200.0).expect("clipped");
+        let (got, cut) = clipped_centre(img.view(), c, r_eq, 1.0, 30.0, 200.0).expect("clipped");
         let err = (got - Point2::new(centre.0, centre.1)).norm();
         assert!(err < 0.2, "arc centre {got} off by {err}");
+        // The cut: 2.5 px from the centre, the centre on its seen side.
+        let side = cut.seen_side_px(&Point2::new(centre.0, centre.1));
+        assert!((side - 2.5).abs() < 0.3, "{side}");
     }
 
     #[test]

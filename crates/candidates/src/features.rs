@@ -250,7 +250,7 @@ pub(crate) fn describe(
         None
     };
     Some(Candidate {
-        centre_px: arc_centre.unwrap_or(centre_px),
+        centre_px: arc_centre.map_or(centre_px, |a| a.0),
         area_px: n,
         bbox_px: [x0, y0, bw as i32, bh as i32],
         features: CandidateFeatures {
@@ -281,7 +281,7 @@ pub(crate) fn describe(
             axis_ratio: profile.3,
             area_px: profile.4,
         }),
-        clipped: arc_centre.is_some(),
+        cut: arc_centre.map(|a| a.1),
     })
 }
 

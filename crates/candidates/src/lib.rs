@@ -20,7 +20,7 @@
 //! candidates do not depend on the thread count. The centre is the
 //! grey-weighted centroid, except for a mark cut by a straight edge (a
 //! step, a tool's edge), centred by the ellipse through the visible arc of
-//! its outline and flagged `clipped` (see the `arc` module).
+//! its outline, and the cut is recorded (see the `arc` module).
 //!
 //! Also here: reading image files ([`read_image`]), because it is OpenCV I/O.
 //! Not here: deciding which candidates are marks (the `filtering` crate).

@@ -174,12 +174,29 @@ pub struct Candidate {
     /// `None` when not measured (files written before it existed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub half_max_blob: Option<HalfMaxBlob>,
-    /// Whether `centre_px` is that of the ellipse through the visible arc
-    /// of a mark cut by a straight edge, not the blob's centroid (which a
-    /// cut moves off the centre). Such a centre is less sure: the verifier
-    /// accepts it only where the pose fitted without it predicts it.
-    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
-    pub clipped: bool,
+    /// For a mark cut by a straight edge: the cut, and `centre_px` is that
+    /// of the ellipse through the visible arc of its outline, not the
+    /// blob's centroid (which a cut moves off the centre). Such a centre
+    /// is less sure: the verifier accepts it only where the pose fitted
+    /// without it predicts it, well on the visible side of the cut.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cut: Option<Cut>,
+}
+
+/// A straight edge hiding part of a mark (a line in the image).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Cut {
+    /// A point on the line, image pixels.
+    pub point_px: Point2<f64>,
+    /// Unit normal, pointing to the side the mark is seen on.
+    pub normal: [f64; 2],
+}
+
+impl Cut {
+    /// Signed distance of `p` from the line, positive on the seen side.
+    pub fn seen_side_px(&self, p: &Point2<f64>) -> f64 {
+        (p.x - self.point_px.x) * self.normal[0] + (p.y - self.point_px.y) * self.normal[1]
+    }
 }
 
 /// The half-maximum blob around a candidate's centre.

@@ -27,7 +27,7 @@ pub mod rng;
 pub mod sampling;
 
 pub use camera::Camera;
-pub use candidate::{Candidate, CandidateFeatures, FeatureSet, HalfMaxBlob, ScoredCandidate};
+pub use candidate::{Candidate, CandidateFeatures, Cut, FeatureSet, HalfMaxBlob, ScoredCandidate};
 pub use config::{Appearance, Constellation, Marker, MarkerStyle, WorkingRange};
 pub use dataset::{Dataset, ImageLabel, MarkerLabel, Split};
 pub use error::{CoreError, Result};

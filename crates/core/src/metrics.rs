@@ -290,7 +290,7 @@ mod tests {
                 bbox_px: [0, 0, 3, 3],
                 features: f,
                 half_max_blob: None,
-                clipped: false,
+                cut: None,
             },
             score,
             kept,

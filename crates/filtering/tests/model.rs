@@ -35,7 +35,7 @@ fn sample(rng: &mut Rng, mark: bool) -> (Candidate, bool) {
             bbox_px: [0, 0, 5, 5],
             features: f,
             half_max_blob: None,
-            clipped: false,
+            cut: None,
         },
         mark,
     )

@@ -25,7 +25,10 @@
 //! that a fragment of a hidden mark cannot pull the pose onto itself; a
 //! *clipped* candidate (centred by the arc of a cut outline) must lie
 //! within its confirmation radius of the pose fitted to the others,
-//! whenever they are at least 3; the
+//! whenever they are at least 3, and that pose must put the mark's centre
+//! on the seen side of the cut by `max(1 px, a quarter of its radius)`
+//! (the arc's own centre is biased to that side when the cut nears the
+//! centre, and a mark whose centre is hidden is not visible); the
 //! pose must rest on at least 4 candidates the filter kept (others are
 //! only recovered where that pose predicts them) or, for a *thin*
 //! hypothesis, on 3: these fix the pose exactly, every doubted
@@ -546,8 +549,8 @@ pub fn verify(
     let loo_ok: Vec<bool> = (0..confirmed.len())
         .map(|i| {
             let (c, m, r) = confirmed[i];
-            let clipped = candidates[c].candidate.clipped;
-            if confirmed.len() < 5 && !clipped {
+            let cut = candidates[c].candidate.cut;
+            if confirmed.len() < 5 && cut.is_none() {
                 return true;
             }
             let others: Vec<Correspondence> = all
@@ -556,11 +559,22 @@ pub fn verify(
                 .filter(|(j, _)| *j != i)
                 .map(|(_, c)| *c)
                 .collect();
-            let reach = if clipped { r } else { params.gather_factor * r };
+            let reach = if cut.is_some() {
+                r
+            } else {
+                params.gather_factor * r
+            };
             refine_minimal(constellation, &others, &pose).is_some_and(|p| {
                 let q: Point3<f64> = p * constellation.markers[m].position_mm;
-                cam.project(&q)
-                    .is_some_and(|q| (q - candidates[c].candidate.centre_px).norm() <= reach)
+                let seen = |q: &Point2<f64>| {
+                    cut.is_none_or(|cut| {
+                        let margin = (0.125 * view(constellation, &p, m).d).max(1.0);
+                        cut.seen_side_px(q) >= margin
+                    })
+                };
+                cam.project(&q).is_some_and(|q| {
+                    (q - candidates[c].candidate.centre_px).norm() <= reach && seen(&q)
+                })
             })
         })
         .collect();

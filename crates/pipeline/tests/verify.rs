@@ -28,9 +28,14 @@
 //!   the hypothesis and the fit is loose for marks centred to 0.1 px.
 //! - image 263: mark 4 is cut by the step edge and labelled not visible;
 //!   the ellipse through the visible arc of its outline puts its centre
-//!   1.4 px from the truth (`clipped`). Fitted with the others it stays
+//!   1.4 px from the truth (`cut`). Fitted with the others it stays
 //!   inside its radius, but the pose of the other four predicts it 1.4 px
 //!   away: it must not be reported.
+//! - image 134 of a knuckle set rendered with seed 11: the step's edge
+//!   runs 0.6 px from mark 4's centre (labelled not visible); the arc's
+//!   ellipse is biased to the seen side, its centre 0.6 px off, inside the
+//!   radius of the other marks' prediction. That prediction lies too near
+//!   the cut: the mark must not be reported.
 //! - the occluded bridging link's image 206 seen by the knuckle bundle:
 //!   four of its marks fit a knuckle pose at 0.065 px RMS, 1222 mm away
 //!   (the knuckle's range ends at 1000 mm), false-alarm bound 6e-4. The
@@ -303,9 +308,38 @@ fn a_clipped_mark_the_others_do_not_predict_confirms_nothing() {
     // Taken for a whole mark's centroid, the arc centre would confirm.
     let mut unflagged = f.candidates.clone();
     for s in &mut unflagged {
-        s.candidate.clipped = false;
+        s.candidate.cut = None;
     }
     let v = verify(&c, &params, &background, &unflagged, &pose, family, &[]).expect("verifies");
+    assert!(v.matches.iter().any(|&(_, m)| c.markers[m].id == 4));
+}
+
+#[test]
+fn a_mark_cut_near_its_centre_confirms_nothing() {
+    let (c, f) = load("knuckle_seed11_000134.json");
+    let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
+    let params = VerifyParams {
+        null_admissible_rate: Some(KNUCKLE_F),
+        ..VerifyParams::default()
+    };
+    let family = 35.0 * 5.0 * 4.0 * 3.0 * 2.0;
+    let background = Background::new(&c, &f.candidates);
+    let v = verify(&c, &params, &background, &f.candidates, &pose, family, &[])
+        .expect("the four whole marks verify");
+    let ids: Vec<u32> = v.matches.iter().map(|&(_, m)| c.markers[m].id).collect();
+    assert_eq!(ids.len(), 4, "{ids:?}");
+    assert!(!ids.contains(&4), "{ids:?}");
+    assert_right(&c, &f, &v.matches);
+    // The same candidates with the cut 2 px farther into the hidden side:
+    // mark 4 would confirm.
+    let mut farther = f.candidates.clone();
+    for s in &mut farther {
+        if let Some(cut) = s.candidate.cut.as_mut() {
+            cut.point_px.x -= 2.0 * cut.normal[0];
+            cut.point_px.y -= 2.0 * cut.normal[1];
+        }
+    }
+    let v = verify(&c, &params, &background, &farther, &pose, family, &[]).expect("verifies");
     assert!(v.matches.iter().any(|&(_, m)| c.markers[m].id == 4));
 }
 
