@@ -109,7 +109,7 @@ impl RandomForest {
         let y_all: Vec<u32> = labels.iter().map(|&l| u32::from(l)).collect();
         let pos: Vec<usize> = (0..n).filter(|&i| labels[i]).collect();
         let neg: Vec<usize> = (0..n).filter(|&i| !labels[i]).collect();
-        // The rows of each group, groups in order of first appearance.
+        // The rows of each group (groups by id).
         let members_of: Vec<Vec<usize>> = match groups {
             Some(g) if g.len() == n => {
                 let mut ids: Vec<usize> = g.to_vec();
