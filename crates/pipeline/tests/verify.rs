@@ -289,14 +289,17 @@ fn another_parts_marks_do_not_verify() {
     assert!(nfa > params.max_false_alarms, "{nfa}");
 }
 
-#[test]
-fn a_clipped_mark_the_others_do_not_predict_confirms_nothing() {
-    let (c, f) = load("knuckle_000263.json");
+/// A clipped mark 4 beside four whole marks (knuckle fixture `name`):
+/// verified as recorded, mark 4 must be left out (the four others right);
+/// with the candidates changed by `alter`, it must confirm.
+fn clipped_mark_4_is_left_out_unless(name: &str, alter: impl Fn(&mut itertag_core::Candidate)) {
+    let (c, f) = load(name);
     let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
     let params = VerifyParams {
         null_admissible_rate: Some(KNUCKLE_F),
         ..VerifyParams::default()
     };
+    // T as for a 4-point identifier answer shown 35 subsets.
     let family = 35.0 * 5.0 * 4.0 * 3.0 * 2.0;
     let background = Background::new(&c, &f.candidates);
     let v = verify(&c, &params, &background, &f.candidates, &pose, family, &[])
@@ -305,42 +308,29 @@ fn a_clipped_mark_the_others_do_not_predict_confirms_nothing() {
     assert_eq!(ids.len(), 4, "{ids:?}");
     assert!(!ids.contains(&4), "{ids:?}");
     assert_right(&c, &f, &v.matches);
-    // Taken for a whole mark's centroid, the arc centre would confirm.
-    let mut unflagged = f.candidates.clone();
-    for s in &mut unflagged {
-        s.candidate.cut = None;
+    let mut altered = f.candidates.clone();
+    for s in &mut altered {
+        alter(&mut s.candidate);
     }
-    let v = verify(&c, &params, &background, &unflagged, &pose, family, &[]).expect("verifies");
+    let v = verify(&c, &params, &background, &altered, &pose, family, &[]).expect("verifies");
     assert!(v.matches.iter().any(|&(_, m)| c.markers[m].id == 4));
 }
 
 #[test]
+fn a_clipped_mark_the_others_do_not_predict_confirms_nothing() {
+    // Taken for a whole mark's centroid, the arc centre would confirm.
+    clipped_mark_4_is_left_out_unless("knuckle_000263.json", |c| c.cut = None);
+}
+
+#[test]
 fn a_mark_cut_near_its_centre_confirms_nothing() {
-    let (c, f) = load("knuckle_seed11_000134.json");
-    let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
-    let params = VerifyParams {
-        null_admissible_rate: Some(KNUCKLE_F),
-        ..VerifyParams::default()
-    };
-    let family = 35.0 * 5.0 * 4.0 * 3.0 * 2.0;
-    let background = Background::new(&c, &f.candidates);
-    let v = verify(&c, &params, &background, &f.candidates, &pose, family, &[])
-        .expect("the four whole marks verify");
-    let ids: Vec<u32> = v.matches.iter().map(|&(_, m)| c.markers[m].id).collect();
-    assert_eq!(ids.len(), 4, "{ids:?}");
-    assert!(!ids.contains(&4), "{ids:?}");
-    assert_right(&c, &f, &v.matches);
-    // The same candidates with the cut 2 px farther into the hidden side:
-    // mark 4 would confirm.
-    let mut farther = f.candidates.clone();
-    for s in &mut farther {
-        if let Some(cut) = s.candidate.cut.as_mut() {
+    // With the cut 2 px farther into the hidden side, mark 4 would confirm.
+    clipped_mark_4_is_left_out_unless("knuckle_seed11_000134.json", |c| {
+        if let Some(cut) = c.cut.as_mut() {
             cut.point_px.x -= 2.0 * cut.normal[0];
             cut.point_px.y -= 2.0 * cut.normal[1];
         }
-    }
-    let v = verify(&c, &params, &background, &farther, &pose, family, &[]).expect("verifies");
-    assert!(v.matches.iter().any(|&(_, m)| c.markers[m].id == 4));
+    });
 }
 
 #[test]
