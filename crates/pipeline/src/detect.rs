@@ -62,6 +62,9 @@ use crate::verify::{Background, Refusal, Verified, VerifyParams, verify};
 /// when no subset's best assignment verified.
 const RUNNER_UP_SUBSETS: usize = 10;
 
+/// P3P-search poses verified per ranking (by kept hits; by all hits).
+const SEARCH_POSES: usize = 6;
+
 /// A P3P-search pose and how well the candidates agree with it.
 struct SearchPose {
     /// Expected markers on a kept candidate, the three seeds included.
@@ -617,9 +620,10 @@ impl Pipeline {
         }
     }
 
-    /// P3P hypotheses from triples of the best kept candidates, best first
-    /// (by how many further expected markers land on kept candidates, then
-    /// on any candidate), each with its three seed candidates.
+    /// P3P hypotheses from triples of the best kept candidates: the best
+    /// [`SEARCH_POSES`] by how many expected markers land on kept
+    /// candidates (then on any), then the best by how many land on any
+    /// candidate, each with its three seed candidates.
     fn p3p_search(
         &self,
         scored: &[ScoredCandidate],
@@ -719,14 +723,35 @@ impl Pipeline {
                 }
             }
         }
-        scoredposes.sort_by(|a, b| {
+        // The best by kept hits, then the best by hits on any candidate
+        // (a part whose marks the filter mostly doubted, beside kept
+        // clutter: its pose lands few kept hits but many doubted ones).
+        // `T` counts every pose the search can form, so verifying more of
+        // them costs time, not safety.
+        let mut order: Vec<usize> = (0..scoredposes.len()).collect();
+        order.sort_by(|&a, &b| {
+            let (a, b) = (&scoredposes[a], &scoredposes[b]);
             b.kept_hits
                 .cmp(&a.kept_hits)
                 .then(b.hits.cmp(&a.hits))
                 .then(a.err.total_cmp(&b.err))
         });
-        scoredposes.truncate(6);
-        scoredposes.into_iter().map(|p| (p.pose, p.seeds)).collect()
+        let mut chosen: Vec<usize> = order.iter().copied().take(SEARCH_POSES).collect();
+        order.sort_by(|&a, &b| {
+            let (a, b) = (&scoredposes[a], &scoredposes[b]);
+            (b.hits + b.kept_hits)
+                .cmp(&(a.hits + a.kept_hits))
+                .then(a.err.total_cmp(&b.err))
+        });
+        for &i in order.iter().take(SEARCH_POSES) {
+            if !chosen.contains(&i) {
+                chosen.push(i);
+            }
+        }
+        chosen
+            .into_iter()
+            .map(|i| (scoredposes[i].pose, scoredposes[i].seeds))
+            .collect()
     }
 }
 
