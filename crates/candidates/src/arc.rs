@@ -126,18 +126,16 @@ pub(crate) fn clipped_centre(
     }
     let level = 0.5 * peak;
     let reach = 3.0 * r_eq + 3.0;
-    // Outline points (relative to the centroid) and their ray index.
-    let mut outline: Vec<(usize, (f64, f64))> = Vec::with_capacity(RAYS);
+    let at_centroid = sign * (bilinear(image, centroid.x, centroid.y)? - background);
+    if at_centroid < level {
+        return None;
+    }
+    // Outline points, relative to the centroid, one per ray.
+    let mut points: Vec<(f64, f64)> = Vec::with_capacity(RAYS);
     for k in 0..RAYS {
         let angle = std::f64::consts::TAU * k as f64 / RAYS as f64;
         let (dx, dy) = (angle.cos(), angle.sin());
-        let mut prev = (
-            0.0,
-            sign * (bilinear(image, centroid.x, centroid.y)? - background),
-        );
-        if prev.1 < level {
-            return None;
-        }
+        let mut prev = (0.0, at_centroid);
         let mut t = STEP_PX;
         while t <= reach {
             let v =
@@ -145,18 +143,17 @@ pub(crate) fn clipped_centre(
             if v < level {
                 let frac = (prev.1 - level) / (prev.1 - v).max(1e-12);
                 let r = prev.0 + frac * (t - prev.0);
-                outline.push((k, (r * dx, r * dy)));
+                points.push((r * dx, r * dy));
                 break;
             }
             prev = (t, v);
             t += STEP_PX;
         }
     }
-    if outline.len() < RAYS {
+    if points.len() < RAYS {
         // Some ray never left the blob: it runs into something else.
         return None;
     }
-    let points: Vec<(f64, f64)> = outline.iter().map(|o| o.1).collect();
     if fit_ellipse(&points).is_some_and(|q| rms(&q, &points) <= WHOLE_RMS_PX) {
         return None;
     }

@@ -623,7 +623,8 @@ impl Pipeline {
     /// P3P hypotheses from triples of the best kept candidates: the best
     /// [`SEARCH_POSES`] by how many expected markers land on kept
     /// candidates (then on any), then the best by how many land on any
-    /// candidate, each with its three seed candidates.
+    /// candidate plus how many on kept ones, each with its three seed
+    /// candidates.
     fn p3p_search(
         &self,
         scored: &[ScoredCandidate],
@@ -723,9 +724,10 @@ impl Pipeline {
                 }
             }
         }
-        // The best by kept hits, then the best by hits on any candidate
-        // (a part whose marks the filter mostly doubted, beside kept
-        // clutter: its pose lands few kept hits but many doubted ones).
+        // The best by kept hits, then the best by all hits (on any
+        // candidate, kept ones counted twice): a part whose marks the
+        // filter mostly doubted, beside kept clutter, lands few kept hits
+        // but many doubted ones.
         // `T` counts every pose the search can form, so verifying more of
         // them costs time, not safety.
         let mut order: Vec<usize> = (0..scoredposes.len()).collect();
