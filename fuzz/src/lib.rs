@@ -88,6 +88,7 @@ fn candidate(x: f64, y: f64, v: f64) -> Candidate {
         cut: (v > 0.5).then_some(itertag_core::Cut {
             point_px: nalgebra::Point2::new(3.0, 4.0),
             normal: [0.6, 0.8],
+            axis_ratio: (v > 0.7).then_some(v),
         }),
     }
 }

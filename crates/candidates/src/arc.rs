@@ -243,9 +243,15 @@ pub(crate) fn clipped_centre(
     if c_side < MIN_CENTRE_MARGIN_PX || seen < MIN_SEEN_FRACTION {
         return None;
     }
+    // Axis ratio of the ellipse: square root of the ratio of the
+    // eigenvalues of its quadratic form.
+    let mean = 0.5 * (a + c);
+    let half_gap = (0.25 * (a - c) * (a - c) + 0.25 * b * b).sqrt();
+    let axis_ratio = ((mean - half_gap) / (mean + half_gap)).max(0.0).sqrt();
     let cut = Cut {
         point_px: Point2::new(centroid.x + p.0, centroid.y + p.1),
         normal: [n.0, n.1],
+        axis_ratio: Some(axis_ratio),
     };
     Some((Point2::new(centroid.x + cx, centroid.y + cy), cut))
 }
@@ -320,6 +326,9 @@ mod tests {
         // The cut: 2.5 px from the centre, the centre on its seen side.
         let side = cut.seen_side_px(&Point2::new(centre.0, centre.1));
         assert!((side - 2.5).abs() < 0.3, "{side}");
+        // The whole mark's shape, not the flattened blob's: 6.5 / 8.
+        let ratio = cut.axis_ratio.expect("axis ratio");
+        assert!((ratio - 6.5 / 8.0).abs() < 0.03, "{ratio}");
     }
 
     #[test]

@@ -190,6 +190,11 @@ pub struct Cut {
     pub point_px: Point2<f64>,
     /// Unit normal, pointing to the side the mark is seen on.
     pub normal: [f64; 2],
+    /// Minor over major axis of the ellipse through the visible arc: the
+    /// whole mark's shape, where the blob's own moments are flattened by
+    /// the cut. Absent in files written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub axis_ratio: Option<f64>,
 }
 
 impl Cut {

@@ -26,9 +26,9 @@
 //! *clipped* candidate (centred by the arc of a cut outline) must lie
 //! within its confirmation radius of the pose fitted to the others,
 //! whenever they are at least 3, and that pose must put the mark's centre
-//! on the seen side of the cut by `max(1 px, a quarter of its radius)`
-//! (the arc's own centre is biased to that side when the cut nears the
-//! centre, and a mark whose centre is hidden is not visible); the
+//! on the seen side of the cut by `cut_margin_px` (1.5 px: a mark whose
+//! centre is hidden is not visible, and near the cut the pixels cannot
+//! tell; the arc's own centre is biased to the seen side there); the
 //! pose must rest on at least 4 candidates the filter kept (others are
 //! only recovered where that pose predicts them) or, for a *thin*
 //! hypothesis, on 3: these fix the pose exactly, every doubted
@@ -118,6 +118,16 @@ pub struct VerifyParams {
     /// the hypothesis' confirmations: a sliver of a mark more than half
     /// hidden confirms nothing.
     pub min_visible_fraction: f64,
+    /// How far on the seen side of its cut the pose fitted to the other
+    /// confirmations must put a clipped mark's centre, pixels. The labels'
+    /// rule (a mark is visible when its centre is seen) is fuzzy by about
+    /// a pixel at an edge: the rule looks at the centre's rounded pixel,
+    /// and the cut is found at the blob's half maximum, which moves
+    /// towards the occluder when that is brighter than the background. On
+    /// the rendered sets, marks labelled hidden had true centres up to
+    /// 1.22 px (predicted: 1.06 px) on the seen side of the found cut, and
+    /// marks labelled visible from 0.3 px.
+    pub cut_margin_px: f64,
     /// Accepted range of a matched candidate's area over the predicted
     /// (foreshortened) area of the mark: a fragment of a mostly hidden
     /// mark, or a blob of another size, confirms nothing.
@@ -162,6 +172,7 @@ impl Default for VerifyParams {
             radius_fraction: 0.08,
             gather_factor: 3.0,
             area_ratio: [0.02, 2.0],
+            cut_margin_px: 1.5,
             min_visible_fraction: 0.5,
             max_rms_fraction: 0.6,
             shape_tolerance: 0.25,
@@ -210,6 +221,9 @@ impl VerifyParams {
             && (0.0..1.0).contains(&self.min_visible_fraction))
         {
             return Err("min_visible_fraction`: expected a number in [0, 1)".into());
+        }
+        if !(self.cut_margin_px.is_finite() && self.cut_margin_px >= 0.0) {
+            return Err("cut_margin_px`: expected a number >= 0".into());
         }
         if !positive(self.precision_floor_px) {
             return Err("precision_floor_px`: expected a positive number".into());
@@ -567,10 +581,7 @@ pub fn verify(
             refine_minimal(constellation, &others, &pose).is_some_and(|p| {
                 let q: Point3<f64> = p * constellation.markers[m].position_mm;
                 let seen = |q: &Point2<f64>| {
-                    cut.is_none_or(|cut| {
-                        let margin = (0.125 * view(constellation, &p, m).d).max(1.0);
-                        cut.seen_side_px(q) >= margin
-                    })
+                    cut.is_none_or(|cut| cut.seen_side_px(q) >= params.cut_margin_px)
                 };
                 cam.project(&q).is_some_and(|q| {
                     (q - candidates[c].candidate.centre_px).norm() <= reach && seen(&q)
@@ -774,8 +785,14 @@ fn view(constellation: &Constellation, pose: &Isometry3<f64>, m: usize) -> View 
 /// How round a candidate's half-maximum profile is: the larger of the
 /// window's half-maximum axis ratio (lowered when a neighbouring blob falls
 /// in the window) and the connected blob's (lowered when noise cuts a faint
-/// mark's blob apart). A fragment of a hidden mark is flat in both.
+/// mark's blob apart). A fragment of a hidden mark is flat in both. For a
+/// clipped candidate, the ellipse through its visible arc (the mark's
+/// outline, where the cut flattens the blob): its centre is then held to
+/// the stricter leave-one-out and seen-side rules instead.
 fn half_max_roundness(c: &itertag_core::Candidate) -> f64 {
+    if let Some(ratio) = c.cut.and_then(|cut| cut.axis_ratio) {
+        return ratio;
+    }
     let window = c.features.half_max_axis_ratio;
     c.half_max_blob
         .map_or(window, |blob| blob.axis_ratio.max(window))

@@ -36,6 +36,14 @@
 //!   ellipse is biased to the seen side, its centre 0.6 px off, inside the
 //!   radius of the other marks' prediction. That prediction lies too near
 //!   the cut: the mark must not be reported.
+//! - image 367: the step's edge runs 3.7 px from mark 4's centre (on the
+//!   seen side; labelled visible); its blob, a disc minus a cap, has a
+//!   half-maximum axis ratio of 0.68 where the predicted ellipse's is 0.97,
+//!   flatter than the shape gate allows; the ellipse through its arc
+//!   (axis ratio 0.97) puts the centre 0.16 px from the truth. Judged by
+//!   that ellipse's shape it must confirm, with the other four; judged by
+//!   the blob's, or with the cut moved to 1.2 px from the centre (inside
+//!   the 1.5 px margin), it is left out.
 //! - the occluded bridging link's image 206 seen by the knuckle bundle:
 //!   four of its marks fit a knuckle pose at 0.065 px RMS, 1222 mm away
 //!   (the knuckle's range ends at 1000 mm), false-alarm bound 6e-4. The
@@ -331,6 +339,50 @@ fn a_mark_cut_near_its_centre_confirms_nothing() {
             cut.point_px.y -= 2.0 * cut.normal[1];
         }
     });
+}
+
+#[test]
+fn a_clipped_mark_is_judged_by_the_shape_of_its_arc() {
+    let (c, f) = load("knuckle_000367.json");
+    let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
+    let params = VerifyParams {
+        null_admissible_rate: Some(KNUCKLE_F),
+        ..VerifyParams::default()
+    };
+    let family = 35.0 * 5.0 * 4.0 * 3.0 * 2.0;
+    let background = Background::new(&c, &f.candidates);
+    let ids = |candidates: &[ScoredCandidate]| -> Vec<u32> {
+        let v = verify(&c, &params, &background, candidates, &pose, family, &[])
+            .expect("the four whole marks verify");
+        assert_right(&c, &f, &v.matches);
+        let mut ids: Vec<u32> = v.matches.iter().map(|&(_, m)| c.markers[m].id).collect();
+        ids.sort_unstable();
+        ids
+    };
+    assert_eq!(ids(&f.candidates), [1, 2, 3, 4, 5]);
+    let clipped = f
+        .candidates
+        .iter()
+        .filter(|s| s.candidate.cut.is_some_and(|k| k.axis_ratio.is_some()))
+        .count();
+    assert!(clipped >= 1, "the fixture holds mark 4's clipped candidate");
+    let mut blob_shape = f.candidates.clone();
+    for s in &mut blob_shape {
+        if let Some(cut) = s.candidate.cut.as_mut() {
+            cut.axis_ratio = None;
+        }
+    }
+    assert_eq!(ids(&blob_shape), [1, 2, 3, 5]);
+    // With the cut 2.5 px nearer the centre (1.2 px from it, where labels
+    // were seen to call a mark hidden), it is left out again.
+    let mut near = f.candidates.clone();
+    for s in &mut near {
+        if let Some(cut) = s.candidate.cut.as_mut() {
+            cut.point_px.x += 2.5 * cut.normal[0];
+            cut.point_px.y += 2.5 * cut.normal[1];
+        }
+    }
+    assert_eq!(ids(&near), [1, 2, 3, 5]);
 }
 
 #[test]
