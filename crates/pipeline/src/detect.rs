@@ -466,7 +466,7 @@ impl Pipeline {
         // 2. P3P search.
         if findings.found.is_empty() {
             let t = Instant::now();
-            let hypotheses = self.p3p_search(scored, &kept);
+            let hypotheses = p3p_search(c, params, scored, &kept);
             outcome.identify_ms += ms(t.elapsed());
             let t = Instant::now();
             // `T`: the triples of the candidates the search draws from
@@ -619,142 +619,137 @@ impl Pipeline {
             findings.found.push((f, "identifier", false));
         }
     }
+}
 
-    /// P3P hypotheses from triples of the best kept candidates: the best
-    /// [`SEARCH_POSES`] by how many expected markers land on kept
-    /// candidates (then on any), then the best by how many land on any
-    /// candidate plus how many on kept ones, each with its three seed
-    /// candidates.
-    fn p3p_search(
-        &self,
-        scored: &[ScoredCandidate],
-        kept: &[usize],
-    ) -> Vec<(Isometry3<f64>, [usize; 3])> {
-        let c = &self.bundle.constellation;
-        let cam = &c.camera;
-        let n = c.markers.len();
-        let pool = &kept[..kept.len().min(self.bundle.verification.search_candidates)];
-        let mut scoredposes: Vec<SearchPose> = Vec::new();
-        // Every candidate's centre and whether it was kept, by x (each
-        // prediction looks only at the strip within its reach).
-        let mut points: Vec<(nalgebra::Point2<f64>, bool)> = scored
-            .iter()
-            .map(|s| (s.candidate.centre_px, s.kept))
-            .collect();
-        points.sort_by(|a, b| a.0.x.total_cmp(&b.0.x));
-        let models: Vec<Point3<f64>> = c.markers.iter().map(|m| m.position_mm).collect();
-        for t in subsets(pool.len(), 3) {
-            // Rays through the three candidates (distortion removed once).
-            let rays = [
-                cam.ray(&scored[pool[t[0]]].candidate.centre_px),
-                cam.ray(&scored[pool[t[1]]].candidate.centre_px),
-                cam.ray(&scored[pool[t[2]]].candidate.centre_px),
-            ];
-            for a in 0..n {
-                for b in 0..n {
-                    for d in 0..n {
-                        if a == b || b == d || a == d {
-                            continue;
+/// P3P hypotheses from triples of the best kept candidates: the best
+/// [`SEARCH_POSES`] by how many expected markers land on kept
+/// candidates (then on any), then the best by how many land on any
+/// candidate plus how many on kept ones, each with its three seed
+/// candidates.
+fn p3p_search(
+    c: &Constellation,
+    params: &VerifyParams,
+    scored: &[ScoredCandidate],
+    kept: &[usize],
+) -> Vec<(Isometry3<f64>, [usize; 3])> {
+    let cam = &c.camera;
+    let n = c.markers.len();
+    let pool = &kept[..kept.len().min(params.search_candidates)];
+    let mut scoredposes: Vec<SearchPose> = Vec::new();
+    // Every candidate's centre and whether it was kept, by x (each
+    // prediction looks only at the strip within its reach).
+    let mut points: Vec<(nalgebra::Point2<f64>, bool)> = scored
+        .iter()
+        .map(|s| (s.candidate.centre_px, s.kept))
+        .collect();
+    points.sort_by(|a, b| a.0.x.total_cmp(&b.0.x));
+    let models: Vec<Point3<f64>> = c.markers.iter().map(|m| m.position_mm).collect();
+    for t in subsets(pool.len(), 3) {
+        // Rays through the three candidates (distortion removed once).
+        let rays = [
+            cam.ray(&scored[pool[t[0]]].candidate.centre_px),
+            cam.ray(&scored[pool[t[1]]].candidate.centre_px),
+            cam.ray(&scored[pool[t[2]]].candidate.centre_px),
+        ];
+        for a in 0..n {
+            for b in 0..n {
+                for d in 0..n {
+                    if a == b || b == d || a == d {
+                        continue;
+                    }
+                    let triple = [a, b, d];
+                    let poses = grunert(&[models[a], models[b], models[d]], &rays);
+                    // Physical only: the three marks in front and facing
+                    // the camera.
+                    let poses = poses.into_iter().filter(|pose| {
+                        triple.iter().all(|&m| {
+                            let p: Point3<f64> = pose * models[m];
+                            let nrm = pose.rotation * c.markers[m].normal.into_inner();
+                            p.z > 0.0 && nrm.dot(&p.coords) < 0.0
+                        })
+                    });
+                    for pose in poses {
+                        let (mut kept_hits, mut hits) = (0usize, 0usize);
+                        let mut err = 0.0;
+                        for (mi, m) in c.markers.iter().enumerate() {
+                            // The seed marks sit on their own candidates.
+                            if triple.contains(&mi) {
+                                kept_hits += 1;
+                                continue;
+                            }
+                            let p: Point3<f64> = pose * m.position_mm;
+                            let nrm = pose.rotation * m.normal.into_inner();
+                            if p.z <= 0.0 || nrm.dot(&p.coords) >= 0.0 {
+                                continue;
+                            }
+                            let Some(q) = cam.project(&p) else { continue };
+                            let dpx = cam.fx * c.marker.diameter_mm / p.z;
+                            let r = 3.0 * params.min_radius_px.max(params.radius_fraction * dpx);
+                            // The nearest kept candidate in reach, else
+                            // the nearest doubted one.
+                            let mut near = (f64::INFINITY, false);
+                            let from = points.partition_point(|p| p.0.x < q.x - r);
+                            for &(k, is_kept) in
+                                points[from..].iter().take_while(|p| p.0.x <= q.x + r)
+                            {
+                                let dd = (k - q).norm();
+                                let better =
+                                    (is_kept && !near.1) || (is_kept == near.1 && dd < near.0);
+                                if dd <= r && better {
+                                    near = (dd, is_kept);
+                                }
+                            }
+                            if near.0.is_finite() {
+                                hits += 1;
+                                kept_hits += usize::from(near.1);
+                                err += near.0;
+                            }
                         }
-                        let triple = [a, b, d];
-                        let poses = grunert(&[models[a], models[b], models[d]], &rays);
-                        // Physical only: the three marks in front and facing
-                        // the camera.
-                        let poses = poses.into_iter().filter(|pose| {
-                            triple.iter().all(|&m| {
-                                let p: Point3<f64> = pose * models[m];
-                                let nrm = pose.rotation * c.markers[m].normal.into_inner();
-                                p.z > 0.0 && nrm.dot(&p.coords) < 0.0
-                            })
-                        });
-                        for pose in poses {
-                            let (mut kept_hits, mut hits) = (0usize, 0usize);
-                            let mut err = 0.0;
-                            for (mi, m) in c.markers.iter().enumerate() {
-                                // The seed marks sit on their own candidates.
-                                if triple.contains(&mi) {
-                                    kept_hits += 1;
-                                    continue;
-                                }
-                                let p: Point3<f64> = pose * m.position_mm;
-                                let nrm = pose.rotation * m.normal.into_inner();
-                                if p.z <= 0.0 || nrm.dot(&p.coords) >= 0.0 {
-                                    continue;
-                                }
-                                let Some(q) = cam.project(&p) else { continue };
-                                let dpx = cam.fx * c.marker.diameter_mm / p.z;
-                                let r = 3.0
-                                    * self
-                                        .bundle
-                                        .verification
-                                        .min_radius_px
-                                        .max(self.bundle.verification.radius_fraction * dpx);
-                                // The nearest kept candidate in reach, else
-                                // the nearest doubted one.
-                                let mut near = (f64::INFINITY, false);
-                                let from = points.partition_point(|p| p.0.x < q.x - r);
-                                for &(k, is_kept) in
-                                    points[from..].iter().take_while(|p| p.0.x <= q.x + r)
-                                {
-                                    let dd = (k - q).norm();
-                                    let better =
-                                        (is_kept && !near.1) || (is_kept == near.1 && dd < near.0);
-                                    if dd <= r && better {
-                                        near = (dd, is_kept);
-                                    }
-                                }
-                                if near.0.is_finite() {
-                                    hits += 1;
-                                    kept_hits += usize::from(near.1);
-                                    err += near.0;
-                                }
-                            }
-                            if hits >= 1 {
-                                let seeds = [pool[t[0]], pool[t[1]], pool[t[2]]];
-                                scoredposes.push(SearchPose {
-                                    kept_hits,
-                                    hits,
-                                    err,
-                                    pose,
-                                    seeds,
-                                });
-                            }
+                        if hits >= 1 {
+                            let seeds = [pool[t[0]], pool[t[1]], pool[t[2]]];
+                            scoredposes.push(SearchPose {
+                                kept_hits,
+                                hits,
+                                err,
+                                pose,
+                                seeds,
+                            });
                         }
                     }
                 }
             }
         }
-        // The best by kept hits, then the best by all hits (on any
-        // candidate, kept ones counted twice): a part whose marks the
-        // filter mostly doubted, beside kept clutter, lands few kept hits
-        // but many doubted ones.
-        // `T` counts every pose the search can form, so verifying more of
-        // them costs time, not safety.
-        let mut order: Vec<usize> = (0..scoredposes.len()).collect();
-        order.sort_by(|&a, &b| {
-            let (a, b) = (&scoredposes[a], &scoredposes[b]);
-            b.kept_hits
-                .cmp(&a.kept_hits)
-                .then(b.hits.cmp(&a.hits))
-                .then(a.err.total_cmp(&b.err))
-        });
-        let mut chosen: Vec<usize> = order.iter().copied().take(SEARCH_POSES).collect();
-        order.sort_by(|&a, &b| {
-            let (a, b) = (&scoredposes[a], &scoredposes[b]);
-            (b.hits + b.kept_hits)
-                .cmp(&(a.hits + a.kept_hits))
-                .then(a.err.total_cmp(&b.err))
-        });
-        for &i in order.iter().take(SEARCH_POSES) {
-            if !chosen.contains(&i) {
-                chosen.push(i);
-            }
-        }
-        chosen
-            .into_iter()
-            .map(|i| (scoredposes[i].pose, scoredposes[i].seeds))
-            .collect()
     }
+    // The best by kept hits, then the best by all hits (on any
+    // candidate, kept ones counted twice): a part whose marks the
+    // filter mostly doubted, beside kept clutter, lands few kept hits
+    // but many doubted ones.
+    // `T` counts every pose the search can form, so verifying more of
+    // them costs time, not safety.
+    let mut order: Vec<usize> = (0..scoredposes.len()).collect();
+    order.sort_by(|&a, &b| {
+        let (a, b) = (&scoredposes[a], &scoredposes[b]);
+        b.kept_hits
+            .cmp(&a.kept_hits)
+            .then(b.hits.cmp(&a.hits))
+            .then(a.err.total_cmp(&b.err))
+    });
+    let mut chosen: Vec<usize> = order.iter().copied().take(SEARCH_POSES).collect();
+    order.sort_by(|&a, &b| {
+        let (a, b) = (&scoredposes[a], &scoredposes[b]);
+        (b.hits + b.kept_hits)
+            .cmp(&(a.hits + a.kept_hits))
+            .then(a.err.total_cmp(&b.err))
+    });
+    for &i in order.iter().take(SEARCH_POSES) {
+        if !chosen.contains(&i) {
+            chosen.push(i);
+        }
+    }
+    chosen
+        .into_iter()
+        .map(|i| (scoredposes[i].pose, scoredposes[i].seeds))
+        .collect()
 }
 
 /// Whether `pixel` lies within the gathering radius of where `v`'s pose
@@ -874,4 +869,82 @@ fn conflicts(a: &Verified, b: &Verified) -> bool {
 
 fn ms(d: std::time::Duration) -> f64 {
     d.as_secs_f64() * 1000.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde::Deserialize;
+
+    #[derive(Deserialize)]
+    struct Mark {
+        id: u32,
+        visible: bool,
+        x: f64,
+        y: f64,
+    }
+
+    #[derive(Deserialize)]
+    struct Fixture {
+        markers: Vec<Mark>,
+        candidates: Vec<ScoredCandidate>,
+    }
+
+    /// Occluded pipe flange image 262 (fixture): all 8 marks are
+    /// candidates (centred to 0.13 px), but the filter kept only 3 of them,
+    /// beside 3 kept clutter candidates; the right pose (3 kept and 5
+    /// doubted hits) ranks below poses with one kept clutter hit. The
+    /// search must still offer it, and only through its second ranking
+    /// (by all hits): none of the poses first by kept hits verifies.
+    #[test]
+    fn the_search_offers_a_pose_the_filter_mostly_doubted() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let c = Constellation::load(root.join("../../configs/pipe_flange.json")).expect("config");
+        let text = std::fs::read_to_string(
+            root.join("tests/fixtures/pipe_flange_occluded_000262.json"),
+        )
+        .expect("fixture");
+        let f: Fixture = serde_json::from_str(&text).expect("fixture json");
+        let params = VerifyParams {
+            // `f` of the pipe-flange bundle.
+            null_admissible_rate: Some(0.0324),
+            ..VerifyParams::default()
+        };
+        let scored = &f.candidates;
+        let mut kept: Vec<usize> = (0..scored.len()).filter(|&i| scored[i].kept).collect();
+        kept.sort_by(|&a, &b| scored[b].score.total_cmp(&scored[a].score).then(a.cmp(&b)));
+        assert_eq!(kept.len(), 6, "the fixture keeps six candidates");
+        let hypotheses = p3p_search(&c, &params, scored, &kept);
+        let background = Background::new(&c, scored);
+        let family = choose(kept.len().min(params.search_candidates), 3) * falling(8, 3);
+        let verified: Vec<Option<Verified>> = hypotheses
+            .iter()
+            .map(|(pose, seeds)| {
+                verify(&c, &params, &background, scored, pose, family, seeds)
+                    .ok()
+                    .filter(|v| v.matches.len() >= params.min_search_confirmations)
+            })
+            .collect();
+        assert!(
+            verified[..SEARCH_POSES.min(verified.len())]
+                .iter()
+                .all(Option::is_none),
+            "a pose first by kept hits verifies: the fixture no longer needs the second ranking"
+        );
+        let v = verified
+            .iter()
+            .flatten()
+            .next()
+            .expect("a pose from the second ranking verifies");
+        assert_eq!(v.matches.len(), 8);
+        for &(k, m) in &v.matches {
+            let truth = f
+                .markers
+                .iter()
+                .find(|t| t.id == c.markers[m].id)
+                .expect("label");
+            let p = scored[k].candidate.centre_px;
+            assert!(truth.visible && (p.x - truth.x).hypot(p.y - truth.y) < 1.0);
+        }
+    }
 }
