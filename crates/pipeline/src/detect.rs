@@ -900,10 +900,9 @@ mod tests {
     fn the_search_offers_a_pose_the_filter_mostly_doubted() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));
         let c = Constellation::load(root.join("../../configs/pipe_flange.json")).expect("config");
-        let text = std::fs::read_to_string(
-            root.join("tests/fixtures/pipe_flange_occluded_000262.json"),
-        )
-        .expect("fixture");
+        let text =
+            std::fs::read_to_string(root.join("tests/fixtures/pipe_flange_occluded_000262.json"))
+                .expect("fixture");
         let f: Fixture = serde_json::from_str(&text).expect("fixture json");
         let params = VerifyParams {
             // `f` of the pipe-flange bundle.
