@@ -8,8 +8,11 @@
 //! along rays from the centroid; when an ellipse through all of it fits
 //! badly but a straight run of it (the chord) can be split off and the rest
 //! fits an ellipse tightly, spanning more than half of it, the ellipse's
-//! centre is the mark's. Otherwise (whole marks, clutter, other shapes)
-//! there is no answer and the centroid stands.
+//! centre is the mark's. The cut is then placed where the profile across
+//! the chord is midway between the levels either side (the chord itself,
+//! at half the blob's peak, lies off the edge, into the occluder, when
+//! that is brighter than the background). Otherwise (whole marks,
+//! clutter, other shapes) there is no answer and the centroid stands.
 
 use itertag_core::{Cut, GrayView};
 use nalgebra::{Matrix5, Point2, Vector5};
@@ -39,6 +42,15 @@ const MIN_CENTRE_MARGIN_PX: f64 = 1.0;
 const MIN_SEEN_FRACTION: f64 = 0.6;
 /// Smallest marks (equivalent radius, pixels) whose outline is measured.
 const MIN_RADIUS_PX: f64 = 3.0;
+/// The profile across the cut is sampled this far either side of the
+/// chord, pixels; the levels either side are its means over the outer
+/// `EDGE_BAND_PX`.
+const EDGE_REACH_PX: f64 = 3.0;
+/// See `EDGE_REACH_PX`, pixels.
+const EDGE_BAND_PX: f64 = 1.0;
+/// Smallest step across the cut, as a fraction of the blob's contrast: a
+/// fainter edge cannot place the cut.
+const MIN_EDGE_STEP: f64 = 0.3;
 
 /// A line through outline points: how many lie on it, one of them, and
 /// its unit normal.
@@ -105,6 +117,63 @@ fn conic_distance(q: &[f64; 6], (x, y): (f64, f64)) -> f64 {
 fn rms(q: &[f64; 6], points: &[(f64, f64)]) -> f64 {
     let s: f64 = points.iter().map(|&p| conic_distance(q, p).powi(2)).sum();
     (s / points.len().max(1) as f64).sqrt()
+}
+
+/// How far the edge lies from the chord (found at half the blob's peak),
+/// along `n` (towards the seen side), pixels: where the profile across it,
+/// at each chord point, is midway between the levels either side (the
+/// median over the chord). The half-maximum line lies on the edge only
+/// when the occluder shows the background's level; a brighter one pulls
+/// it into the hidden side, by about a blur width. `None` when a profile
+/// leaves the image or the step across the cut is faint.
+fn edge_shift(
+    image: GrayView<'_>,
+    centroid: Point2<f64>,
+    chord: &[(f64, f64)],
+    n: (f64, f64),
+    sign: f64,
+    background: f64,
+    peak: f64,
+) -> Option<f64> {
+    let steps = (2.0 * EDGE_REACH_PX / STEP_PX).round() as usize;
+    let mut shifts: Vec<f64> = Vec::with_capacity(chord.len());
+    for &s in chord {
+        let mut profile: Vec<(f64, f64)> = Vec::with_capacity(steps + 1);
+        for k in 0..=steps {
+            let t = -EDGE_REACH_PX + k as f64 * STEP_PX;
+            let v = bilinear(
+                image,
+                centroid.x + s.0 + t * n.0,
+                centroid.y + s.1 + t * n.1,
+            )?;
+            profile.push((t, sign * (v - background)));
+        }
+        let band = |from: f64, to: f64| {
+            let (sum, count) = profile
+                .iter()
+                .filter(|(t, _)| *t >= from - 1e-9 && *t <= to + 1e-9)
+                .fold((0.0, 0usize), |(s, c), (_, v)| (s + v, c + 1));
+            sum / count.max(1) as f64
+        };
+        let outside = band(-EDGE_REACH_PX, -EDGE_REACH_PX + EDGE_BAND_PX);
+        let inside = band(EDGE_REACH_PX - EDGE_BAND_PX, EDGE_REACH_PX);
+        if inside - outside < MIN_EDGE_STEP * peak {
+            return None;
+        }
+        let mid = 0.5 * (inside + outside);
+        // The crossing nearest the chord.
+        let crossing = profile
+            .windows(2)
+            .filter(|w| (w[0].1 - mid) * (w[1].1 - mid) <= 0.0 && w[0].1 != w[1].1)
+            .map(|w| w[0].0 + (mid - w[0].1) / (w[1].1 - w[0].1) * (w[1].0 - w[0].0))
+            .min_by(|a, b| a.abs().total_cmp(&b.abs()))?;
+        shifts.push(crossing);
+    }
+    if shifts.is_empty() {
+        return None;
+    }
+    shifts.sort_by(f64::total_cmp);
+    Some(shifts[shifts.len() / 2])
 }
 
 /// The centre of a mark cut by a straight edge, from the arc of its
@@ -220,10 +289,18 @@ pub(crate) fn clipped_centre(
     // The cut hides a cap: the centre lies on the centroid's side of the
     // line but nearer the line than the centroid is, within the blob's
     // reach, and the whole ellipse is larger than what is seen.
-    let c_side = side((cx, cy));
-    if !(c_side > 0.0 && c_side < side((0.0, 0.0))) || cx.hypot(cy) > r_eq {
+    if !(side((cx, cy)) > 0.0 && side((cx, cy)) < side((0.0, 0.0))) || cx.hypot(cy) > r_eq {
         return None;
     }
+    // The cut itself: the chord's line moved onto the edge.
+    let chord: Vec<(f64, f64)> = points
+        .iter()
+        .copied()
+        .filter(|&s| side(s).abs() <= CHORD_TOLERANCE_PX)
+        .collect();
+    let shift = edge_shift(image, centroid, &chord, n, sign, background, peak)?;
+    let p = (p.0 + shift * n.0, p.1 + shift * n.1);
+    let c_side = (cx - p.0) * n.0 + (cy - p.1) * n.1;
     // Only clearly visible marks: the centre at least `MIN_CENTRE_MARGIN_PX`
     // inside the cut, and the share of the ellipse seen at least
     // `MIN_SEEN_FRACTION` (a mark whose centre or more than half of whose
@@ -329,6 +406,97 @@ mod tests {
         // The whole mark's shape, not the flattened blob's: 6.5 / 8.
         let ratio = cut.axis_ratio.expect("axis ratio");
         assert!((ratio - 6.5 / 8.0).abs() < 0.03, "{ratio}");
+    }
+
+    /// `img` blurred by a Gaussian of `sigma` pixels (separable, clamped
+    /// at the borders).
+    fn blur(img: &GrayImage, sigma: f64) -> GrayImage {
+        let (w, h) = (img.width(), img.height());
+        let reach = (3.0 * sigma).ceil() as i64;
+        let kernel: Vec<f64> = (-reach..=reach)
+            .map(|k| (-0.5 * (k as f64 / sigma).powi(2)).exp())
+            .collect();
+        let total: f64 = kernel.iter().sum();
+        let at = |x: i64, y: i64| f64::from(img.view().get(x, y).unwrap_or(0));
+        let mut rows = vec![0.0; w * h];
+        for y in 0..h as i64 {
+            for x in 0..w as i64 {
+                rows[y as usize * w + x as usize] = (-reach..=reach)
+                    .map(|k| kernel[(k + reach) as usize] * at((x + k).clamp(0, w as i64 - 1), y))
+                    .sum::<f64>()
+                    / total;
+            }
+        }
+        let mut px = vec![0u8; w * h];
+        for y in 0..h as i64 {
+            for x in 0..w as i64 {
+                let v: f64 = (-reach..=reach)
+                    .map(|k| {
+                        let yy = (y + k).clamp(0, h as i64 - 1) as usize;
+                        kernel[(k + reach) as usize] * rows[yy * w + x as usize]
+                    })
+                    .sum::<f64>()
+                    / total;
+                px[y as usize * w + x as usize] = v.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+        GrayImage::new(w, h, px).expect("image")
+    }
+
+    #[test]
+    fn the_cut_is_placed_on_the_edge_of_a_bright_occluder() {
+        // A disc of radius 8 (level 230 on 30) cut 2.5 px from its centre
+        // by an occluder showing 120, blurred (sigma 1.2 px): half the
+        // blob's peak lies off the edge, into the occluder.
+        let centre = (31.3, 30.6);
+        let normal = (0.8, 0.6);
+        let mut img = paint(centre, (8.0, 8.0, 0.0), |x, y| {
+            0.8 * x + 0.6 * y > 0.8 * 31.3 + 0.6 * 30.6 + 2.5
+        });
+        let mut px: Vec<u8> = Vec::with_capacity(64 * 64);
+        for y in 0..64 {
+            for x in 0..64 {
+                let v = img.view().get(x, y).unwrap_or(0);
+                // Occluder pixels (beyond the edge, away from the disc's
+                // interior too) show 120.
+                let d = 0.8 * x as f64 + 0.6 * y as f64 - (0.8 * 31.3 + 0.6 * 30.6 + 2.5);
+                let cover = (d + 0.5).clamp(0.0, 1.0);
+                px.push((f64::from(v) * (1.0 - cover) + 120.0 * cover).round() as u8);
+            }
+        }
+        img = blur(&GrayImage::new(64, 64, px).expect("image"), 1.2);
+        // Where half the peak lies along the normal through the centre.
+        let view = img.view();
+        let half = 30.0 + 0.5 * 200.0;
+        let mut half_max_at = f64::NAN;
+        let mut t = 0.0;
+        while t < 8.0 {
+            let v = bilinear(view, centre.0 + t * normal.0, centre.1 + t * normal.1).unwrap();
+            if v < half {
+                half_max_at = t;
+                break;
+            }
+            t += 0.05;
+        }
+        assert!(
+            half_max_at - 2.5 > 0.3,
+            "half maximum {half_max_at:.2} px from the centre: the test needs it off the edge"
+        );
+        // The blob's centroid (above half maximum, as a region would be).
+        let (mut n, mut sx, mut sy) = (0.0, 0.0, 0.0);
+        for y in 0..64 {
+            for x in 0..64 {
+                if f64::from(view.get(x, y).unwrap_or(0)) > half {
+                    n += 1.0;
+                    sx += x as f64;
+                    sy += y as f64;
+                }
+            }
+        }
+        let c = Point2::new(sx / n, sy / n);
+        let (_, cut) = clipped_centre(view, c, 7.0, 1.0, 30.0, 200.0).expect("clipped");
+        let side = cut.seen_side_px(&Point2::new(centre.0, centre.1));
+        assert!((side - 2.5).abs() < 0.2, "cut {side:.2} px from the centre");
     }
 
     #[test]
