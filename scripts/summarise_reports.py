@@ -1,11 +1,13 @@
 #!/usr/bin/env python3
 """Prints the paper's Tables II-V beside ours from the evaluation reports
-(report.json files written by `itertag evaluate`) under the given folder.
+(report.json files written by `itertag evaluate`) under the given folder,
+and the detection results of the real-photograph check (*_real_photos.jsonl).
 Every figure, ours and the paper's (its `paper` field, from
 crates/pipeline/src/paper.rs), is read from the reports.
 Usage: summarise_reports.py REPORTS_DIR"""
 import json
 import os
+import re
 import sys
 
 
@@ -69,6 +71,22 @@ def main(root):
                     continue
                 print(f"| {c} | {other}{variant.replace('_', ' ')} | {r['test_images']} | "
                       f"{pct(r['wrong_identification_rate'])} | {pct(r['rejection_rate'])} |")
+    real = [(c, os.path.join(root, f"{c}_real_photos.jsonl")) for c in cases]
+    real = [(c, f) for c, f in real if os.path.exists(f)]
+    if real:
+        print("\n## Real photographs with no target (scikit-image's sample photographs and their negatives, "
+              "720x576; scripts/real_photos.py): any identification is false\n")
+        print("| model | images | identified (false) | rejected | not found | errors | closest chance bound | median ms |")
+        print("|---|---|---|---|---|---|---|---|")
+        for c, f in real:
+            rows = [json.loads(line) for line in open(f) if line.strip()]
+            count = lambda s: sum(r["status"] == s for r in rows)
+            bounds = [float(m.group(1)) for r in rows
+                      for m in [re.search(r"bound ([0-9.e+-]+)", r.get("reason") or "")] if m]
+            times = sorted(r["timing_ms"]["total"] for r in rows if "timing_ms" in r)
+            median = times[len(times) // 2] if times else None
+            print(f"| {c} | {len(rows)} | {count('identified')} | {count('rejected')} | {count('not_found')} | "
+                  f"{count('error')} | {min(bounds) if bounds else 'n/a'} | {num(median)} |")
     print("\n## Table III, verified pipeline (plain test split): true correspondence rate with mark k missing\n")
     for c in cases:
         r = plain[c]
