@@ -133,7 +133,8 @@ def main():
                         image = ImageOps.invert(v) if negative else v
                         final = os.path.join(folder, f"{base}_{tag}{'_neg' if negative else ''}.png")
                         part = final + ".part.png"
-                        image.save(part)
+                        # No colour profile (an RGB one is invalid in a grey PNG).
+                        image.save(part, format="PNG", icc_profile=None)
                         os.replace(part, final)
                         written += 1
     print(f"wrote {written} real-photograph images (no target) to {out}/{{720x576,1024x768}}")

@@ -15,12 +15,14 @@ const OUTER_RING: (f64, f64) = (2.5, 3.5);
 /// Grey level from which a pixel counts as saturated.
 const SATURATED: u8 = 250;
 
+/// The upper median (the element at `len / 2` in sorted order); reorders
+/// `values`.
 fn median(values: &mut [f64]) -> f64 {
     if values.is_empty() {
         return 0.0;
     }
-    values.sort_by(f64::total_cmp);
-    values[values.len() / 2]
+    let mid = values.len() / 2;
+    *values.select_nth_unstable_by(mid, f64::total_cmp).1
 }
 
 /// Grey levels in the annulus `r0..r1` around `c`, excluding region pixels.
