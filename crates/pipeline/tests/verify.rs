@@ -96,6 +96,34 @@ fn load_for(use_case: &str, name: &str) -> (Constellation, Fixture) {
     (c, serde_json::from_str(&text).expect("fixture json"))
 }
 
+impl Fixture {
+    /// The recorded pose hypothesis.
+    fn pose(&self) -> nalgebra::Isometry3<f64> {
+        object_to_camera_from_rvec_tvec(self.pose.rvec, self.pose.tvec)
+    }
+}
+
+/// The default verification settings with the knuckle bundle's `f`.
+fn knuckle_params() -> VerifyParams {
+    VerifyParams {
+        null_admissible_rate: Some(KNUCKLE_F),
+        ..VerifyParams::default()
+    }
+}
+
+/// The candidates with every recorded cut moved `by_px` along its normal
+/// (towards the seen side when positive).
+fn shift_cuts(candidates: &[ScoredCandidate], by_px: f64) -> Vec<ScoredCandidate> {
+    let mut out = candidates.to_vec();
+    for s in &mut out {
+        if let Some(cut) = s.candidate.cut.as_mut() {
+            cut.point_px.x += by_px * cut.normal[0];
+            cut.point_px.y += by_px * cut.normal[1];
+        }
+    }
+    out
+}
+
 /// Every reported mark lies within 2 px of its visible label.
 fn assert_right(c: &Constellation, f: &Fixture, matches: &[(usize, usize)]) {
     for &(k, m) in matches {
@@ -113,10 +141,7 @@ fn assert_right(c: &Constellation, f: &Fixture, matches: &[(usize, usize)]) {
 #[test]
 fn clutter_at_a_hidden_mark_is_left_out_not_a_good_mark() {
     let (c, f) = load("knuckle_000315.json");
-    let params = VerifyParams {
-        null_admissible_rate: Some(KNUCKLE_F),
-        ..VerifyParams::default()
-    };
+    let params = knuckle_params();
     let background = Background::new(&c, &f.candidates);
     // The four marks' candidates (nearest each visible label) and the
     // pose fitted to them, as the identifier stage would start from.
@@ -171,7 +196,7 @@ fn clutter_at_a_hidden_mark_is_left_out_not_a_good_mark() {
 #[test]
 fn a_fragment_dragging_the_fit_is_left_out() {
     let (c, f) = load("knuckle_000230.json");
-    let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
+    let pose = f.pose();
     // The gate, not the bound, is under test (a fixture of smallest-region
     // candidates, centred less precisely than the pipeline's).
     let params = VerifyParams {
@@ -200,7 +225,7 @@ fn a_sliver_of_a_hidden_mark_confirms_nothing() {
         ..VerifyParams::default()
     };
     let background = Background::new(&c, &f.candidates);
-    let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
+    let pose = f.pose();
     let kept = f.candidates.iter().filter(|s| s.kept).count() as f64;
     let family = kept * (kept - 1.0) * (kept - 2.0) * (kept - 3.0) * 6.0 * 5.0 * 4.0 * 3.0;
     let v = verify(&c, &params, &background, &f.candidates, &pose, family, &[])
@@ -220,11 +245,8 @@ fn a_sliver_of_a_hidden_mark_confirms_nothing() {
 #[test]
 fn three_kept_marks_and_a_doubted_one_verify_as_a_thin_hypothesis() {
     let (c, f) = load("knuckle_000340.json");
-    let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
-    let params = VerifyParams {
-        null_admissible_rate: Some(KNUCKLE_F),
-        ..VerifyParams::default()
-    };
+    let pose = f.pose();
+    let params = knuckle_params();
     let background = Background::new(&c, &f.candidates);
     let kept: Vec<usize> = (0..f.candidates.len())
         .filter(|&i| f.candidates[i].kept)
@@ -272,11 +294,8 @@ fn three_kept_marks_and_a_doubted_one_verify_as_a_thin_hypothesis() {
 #[test]
 fn another_parts_marks_do_not_verify() {
     let (c, f) = load("knuckle_model_on_bridging_link_000035.json");
-    let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
-    let params = VerifyParams {
-        null_admissible_rate: Some(KNUCKLE_F),
-        ..VerifyParams::default()
-    };
+    let pose = f.pose();
+    let params = knuckle_params();
     let background = Background::new(&c, &f.candidates);
     // T as for a 4-point identifier answer among the 6 kept candidates.
     let family = 15.0 * 5.0 * 4.0 * 3.0 * 2.0;
@@ -300,13 +319,13 @@ fn another_parts_marks_do_not_verify() {
 /// A clipped mark 4 beside four whole marks (knuckle fixture `name`):
 /// verified as recorded, mark 4 must be left out (the four others right);
 /// with the candidates changed by `alter`, it must confirm.
-fn clipped_mark_4_is_left_out_unless(name: &str, alter: impl Fn(&mut itertag_core::Candidate)) {
+fn clipped_mark_4_is_left_out_unless(
+    name: &str,
+    alter: impl Fn(&[ScoredCandidate]) -> Vec<ScoredCandidate>,
+) {
     let (c, f) = load(name);
-    let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
-    let params = VerifyParams {
-        null_admissible_rate: Some(KNUCKLE_F),
-        ..VerifyParams::default()
-    };
+    let pose = f.pose();
+    let params = knuckle_params();
     // T as for a 4-point identifier answer shown 35 subsets.
     let family = 35.0 * 5.0 * 4.0 * 3.0 * 2.0;
     let background = Background::new(&c, &f.candidates);
@@ -316,10 +335,7 @@ fn clipped_mark_4_is_left_out_unless(name: &str, alter: impl Fn(&mut itertag_cor
     assert_eq!(ids.len(), 4, "{ids:?}");
     assert!(!ids.contains(&4), "{ids:?}");
     assert_right(&c, &f, &v.matches);
-    let mut altered = f.candidates.clone();
-    for s in &mut altered {
-        alter(&mut s.candidate);
-    }
+    let altered = alter(&f.candidates);
     let v = verify(&c, &params, &background, &altered, &pose, family, &[]).expect("verifies");
     assert!(v.matches.iter().any(|&(_, m)| c.markers[m].id == 4));
 }
@@ -327,28 +343,26 @@ fn clipped_mark_4_is_left_out_unless(name: &str, alter: impl Fn(&mut itertag_cor
 #[test]
 fn a_clipped_mark_the_others_do_not_predict_confirms_nothing() {
     // Taken for a whole mark's centroid, the arc centre would confirm.
-    clipped_mark_4_is_left_out_unless("knuckle_000263.json", |c| c.cut = None);
+    clipped_mark_4_is_left_out_unless("knuckle_000263.json", |candidates| {
+        let mut out = candidates.to_vec();
+        for s in &mut out {
+            s.candidate.cut = None;
+        }
+        out
+    });
 }
 
 #[test]
 fn a_mark_cut_near_its_centre_confirms_nothing() {
     // With the cut 2 px farther into the hidden side, mark 4 would confirm.
-    clipped_mark_4_is_left_out_unless("knuckle_seed11_000134.json", |c| {
-        if let Some(cut) = c.cut.as_mut() {
-            cut.point_px.x -= 2.0 * cut.normal[0];
-            cut.point_px.y -= 2.0 * cut.normal[1];
-        }
-    });
+    clipped_mark_4_is_left_out_unless("knuckle_seed11_000134.json", |c| shift_cuts(c, -2.0));
 }
 
 #[test]
 fn a_clipped_mark_is_judged_by_the_shape_of_its_arc() {
     let (c, f) = load("knuckle_000367.json");
-    let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
-    let params = VerifyParams {
-        null_admissible_rate: Some(KNUCKLE_F),
-        ..VerifyParams::default()
-    };
+    let pose = f.pose();
+    let params = knuckle_params();
     let family = 35.0 * 5.0 * 4.0 * 3.0 * 2.0;
     let background = Background::new(&c, &f.candidates);
     let ids = |candidates: &[ScoredCandidate]| -> Vec<u32> {
@@ -375,24 +389,14 @@ fn a_clipped_mark_is_judged_by_the_shape_of_its_arc() {
     assert_eq!(ids(&blob_shape), [1, 2, 3, 5]);
     // With the cut 2.5 px nearer the centre (1.2 px from it, where labels
     // were seen to call a mark hidden), it is left out again.
-    let mut near = f.candidates.clone();
-    for s in &mut near {
-        if let Some(cut) = s.candidate.cut.as_mut() {
-            cut.point_px.x += 2.5 * cut.normal[0];
-            cut.point_px.y += 2.5 * cut.normal[1];
-        }
-    }
-    assert_eq!(ids(&near), [1, 2, 3, 5]);
+    assert_eq!(ids(&shift_cuts(&f.candidates, 2.5)), [1, 2, 3, 5]);
 }
 
 #[test]
 fn another_parts_marks_beyond_the_working_range_do_not_verify() {
     let (c, f) = load("knuckle_model_on_bridging_link_occluded_000206.json");
-    let pose = object_to_camera_from_rvec_tvec(f.pose.rvec, f.pose.tvec);
-    let params = VerifyParams {
-        null_admissible_rate: Some(KNUCKLE_F),
-        ..VerifyParams::default()
-    };
+    let pose = f.pose();
+    let params = knuckle_params();
     // T as for a 4-point identifier answer among the 6 kept candidates.
     let family = 15.0 * 5.0 * 4.0 * 3.0 * 2.0;
     let background = Background::new(&c, &f.candidates);
