@@ -315,7 +315,7 @@ pub(crate) fn clipped_centre(
         return None;
     }
     let w = (inside * (c * n.0 * n.0 - b * n.0 * n.1 + a * n.1 * n.1) / det).sqrt();
-    let h = (c_side / w).min(1.0);
+    let h = (c_side / w).clamp(-1.0, 1.0);
     let seen = 1.0 - (h.acos() - h * (1.0 - h * h).sqrt()) / std::f64::consts::PI;
     if c_side < MIN_CENTRE_MARGIN_PX || seen < MIN_SEEN_FRACTION {
         return None;

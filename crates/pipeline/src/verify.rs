@@ -121,12 +121,11 @@ pub struct VerifyParams {
     /// How far on the seen side of its cut the pose fitted to the other
     /// confirmations must put a clipped mark's centre, pixels. The labels'
     /// rule (a mark is visible when its centre is seen) is fuzzy by about
-    /// a pixel at an edge: the rule looks at the centre's rounded pixel,
-    /// and the cut is found at the blob's half maximum, which moves
-    /// towards the occluder when that is brighter than the background. On
-    /// the rendered sets, marks labelled hidden had true centres up to
-    /// 1.22 px (predicted: 1.06 px) on the seen side of the found cut, and
-    /// marks labelled visible from 0.3 px.
+    /// a pixel at an edge (the rule looks at the centre's rounded pixel),
+    /// and the cut found in the image is itself a few tenths of a pixel
+    /// off. On the rendered sets, marks labelled hidden had true centres
+    /// up to 1.22 px (predicted: 1.06 px) on the seen side of the found
+    /// cut, and marks labelled visible from 0.3 px.
     pub cut_margin_px: f64,
     /// Accepted range of a matched candidate's area over the predicted
     /// (foreshortened) area of the mark: a fragment of a mostly hidden
