@@ -1,4 +1,4 @@
-#!/usr/bin/env python3
+#!/usr/bin/python3
 """Builds a dataset of another part's marks for a model: the test images of
 use case B labelled for constellation A with every mark hidden, so that
 `itertag evaluate` counts any identification there as a wrong one.

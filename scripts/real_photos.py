@@ -1,4 +1,4 @@
-#!/usr/bin/env python3
+#!/usr/bin/python3
 """Real photographs with no target in them: any identification is false.
 
 Downloads the scikit-image 0.26.0 wheel from the Python package registry
@@ -14,9 +14,10 @@ marks see bright blobs as dark ones): 152 images per size. Deterministic
 (seeded crops, pinned sources). The photographs are not committed (their
 licences are scikit-image's, per file); the images are rebuilt here.
 
-Needs Pillow (installed with pip --user when missing). Exits 0 with
-"skipped: ..." on stderr and no output folder when the download or Pillow
-is unavailable, so that scripts/reproduce goes on offline.
+Needs Pillow and pip (Debian's python3-pil and python3-pip, installed by
+scripts/setup; run it with /usr/bin/python3). Exits 0 with "skipped: ..."
+on stderr and no output folder when the download is unavailable, so that
+scripts/reproduce goes on offline.
 
 Usage: scripts/real_photos.py OUT
 """
@@ -61,17 +62,12 @@ def skip(why):
 
 def pillow():
     try:
-        from PIL import Image, ImageOps  # noqa: F401
+        from PIL import Image, ImageOps
     except ImportError:
-        result = subprocess.run(
-            [sys.executable, "-m", "pip", "install", "--quiet", "--user", "pillow"],
-            capture_output=True,
-            text=True,
+        sys.exit(
+            f"error: {sys.executable} has no Pillow: run scripts/setup (it installs Debian's "
+            "python3-pil) and run this script with /usr/bin/python3"
         )
-        if result.returncode != 0:
-            skip(f"Pillow is missing and pip could not install it: {result.stderr.strip()[-300:]}")
-    from PIL import Image, ImageOps
-
     return Image, ImageOps
 
 

@@ -1,4 +1,4 @@
-#!/usr/bin/env python3
+#!/usr/bin/python3
 """Prints the paper's Tables II-V beside ours from the evaluation reports
 (report.json files written by `itertag evaluate`) under the given folder,
 and the detection results of the real-photograph check (*_real_photos.jsonl).
@@ -29,6 +29,13 @@ def load(root, name):
 
 def main(root):
     cases = ["knuckle", "pipe_flange", "bridging_link"]
+    run_path = os.path.join(root, "run.json")
+    if os.path.exists(run_path):
+        with open(run_path) as f:
+            run = json.load(f)
+        print(f"\nRendered from seed {run['seed']}, {run['images']} images per dataset"
+              f"{' (quick run: too few images for the figures to mean much)' if run.get('quick') else ''}; "
+              f"real video: {run.get('real_video')}")
     plain = {c: load(root, f"{c}_evaluation") for c in cases}
     print("\n## Table II (paper's real images | ours, rendered test split)\n")
     keys = [
@@ -87,6 +94,14 @@ def main(root):
             median = times[len(times) // 2] if times else None
             print(f"| {c} | {len(rows)} | {count('identified')} | {count('rejected')} | {count('not_found')} | "
                   f"{count('error')} | {min(bounds) if bounds else 'n/a'} | {num(median)} |")
+    video = load(root, "four_dots_video_evaluation")
+    if video is not None:
+        print("\n## Real 4-dot video (ViSP mire-2, 384x288; trained on its train frames, test split)\n")
+        print("| test images | full pipeline | wrong | rejected | median ms | p95 ms |")
+        print("|---|---|---|---|---|---|")
+        print(f"| {video['test_images']} | {pct(video['full_pipeline_detection_rate'])} | "
+              f"{pct(video['wrong_identification_rate'])} | {pct(video['rejection_rate'])} | "
+              f"{num(video['timing_ms']['median_total'])} | {num(video['timing_ms']['p95_total'])} |")
     print("\n## Table III, verified pipeline (plain test split): true correspondence rate with mark k missing\n")
     for c in cases:
         r = plain[c]
