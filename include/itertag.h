@@ -120,11 +120,14 @@ typedef struct ItertagResult {
   size_t candidates;
   // Candidates the filter kept.
   size_t kept;
-  // `1 - NFA` of the accepted identification; NaN unless identified.
-  double confidence;
-  // The verification's bound on false alarms (NFA); NaN unless
-  // identified.
+  // The verification's bound on false alarms (NFA: an expected number
+  // of false identifications per frame of clutter, not a probability);
+  // NaN unless identified.
   double false_alarm_bound;
+  // The bound of the uniqueness test's runner-up (the strongest
+  // hypothesis giving the same candidates other ids); NaN when none was
+  // found.
+  double runner_up_false_alarm_bound;
   // For coplanar marks: the second planar pose also verifies (the pose,
   // not the ids, is ambiguous). False unless identified.
   bool pose_ambiguous;

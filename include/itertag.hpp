@@ -118,10 +118,17 @@ public:
     }
     std::size_t candidates() const { return raw().candidates; }
     std::size_t kept() const { return raw().kept; }
-    /// 1 - NFA of the accepted identification, when identified.
-    std::optional<double> confidence() const {
-        if (std::isnan(raw().confidence)) return std::nullopt;
-        return raw().confidence;
+    /// The bound on false alarms of the accepted identification (an
+    /// expected number of false identifications per frame of clutter, not
+    /// a probability), when identified.
+    std::optional<double> false_alarm_bound() const {
+        if (std::isnan(raw().false_alarm_bound)) return std::nullopt;
+        return raw().false_alarm_bound;
+    }
+    /// The uniqueness test's runner-up bound, when one was found.
+    std::optional<double> runner_up_false_alarm_bound() const {
+        if (std::isnan(raw().runner_up_false_alarm_bound)) return std::nullopt;
+        return raw().runner_up_false_alarm_bound;
     }
     bool pose_ambiguous() const { return raw().pose_ambiguous; }
     /// "identifier" or "p3p_search" when identified, else empty.

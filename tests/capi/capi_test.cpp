@@ -98,7 +98,8 @@ int main(int argc, char** argv) {
     expect(file_result->status == ITERTAG_STATUS_IDENTIFIED, "the test image is identified");
     expect(file_result->marker_count >= 4 && file_result->markers != nullptr, "marks reported");
     expect(file_result->has_pose && file_result->pose.tvec[2] > 0.0, "pose in front");
-    expect(file_result->confidence > 0.0 && file_result->confidence <= 1.0, "confidence");
+    expect(file_result->false_alarm_bound > 0.0 && file_result->false_alarm_bound < 1e-3,
+           "false_alarm_bound below the acceptance threshold");
     expect(file_result->timing.decode > 0.0, "file decoding is timed");
     for (size_t i = 1; i < file_result->marker_count; ++i) {
         expect(file_result->markers[i - 1].id < file_result->markers[i].id, "markers by id");

@@ -282,6 +282,7 @@ pub(crate) fn describe(
         half_max_blob: Some(HalfMaxBlob {
             axis_ratio: profile.3,
             area_px: profile.4,
+            major_axis_rad: Some(profile.5),
         }),
         cut: arc_centre.map(|a| a.1),
     })
@@ -289,7 +290,8 @@ pub(crate) fn describe(
 
 /// Grey-level profile around a centre, independent of the MSER region:
 /// `(flatness, half-max area / typical area, half-max axis ratio, axis
-/// ratio and area (pixels) of the half-max blob holding the centre)`.
+/// ratio, area (pixels) and major-axis direction (radians) of the half-max
+/// blob holding the centre)`.
 fn profile_features(
     image: GrayView<'_>,
     centre: Point2<f64>,
@@ -297,7 +299,7 @@ fn profile_features(
     sign: f64,
     background: f64,
     typical_area_px: f64,
-) -> (f64, f64, f64, f64, f64) {
+) -> (f64, f64, f64, f64, f64, f64) {
     let reach = (3.0 * r_eq + 3.0).clamp(4.0, 40.0);
     let (cx, cy) = (centre.x.round() as i64, centre.y.round() as i64);
     let r = reach.ceil() as i64;
@@ -319,7 +321,7 @@ fn profile_features(
         }
     }
     if peak <= 0.0 {
-        return (0.0, 0.0, 0.0, 0.0, 0.0);
+        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     }
     let count = |level: f64| values.iter().filter(|v| v.2 >= level * peak).count() as f64;
     let (a20, a80) = (count(0.2), count(0.8));
@@ -361,20 +363,24 @@ fn profile_features(
             }
         }
     }
+    let (blob_ratio, blob_axis) = moment_shape(&blob);
     (
         a80 / a20.max(1.0),
         half.len() as f64 / typical_area_px.max(1.0),
-        moment_axis_ratio(&half),
-        moment_axis_ratio(&blob),
+        moment_shape(&half).0,
+        blob_ratio,
         blob.len() as f64,
+        blob_axis,
     )
 }
 
 /// Minor over major axis of a point set's second moments (pixel squares:
-/// 1/12 added per axis); 0 for an empty set.
-fn moment_axis_ratio(points: &[(f64, f64)]) -> f64 {
+/// 1/12 added per axis), and the direction of its major axis (radians in
+/// `(-pi/2, pi/2]`, from the image's `x` axis towards `y`); `(0, 0)` for an
+/// empty set.
+fn moment_shape(points: &[(f64, f64)]) -> (f64, f64) {
     if points.is_empty() {
-        return 0.0;
+        return (0.0, 0.0);
     }
     let n = points.len() as f64;
     let (mx, my) = (
@@ -389,7 +395,10 @@ fn moment_axis_ratio(points: &[(f64, f64)]) -> f64 {
     }
     let tr = sxx + syy;
     let disc = ((sxx - syy).powi(2) + 4.0 * sxy * sxy).sqrt();
-    (((tr - disc) / 2.0).max(1e-12) / ((tr + disc) / 2.0)).sqrt()
+    (
+        (((tr - disc) / 2.0).max(1e-12) / ((tr + disc) / 2.0)).sqrt(),
+        0.5 * (2.0 * sxy).atan2(sxx - syy),
+    )
 }
 
 #[cfg(test)]

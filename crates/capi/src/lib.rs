@@ -146,11 +146,14 @@ pub struct ItertagResult {
     pub candidates: usize,
     /// Candidates the filter kept.
     pub kept: usize,
-    /// `1 - NFA` of the accepted identification; NaN unless identified.
-    pub confidence: f64,
-    /// The verification's bound on false alarms (NFA); NaN unless
-    /// identified.
+    /// The verification's bound on false alarms (NFA: an expected number
+    /// of false identifications per frame of clutter, not a probability);
+    /// NaN unless identified.
     pub false_alarm_bound: f64,
+    /// The bound of the uniqueness test's runner-up (the strongest
+    /// hypothesis giving the same candidates other ids); NaN when none was
+    /// found.
+    pub runner_up_false_alarm_bound: f64,
     /// For coplanar marks: the second planar pose also verifies (the pose,
     /// not the ids, is ambiguous). False unless identified.
     pub pose_ambiguous: bool,
@@ -536,8 +539,8 @@ fn into_result(detection: DetectionResult) -> Result<*mut ItertagResult, Failure
         }),
         candidates: detection.candidates,
         kept: detection.kept,
-        confidence: detection.confidence.unwrap_or(f64::NAN),
         false_alarm_bound: detection.false_alarm_bound.unwrap_or(f64::NAN),
+        runner_up_false_alarm_bound: detection.runner_up_false_alarm_bound.unwrap_or(f64::NAN),
         pose_ambiguous: detection.pose_ambiguous.unwrap_or(false),
         method: method.as_ref().map_or(std::ptr::null(), |s| s.as_ptr()),
         reason: reason.as_ref().map_or(std::ptr::null(), |s| s.as_ptr()),

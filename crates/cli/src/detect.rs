@@ -55,6 +55,20 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
             args.out.display()
         );
     }
+    // A layout whose ids no image can reveal is refused before any work.
+    let symmetries = itertag_pose::symmetry::symmetries(
+        &c,
+        itertag_pose::ambiguity::SYMMETRY_VIEWS,
+        args.seed,
+    );
+    if let Some(s) = symmetries.iter().find(|s| s.admitted_fraction > 0.0) {
+        anyhow::bail!(
+            "{}: constellation `{}`: the ids cannot be known: {}",
+            args.dataset.display(),
+            c.name,
+            crate::identify::SymmetryVerdict(s)
+        );
+    }
     let params = CandidateParams::default();
     let detector = CandidateDetector::new(&c, params);
     let images = crate::candidates::train_images(&dataset)?;

@@ -514,8 +514,51 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
             }
         }
     }
+    for s in &report.symmetries {
+        verdict_lines.push(format!("{}", SymmetryVerdict(s)));
+    }
+    if report.symmetries.is_empty() {
+        verdict_lines.push("no exact symmetry: no rotation of the part maps its marks onto each other".into());
+    }
     for line in verdict_lines {
         println!("- {line}");
     }
+    if report.symmetries.iter().any(|s| s.admitted_fraction > 0.0) {
+        anyhow::bail!(
+            "{}: the layout is symmetric within its working range (see the ERROR above); `itertag train` refuses it",
+            args.config.display()
+        );
+    }
     Ok(())
+}
+
+/// A symmetry as a lint line (also the error `itertag train` gives).
+pub(crate) struct SymmetryVerdict<'a>(pub &'a itertag_pose::symmetry::Symmetry);
+
+impl std::fmt::Display for SymmetryVerdict<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let s = self.0;
+        let [x, y, z] = s.axis;
+        let head = if s.admitted_fraction > 0.0 {
+            "ERROR: symmetric"
+        } else {
+            "symmetric, but outside the working range"
+        };
+        write!(
+            f,
+            "{head}: a {:.0} degree rotation about ({x:.2}, {y:.2}, {z:.2}) of the part maps its marks onto each other (ids {} interchangeable); the working range admits the twin pose in {:.1}% of {} sampled views",
+            s.angle_deg,
+            s.describe_swaps(),
+            100.0 * s.admitted_fraction,
+            s.views
+        )?;
+        if s.admitted_fraction > 0.0 {
+            write!(
+                f,
+                ": there no image can tell these ids apart. Narrow working_range.roll_deg (the range, widened by 15 degrees each side, must not reach a twin {:.0} degrees away) or move a mark to break the symmetry",
+                s.angle_deg
+            )?;
+        }
+        Ok(())
+    }
 }

@@ -211,6 +211,11 @@ pub struct HalfMaxBlob {
     pub axis_ratio: f64,
     /// Its area, pixels.
     pub area_px: f64,
+    /// Direction of its major axis (second moments), radians in
+    /// `(-pi/2, pi/2]` from the image's `x` axis towards `y`; meaningless
+    /// for a round blob. `None` in files written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub major_axis_rad: Option<f64>,
 }
 
 /// A candidate with the filter's verdict.

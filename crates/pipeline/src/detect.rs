@@ -105,6 +105,13 @@ pub struct Outcome {
     pub pose_ms: f64,
     /// Hypotheses verified.
     pub hypotheses: usize,
+    /// The smallest false-alarm bound of any hypothesis that reached the
+    /// acceptance test, accepted or not (for calibrating the bound on
+    /// null data).
+    pub best_bound: Option<f64>,
+    /// The bound of the strongest hypothesis giving the reported (or
+    /// best) candidates other ids, when one was found.
+    pub runner_up_bound: Option<f64>,
 }
 
 fn choose(n: usize, k: usize) -> f64 {
@@ -352,16 +359,13 @@ impl Pipeline {
             candidates: scored.len(),
             kept: scored.iter().filter(|s| s.kept).count(),
             timing_ms: Timing::default(),
-            confidence: outcome
-                .verified
-                .as_ref()
-                .filter(|_| identified)
-                .map(|v| (1.0 - v.nfa).clamp(0.0, 1.0)),
             false_alarm_bound: outcome
                 .verified
                 .as_ref()
                 .filter(|_| identified)
                 .map(|v| v.nfa),
+            best_false_alarm_bound: outcome.best_bound,
+            runner_up_false_alarm_bound: outcome.runner_up_bound,
             method: outcome.method.filter(|_| identified),
             pose_ambiguous: identified.then_some(outcome.pose_ambiguous),
             reason: outcome.reason.clone(),
@@ -384,6 +388,8 @@ impl Pipeline {
             identify_ms: 0.0,
             pose_ms: 0.0,
             hypotheses: 0,
+            best_bound: None,
+            runner_up_bound: None,
         };
         if kept.len() < 3 {
             outcome.reason = Some(format!(
@@ -495,6 +501,15 @@ impl Pipeline {
             hypotheses,
         } = findings;
         outcome.hypotheses = hypotheses;
+        let refused_bound = match best_refusal {
+            Some(Refusal::Chance(v)) => Some(v),
+            _ => None,
+        };
+        outcome.best_bound = found
+            .iter()
+            .map(|f| f.0.nfa)
+            .chain(refused_bound)
+            .min_by(f64::total_cmp);
         if found.is_empty() {
             outcome.status = Status::Rejected;
             outcome.reason = Some(match best_refusal {
@@ -527,9 +542,28 @@ impl Pipeline {
         let (best, method, pose_ambiguous) = found[0].clone();
         if let Some((other, _, _)) = found[1..].iter().find(|(v, _, _)| conflicts(&best, v)) {
             outcome.status = Status::Rejected;
+            outcome.runner_up_bound = Some(other.nfa);
             outcome.reason = Some(format!(
                 "ambiguous: two different identifications verify (false-alarm bounds {:.1e} and {:.1e})",
                 best.nfa, other.nfa
+            ));
+            return outcome;
+        }
+        // Uniqueness: the best runner-up that gives the same candidates
+        // other ids (any pose inside the working range) must be far weaker.
+        let t = Instant::now();
+        let runner_up = if params.uniqueness_test {
+            runner_up(c, params, &background, scored, &best)
+        } else {
+            None
+        };
+        outcome.pose_ms += ms(t.elapsed());
+        outcome.runner_up_bound = runner_up.as_ref().map(|v| v.nfa);
+        if let Some(other) = runner_up.filter(|v| !unique(params, &best, v)) {
+            outcome.status = Status::Rejected;
+            outcome.reason = Some(format!(
+                "ambiguous: another assignment of ids is confirmed nearly as well (false-alarm bounds {:.1e} and {:.1e}; the runner-up must be {:.0e} times weaker)",
+                best.nfa, other.nfa, UNIQUENESS_RATIO
             ));
             return outcome;
         }
@@ -750,6 +784,121 @@ fn p3p_search(
         .into_iter()
         .map(|i| (scoredposes[i].pose, scoredposes[i].seeds))
         .collect()
+}
+
+/// How much weaker than the best hypothesis (in false-alarm bound) the
+/// runner-up must be for the best to be reported: a different assignment
+/// of ids that explains the image at most a hundred times worse is, in
+/// Lowe's sense, not distinct from it.
+pub const UNIQUENESS_RATIO: f64 = 100.0;
+
+/// Runner-up poses (the best by how many of the best hypothesis'
+/// candidates they land on) that the uniqueness test verifies.
+const RUNNER_UP_POSES: usize = 6;
+
+/// Whether `best` is unique against `runner_up` (a hypothesis giving some
+/// candidate another id): the runner-up would not itself be accepted, and
+/// its bound is at least [`UNIQUENESS_RATIO`] times the best's, both
+/// counted against the best's family of hypotheses.
+fn unique(params: &VerifyParams, best: &Verified, runner_up: &Verified) -> bool {
+    runner_up.nfa >= params.max_false_alarms && runner_up.nfa >= UNIQUENESS_RATIO * best.nfa
+}
+
+/// The strongest hypothesis that explains `best`'s confirmed candidates
+/// with other ids: every ordered marker triple on the three confirmed
+/// candidates spanning the widest triangle, each P3P pose (physical and
+/// inside the working range) ranked by how many of the other confirmed
+/// candidates it puts a mark on, the best [`RUNNER_UP_POSES`] taken
+/// through every verification step but the acceptance threshold, with
+/// `best`'s family. A symmetric layout's twin, or any near-twin, is found
+/// this way whatever the search that found `best`.
+fn runner_up(
+    c: &Constellation,
+    params: &VerifyParams,
+    background: &Background,
+    scored: &[ScoredCandidate],
+    best: &Verified,
+) -> Option<Verified> {
+    let cam = &c.camera;
+    let n = c.markers.len();
+    let points: Vec<nalgebra::Point2<f64>> = best
+        .matches
+        .iter()
+        .map(|&(k, _)| scored[k].candidate.centre_px)
+        .collect();
+    let [i0, i1, i2] = widest_triple(&points)?;
+    let seeds = [best.matches[i0].0, best.matches[i1].0, best.matches[i2].0];
+    let rays = seeds.map(|k| cam.ray(&scored[k].candidate.centre_px));
+    let models: Vec<Point3<f64>> = c.markers.iter().map(|m| m.position_mm).collect();
+    let mut ranked: Vec<(usize, f64, Isometry3<f64>)> = Vec::new();
+    for a in 0..n {
+        for b in 0..n {
+            for d in 0..n {
+                if a == b || b == d || a == d {
+                    continue;
+                }
+                for pose in grunert(&[models[a], models[b], models[d]], &rays) {
+                    if !c.working_range.admits(&pose) {
+                        continue;
+                    }
+                    let (mut hits, mut err) = (0usize, 0.0);
+                    let mut same = true;
+                    for &(k, m_best) in &best.matches {
+                        let p = scored[k].candidate.centre_px;
+                        let nearest = (0..n)
+                            .filter_map(|m| {
+                                let q: Point3<f64> = pose * models[m];
+                                let nrm = pose.rotation * c.markers[m].normal.into_inner();
+                                if q.z <= 0.0 || nrm.dot(&q.coords) >= 0.0 {
+                                    return None;
+                                }
+                                let d = cam.fx * c.marker.diameter_mm / q.z;
+                                let r = params.min_radius_px.max(params.radius_fraction * d);
+                                let e = (cam.project(&q)? - p).norm();
+                                (e <= params.gather_factor * r).then_some((m, e))
+                            })
+                            .min_by(|x, y| x.1.total_cmp(&y.1));
+                        if let Some((m, e)) = nearest {
+                            hits += 1;
+                            err += e;
+                            same &= m == m_best;
+                        } else {
+                            same = false;
+                        }
+                    }
+                    if !same && hits >= 4 {
+                        ranked.push((hits, err, pose));
+                    }
+                }
+            }
+        }
+    }
+    ranked.sort_by(|x, y| y.0.cmp(&x.0).then(x.1.total_cmp(&y.1)));
+    ranked
+        .iter()
+        .take(RUNNER_UP_POSES)
+        .filter_map(|(_, _, pose)| {
+            crate::verify::evidence(c, params, background, scored, pose, best.family, &seeds).ok()
+        })
+        .filter(|v| conflicts(best, v))
+        .min_by(|x, y| x.nfa.total_cmp(&y.nfa))
+}
+
+/// The three of `points` spanning the widest triangle (indices); `None`
+/// for fewer than three.
+fn widest_triple(points: &[nalgebra::Point2<f64>]) -> Option<[usize; 3]> {
+    let mut best: Option<([usize; 3], f64)> = None;
+    for i in 0..points.len() {
+        for j in i + 1..points.len() {
+            for k in j + 1..points.len() {
+                let area = (points[j] - points[i]).perp(&(points[k] - points[i])).abs();
+                if best.is_none_or(|b| area > b.1) {
+                    best = Some(([i, j, k], area));
+                }
+            }
+        }
+    }
+    best.map(|b| b.0)
 }
 
 /// Whether `pixel` lies within the gathering radius of where `v`'s pose

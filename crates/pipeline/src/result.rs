@@ -91,13 +91,23 @@ pub struct DetectionResult {
     pub kept: usize,
     /// Per-stage times.
     pub timing_ms: Timing,
-    /// Optional: `1 - NFA` of the accepted identification (see
-    /// `itertag_pipeline::verify`), when `identified`.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub confidence: Option<f64>,
-    /// Optional: the bound on false alarms of the accepted identification.
+    /// Optional: the bound on false alarms of the accepted identification,
+    /// when `identified`: an expected number of false identifications per
+    /// frame of clutter alone, not a probability (see
+    /// `itertag_pipeline::verify`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub false_alarm_bound: Option<f64>,
+    /// Optional: the smallest false-alarm bound of any hypothesis that
+    /// reached the acceptance test, accepted or not (any status but
+    /// `error`, when some hypothesis got that far): what the calibration
+    /// on null data records.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub best_false_alarm_bound: Option<f64>,
+    /// Optional: the bound of the strongest hypothesis that gives the best
+    /// hypothesis' candidates other ids (the uniqueness test's runner-up),
+    /// when one was found.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub runner_up_false_alarm_bound: Option<f64>,
     /// Optional: how the identification was found (`identifier` or `p3p_search`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub method: Option<&'static str>,
@@ -122,8 +132,9 @@ impl DetectionResult {
             candidates: 0,
             kept: 0,
             timing_ms,
-            confidence: None,
             false_alarm_bound: None,
+            best_false_alarm_bound: None,
+            runner_up_false_alarm_bound: None,
             method: None,
             pose_ambiguous: None,
             reason: None,

@@ -79,7 +79,9 @@
 //! checks), when at least 4 markers are confirmed, when the refined pose
 //! passes the pose checks (finite, in front, identified marks facing the
 //! camera, well conditioned)
-//! and when the working range admits it. `confidence = 1 - NFA`.
+//! and when the working range admits it. The bound is an expected number
+//! of false alarms per frame, not a probability: no `confidence` is derived
+//! from it.
 
 use nalgebra::{Isometry3, Point2, Point3};
 use serde::{Deserialize, Serialize};
@@ -162,6 +164,48 @@ pub struct VerifyParams {
     /// image, understates chance, and loading re-measures it.
     #[serde(default)]
     pub null_part_sized: bool,
+    /// Whether each confirmation's shape counts as evidence in the
+    /// acceptance test: the chance that a candidate as strong agrees with
+    /// the ellipse the pose predicts, measured as the share of the image's
+    /// candidates that do (see the module docs). Default on; bundles
+    /// written before it lack the field and keep it off.
+    #[serde(default)]
+    pub shape_evidence: bool,
+    /// Largest difference of axis ratios (minor over major) for a shape to
+    /// agree with its prediction. Default 0.1.
+    #[serde(default = "default_shape_evidence_ratio")]
+    pub shape_evidence_ratio: f64,
+    /// Largest angle between the major axes, degrees, where the predicted
+    /// ellipse is elongated. Default 10.
+    #[serde(default = "default_shape_evidence_angle_deg")]
+    pub shape_evidence_angle_deg: f64,
+    /// Predicted axis ratio at or above which the direction is not judged
+    /// (a near-round ellipse has none to speak of). Default 0.85.
+    #[serde(default = "default_shape_evidence_round")]
+    pub shape_evidence_round: f64,
+    /// Whether an identification must pass the uniqueness test (the
+    /// runner-up giving the same candidates other ids is at least
+    /// [`crate::detect::UNIQUENESS_RATIO`] times weaker). Default on, also
+    /// for bundles written before the field; off only to measure what the
+    /// test prevents.
+    #[serde(default = "default_true")]
+    pub uniqueness_test: bool,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+fn default_shape_evidence_ratio() -> f64 {
+    0.1
+}
+
+fn default_shape_evidence_angle_deg() -> f64 {
+    10.0
+}
+
+fn default_shape_evidence_round() -> f64 {
+    0.85
 }
 
 impl Default for VerifyParams {
@@ -187,6 +231,11 @@ impl Default for VerifyParams {
             precision_floor_px: 0.1,
             null_admissible_rate: None,
             null_part_sized: true,
+            shape_evidence: true,
+            shape_evidence_ratio: default_shape_evidence_ratio(),
+            shape_evidence_angle_deg: default_shape_evidence_angle_deg(),
+            shape_evidence_round: default_shape_evidence_round(),
+            uniqueness_test: true,
         }
     }
 }
@@ -229,6 +278,19 @@ impl VerifyParams {
         }
         if self.search_candidates < 3 {
             return Err("search_candidates`: expected at least 3".into());
+        }
+        if !(self.shape_evidence_ratio.is_finite() && self.shape_evidence_ratio >= 0.0) {
+            return Err("shape_evidence_ratio`: expected a number >= 0".into());
+        }
+        if !(self.shape_evidence_angle_deg.is_finite()
+            && (0.0..=90.0).contains(&self.shape_evidence_angle_deg))
+        {
+            return Err("shape_evidence_angle_deg`: expected degrees in [0, 90]".into());
+        }
+        if !(self.shape_evidence_round.is_finite()
+            && (0.0..=1.0).contains(&self.shape_evidence_round))
+        {
+            return Err("shape_evidence_round`: expected a number in [0, 1]".into());
         }
         if let Some(f) = self.null_admissible_rate {
             if !(f.is_finite() && f > 0.0 && f <= 4.0) {
@@ -357,6 +419,9 @@ pub struct Verified {
     pub reprojection_rms_px: f64,
     /// The bound on false alarms (see the module docs).
     pub nfa: f64,
+    /// The `T` of the test: hypotheses the search that produced it could
+    /// have formed.
+    pub family: f64,
     /// Markers expected in view under the pose.
     pub expected: usize,
 }
@@ -385,6 +450,34 @@ fn ln_choose(n: usize, k: usize) -> f64 {
 /// of the test for the search that produced it; `seeds` are the candidates
 /// a P3P pose was computed from (empty for a fitted hypothesis).
 pub fn verify(
+    constellation: &Constellation,
+    params: &VerifyParams,
+    background: &Background,
+    candidates: &[ScoredCandidate],
+    initial: &Isometry3<f64>,
+    family: f64,
+    seeds: &[usize],
+) -> Result<Verified, Refusal> {
+    let v = evidence(
+        constellation,
+        params,
+        background,
+        candidates,
+        initial,
+        family,
+        seeds,
+    )?;
+    if v.nfa >= params.max_false_alarms {
+        return Err(Refusal::Chance(v.nfa));
+    }
+    Ok(v)
+}
+
+/// Every step of [`verify`] but the last: the hypothesis' confirmations,
+/// refined pose and false-alarm bound, whether or not the bound passes
+/// `max_false_alarms` (a refusal for any other reason is an error). The
+/// uniqueness test weighs a runner-up's bound with it.
+pub fn evidence(
     constellation: &Constellation,
     params: &VerifyParams,
     background: &Background,
@@ -739,6 +832,14 @@ pub fn verify(
                 .ln()
         })
         .sum();
+    // Each confirmation's shape: the ellipse its blob draws against the
+    // one the pose predicts for that mark (the anchors' too: no pose is
+    // fitted to shapes).
+    let ln_shapes: f64 = confirmed
+        .iter()
+        .map(|&(c, m, _)| shape_chance(constellation, params, candidates, &pose, c, m).ln())
+        .sum();
+    let ln_chances = ln_chances + ln_shapes;
     let c = confirmed.len() - 3;
     let f = params.null_admissible_rate.unwrap_or(1.0);
     let ln_nfa = family.max(1.0).ln()
@@ -746,15 +847,12 @@ pub fn verify(
         + (confirmed.len() as f64).ln()
         + ln_choose(expected.max(confirmed.len()) - 3, c)
         + ln_chances;
-    let nfa = ln_nfa.exp();
-    if nfa >= params.max_false_alarms {
-        return Err(Refusal::Chance(nfa));
-    }
     Ok(Verified {
         object_to_camera: pose,
         matches: confirmed.iter().map(|&(c, m, _)| (c, m)).collect(),
         reprojection_rms_px: rms,
-        nfa,
+        nfa: ln_nfa.exp(),
+        family,
         expected,
     })
 }
@@ -779,6 +877,115 @@ fn view(constellation: &Constellation, pose: &Isometry3<f64>, m: usize) -> View 
         cos_view,
         area: std::f64::consts::FRAC_PI_4 * d * d * cos_view,
     }
+}
+
+/// The ellipse a pose predicts for marker `m`'s disc: `(minor over major
+/// axis, major-axis direction in radians from the image's x axis towards
+/// y)`, from the projections of the disc's rim at its two in-plane axes
+/// (distortion included, locally affine). `None` for a mark behind the
+/// camera.
+pub fn predicted_shape(
+    constellation: &Constellation,
+    pose: &Isometry3<f64>,
+    m: usize,
+) -> Option<(f64, f64)> {
+    let cam = &constellation.camera;
+    let marker = &constellation.markers[m];
+    let n = marker.normal.into_inner();
+    let helper = if n.x.abs() < 0.9 {
+        nalgebra::Vector3::x()
+    } else {
+        nalgebra::Vector3::y()
+    };
+    let u = n.cross(&helper).normalize();
+    let v = n.cross(&u);
+    let r = 0.5 * constellation.marker.diameter_mm;
+    let at = |d: nalgebra::Vector3<f64>| -> Option<Point2<f64>> {
+        let p: Point3<f64> = pose * (marker.position_mm + d);
+        if p.z <= 0.0 { None } else { cam.project(&p) }
+    };
+    let a = (at(u * r)? - at(-u * r)?) * 0.5;
+    let b = (at(v * r)? - at(-v * r)?) * 0.5;
+    // Covariance of the rim: M M^T with M = [a b].
+    let (sxx, syy, sxy) = (
+        a.x * a.x + b.x * b.x,
+        a.y * a.y + b.y * b.y,
+        a.x * a.y + b.x * b.y,
+    );
+    let tr = sxx + syy;
+    let disc = ((sxx - syy).powi(2) + 4.0 * sxy * sxy).sqrt();
+    let major = 0.5 * (tr + disc);
+    if major <= 0.0 {
+        return None;
+    }
+    let ratio = ((0.5 * (tr - disc)).max(0.0) / major).sqrt();
+    Some((ratio, 0.5 * (2.0 * sxy).atan2(sxx - syy)))
+}
+
+/// The measured ellipse of a candidate for the shape evidence: the
+/// half-maximum blob's axis ratio and major-axis direction (`None` when
+/// not measured, or for a clipped candidate, whose blob the cut flattens).
+fn measured_shape(c: &itertag_core::Candidate) -> Option<(f64, f64)> {
+    if c.cut.is_some() {
+        return None;
+    }
+    let blob = c.half_max_blob?;
+    Some((blob.axis_ratio, blob.major_axis_rad?))
+}
+
+/// The angle between two axes (directions modulo pi), radians.
+fn axis_angle(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(std::f64::consts::PI);
+    d.min(std::f64::consts::PI - d)
+}
+
+/// The chance, under the null, that the candidate at a prediction has a
+/// shape as close to the ellipse `pose` predicts for marker `m` as
+/// candidate `c`'s. Evidence only where the prediction is elongated (axis
+/// ratio below `shape_evidence_round`), the mark large enough to measure
+/// (`shape_min_diameter_px`), and `c`'s blob agrees with it (axis
+/// ratios within `shape_evidence_ratio`, major axes within
+/// `shape_evidence_angle_deg`); otherwise 1. The chance is the share of
+/// the image's candidates whose major axis lies within the angle (one
+/// without a measured shape counts as agreeing). The filter's features
+/// are rotation invariant, so a candidate's direction says nothing of its
+/// score: the share over all candidates holds for those as strong as `c`,
+/// and it bounds the chance of the joint event (direction and ratio).
+fn shape_chance(
+    constellation: &Constellation,
+    params: &VerifyParams,
+    candidates: &[ScoredCandidate],
+    pose: &Isometry3<f64>,
+    c: usize,
+    m: usize,
+) -> f64 {
+    if !params.shape_evidence {
+        return 1.0;
+    }
+    let Some(predicted) = predicted_shape(constellation, pose, m) else {
+        return 1.0;
+    };
+    // Too small a mark, or too round a prediction: its direction is noise.
+    if predicted.0 >= params.shape_evidence_round
+        || view(constellation, pose, m).d < params.shape_min_diameter_px
+    {
+        return 1.0;
+    }
+    let tolerance = params.shape_evidence_angle_deg.to_radians();
+    let agrees = measured_shape(&candidates[c].candidate).is_some_and(|s| {
+        (s.0 - predicted.0).abs() <= params.shape_evidence_ratio
+            && axis_angle(s.1, predicted.1) <= tolerance
+    });
+    if !agrees {
+        return 1.0;
+    }
+    let aligned = candidates
+        .iter()
+        .filter(|o| {
+            measured_shape(&o.candidate).is_none_or(|s| axis_angle(s.1, predicted.1) <= tolerance)
+        })
+        .count();
+    aligned.max(1) as f64 / candidates.len().max(1) as f64
 }
 
 /// How round a candidate's half-maximum profile is: the larger of the

@@ -210,7 +210,14 @@ pub struct LintReport {
     pub within_working_range: bool,
     /// All marks, then each single mark missing, then each pair.
     pub rows: Vec<LintRow>,
+    /// The layout's exact symmetries ([`crate::symmetry::symmetries`], over
+    /// [`SYMMETRY_VIEWS`] working-range views): ids no image can tell
+    /// apart wherever the working range admits the twin pose.
+    pub symmetries: Vec<crate::symmetry::Symmetry>,
 }
+
+/// Working-range views over which a symmetry's admitted share is measured.
+pub const SYMMETRY_VIEWS: usize = 2000;
 
 /// Samples `views` poses from the working range (seeded) and measures the
 /// margin with all marks, each single mark and each pair missing. Marks not
@@ -308,5 +315,6 @@ pub fn lint(
         tolerance_px,
         within_working_range,
         rows,
+        symmetries: crate::symmetry::symmetries(constellation, SYMMETRY_VIEWS, seed),
     }
 }

@@ -15,6 +15,7 @@ pub mod error;
 pub mod errors;
 pub mod native_p3p;
 pub mod solve;
+pub mod symmetry;
 
 pub use error::{PoseError, Result};
 pub use solve::{

@@ -1,0 +1,163 @@
+//! Layouts whose ids no image can reveal: a square of 4 marks and a ring of
+//! 12 marks at the corners and thirds of a square's sides, roll free over
+//! 360 degrees. Rendered, detected with a bundle built through the library
+//! (`itertag train` refuses them), no frame may be identified; without the
+//! uniqueness test some are (so the test is what refuses them).
+
+use std::path::Path;
+
+use itertag_candidates::{CandidateDetector, CandidateParams, read_image};
+use itertag_core::metrics::training_labels;
+use itertag_core::{Dataset, FeatureSet, Split};
+use itertag_filtering::{FilterModel, ForestParams};
+use itertag_identification::{TrainingOptions, train};
+use itertag_pipeline::verify::{VerifyParams, null_admissible_rate};
+use itertag_pipeline::{ModelBundle, Pipeline, Status};
+use itertag_synth::{DatasetRequest, SceneOptions, write_dataset};
+
+/// Half the square's side, mm.
+const HALF_SIDE_MM: f64 = 40.0;
+
+fn write_config(dir: &Path, name: &str, points: &[(f64, f64)]) -> std::path::PathBuf {
+    let markers: Vec<String> = points
+        .iter()
+        .enumerate()
+        .map(|(i, (x, y))| format!(r#"{{"id": {}, "position_mm": [{x}, {y}, 0.0]}}"#, i + 1))
+        .collect();
+    let text = format!(
+        r#"{{"format": "itertag-constellation/1", "name": "{name}",
+        "marker": {{"appearance": "bright", "diameter_mm": 8.0}},
+        "markers": [{}],
+        "camera": {{"width": 720, "height": 576, "fx": 1150.0, "fy": 1150.0, "cx": 359.5, "cy": 287.5}},
+        "working_range": {{"distance_mm": [500.0, 1000.0], "max_tilt_deg": 35.0,
+            "roll_deg": [-180.0, 180.0], "max_off_axis_deg": 7.0}}}}"#,
+        markers.join(",")
+    );
+    let path = dir.join(format!("{name}.json"));
+    std::fs::write(&path, text).expect("write config");
+    path
+}
+
+fn square() -> Vec<(f64, f64)> {
+    let s = HALF_SIDE_MM;
+    vec![(-s, -s), (s, -s), (s, s), (-s, s)]
+}
+
+fn ring() -> Vec<(f64, f64)> {
+    let corners = square();
+    let mut points = Vec::new();
+    for i in 0..4 {
+        let (a, b) = (corners[i], corners[(i + 1) % 4]);
+        for t in [0.0, 1.0 / 3.0, 2.0 / 3.0] {
+            points.push((a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t));
+        }
+    }
+    points
+}
+
+/// Frames identified with the uniqueness test on and off.
+fn identified(name: &str, points: &[(f64, f64)]) -> (usize, usize, usize) {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let config_path = write_config(tmp.path(), name, points);
+    let request = DatasetRequest {
+        config_path,
+        out: tmp.path().join("ds"),
+        images: 50,
+        train: 10,
+        seed: 3,
+        scene: SceneOptions {
+            occlusion_probability: 0.0,
+            no_marks: false,
+        },
+        repeats: 1,
+        threads: 0,
+        force: false,
+    };
+    write_dataset(&request, &|| {}).expect("render");
+    let dataset = Dataset::load(tmp.path().join("ds")).expect("dataset");
+    let c = dataset.constellation.clone();
+    let params = CandidateParams::default();
+    let detector = CandidateDetector::new(&c, params);
+    let mut samples = Vec::new();
+    for label in dataset.images.iter().filter(|i| i.split == Split::Train) {
+        let image = read_image(&dataset.image_path(label)).expect("image");
+        let candidates = detector.detect(&image).expect("detect");
+        let labels = training_labels(&c, label, &candidates);
+        samples.extend(
+            candidates
+                .into_iter()
+                .zip(labels)
+                .filter_map(|(cand, l)| l.map(|l| (cand, l))),
+        );
+    }
+    let forest = ForestParams {
+        trees: 30,
+        ..ForestParams::default()
+    };
+    let filter = FilterModel::train(&samples, FeatureSet::Extended, c.marker.appearance, &forest)
+        .expect("filter");
+    let options = TrainingOptions {
+        views: 2000,
+        max_iterations: 150,
+        ..TrainingOptions::improved()
+    };
+    let identifier = train(&c, &options, |_, _| {}).expect("identifier");
+    ModelBundle {
+        verification: VerifyParams {
+            null_admissible_rate: Some(null_admissible_rate(&c, 4000, 1)),
+            ..VerifyParams::default()
+        },
+        constellation: c.clone(),
+        candidates: params,
+        filter,
+        identifier,
+    }
+    .save(tmp.path().join("model"), false)
+    .expect("save");
+    let bundle = |uniqueness_test: bool| {
+        let mut b = ModelBundle::load(tmp.path().join("model")).expect("load");
+        b.verification.uniqueness_test = uniqueness_test;
+        b
+    };
+    let count = |pipeline: &Pipeline| {
+        dataset
+            .images
+            .iter()
+            .filter(|l| l.split == Split::Test)
+            .filter(|l| {
+                let r = pipeline.detect_file(&dataset.image_path(l), &l.file);
+                r.status == Status::Identified
+            })
+            .count()
+    };
+    let tests = dataset
+        .images
+        .iter()
+        .filter(|l| l.split == Split::Test)
+        .count();
+    (
+        count(&Pipeline::new(bundle(true))),
+        count(&Pipeline::new(bundle(false))),
+        tests,
+    )
+}
+
+#[test]
+fn a_square_with_free_roll_is_never_identified() {
+    let (with, without, tests) = identified("square4", &square());
+    assert_eq!(with, 0, "identified {with} of {tests} frames of a square");
+    assert!(
+        without > 0,
+        "without the uniqueness test no frame was identified either: the test proves nothing"
+    );
+}
+
+#[test]
+fn a_twelve_mark_ring_with_free_roll_is_never_identified() {
+    let (with, without, tests) = identified("ring12", &ring());
+    assert_eq!(with, 0, "identified {with} of {tests} frames of the ring");
+    assert!(
+        without > 0,
+        "without the uniqueness test no frame was identified either: the test proves nothing"
+    );
+}
