@@ -6,8 +6,8 @@ Downloads the scikit-image 0.26.0 wheel from the Python package registry
 scans among its sample data (people, a cat, coins, coffee, gravel, grass,
 brick, a star field, microscopy, a retina, the moon, a rocket, motorcycles,
 printed text), checks each file against its pinned SHA-256, and writes
-8-bit grey PNGs at the cameras' sizes (720x576 and 1024x768) into
-OUT/720x576 and OUT/1024x768: for each photograph the whole of it scaled
+8-bit grey PNGs at the cameras' sizes (384x288, 720x576 and 1024x768)
+into OUT/384x288, OUT/720x576 and OUT/1024x768: for each photograph the whole of it scaled
 to cover the frame, two crops of it at twice that scale, a tiling at half
 scale (many small features), and the negative of each of those four (dark
 marks see bright blobs as dark ones): 152 images per size. Deterministic
@@ -52,7 +52,7 @@ PHOTOS = {
     "page.png": "341a6f0a61557662b02734a9b6e56ec33a915b2c41886b97509dedf2a43b47a3",
     "text.png": "bd84aa3a6e3c9887850d45d606c96b2e59433fbef50338570b63c319e668e6d1",
 }
-SIZES = [(720, 576), (1024, 768)]
+SIZES = [(384, 288), (720, 576), (1024, 768)]
 
 
 def skip(why):
@@ -133,7 +133,7 @@ def main():
                         image.save(part, format="PNG", icc_profile=None)
                         os.replace(part, final)
                         written += 1
-    print(f"wrote {written} real-photograph images (no target) to {out}/{{720x576,1024x768}}")
+    print(f"wrote {written} real-photograph images (no target) to {out}/{{384x288,720x576,1024x768}}")
 
 
 if __name__ == "__main__":

@@ -56,11 +56,8 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
         );
     }
     // A layout whose ids no image can reveal is refused before any work.
-    let symmetries = itertag_pose::symmetry::symmetries(
-        &c,
-        itertag_pose::ambiguity::SYMMETRY_VIEWS,
-        args.seed,
-    );
+    let symmetries =
+        itertag_pose::symmetry::symmetries(&c, itertag_pose::ambiguity::SYMMETRY_VIEWS, args.seed);
     if let Some(s) = symmetries.iter().find(|s| s.admitted_fraction > 0.0) {
         anyhow::bail!(
             "{}: constellation `{}`: the ids cannot be known: {}",

@@ -518,7 +518,9 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
         verdict_lines.push(format!("{}", SymmetryVerdict(s)));
     }
     if report.symmetries.is_empty() {
-        verdict_lines.push("no exact symmetry: no rotation of the part maps its marks onto each other".into());
+        verdict_lines.push(
+            "no exact symmetry: no rotation of the part maps its marks onto each other".into(),
+        );
     }
     for line in verdict_lines {
         println!("- {line}");

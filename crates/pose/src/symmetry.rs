@@ -203,7 +203,12 @@ pub fn symmetries(constellation: &Constellation, views: usize, seed: u64) -> Vec
 
 /// The share of `views` working-range poses `P` whose twin `P S^-1` the
 /// working range admits.
-fn admitted(constellation: &Constellation, motion: &Isometry3<f64>, views: usize, seed: u64) -> f64 {
+fn admitted(
+    constellation: &Constellation,
+    motion: &Isometry3<f64>,
+    views: usize,
+    seed: u64,
+) -> f64 {
     if views == 0 {
         return 0.0;
     }
@@ -266,7 +271,13 @@ mod tests {
         let s = symmetries(&layout(&rectangle, [-180.0, 180.0]), 50, 1);
         assert_eq!(s.len(), 1);
         assert!((s[0].angle_deg - 180.0).abs() < 1e-6);
-        let irregular = [(0.0, 0.0), (50.0, 3.0), (47.0, 41.0), (-8.0, 33.0), (20.0, 60.0)];
+        let irregular = [
+            (0.0, 0.0),
+            (50.0, 3.0),
+            (47.0, 41.0),
+            (-8.0, 33.0),
+            (20.0, 60.0),
+        ];
         assert!(symmetries(&layout(&irregular, [-180.0, 180.0]), 50, 1).is_empty());
     }
 
@@ -282,7 +293,10 @@ mod tests {
         }
         let s = symmetries(&layout(&points, [-180.0, 180.0]), 50, 1);
         assert_eq!(s.len(), 3);
-        let quarter = s.iter().find(|s| (s.angle_deg - 90.0).abs() < 1e-6).expect("90");
+        let quarter = s
+            .iter()
+            .find(|s| (s.angle_deg - 90.0).abs() < 1e-6)
+            .expect("90");
         assert_eq!(quarter.swaps.len(), 12, "every mark moves");
     }
 }

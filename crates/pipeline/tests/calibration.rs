@@ -1,0 +1,138 @@
+//! The false-alarm bound keeps its promise on a small null set: frames of
+//! dense random mark-like blobs (bright ellipses of random size, axis
+//! ratio and direction, blurred, on a dark ground), detected with a bundle
+//! trained on the committed real-video frames. An NFA is an expected
+//! number of false alarms per frame: over `N` null frames, at most about
+//! `N t` may have a best hypothesis with bound `<= t`, and at most
+//! `N * max_false_alarms` may be identified (these are adversarial frames:
+//! dozens of mark-like blobs in every orientation). (`scripts/reproduce`
+//! runs the same check on over 10 000 null frames of rendered scenes,
+//! other parts' marks and real photographs: `reports/calibration.md`.)
+
+use std::path::Path;
+
+use itertag_candidates::{CandidateDetector, CandidateParams, read_image};
+use itertag_core::metrics::training_labels;
+use itertag_core::{Dataset, FeatureSet, GrayImage, Rng, Split};
+use itertag_filtering::{FilterModel, ForestParams};
+use itertag_identification::{TrainingOptions, train};
+use itertag_pipeline::verify::{VerifyParams, null_admissible_rate};
+use itertag_pipeline::{ModelBundle, Pipeline, Status};
+
+/// Null frames drawn.
+const FRAMES: usize = 600;
+
+/// A frame of `blobs` bright ellipses (semi-axes 3-10 px, any ratio down
+/// to 0.25, any direction) on grey 40, box-blurred once (3x3).
+fn clutter(rng: &mut Rng, width: usize, height: usize) -> GrayImage {
+    let mut pixels = vec![40u8; width * height];
+    let blobs = 60 + rng.below(100);
+    for _ in 0..blobs {
+        let (cx, cy) = (
+            rng.range(10.0, width as f64 - 10.0),
+            rng.range(10.0, height as f64 - 10.0),
+        );
+        let a = rng.range(3.0, 10.0);
+        let b = a * rng.range(0.25, 1.0);
+        let th = rng.range(0.0, std::f64::consts::PI);
+        let level = 150 + rng.below(106) as u8;
+        let (c, s) = (th.cos(), th.sin());
+        let reach = a.ceil() as i64 + 1;
+        for y in (cy as i64 - reach)..=(cy as i64 + reach) {
+            for x in (cx as i64 - reach)..=(cx as i64 + reach) {
+                if x < 0 || y < 0 || x >= width as i64 || y >= height as i64 {
+                    continue;
+                }
+                let (dx, dy) = (x as f64 - cx, y as f64 - cy);
+                let (u, v) = (dx * c + dy * s, -dx * s + dy * c);
+                if (u / a).powi(2) + (v / b).powi(2) <= 1.0 {
+                    pixels[y as usize * width + x as usize] = level;
+                }
+            }
+        }
+    }
+    let mut blurred = pixels.clone();
+    for y in 1..height - 1 {
+        for x in 1..width - 1 {
+            let mut sum = 0u32;
+            for (dx, dy) in (0..9).map(|k| (k % 3, k / 3)) {
+                sum += u32::from(pixels[(y + dy - 1) * width + x + dx - 1]);
+            }
+            blurred[y * width + x] = (sum / 9) as u8;
+        }
+    }
+    GrayImage::new(width, height, blurred).expect("frame")
+}
+
+#[test]
+fn the_bound_keeps_its_promise_on_dense_clutter() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/four_dots_video");
+    let dataset = Dataset::load(&root).expect("the committed video frames");
+    let c = dataset.constellation.clone();
+    let params = CandidateParams::default();
+    let detector = CandidateDetector::new(&c, params);
+    let mut samples = Vec::new();
+    for label in dataset.images.iter().filter(|i| i.split == Split::Train) {
+        let image = read_image(&dataset.image_path(label)).expect("image");
+        let candidates = detector.detect(&image).expect("detect");
+        let labels = training_labels(&c, label, &candidates);
+        samples.extend(
+            candidates
+                .into_iter()
+                .zip(labels)
+                .filter_map(|(cand, l)| l.map(|l| (cand, l))),
+        );
+    }
+    let forest = ForestParams {
+        trees: 30,
+        ..ForestParams::default()
+    };
+    let filter = FilterModel::train(&samples, FeatureSet::Extended, c.marker.appearance, &forest)
+        .expect("filter");
+    let options = TrainingOptions {
+        views: 2000,
+        max_iterations: 150,
+        ..TrainingOptions::improved()
+    };
+    let identifier = train(&c, &options, |_, _| {}).expect("identifier");
+    let pipeline = Pipeline::new(ModelBundle {
+        verification: VerifyParams {
+            null_admissible_rate: Some(null_admissible_rate(&c, 4000, 1)),
+            ..VerifyParams::default()
+        },
+        constellation: c.clone(),
+        candidates: params,
+        filter,
+        identifier,
+    });
+    let mut rng = Rng::for_stream(11, 0xca1);
+    let (w, h) = (c.camera.width as usize, c.camera.height as usize);
+    let mut bounds = Vec::new();
+    let mut identified = 0;
+    for k in 0..FRAMES {
+        let frame = clutter(&mut rng, w, h);
+        let r = pipeline.detect_image(&frame, &format!("clutter {k}"));
+        identified += usize::from(r.status == Status::Identified);
+        bounds.push(r.best_false_alarm_bound.unwrap_or(f64::INFINITY));
+    }
+    for t in [1e-1, 3e-2, 1e-2, 3e-3] {
+        let observed = bounds.iter().filter(|&&b| b <= t).count();
+        assert!(
+            observed as f64 <= (FRAMES as f64 * t).max(1.0),
+            "{observed} of {FRAMES} null frames have a bound <= {t:e}: the bound promises at most {:.1}",
+            FRAMES as f64 * t
+        );
+    }
+    // The acceptance threshold (1e-3) promises at most one false
+    // identification per thousand such frames.
+    let promised = (FRAMES as f64 * VerifyParams::default().max_false_alarms).max(1.0);
+    assert!(
+        identified as f64 <= promised,
+        "{identified} of {FRAMES} clutter frames identified: the threshold promises at most {promised:.1}"
+    );
+    let reached = bounds.iter().filter(|b| b.is_finite()).count();
+    assert!(
+        reached >= 5,
+        "no null frame produced a hypothesis that reached the acceptance test: the check is vacuous"
+    );
+}
