@@ -60,8 +60,8 @@ def main(root):
     print("\n## Wrong identification and rejection rates, every dataset (target-free: any identification is wrong)\n")
     print("| use case | dataset | test images | full pipeline | wrong | rejected | median ms |")
     print("|---|---|---|---|---|---|---|")
-    for c in cases:
-        for variant in ["", "_occluded", "_repeats", "_no_marks"]:
+    for c in cases + ["four_dots_video"]:
+        for variant in ["", "_occluded", "_repeats", "_no_marks", "_erased"]:
             r = load(root, f"{c}{variant}_evaluation")
             if r is None:
                 continue
@@ -135,5 +135,91 @@ def main(root):
           "figures beside ours: reports/<use_case>*_evaluation/report.md")
 
 
+def headline(root):
+    """The README's results table: the paper beside ours, one column per use
+    case and the real video, written to ROOT/results.md and printed."""
+    cases = ["knuckle", "pipe_flange", "bridging_link"]
+    plain = {c: load(root, f"{c}_evaluation") for c in cases}
+    video = load(root, "four_dots_video_evaluation")
+    run = {}
+    if os.path.exists(os.path.join(root, "run.json")):
+        with open(os.path.join(root, "run.json")) as f:
+            run = json.load(f)
+
+    def paper(c, key):
+        r = plain.get(c) or {}
+        return (r.get("paper", {}).get("table2") or {}).get(key)
+
+    def worst_occlusion(r):
+        occ = [v for v in (r or {}).get("occlusion", {}).values() if v is not None]
+        return min(occ) if occ else None
+
+    def paper_occlusion(c):
+        occ = [v for v in ((plain.get(c) or {}).get("paper", {}).get("occlusion") or {}).values() if v is not None]
+        return min(occ) if occ else None
+
+    def wrong_everywhere(c):
+        names = [f"{c}{v}_evaluation" for v in ["", "_occluded", "_repeats", "_no_marks", "_erased"]]
+        names += [f"{c}_sees_{o}{v}_evaluation" for o in cases for v in ["", "_occluded"] if o != c]
+        reports = [r for r in (load(root, n) for n in names) if r is not None]
+        if not reports:
+            return "n/a"
+        wrong = sum(round(r["wrong_identification_rate"] * r["test_images"]) for r in reports)
+        frames = sum(r["test_images"] for r in reports)
+        return f"{wrong} of {frames}"
+
+    def photos(c):
+        f = os.path.join(root, f"{c}_real_photos.jsonl")
+        if not os.path.exists(f):
+            return "n/a"
+        rows = [json.loads(line) for line in open(f) if line.strip()]
+        return f"{sum(r['status'] == 'identified' for r in rows)} of {len(rows)}"
+
+    def acc(r, key):
+        v = (((r or {}).get("pose") or {}).get("accuracy") or {}).get(key) or {}
+        return v.get("mean")
+
+    lines = []
+    lines.append(f"Seed {run.get('seed', '?')}, {run.get('images', '?')} images per rendered dataset"
+                 f" ({plain['knuckle']['test_images'] if plain.get('knuckle') else '?'} test); "
+                 f"the paper's figures are from its real images (bridging link: rendered). Cells: paper / ours.\n")
+    cols = cases + ["four_dots_video"]
+    lines.append("| measure | " + " | ".join(c.replace("_", " ") for c in cols) + " |")
+    lines.append("|---|" + "---|" * len(cols))
+    rows = [
+        ("false candidate rate (data hardness)", lambda c, r: (paper(c, "false_candidate_rate"), r.get("false_candidate_rate"))),
+        ("filter true positive rate", lambda c, r: (paper(c, "filter_true_positive_rate"), r.get("filter_true_positive_rate"))),
+        ("full pipeline detection rate", lambda c, r: (paper(c, "full_pipeline_detection_rate"), r.get("full_pipeline_detection_rate"))),
+        ("one mark missing, worst mark (Table III)", lambda c, r: (paper_occlusion(c), worst_occlusion(r))),
+    ]
+    for name, f in rows:
+        cells = []
+        for c in cols:
+            r = video if c == "four_dots_video" else plain.get(c)
+            if r is None:
+                cells.append("n/a")
+                continue
+            p, o = f(c, r) if c != "four_dots_video" else (None, f("knuckle", r)[1])
+            cells.append(f"{pct(p)} / {pct(o)}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    occl = [load(root, f"{c}_occluded_evaluation") for c in cases]
+    lines.append("| full pipeline, occluded (rate over identifiable frames) | " + " | ".join(
+        "n/a" if r is None else f"n/a / {pct(r['full_pipeline_detection_rate'])} "
+        f"({pct(r.get('full_pipeline_detection_rate_identifiable'))})" for r in occl) + " | n/a |")
+    lines.append("| wrong identifications, every set (own, target-free, other parts' marks) | " + " | ".join(
+        f"n/a / {wrong_everywhere(c)}" for c in cols) + " |")
+    lines.append("| identified real photographs without a target | " + " | ".join(
+        f"n/a / {photos(c)}" for c in cols) + " |")
+    lines.append("| translation error e_t, mean (mm) | " + " | ".join(
+        f"{num(p)} / {num(acc(video if c == 'four_dots_video' else plain.get(c), 'e_t'))}"
+        for c, p in zip(cols, [1.26, 0.82, None, None])) + " |")
+    text = "\n".join(lines) + "\n"
+    with open(os.path.join(root, "results.md"), "w") as f:
+        f.write(text)
+    print("\n## Headline (reports/results.md)\n")
+    print(text)
+
+
 if __name__ == "__main__":
     main(sys.argv[1] if len(sys.argv) > 1 else "reports")
+    headline(sys.argv[1] if len(sys.argv) > 1 else "reports")

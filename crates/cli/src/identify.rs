@@ -377,21 +377,35 @@ fn dataset_views(
     Ok((c, views))
 }
 
-/// Check a constellation layout: which missing marks leave it ambiguous.
+/// Check a constellation layout: which missing marks leave it ambiguous, and its symmetries.
 ///
-/// Samples poses over the config's working range and, with all marks seen
+/// Example: `itertag lint --config configs/knuckle.json`
+///
+/// Finds every rotation of the part that maps its marks (positions and
+/// normals) onto each other: where the working range admits the twin pose,
+/// those ids cannot be known from any image, and lint exits 1 (`itertag
+/// train` refuses the layout). Then samples poses over the config's working range and, with all marks seen
 /// and with each single mark and each pair missing (while 4 remain),
 /// searches every other assignment of ids for a physical pose that puts the
 /// marks on the same image points (P3P on the widest triple against every
 /// ordered marker triple, then Levenberg-Marquardt on all points). The
 /// margin of a view is the largest reprojection distance of the best such
 /// alternative; a view is ambiguous when it is below `--tolerance`. Prints
-/// a table and a verdict; exits 0 unless the config cannot be read.
+/// a table and a verdict; exits 0 unless the config cannot be read or the
+/// layout is symmetric within its working range.
 #[derive(Args)]
 pub(crate) struct LintArgs {
-    /// Constellation config to check.
-    #[arg(value_name = "CONFIG.json")]
-    config: PathBuf,
+    /// Constellation config to check (as every other command takes it).
+    #[arg(
+        long = "config",
+        value_name = "CONFIG.json",
+        required_unless_present = "config_positional",
+        conflicts_with = "config_positional"
+    )]
+    config_flag: Option<PathBuf>,
+    /// The config, given without `--config` (the older form).
+    #[arg(value_name = "CONFIG.json", hide = true)]
+    config_positional: Option<PathBuf>,
     /// Poses to sample (only those seeing every mark count).
     #[arg(long, default_value_t = 100)]
     views: usize,
@@ -418,7 +432,12 @@ fn fmt_px(v: Option<f64>) -> String {
 }
 
 pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
-    let c = Constellation::load(&args.config)?;
+    let config = args
+        .config_flag
+        .as_ref()
+        .or(args.config_positional.as_ref())
+        .ok_or_else(|| anyhow::anyhow!("lint: --config CONFIG.json is required"))?;
+    let c = Constellation::load(config)?;
     let report =
         itertag_pose::ambiguity::lint(&c, args.views, args.tolerance, !args.any_pose, args.seed);
     if args.json {
@@ -528,7 +547,7 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
     if report.symmetries.iter().any(|s| s.admitted_fraction > 0.0) {
         anyhow::bail!(
             "{}: the layout is symmetric within its working range (see the ERROR above); `itertag train` refuses it",
-            args.config.display()
+            config.display()
         );
     }
     Ok(())

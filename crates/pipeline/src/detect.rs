@@ -41,6 +41,18 @@
 //! Every verified hypothesis is kept; the one with the smallest false-alarm
 //! bound is reported, unless another verified hypothesis gives some
 //! candidate a different id: then the frame is `rejected` as ambiguous.
+//!
+//! **Uniqueness test.** The best hypothesis is then weighed against its
+//! runner-up: the strongest hypothesis that explains the same confirmed
+//! candidates with other ids (every ordered marker triple on the widest
+//! triangle of them, through P3P, any pose the working range admits, taken
+//! through every verification step but the threshold). Unless the runner-up
+//! would itself be refused and its bound is at least [`UNIQUENESS_RATIO`]
+//! (100) times the best's, the frame is `rejected` as ambiguous: a
+//! symmetric layout (a square, a ring) or a near-symmetric view makes both
+//! assignments equally good, and no image can say which ids are right
+//! (Lowe's ratio test, in spirit). The runner-up's bound is reported
+//! (`runner_up_false_alarm_bound`).
 //! Nothing unverified is ever reported as identified.
 
 use std::path::Path;

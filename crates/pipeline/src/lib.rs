@@ -8,6 +8,21 @@
 //!   each mark missing), with the geometrically indistinguishable cases
 //!   named, for any identification procedure.
 //! - [`paper`]: the paper's published figures, for side-by-side tables.
+//!
+//! Detecting with a trained bundle (from `itertag train`):
+//!
+//! ```no_run
+//! use itertag_pipeline::{ModelBundle, Pipeline, Status};
+//!
+//! let pipeline = Pipeline::new(ModelBundle::load("models/knuckle")?);
+//! let result = pipeline.detect_file("frame.png".as_ref(), "frame.png");
+//! if result.status == Status::Identified {
+//!     for m in &result.markers {
+//!         println!("mark {} at ({:.2}, {:.2})", m.id, m.x, m.y);
+//!     }
+//! }
+//! # Ok::<(), itertag_pipeline::PipelineError>(())
+//! ```
 
 pub mod annotate;
 pub mod bundle;

@@ -63,7 +63,7 @@
 //! confirmations of probabilities `p_i`, the number of false alarms is
 //! bounded by
 //!
-//! `NFA = T * f * k * C(m - 3, c) * prod p_i`,
+//! `NFA = T * f * k * C(m - 3, c) * prod p_i * prod q_j`,
 //!
 //! where `T` counts every hypothesis the search could have produced (for an
 //! identifier answer: the candidate subsets it was shown times the
@@ -71,6 +71,7 @@
 //! search: candidate triples times ordered marker triples), and `f` is the
 //! expected number of *admissible* poses per hypothesis under the null (in
 //! front of the camera, marks facing it, admitted by the working range),
+//! the `q_j` are the confirmations' shape evidence (below), and `f` is
 //! measured once per model by [`null_admissible_rate`] from random triples
 //! of part-sized clutter and random marker triples through P3P (up to 4
 //! poses each; 1 when not measured). A hypothesis is accepted when
@@ -79,7 +80,25 @@
 //! checks), when at least 4 markers are confirmed, when the refined pose
 //! passes the pose checks (finite, in front, identified marks facing the
 //! camera, well conditioned)
-//! and when the working range admits it. The bound is an expected number
+//! and when the working range admits it.
+//!
+//! **Shape evidence.** A pose predicts each mark's ellipse (axis ratio and
+//! direction of the projected disc, [`predicted_shape`]). Where the
+//! prediction is elongated (axis ratio below `shape_evidence_round`) and
+//! the mark large enough to measure (`shape_min_diameter_px`), a
+//! confirmation whose half-maximum blob agrees with it (axis ratios within
+//! `shape_evidence_ratio`, directions within `shape_evidence_angle_deg`)
+//! earns `q_j`: the share of the image's candidates whose major axis lies
+//! that close to the predicted direction (a candidate without a measured
+//! shape counts as aligned). The anchors count too: P3P and the fits use
+//! positions only. The filter's features do not depend on direction, so
+//! the share over all candidates holds for candidates as strong as the
+//! confirmation; it bounds the chance of the joint event. Measured on the
+//! real 4-dot video's verified marks: blob axis ratios within 0.05 of the
+//! prediction (1st-99th percentile) and directions within 11 degrees
+//! (99th percentile); on tilted real frames this is what lets four marks
+//! (one confirmation beyond the three anchors) beat chance.
+//! The bound is an expected number
 //! of false alarms per frame, not a probability: no `confidence` is derived
 //! from it.
 
