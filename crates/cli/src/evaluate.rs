@@ -20,7 +20,11 @@ use crate::progress::bar;
 /// (per-mark occlusion rates, pose-error distributions) and annotated
 /// examples (identified, rejected, and every wrong identification, up to a
 /// few each) under DIR/examples. The folder is built beside DIR and renamed
-/// into place when complete.
+/// into place when complete. Scoring follows the data contract's Scoring
+/// section (formats.md). Exit code 1 when any test image is missing or
+/// cannot be decoded (status "error": counted in every rate's denominator,
+/// named in report.md, report.json's `error_images` and on stderr), after
+/// the report is written.
 #[derive(Args)]
 pub(crate) struct EvaluateArgs {
     /// Model bundle (from `itertag train`).
@@ -42,6 +46,12 @@ pub(crate) struct EvaluateArgs {
     /// complete test image); its figures are then null in report.json.
     #[arg(long)]
     skip_table3: bool,
+    /// Also write the pipeline's result for every test image here, one
+    /// JSON object per line in test-split order (the data contract's
+    /// detection result, as `itertag detect --out` writes; `file` as in
+    /// labels.json), for scorers of one's own (scripts/score.py).
+    #[arg(long, value_name = "FILE.jsonl")]
+    detections: Option<PathBuf>,
 }
 
 fn pct(v: &Value) -> String {
@@ -60,17 +70,18 @@ fn num(v: &Value) -> String {
 
 fn table3_md(use_case: &str, ours: &OcclusionTable, alone: &OcclusionTable) -> String {
     let mut s = String::from(
-        "| case | paper | ours: verified pipeline | wrong | ours: identifier alone | wrong | indistinguishable |\n|---|---|---|---|---|---|---|\n",
+        "| case | paper | ours: verified pipeline | wrong | too few | ours: identifier alone | wrong | indistinguishable |\n|---|---|---|---|---|---|---|---|\n",
     );
     let mut row = |name: String,
                    p: Option<f64>,
                    a: &itertag_pipeline::occlusion::Cell,
                    b: &itertag_pipeline::occlusion::Cell| {
         s.push_str(&format!(
-            "| {name} | {} | {} | {} | {} | {} | {} of {} |\n",
+            "| {name} | {} | {} | {} | {} | {} | {} | {} of {} |\n",
             pctf(p),
             pctf(a.rate()),
             a.wrong,
+            a.too_few,
             pctf(b.rate()),
             b.wrong,
             a.indistinguishable,
@@ -143,18 +154,59 @@ fn markdown(e: &Evaluation, model: &str) -> String {
         pct(&r["verified_mark_false_positive_rate"])
     ));
     s.push_str(&format!(
-        "| | wrong identification rate | not reported | {} |\n| | rejection rate (rejected or not found) | not reported | {} |\n\n",
+        "| | wrong identification rate | not reported | {} |\n| | rejection rate (rejected or not found) | not reported | {} |\n| | detection rate over identifiable images | not reported | {} |\n\n",
         pct(&r["wrong_identification_rate"]),
-        pct(&r["rejection_rate"])
+        pct(&r["rejection_rate"]),
+        pct(&r["full_pipeline_detection_rate_identifiable"])
+    ));
+    let list = |v: &Value| -> Vec<String> {
+        v.as_array()
+            .map(|a| a.iter().filter_map(|f| f.as_str().map(|f| format!("`{f}`"))).collect())
+            .unwrap_or_default()
+    };
+    s.push_str(&format!(
+        "Scoring (formats.md, Scoring): an image is identified right with at least 4 right markers and no wrong one; \
+         a reported marker of a difficult mark, or of a hidden mark found where it truly is, is excused (neither counted nor penalised). \
+         {} identified right, {} identified wrong, {} identified with too few right markers (in neither rate){}. \
+         Reported markers: {} right, {} excused, {} wrong. {} of {} test images are identifiable (at least 4 visible, non-difficult marks).\n\n",
+        r["identified_right"],
+        r["identified_wrong"],
+        list(&r["identified_with_too_few_marks"]).len(),
+        {
+            let l = list(&r["identified_with_too_few_marks"]);
+            if l.is_empty() { String::new() } else { format!(": {}", l.join(", ")) }
+        },
+        r["reported_markers"]["right"],
+        r["reported_markers"]["excused"],
+        r["reported_markers"]["wrong"],
+        r["identifiable_images"],
+        r["test_images"]
+    ));
+    let errors = list(&r["error_images"]);
+    if !errors.is_empty() {
+        s.push_str(&format!(
+            "**{} test image(s) could not be read** (status `error`, counted in every denominator): {}.\n\n",
+            errors.len(),
+            errors.join(", ")
+        ));
+    }
+    s.push_str(&format!(
+        "Filter: kept candidates per frame median {}, 95th percentile {}; hypotheses verified per frame median {}, 95th percentile {}.\n\n",
+        num(&r["kept_per_frame"]["median"]),
+        num(&r["kept_per_frame"]["p95"]),
+        num(&r["hypotheses_per_frame"]["median"]),
+        num(&r["hypotheses_per_frame"]["p95"])
     ));
     s.push_str(&format!(
-        "Identification rate over {} test images with every mark visible, detected and kept. Centre error of detected marks: mean {} px, max {} px.\n\n",
+        "Identification rate over {} test images with every mark visible, non-difficult, detected and kept. Centre error of right reported markers: mean {} px, max {} px; of the nearest candidate to each visible mark: mean {} px, max {} px.\n\n",
         r["identification_images"],
         num(&r["centre_error_px"]["mean"]),
-        num(&r["centre_error_px"]["max"])
+        num(&r["centre_error_px"]["max"]),
+        num(&r["candidate_centre_error_px"]["mean"]),
+        num(&r["candidate_centre_error_px"]["max"])
     ));
     s.push_str(&format!(
-        "## Table III: true correspondence rate with one mark missing\n\nOver {} test images with every mark visible and detected; mark k's candidate is removed and the rest identified. \
+        "## Table III: true correspondence rate with one mark missing\n\nOver {} test images with every mark visible, non-difficult and matched by a candidate; every candidate within the match tolerance of mark k's label is removed, the rest identified and verified, and the answer judged by the image rule over the whole frame (an extra id on clutter fails). \
          A failure is indistinguishable when another assignment with a pose in the working range explains the remaining points within 1 px (computed from the geometry, for the failures only).\n\n",
         r["occlusion_views"]
     ));
@@ -177,7 +229,7 @@ fn markdown(e: &Evaluation, model: &str) -> String {
     let keys = ["e_t", "e_x", "e_y", "e_z", "e_R", "e_a", "e_b", "e_c"];
     let p45 = paper::tables45(uc);
     s.push_str(&format!(
-        "## Tables IV and V: pose accuracy and precision\n\nAccuracy over {} right identifications with a known pose; precision (spread of repeated estimates) over {} pose groups.\n\n\
+        "## Tables IV and V: pose accuracy and precision\n\nAccuracy over {} right identifications with a known pose (Euler errors: absolute Euler angles of R_gt^T R_est, R = Rz(c) Ry(b) Rx(a)); precision (sample standard deviation, n - 1, of repeated estimates about their mean) over {} pose groups.\n\n\
          | error | paper acc. mean | paper acc. max | ours acc. mean | ours acc. max | paper prec. mean | paper prec. max | ours prec. mean | ours prec. max |\n|---|---|---|---|---|---|---|---|---|\n",
         e.accuracy.len(),
         r["pose_groups"]
@@ -200,7 +252,7 @@ fn markdown(e: &Evaluation, model: &str) -> String {
     }
     s.push_str("\n![translation error](pose_e_t.png)\n![rotation error](pose_e_R.png)\n\n");
     s.push_str(&format!(
-        "## Timing\n\nPer image, decoding included: median {} ms, 95th percentile {} ms (one thread per image, {} threads).\n",
+        "## Timing\n\nPer image, decoding included: median {} ms, 95th percentile {} ms (linear interpolation; one thread per image, {} threads).\n",
         num(&r["timing_ms"]["median_total"]),
         num(&r["timing_ms"]["p95_total"]),
         std::thread::available_parallelism().map_or(1, |n| n.get())
@@ -343,6 +395,14 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     md.push_str(&examples);
     itertag_core::io::write_atomic(&tmp.join("report.md"), md.as_bytes())?;
     itertag_core::io::write_json_atomic(&tmp.join("report.json"), &e.report)?;
+    if let Some(path) = &args.detections {
+        let mut text = String::new();
+        for rec in &e.images {
+            text.push_str(&serde_json::to_string(&rec.result)?);
+            text.push('\n');
+        }
+        itertag_core::io::write_atomic(path, text.as_bytes())?;
+    }
     if args.report.exists() {
         std::fs::remove_dir_all(&args.report)
             .with_context(|| format!("{}: cannot replace", args.report.display()))?;
@@ -368,5 +428,25 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
         num(&r["timing_ms"]["median_total"]),
         args.report.display()
     );
+    let unreadable: Vec<&itertag_pipeline::DetectionResult> = e
+        .images
+        .iter()
+        .map(|rec| &rec.result)
+        .filter(|r| r.status == Status::Error)
+        .collect();
+    if !unreadable.is_empty() {
+        for r in &unreadable {
+            eprintln!(
+                "error: {}: {}",
+                r.file,
+                r.error.as_deref().unwrap_or("cannot be read")
+            );
+        }
+        anyhow::bail!(
+            "{} of {} test images are missing or cannot be read (status \"error\", counted in every rate; the report names them)",
+            unreadable.len(),
+            e.images.len()
+        );
+    }
     Ok(())
 }

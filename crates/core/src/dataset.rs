@@ -54,6 +54,20 @@ pub struct MarkerLabel {
     pub centre_px: Option<Point2<f64>>,
     /// Whether the mark can be seen (false when occluded, facing away or out of frame).
     pub visible: bool,
+    /// Whether the mark is seen but its centre cannot be told from the
+    /// image alone (centre within 1.5 px of an occluding edge or of the
+    /// frame border, or less than 60% of its disc seen): an evaluation
+    /// neither requires nor penalises it. Only meaningful when `visible`;
+    /// optional in the file, default false, written only when true.
+    pub difficult: bool,
+}
+
+impl MarkerLabel {
+    /// Whether the mark is visible and not difficult: one a detector is
+    /// required to find (the data contract's `identifiable` count).
+    pub fn required(&self) -> bool {
+        self.visible && !self.difficult
+    }
 }
 
 /// The labels of one image.
@@ -226,18 +240,28 @@ fn image_json(image: &ImageLabel) -> Value {
             let (rvec, tvec) = rvec_tvec(p);
             json!({ "rvec": rvec, "tvec": tvec })
         }),
-        "markers": image.markers.iter().map(|m| json!({
-            "id": m.id,
-            "x": m.centre_px.map(|c| c.x),
-            "y": m.centre_px.map(|c| c.y),
-            "visible": m.visible,
-        })).collect::<Vec<_>>(),
+        "markers": image.markers.iter().map(marker_json).collect::<Vec<_>>(),
     });
     if let (Some(group), Some(o)) = (image.pose_group, v.as_object_mut()) {
         o.insert("pose_group".into(), json!(group));
     }
     if let (false, Some(o)) = (image.labelled, v.as_object_mut()) {
         o.insert("labelled".into(), json!(false));
+    }
+    v
+}
+
+/// One marker label as the contract's object; `difficult` only when true
+/// (its default), so datasets without difficult marks keep their bytes.
+pub fn marker_json(m: &MarkerLabel) -> Value {
+    let mut v = json!({
+        "id": m.id,
+        "x": m.centre_px.map(|c| c.x),
+        "y": m.centre_px.map(|c| c.y),
+        "visible": m.visible,
+    });
+    if let (true, Some(o)) = (m.difficult, v.as_object_mut()) {
+        o.insert("difficult".into(), json!(true));
     }
     v
 }
@@ -281,10 +305,13 @@ fn parse_image(node: Node<'_>, constellation: &Constellation) -> Result<ImageLab
                 _ => return Err(m.error_msg("both x and y, or neither")),
             };
             let visible = m.required("visible", |n| n.bool())?;
+            // Meaningless on a hidden mark (data contract): dropped there.
+            let difficult = visible && m.optional("difficult", |n| n.bool())?.unwrap_or(false);
             Ok(MarkerLabel {
                 id,
                 centre_px,
                 visible,
+                difficult,
             })
         })?;
         let ids: BTreeSet<u32> = markers.iter().map(|m| m.id).collect();

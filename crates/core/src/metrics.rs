@@ -126,41 +126,104 @@ pub fn training_labels(
         .collect()
 }
 
-/// Whether a reported marker is right: the visible labelled mark with that
-/// id lies within the match tolerance of the reported centre.
-pub fn reported_marker_is_right(
+/// How one reported marker of an `identified` result is judged (the data
+/// contract's Scoring section).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MarkerVerdict {
+    /// Its id's label is visible and the reported centre matches it.
+    Right,
+    /// Neither required nor penalised: its id's label is `difficult`, or
+    /// is hidden but the centre still matches the label's `x, y` (a cut
+    /// mark found where it truly is, with its own id).
+    Excused,
+    /// Anything else: another mark's id, clutter, or a hidden mark
+    /// reported somewhere it is not.
+    Wrong,
+}
+
+/// Judges one reported marker `(id, centre)` against the image's labels.
+/// "Right" is tested first, so a difficult mark reported where it is
+/// counts as right; reported anywhere else it is excused.
+pub fn judge_marker(
     constellation: &Constellation,
     label: &ImageLabel,
     id: u32,
     centre_px: &nalgebra::Point2<f64>,
     tolerance_override_px: Option<f64>,
-) -> bool {
-    let Some(m) = label.marker(id).filter(|m| m.visible) else {
-        return false;
-    };
-    let Some(truth) = m.centre_px else {
-        return false;
+) -> MarkerVerdict {
+    let Some(m) = label.marker(id) else {
+        return MarkerVerdict::Wrong;
     };
     let tol = tolerance_override_px.unwrap_or_else(|| label.match_tolerance_px(constellation, id));
-    (truth - centre_px).norm() <= tol
+    let matches = m
+        .centre_px
+        .is_some_and(|truth| (truth - centre_px).norm() <= tol);
+    if m.visible && matches {
+        MarkerVerdict::Right
+    } else if (m.visible && m.difficult) || (!m.visible && matches) {
+        MarkerVerdict::Excused
+    } else {
+        MarkerVerdict::Wrong
+    }
 }
 
 /// The end-to-end judgement of one image's identification (the pipeline
 /// rows of the evaluation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Judgement {
-    /// Identified, at least 4 marks reported, every one right.
+    /// Identified with at least [`MIN_RIGHT_MARKERS`] right markers and no
+    /// wrong one (excused markers do not count towards the 4).
     Right,
-    /// Identified with some reported mark wrong.
+    /// Identified with some reported marker wrong.
     Wrong,
-    /// Identified with fewer than 4 marks, all right (counts as neither).
+    /// Identified with no wrong marker but fewer than
+    /// [`MIN_RIGHT_MARKERS`] right ones: counted in neither rate (listed as
+    /// `identified_with_too_few_marks`).
     TooFew,
     /// Not identified (rejected, not found or error).
     NotIdentified,
 }
 
-/// Judges an image's reported markers `(id, centre)`; `identified` is
-/// whether the status was `identified`.
+/// Right markers an identified image needs to be identified right (a pose
+/// needs 4 correspondences).
+pub const MIN_RIGHT_MARKERS: usize = 4;
+
+/// The markers of one identified result, judged.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MarkerTally {
+    /// Right markers (distinct ids).
+    pub right: usize,
+    /// Excused markers.
+    pub excused: usize,
+    /// Wrong markers.
+    pub wrong: usize,
+}
+
+/// Judges every reported marker `(id, centre)` of one result. A right id
+/// reported twice counts once (a result names each id once anyway).
+pub fn tally_markers(
+    constellation: &Constellation,
+    label: &ImageLabel,
+    reported: &[(u32, nalgebra::Point2<f64>)],
+    tolerance_override_px: Option<f64>,
+) -> MarkerTally {
+    let mut tally = MarkerTally::default();
+    let mut right_ids = std::collections::BTreeSet::new();
+    for (id, c) in reported {
+        match judge_marker(constellation, label, *id, c, tolerance_override_px) {
+            MarkerVerdict::Right => {
+                right_ids.insert(*id);
+            }
+            MarkerVerdict::Excused => tally.excused += 1,
+            MarkerVerdict::Wrong => tally.wrong += 1,
+        }
+    }
+    tally.right = right_ids.len();
+    tally
+}
+
+/// Judges an image's reported markers `(id, centre)` by the image rule;
+/// `identified` is whether the status was `identified`.
 pub fn judge_identification(
     constellation: &Constellation,
     label: &ImageLabel,
@@ -171,14 +234,31 @@ pub fn judge_identification(
     if !identified {
         return Judgement::NotIdentified;
     }
-    let all_right = reported.iter().all(|(id, c)| {
-        reported_marker_is_right(constellation, label, *id, c, tolerance_override_px)
-    });
-    match (all_right, reported.len() >= 4) {
-        (false, _) => Judgement::Wrong,
-        (true, true) => Judgement::Right,
-        (true, false) => Judgement::TooFew,
+    let t = tally_markers(constellation, label, reported, tolerance_override_px);
+    if t.wrong > 0 {
+        Judgement::Wrong
+    } else if t.right >= MIN_RIGHT_MARKERS {
+        Judgement::Right
+    } else {
+        Judgement::TooFew
     }
+}
+
+/// Whether an image is identifiable: at least [`MIN_RIGHT_MARKERS`]
+/// visible, non-difficult marks.
+pub fn identifiable(label: &ImageLabel) -> bool {
+    label.markers.iter().filter(|m| m.required()).count() >= MIN_RIGHT_MARKERS
+}
+
+/// The `q`-quantile (`0..=1`) of ascending `sorted` values by linear
+/// interpolation between order statistics (NumPy's default); `None` when
+/// empty.
+pub fn percentile(sorted: &[f64], q: f64) -> Option<f64> {
+    let last = sorted.len().checked_sub(1)?;
+    let h = last as f64 * q.clamp(0.0, 1.0);
+    let lo = h.floor() as usize;
+    let hi = (lo + 1).min(last);
+    Some(sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo]))
 }
 
 fn ratio(num: usize, den: usize) -> Option<f64> {
@@ -308,6 +388,7 @@ mod tests {
             id,
             centre_px: Some(Point2::new(x, 10.0)),
             visible,
+            difficult: false,
         };
         let label = ImageLabel {
             file: "a.png".into(),
@@ -346,5 +427,138 @@ mod tests {
             CandidateCounts::default().rates().false_candidate_rate,
             None
         );
+    }
+
+    fn knuckle() -> Constellation {
+        let text = std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/knuckle.json"),
+        )
+        .expect("config");
+        Constellation::from_json_str(&text, std::path::Path::new("k.json")).expect("valid")
+    }
+
+    /// Marks 1..=5 at x = 100, 200, ..., 500 (y = 10); no pose, so every
+    /// match tolerance is 3 px. Mark 3 hidden, mark 5 difficult.
+    fn scoring_label() -> ImageLabel {
+        let mark = |id: u32, visible, difficult| MarkerLabel {
+            id,
+            centre_px: Some(Point2::new(f64::from(id) * 100.0, 10.0)),
+            visible,
+            difficult,
+        };
+        ImageLabel {
+            file: "a.png".into(),
+            split: Split::Test,
+            object_to_camera: None,
+            pose_group: None,
+            markers: vec![
+                mark(1, true, false),
+                mark(2, true, false),
+                mark(3, false, false),
+                mark(4, true, false),
+                mark(5, true, true),
+            ],
+            labelled: true,
+        }
+    }
+
+    fn at(id: u32, x: f64) -> (u32, Point2<f64>) {
+        (id, Point2::new(x, 10.0))
+    }
+
+    #[test]
+    fn reported_markers_are_right_excused_or_wrong() {
+        let c = knuckle();
+        let l = scoring_label();
+        let v = |id, x| judge_marker(&c, &l, id, &Point2::new(x, 10.0), None);
+        // Within the 3 px tolerance of its own visible label, inclusive.
+        assert_eq!(v(1, 100.0), MarkerVerdict::Right);
+        assert_eq!(v(1, 103.0), MarkerVerdict::Right);
+        assert_eq!(v(1, 103.01), MarkerVerdict::Wrong);
+        // Another mark's id at this mark, and clutter.
+        assert_eq!(v(2, 100.0), MarkerVerdict::Wrong);
+        assert_eq!(v(4, 650.0), MarkerVerdict::Wrong);
+        // Hidden mark 3: excused where it truly is, wrong anywhere else.
+        assert_eq!(v(3, 301.0), MarkerVerdict::Excused);
+        assert_eq!(v(3, 310.0), MarkerVerdict::Wrong);
+        // Difficult mark 5: right where it is, excused anywhere else.
+        assert_eq!(v(5, 500.5), MarkerVerdict::Right);
+        assert_eq!(v(5, 510.0), MarkerVerdict::Excused);
+        assert_eq!(v(5, 100.0), MarkerVerdict::Excused);
+        // An id that is not in the labels.
+        assert_eq!(v(9, 100.0), MarkerVerdict::Wrong);
+        // A tolerance override applies to every mark.
+        assert_eq!(
+            judge_marker(&c, &l, 1, &Point2::new(104.0, 10.0), Some(5.0)),
+            MarkerVerdict::Right
+        );
+    }
+
+    #[test]
+    fn the_image_rule_needs_four_right_and_no_wrong() {
+        let c = knuckle();
+        let l = scoring_label();
+        let j = |reported: &[(u32, Point2<f64>)]| judge_identification(&c, &l, true, reported, None);
+        let four = [at(1, 100.0), at(2, 201.0), at(4, 399.0), at(5, 500.0)];
+        assert_eq!(j(&four), Judgement::Right);
+        // Excused extras change nothing.
+        let mut plus = four.to_vec();
+        plus.push(at(3, 300.0));
+        assert_eq!(j(&plus), Judgement::Right);
+        // One wrong marker makes the image wrong, however many are right.
+        plus.push(at(3, 250.0));
+        assert_eq!(j(&plus), Judgement::Wrong);
+        assert_eq!(
+            j(&[at(1, 100.0), at(2, 200.0), at(4, 400.0), at(5, 500.0), (3, Point2::new(300.0, 40.0))]),
+            Judgement::Wrong
+        );
+        // Two ids swapped: both wrong.
+        assert_eq!(
+            j(&[at(2, 100.0), at(1, 200.0), at(4, 400.0), at(5, 500.0)]),
+            Judgement::Wrong
+        );
+        // Excused markers do not count towards the 4: too few.
+        let t = [at(1, 100.0), at(2, 200.0), at(4, 400.0), at(3, 300.0), at(5, 540.0)];
+        assert_eq!(j(&t), Judgement::TooFew);
+        assert_eq!(
+            tally_markers(&c, &l, &t, None),
+            MarkerTally {
+                right: 3,
+                excused: 2,
+                wrong: 0
+            }
+        );
+        assert_eq!(j(&[]), Judgement::TooFew);
+        // Not identified: judged as such whatever was reported.
+        assert_eq!(
+            judge_identification(&c, &l, false, &four, None),
+            Judgement::NotIdentified
+        );
+        // A right id reported twice counts once.
+        assert_eq!(
+            j(&[at(1, 100.0), at(1, 101.0), at(2, 200.0), at(4, 400.0)]),
+            Judgement::TooFew
+        );
+    }
+
+    #[test]
+    fn identifiable_counts_visible_non_difficult_marks() {
+        let mut l = scoring_label();
+        // Visible 1, 2, 4, 5 but 5 is difficult: 3 required.
+        assert!(!identifiable(&l));
+        l.markers[4].difficult = false;
+        assert!(identifiable(&l));
+    }
+
+    #[test]
+    fn percentiles_interpolate_linearly() {
+        let v = [1.0, 2.0, 3.0, 4.0];
+        assert_eq!(percentile(&v, 0.5), Some(2.5));
+        // NumPy: np.percentile([1, 2, 3, 4], 95) == 3.85
+        assert!((percentile(&v, 0.95).expect("p95") - 3.85).abs() < 1e-12);
+        assert_eq!(percentile(&v, 0.0), Some(1.0));
+        assert_eq!(percentile(&v, 1.0), Some(4.0));
+        assert_eq!(percentile(&[7.0], 0.95), Some(7.0));
+        assert_eq!(percentile(&[], 0.5), None);
     }
 }

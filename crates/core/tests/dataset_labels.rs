@@ -47,6 +47,33 @@ fn loads_saves_and_reloads() {
 }
 
 #[test]
+fn difficult_is_optional_read_and_written_only_when_true() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let mut v = good_labels();
+    v["images"][0]["markers"][0]["difficult"] = json!(true);
+    v["images"][0]["markers"][1]["difficult"] = json!(false);
+    // On a hidden mark the flag means nothing and is dropped.
+    v["images"][0]["markers"][2]["difficult"] = json!(true);
+    write_dataset(dir.path(), &v);
+    let ds = Dataset::load(dir.path()).expect("valid");
+    let flags: Vec<bool> = ds.images[0].markers.iter().map(|m| m.difficult).collect();
+    assert_eq!(flags, [true, false, false, false, false]);
+    assert!(!ds.images[0].markers[0].required() && ds.images[0].markers[1].required());
+    ds.save().expect("save");
+    let on_disk: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("labels.json")).expect("read"))
+            .expect("json");
+    let markers = on_disk["images"][0]["markers"].as_array().expect("markers");
+    assert_eq!(markers[0]["difficult"], true);
+    assert!(markers[1..].iter().all(|m| m.get("difficult").is_none()));
+    assert_eq!(Dataset::load(dir.path()).expect("reload").images, ds.images);
+
+    let mut v = good_labels();
+    v["images"][0]["markers"][0]["difficult"] = json!("yes");
+    assert!(load_error(&v).contains("`images[0].markers[0].difficult`"));
+}
+
+#[test]
 fn match_tolerance_follows_the_contract() {
     let dir = tempfile::tempdir().expect("tmp");
     write_dataset(dir.path(), &good_labels());
@@ -70,6 +97,7 @@ fn match_tolerance_follows_the_contract() {
             id: 1,
             centre_px: Some(Point2::new(0.0, 0.0)),
             visible: true,
+            difficult: false,
         }],
         labelled: true,
     };

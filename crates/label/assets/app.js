@@ -69,7 +69,7 @@ async function loadImage(index) {
   S.index = index; S.image = r.data;
   history.replaceState(null, "", `#${index}`);
   S.marks = new Map();
-  for (const m of r.data.markers) if (m.visible && m.x != null) S.marks.set(m.id, { x: m.x, y: m.y });
+  for (const m of r.data.markers) if (m.visible && m.x != null) S.marks.set(m.id, { x: m.x, y: m.y, difficult: !!m.difficult });
   S.chosen = firstFreeId(null);
   S.view = { x: -0.5, y: -0.5, w: r.data.width || 1, h: r.data.height || 1 };
   S.stretchedUrl = null;
@@ -151,8 +151,8 @@ function render() {
   });
   for (const [id, p] of S.marks) {
     if (!placed.has(id)) el("circle", { class: "point", cx: p.x, cy: p.y, r: 2.5 * unit, "data-id": id }, overlay);
-    const t = el("text", { class: "label", x: p.x + 6 * unit, y: p.y - 6 * unit, "font-size": font }, overlay);
-    t.textContent = id;
+    const t = el("text", { class: p.difficult ? "label difficult" : "label", x: p.x + 6 * unit, y: p.y - 6 * unit, "font-size": font }, overlay);
+    t.textContent = p.difficult ? `${id}?` : id;
   }
   const sug = img.suggestion;
   if (sug && sug.markers.length && !img.labelled) {
@@ -172,6 +172,7 @@ function render() {
     const id = Number(b.dataset.id);
     b.classList.toggle("chosen", id === S.chosen);
     b.classList.toggle("placed", S.marks.has(id));
+    b.classList.toggle("difficult", !!(S.marks.get(id) || {}).difficult);
   }
   drawLayout();
   progress();
@@ -199,7 +200,7 @@ async function save(extra) {
   const img = S.image;
   const body = {
     revision: img.revision,
-    markers: [...S.marks].map(([id, p]) => ({ id, x: p.x, y: p.y })),
+    markers: [...S.marks].map(([id, p]) => ({ id, x: p.x, y: p.y, difficult: !!p.difficult })),
     ...(extra || {}),
   };
   status("saving…");
@@ -227,7 +228,7 @@ function clickCandidate(k) {
     S.marks.delete(id);
     S.chosen = id;
   } else if (S.chosen != null) {
-    S.marks.set(S.chosen, { x: c.x, y: c.y });
+    S.marks.set(S.chosen, { x: c.x, y: c.y, difficult: false });
     S.chosen = firstFreeId(S.chosen);
   }
   save();
@@ -278,7 +279,7 @@ function setupViewer() {
     const onCandidate = e.target.classList && e.target.classList.contains("cand");
     if (d && !d.moved && e.shiftKey && S.chosen != null && onViewer && !onCandidate) {
       const p = toImage(e);
-      S.marks.set(S.chosen, { x: p.x, y: p.y });
+      S.marks.set(S.chosen, { x: p.x, y: p.y, difficult: false });
       S.chosen = firstFreeId(S.chosen);
       save();
     }
@@ -305,6 +306,7 @@ function setupKeys() {
       case "c": S.stretch = !S.stretch; setPicture(); break;
       case "t": save({ split: S.image.split === "train" ? "test" : "train" }); break;
       case "a": acceptSuggestion(); break;
+      case "d": toggleDifficult(); break;
       case "Enter": save(); break;
       case "Delete": case "Backspace":
         if (S.chosen != null && S.marks.has(S.chosen)) { S.marks.delete(S.chosen); save(); }
@@ -315,10 +317,22 @@ function setupKeys() {
   });
 }
 
+// Difficult (data contract): the mark is seen but its centre cannot be
+// told from the image alone (within 1.5 px of an occluding edge or of the
+// frame border, or less than 60% of its disc seen). Neither required nor
+// penalised by the evaluation.
+function toggleDifficult() {
+  const id = S.chosen;
+  const p = id != null ? S.marks.get(id) : null;
+  if (!p) { status(`place id ${id} first, then mark it difficult`, "error"); return; }
+  p.difficult = !p.difficult;
+  save();
+}
+
 function acceptSuggestion() {
   const sug = S.image.suggestion;
   if (!sug || !sug.markers.length) return;
-  S.marks = new Map(sug.markers.map((m) => [m.id, { x: m.x, y: m.y }]));
+  S.marks = new Map(sug.markers.map((m) => [m.id, { x: m.x, y: m.y, difficult: false }]));
   save();
 }
 
@@ -326,6 +340,7 @@ $("prev").onclick = () => loadImage(S.index - 1);
 $("next").onclick = () => loadImage(S.index + 1);
 $("next-unlabelled").onclick = () => document.dispatchEvent(new KeyboardEvent("keydown", { key: "u" }));
 $("accept").onclick = acceptSuggestion;
+$("difficult").onclick = () => { toggleDifficult(); $("viewer").focus(); };
 $("confirm").onclick = () => save();
 $("contrast").onclick = () => { S.stretch = !S.stretch; setPicture(); };
 $("split").onclick = () => save({ split: S.image.split === "train" ? "test" : "train" });

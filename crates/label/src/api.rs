@@ -325,6 +325,7 @@ fn image_json(image: &ImageLabel, revision: u64) -> Value {
             "x": m.centre_px.map(|p| p.x),
             "y": m.centre_px.map(|p| p.y),
             "visible": m.visible,
+            "difficult": m.difficult,
         })).collect::<Vec<_>>(),
     })
 }
@@ -391,9 +392,12 @@ fn get_png(state: &State, index: usize) -> Reply {
 }
 
 /// `PUT /api/images/{i}` with body
-/// `{"revision": R, "markers": [{"id": 1, "x": 301.2, "y": 188.7}, ...], "split": "train"}`:
+/// `{"revision": R, "markers": [{"id": 1, "x": 301.2, "y": 188.7, "difficult": false}, ...], "split": "train"}`:
 /// the listed markers are visible at those centres, every other marker of
-/// the constellation is not visible; the image becomes labelled. `R` must
+/// the constellation is not visible; the image becomes labelled. A
+/// marker's optional `difficult` (default false) says its centre cannot be
+/// told from the image alone (data contract: within 1.5 px of an occluding
+/// edge or of the frame border, or less than 60% of its disc seen). `R` must
 /// be the revision the client last read (else 409 with the current labels);
 /// `split` is optional. Saved to `labels.json` atomically before the reply.
 pub fn put_image(state: &State, index: usize, body: &[u8]) -> Reply {
@@ -433,7 +437,7 @@ pub fn put_image(state: &State, index: usize, body: &[u8]) -> Reply {
         .iter()
         .map(|m| m.id)
         .collect();
-    let mut given: HashMap<u32, (f64, f64)> = HashMap::new();
+    let mut given: HashMap<u32, (f64, f64, bool)> = HashMap::new();
     for (k, m) in list.iter().enumerate() {
         let field = |name: &str| m.get(name);
         let Some(id) = field("id")
@@ -458,7 +462,16 @@ pub fn put_image(state: &State, index: usize, body: &[u8]) -> Reply {
                 analysis.width, analysis.height
             ));
         };
-        if given.insert(id, (x, y)).is_some() {
+        let difficult = match field("difficult") {
+            None | Some(Value::Null) => false,
+            Some(Value::Bool(b)) => *b,
+            Some(other) => {
+                return bad(format!(
+                    "field `markers[{k}].difficult`: expected true or false, found {other}"
+                ));
+            }
+        };
+        if given.insert(id, (x, y, difficult)).is_some() {
             return bad(format!("field `markers[{k}].id`: id {id} given twice"));
         }
     }
@@ -480,15 +493,17 @@ pub fn put_image(state: &State, index: usize, body: &[u8]) -> Reply {
         .markers
         .iter()
         .map(|m| match given.get(&m.id) {
-            Some(&(x, y)) => MarkerLabel {
+            Some(&(x, y, difficult)) => MarkerLabel {
                 id: m.id,
                 centre_px: Some(nalgebra::Point2::new(x, y)),
                 visible: true,
+                difficult,
             },
             None => MarkerLabel {
                 id: m.id,
                 centre_px: None,
                 visible: false,
+                difficult: false,
             },
         })
         .collect();

@@ -68,6 +68,7 @@ fn unlabelled(file: String, constellation: &Constellation) -> ImageLabel {
                 id: m.id,
                 centre_px: None,
                 visible: false,
+                difficult: false,
             })
             .collect(),
         labelled: false,

@@ -139,11 +139,51 @@ fn a_bare_folder_becomes_a_dataset_and_saves_land_at_once() {
         assert!(d < 3.0, "mark {} saved {d:.2} px from the truth", m.id);
     }
     assert!(!saved.images[1].labelled, "other images untouched");
+    assert!(image.markers.iter().all(|m| !m.difficult), "difficult defaults to false");
+
+    // A person marks a mark difficult: saved, read back by GET and the loader.
+    let mut with_difficult = markers.clone();
+    with_difficult[0]["difficult"] = json!(true);
+    let first_id = with_difficult[0]["id"].as_u64().expect("id") as u32;
+    let reply = put(
+        &state,
+        0,
+        &json!({"revision": 1, "markers": with_difficult}),
+    );
+    assert_eq!(reply.status, 200, "{}", String::from_utf8_lossy(&reply.body));
+    let echoed = body(&reply);
+    let flag = |v: &Value, id: u32| {
+        v["markers"]
+            .as_array()
+            .and_then(|ms| ms.iter().find(|m| m["id"] == id))
+            .map(|m| m["difficult"].clone())
+    };
+    assert_eq!(flag(&echoed, first_id), Some(json!(true)));
+    let got = body(&api::handle(&state, "GET", "/api/images/0", b""));
+    assert_eq!(flag(&got, first_id), Some(json!(true)));
+    let reloaded = Dataset::load(&bare).expect("valid with difficult");
+    let m = reloaded.images[0].marker(first_id).expect("id");
+    assert!(m.visible && m.difficult);
+    assert_eq!(
+        reloaded.images[0].markers.iter().filter(|m| m.difficult).count(),
+        1
+    );
+    // Not a boolean: refused, nothing changed.
+    let mut bad = markers.clone();
+    bad[0]["difficult"] = json!("yes");
+    let reply = put(&state, 0, &json!({"revision": 2, "markers": bad}));
+    assert_eq!(reply.status, 400);
+    assert!(body(&reply)["error"].as_str().is_some_and(|e| e.contains("difficult")));
+    // Saved again without the flag: cleared.
+    let reply = put(&state, 0, &json!({"revision": 2, "markers": markers}));
+    assert_eq!(reply.status, 200);
+    assert!(Dataset::load(&bare).expect("load").images[0].markers.iter().all(|m| !m.difficult));
+    let saved = Dataset::load(&bare).expect("load");
 
     // A stale revision (another tab) is refused with the current labels.
     let stale = put(&state, 0, &json!({"revision": 0, "markers": []}));
     assert_eq!(stale.status, 409);
-    assert_eq!(body(&stale)["current"]["revision"], 1);
+    assert_eq!(body(&stale)["current"]["revision"], 3);
     assert_eq!(
         Dataset::load(&bare).expect("load").images[0],
         saved.images[0]

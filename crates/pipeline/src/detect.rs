@@ -365,6 +365,7 @@ impl Pipeline {
             method: outcome.method.filter(|_| identified),
             pose_ambiguous: identified.then_some(outcome.pose_ambiguous),
             reason: outcome.reason.clone(),
+            hypotheses: Some(outcome.hypotheses),
         }
     }
 

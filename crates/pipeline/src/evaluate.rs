@@ -1,38 +1,58 @@
 //! `itertag evaluate`: every figure of the paper's Tables II-V from a model
 //! bundle and a labelled dataset, computed by one piece of code that the
-//! tests use too. Definitions (test split):
+//! tests use too. The image-level figures follow the data contract's
+//! Scoring section (`formats.md`, binding) over the test split:
 //!
-//! - Table II candidate and filter rows: [`itertag_core::metrics`];
-//! - identification rate = marks given the right id / marks, over test
-//!   images where every mark is visible, detected and kept;
-//! - full pipeline detection rate = images with status identified, >= 4
-//!   marks reported and every reported id right / test images;
-//! - wrong identification rate = images identified with any reported mark
-//!   wrong (not within the match tolerance of the visible mark of that id)
-//!   / test images;
-//! - rejection rate = images rejected or not found / test images;
-//! - occlusion (Table III) = per mark, over test images where every mark is
-//!   visible and detected by a candidate, the share where the verified
-//!   pipeline, run without that mark's candidate, identifies every other
-//!   mark rightly; indistinguishable cases are named
-//!   ([`crate::occlusion`]);
-//! - pose (Tables IV, V): accuracy over right identifications with a known
-//!   pose, precision over `pose_group`s of at least two right ones
-//!   ([`itertag_pose::errors`]).
+//! - each reported marker of an `identified` result is right, excused or
+//!   wrong ([`itertag_core::metrics::judge_marker`]); an image is
+//!   identified right with at least 4 right markers and no wrong one,
+//!   identified wrong with any wrong one, else listed as
+//!   `identified_with_too_few_marks` ([`judge_identification`]);
+//! - full pipeline detection rate = right / test images; wrong
+//!   identification rate = wrong / test images; rejection rate = rejected
+//!   or not found / test images. Images that fail to decode (status
+//!   `error`) count in every denominator and are listed (`error_images`);
+//! - `identifiable_images` = test images with at least 4 visible,
+//!   non-difficult marks; `full_pipeline_detection_rate_identifiable` =
+//!   right / identifiable images;
+//! - Table II candidate and filter rows: [`itertag_core::metrics`] (an
+//!   undecodable image's visible marks count as not detected);
+//!   identification rate = marks given the right id / marks, over test
+//!   images whose every mark is visible, non-difficult, detected and kept;
+//! - Table III (`occlusion`): over test images whose every mark is
+//!   visible, non-difficult and matched by a candidate; for mark k every
+//!   candidate within the match tolerance of k's label is removed
+//!   ([`crate::occlusion::without_mark`]), identification and verification
+//!   run on the rest, and the answer is judged by the same image rule over
+//!   the whole frame ([`crate::occlusion::image_rule_table`]);
+//!   `occlusion_all_present` is the frame's own result;
+//! - pose (Tables IV, V): accuracy over images identified right with a
+//!   known pose, precision over `pose_group`s of at least two right ones
+//!   ([`itertag_pose::errors`]);
+//! - `centre_error_px` over right reported markers; the candidate stage's
+//!   figure (nearest candidate to each visible label) is
+//!   `candidate_centre_error_px`;
+//! - medians and percentiles by linear interpolation
+//!   ([`itertag_core::metrics::percentile`]).
 
 use std::collections::BTreeMap;
 
 use nalgebra::{Isometry3, Point2};
 use serde_json::{Value, json};
 
-use itertag_core::metrics::{CandidateCounts, Judgement, detected_marks, judge_identification};
+use itertag_core::metrics::{
+    CandidateCounts, Judgement, MarkerTally, MarkerVerdict, detected_marks, identifiable,
+    judge_identification, judge_marker, percentile, tally_markers,
+};
 use itertag_core::pose::object_to_camera_from_rvec_tvec;
 use itertag_core::{Dataset, ImageLabel, ScoredCandidate, Split};
 use itertag_pose::Correspondence;
 use itertag_pose::errors::{PoseErrors, accuracy, mean_max, precision};
 
 use crate::detect::Pipeline;
-use crate::occlusion::{Answer, OcclusionTable, answer_from_ids, occlusion_table};
+use crate::occlusion::{
+    Answer, OcclusionTable, answer_from_ids, image_rule_table, occlusion_table, without_mark,
+};
 use crate::parallel;
 use crate::result::{DetectionResult, Status};
 
@@ -70,6 +90,8 @@ pub struct ImageRecord {
     pub result: DetectionResult,
     /// How the result was judged.
     pub judgement: Judgement,
+    /// Its reported markers, judged (all zero unless identified).
+    pub markers: MarkerTally,
     /// Pose accuracy, for right identifications with a known pose.
     pub pose_errors: Option<PoseErrors>,
 }
@@ -117,12 +139,23 @@ fn stats(values: &[PoseErrors]) -> Value {
     Value::Object(out)
 }
 
-fn percentile(sorted: &[f64], q: f64) -> Value {
-    if sorted.is_empty() {
-        return Value::Null;
-    }
-    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
-    json!(sorted[i])
+fn opt(v: Option<f64>) -> Value {
+    v.map_or(Value::Null, |v| json!(v))
+}
+
+/// `{median, p95}` of `values` (linear interpolation), nulls when empty.
+fn median_p95(values: impl IntoIterator<Item = f64>) -> Value {
+    let mut v: Vec<f64> = values.into_iter().collect();
+    v.sort_by(f64::total_cmp);
+    json!({ "median": opt(percentile(&v, 0.5)), "p95": opt(percentile(&v, 0.95)) })
+}
+
+fn reported(result: &DetectionResult) -> Vec<(u32, Point2<f64>)> {
+    result
+        .markers
+        .iter()
+        .map(|m| (m.id, Point2::new(m.x, m.y)))
+        .collect()
 }
 
 /// Runs the evaluation on the dataset's test split. `dataset_name` is what
@@ -154,33 +187,27 @@ pub fn evaluate(
     let mut counts = CandidateCounts::default();
     let mut records = Vec::with_capacity(test.len());
     let (mut id_right, mut id_marks) = (0usize, 0usize);
-    // Marks reported by identified frames: right and wrong (the candidate
-    // selection after verification, beside the filter's).
-    let (mut reported_right, mut reported_wrong) = (0usize, 0usize);
+    // Right reported markers' centre errors, pixels.
+    let mut centre_errors: Vec<f64> = Vec::new();
     let mut views: Vec<Vec<Correspondence>> = Vec::new();
-    let mut view_candidates: Vec<(usize, Vec<usize>)> = Vec::new(); // (run, candidate per marker)
+    let mut view_runs: Vec<usize> = Vec::new();
     for (run, ((index, label), (result, scored))) in test.iter().zip(&runs).enumerate() {
-        if result.status != Status::Error {
-            counts.add_image(c, label, scored, tol);
-        }
-        let reported: Vec<(u32, Point2<f64>)> = result
-            .markers
-            .iter()
-            .map(|m| (m.id, Point2::new(m.x, m.y)))
-            .collect();
-        let judgement = judge_identification(
-            c,
-            label,
-            result.status == Status::Identified,
-            &reported,
-            tol,
-        );
-        if result.status == Status::Identified {
+        // An undecodable image has no candidates: its marks count as missed.
+        counts.add_image(c, label, scored, tol);
+        let reported = reported(result);
+        let identified = result.status == Status::Identified;
+        let judgement = judge_identification(c, label, identified, &reported, tol);
+        let markers = if identified {
+            tally_markers(c, label, &reported, tol)
+        } else {
+            MarkerTally::default()
+        };
+        if identified {
             for (id, p) in &reported {
-                if itertag_core::metrics::reported_marker_is_right(c, label, *id, p, tol) {
-                    reported_right += 1;
-                } else {
-                    reported_wrong += 1;
+                if judge_marker(c, label, *id, p, tol) == MarkerVerdict::Right {
+                    if let Some(truth) = label.marker(*id).and_then(|m| m.centre_px) {
+                        centre_errors.push((p - truth).norm());
+                    }
                 }
             }
         }
@@ -191,26 +218,22 @@ pub fn evaluate(
             )),
             _ => None,
         };
-        // Identification rate: every mark visible, detected and kept.
-        let all_visible = label.markers.iter().all(|m| m.visible);
-        if all_visible && result.status != Status::Error {
-            let kept: Vec<usize> = (0..scored.len()).filter(|&i| scored[i].kept).collect();
-            let kept_centres: Vec<Point2<f64>> = kept
+        // Identification rate and Table III: every mark visible and not
+        // difficult.
+        let all_required = label.markers.iter().all(|m| m.required());
+        if all_required && result.status != Status::Error {
+            let kept_centres: Vec<Point2<f64>> = scored
                 .iter()
-                .map(|&i| scored[i].candidate.centre_px)
+                .filter(|s| s.kept)
+                .map(|s| s.candidate.centre_px)
                 .collect();
             if detected_marks(c, label, &kept_centres, tol)
                 .iter()
                 .all(Option::is_some)
             {
                 id_marks += c.markers.len();
-                if result.status == Status::Identified {
-                    id_right += reported
-                        .iter()
-                        .filter(|(id, p)| {
-                            itertag_core::metrics::reported_marker_is_right(c, label, *id, p, tol)
-                        })
-                        .count();
+                if identified {
+                    id_right += markers.right;
                 }
             }
             let centres: Vec<Point2<f64>> = scored.iter().map(|s| s.candidate.centre_px).collect();
@@ -227,68 +250,68 @@ pub fn evaluate(
                         })
                         .collect(),
                 );
-                view_candidates.push((run, per_marker));
+                view_runs.push(run);
             }
         }
         records.push(ImageRecord {
             index: *index,
             result: result.clone(),
             judgement,
+            markers,
             pose_errors,
         });
     }
 
-    // Table III, verified pipeline and identifier alone.
-    let pipeline_answer = |v: usize, observed: &[Correspondence]| -> Answer {
-        progress();
-        let (run, per_marker) = &view_candidates[v];
-        let scored = &runs[*run].1;
-        let dropped: Vec<usize> = (0..c.markers.len())
-            .filter(|m| !observed.iter().any(|o| o.marker == *m))
-            .map(|m| per_marker[m])
-            .collect();
-        let keep: Vec<usize> = (0..scored.len()).filter(|i| !dropped.contains(i)).collect();
-        let subset: Vec<ScoredCandidate> = keep.iter().map(|&i| scored[i].clone()).collect();
-        let outcome = pipeline.identify(&subset);
-        if std::env::var_os("ITERTAG_DEBUG").is_some() && outcome.status != Status::Identified {
-            eprintln!(
-                "table3 view {v} dropped {:?}: {:?}",
-                dropped, outcome.reason
-            );
-        }
-        let verified = outcome
-            .verified
-            .filter(|_| outcome.status == Status::Identified)?;
-        Some(
-            observed
-                .iter()
-                .map(|o| {
-                    let original = per_marker[o.marker];
-                    let new = keep.iter().position(|&i| i == original)?;
-                    verified
-                        .matches
-                        .iter()
-                        .find(|(k, _)| *k == new)
-                        .map(|(_, m)| *m)
-                })
-                .collect(),
-        )
-    };
+    // Table III by the image rule, with the verified pipeline.
     if !options.table3 {
         views.clear();
     }
-    let occlusion_pipeline = occlusion_table(
+    let frame_judgement = |v: usize, removed: Option<usize>| -> Judgement {
+        let run = view_runs[v];
+        let Some(k) = removed else {
+            // Nothing removed: the frame's own result.
+            return records[run].judgement;
+        };
+        progress();
+        let label = test[run].1;
+        let scored = &runs[run].1;
+        let centres: Vec<Point2<f64>> = scored.iter().map(|s| s.candidate.centre_px).collect();
+        let keep = without_mark(c, label, &centres, c.markers[k].id, tol);
+        let subset: Vec<ScoredCandidate> = keep.iter().map(|&i| scored[i].clone()).collect();
+        let outcome = pipeline.identify(&subset);
+        let result = pipeline.result(&label.file, &subset, &outcome);
+        let judgement = judge_identification(
+            c,
+            label,
+            result.status == Status::Identified,
+            &reported(&result),
+            tol,
+        );
+        if std::env::var_os("ITERTAG_DEBUG").is_some() && judgement != Judgement::Right {
+            eprintln!(
+                "table3 {} without #{}: {judgement:?} ({} candidates removed; {:?})",
+                label.file,
+                c.markers[k].id,
+                scored.len() - keep.len(),
+                outcome.reason
+            );
+        }
+        judgement
+    };
+    let occlusion_pipeline = image_rule_table(
         c,
         &views,
-        pipeline_answer,
+        frame_judgement,
         options.ambiguity_tolerance_px,
         options.threads,
     );
+    // The bundle's identifier alone (no verification), on the nearest
+    // candidate of each mark: an extra beside the contract's Table III.
     let identifier = &pipeline.bundle().identifier;
     let occlusion_identifier = occlusion_table(
         c,
         &views,
-        |_, observed| {
+        |_, observed| -> Answer {
             let pts: Vec<Point2<f64>> = observed.iter().map(|o| o.pixel).collect();
             let id = identifier.identify(&pts).ok()?;
             answer_from_ids(c, &id.ids)
@@ -315,23 +338,49 @@ pub fn evaluate(
 
     let n_test = test.len();
     let count = |j: Judgement| records.iter().filter(|r| r.judgement == j).count();
+    let files_where = |pick: &dyn Fn(&ImageRecord) -> bool| -> Vec<Value> {
+        records
+            .iter()
+            .filter(|r| pick(r))
+            .map(|r| json!(dataset.images[r.index].file))
+            .collect()
+    };
     let rejected = records
         .iter()
         .filter(|r| matches!(r.result.status, Status::Rejected | Status::NotFound))
         .count();
-    let errors = records
+    let error_details: Vec<Value> = records
         .iter()
         .filter(|r| r.result.status == Status::Error)
-        .count();
+        .map(|r| {
+            json!({
+                "file": dataset.images[r.index].file,
+                "error": r.result.error.as_deref().unwrap_or("unreadable"),
+            })
+        })
+        .collect();
+    let identifiable_images = test.iter().filter(|(_, l)| identifiable(l)).count();
+    let decoded: Vec<&ImageRecord> = records
+        .iter()
+        .filter(|r| r.result.status != Status::Error)
+        .collect();
+    let reported_right: usize = records.iter().map(|r| r.markers.right).sum();
+    let reported_wrong: usize = records.iter().map(|r| r.markers.wrong).sum();
+    let reported_excused: usize = records.iter().map(|r| r.markers.excused).sum();
     let rates = counts.rates();
-    let opt = |v: Option<f64>| v.map_or(Value::Null, |v| json!(v));
     let mut occlusion = serde_json::Map::new();
     for (id, cell) in &occlusion_pipeline.missing {
         occlusion.insert(id.to_string(), opt(cell.rate()));
     }
-    let mut totals: Vec<f64> = records.iter().map(|r| r.result.timing_ms.total).collect();
-    totals.sort_by(f64::total_cmp);
-    let report = json!({
+    let per_mark = |f: &dyn Fn(&crate::occlusion::Cell) -> Value| -> serde_json::Map<String, Value> {
+        occlusion_pipeline
+            .missing
+            .iter()
+            .map(|(id, cell)| (id.to_string(), f(cell)))
+            .collect()
+    };
+    let centre_error = mean_max(&centre_errors);
+    let mut report = json!({
         "use_case": c.name,
         "dataset": dataset_name,
         "images": dataset.images.len(),
@@ -349,19 +398,44 @@ pub fn evaluate(
             "accuracy": stats(&accuracy_list),
             "precision": stats(&precision_list),
         },
-        "centre_error_px": { "mean": opt(rates.centre_error_mean_px), "max": opt(rates.centre_error_max_px) },
-        "timing_ms": { "median_total": percentile(&totals, 0.5), "p95_total": percentile(&totals, 0.95) },
-        // Optional extras (the contract allows added fields).
-        "error_images": errors,
-        // After verification: reported marks that are right / visible
-        // marks some candidate detected, and wrong / reported.
+        "centre_error_px": {
+            "mean": opt(centre_error.map(|m| m.mean)),
+            "max": opt(centre_error.map(|m| m.max)),
+            "markers": centre_errors.len(),
+        },
+        "timing_ms": {
+            "median_total": opt(percentile(&sorted(records.iter().map(|r| r.result.timing_ms.total)), 0.5)),
+            "p95_total": opt(percentile(&sorted(records.iter().map(|r| r.result.timing_ms.total)), 0.95)),
+        },
+    });
+    // Optional extras (the contract allows added fields).
+    let extras = json!({
+        "identifiable_images": identifiable_images,
+        "full_pipeline_detection_rate_identifiable": ratio(count(Judgement::Right), identifiable_images),
+        "identified_right": count(Judgement::Right),
+        "identified_wrong": count(Judgement::Wrong),
+        "identified_with_too_few_marks": files_where(&|r| r.judgement == Judgement::TooFew),
+        "rejected_images": rejected,
+        "error_images": files_where(&|r| r.result.status == Status::Error),
+        "error_details": error_details,
+        "candidate_centre_error_px": {
+            "mean": opt(rates.centre_error_mean_px),
+            "max": opt(rates.centre_error_max_px),
+        },
+        // After verification: reported markers right / visible marks some
+        // candidate detected, and wrong / reported (excused ones included).
         "verified_mark_true_positive_rate": ratio(reported_right, counts.detected_marks),
-        "verified_mark_false_positive_rate": ratio(reported_wrong, reported_right + reported_wrong),
-        "identified_with_too_few_marks": count(Judgement::TooFew),
+        "verified_mark_false_positive_rate": ratio(reported_wrong, reported_right + reported_wrong + reported_excused),
+        "reported_markers": { "right": reported_right, "excused": reported_excused, "wrong": reported_wrong },
+        // The filter's selection per decoded test frame.
+        "kept_per_frame": median_p95(decoded.iter().map(|r| r.result.kept as f64)),
+        "hypotheses_per_frame": median_p95(decoded.iter().filter_map(|r| r.result.hypotheses).map(|h| h as f64)),
         "identification_images": id_marks / c.markers.len().max(1),
         "occlusion_views": views.len(),
-        "occlusion_indistinguishable": occlusion_pipeline.missing.iter().map(|(id, cell)| (id.to_string(), json!(cell.indistinguishable))).collect::<serde_json::Map<_, _>>(),
         "occlusion_all_present": opt(occlusion_pipeline.all_present.rate()),
+        "occlusion_wrong": per_mark(&|cell| json!(cell.wrong)),
+        "occlusion_too_few": per_mark(&|cell| json!(cell.too_few)),
+        "occlusion_indistinguishable": per_mark(&|cell| json!(cell.indistinguishable)),
         "occlusion_identifier_alone": occlusion_identifier.missing.iter().map(|(id, cell)| (id.to_string(), opt(cell.rate()))).collect::<serde_json::Map<_, _>>(),
         "pose_groups": precision_list.len(),
         "paper": {
@@ -374,6 +448,9 @@ pub fn evaluate(
             "occlusion": c.markers.iter().map(|m| (m.id.to_string(), crate::paper::table3(&c.name, m.id).map_or(Value::Null, |v| json!(v)))).collect::<serde_json::Map<_, _>>(),
         },
     });
+    if let (Some(r), Value::Object(extras)) = (report.as_object_mut(), extras) {
+        r.extend(extras);
+    }
     Evaluation {
         report,
         images: records,
@@ -383,4 +460,10 @@ pub fn evaluate(
         accuracy: accuracy_list,
         precision: precision_list,
     }
+}
+
+fn sorted(values: impl Iterator<Item = f64>) -> Vec<f64> {
+    let mut v: Vec<f64> = values.collect();
+    v.sort_by(f64::total_cmp);
+    v
 }

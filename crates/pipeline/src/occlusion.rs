@@ -11,10 +11,21 @@
 //! range only), the case is *indistinguishable*
 //! and counted separately, so the report names the layouts' blind spots
 //! from the geometry instead of blaming the identifier for them.
+//!
+//! Two ways to judge a case: [`occlusion_table`] judges an identifier's
+//! answer for the given points alone (synthetic views, the identifier
+//! without verification); [`image_rule_table`] judges a whole frame by the
+//! data contract's image rule ([`itertag_core::metrics::judge_identification`]),
+//! which `evaluate` uses for its Table III: every candidate near mark k's
+//! label removed ([`without_mark`]), the rest identified and verified, and
+//! an extra id reported on clutter is a failure.
 
 use serde::Serialize;
 
-use itertag_core::Constellation;
+use nalgebra::Point2;
+
+use itertag_core::metrics::Judgement;
+use itertag_core::{Constellation, ImageLabel};
 use itertag_pose::Correspondence;
 use itertag_pose::ambiguity::margin;
 
@@ -35,6 +46,9 @@ pub struct Cell {
     /// Views where an identification was reported and some id was wrong
     /// (a rejection is neither right nor wrong).
     pub wrong: usize,
+    /// Views identified with no wrong marker but fewer than 4 right ones
+    /// (image rule only; neither right nor wrong).
+    pub too_few: usize,
 }
 
 impl Cell {
@@ -55,6 +69,7 @@ impl Cell {
         self.indistinguishable += other.indistinguishable;
         self.right_distinguishable += other.right_distinguishable;
         self.wrong += other.wrong;
+        self.too_few += other.too_few;
     }
 }
 
@@ -97,6 +112,7 @@ fn judge(
         indistinguishable: usize::from(indistinguishable),
         right_distinguishable: usize::from(right && !indistinguishable),
         wrong: usize::from(wrong),
+        too_few: 0,
     }
 }
 
@@ -161,4 +177,92 @@ pub fn answer_from_ids(constellation: &Constellation, ids: &[u32]) -> Answer {
             .map(|id| constellation.markers.iter().position(|m| m.id == *id))
             .collect(),
     )
+}
+
+/// The candidates left when mark `id` is removed from a frame: the indices
+/// of `centres` farther than mark `id`'s match tolerance from its label
+/// (every candidate within it goes, fragments included). With no labelled
+/// centre for the mark nothing is removed.
+pub fn without_mark(
+    constellation: &Constellation,
+    label: &ImageLabel,
+    centres: &[Point2<f64>],
+    id: u32,
+    tolerance_override_px: Option<f64>,
+) -> Vec<usize> {
+    let Some(truth) = label.marker(id).and_then(|m| m.centre_px) else {
+        return (0..centres.len()).collect();
+    };
+    let tol = tolerance_override_px.unwrap_or_else(|| label.match_tolerance_px(constellation, id));
+    (0..centres.len())
+        .filter(|&i| (centres[i] - truth).norm() > tol)
+        .collect()
+}
+
+fn image_rule_cell(
+    constellation: &Constellation,
+    observed: &[Correspondence],
+    judgement: Judgement,
+    tolerance_px: f64,
+) -> Cell {
+    let right = judgement == Judgement::Right;
+    let indistinguishable = !right
+        && margin(constellation, observed, tolerance_px, true)
+            .is_some_and(|(m, _)| m < tolerance_px);
+    Cell {
+        views: 1,
+        right: usize::from(right),
+        indistinguishable: usize::from(indistinguishable),
+        right_distinguishable: usize::from(right && !indistinguishable),
+        wrong: usize::from(judgement == Judgement::Wrong),
+        too_few: usize::from(judgement == Judgement::TooFew),
+    }
+}
+
+/// Table III by the image rule over whole frames. `views[v]` holds, for
+/// every constellation mark of frame `v`, the candidate matching it (used
+/// only for the geometric indistinguishability of failures); `judge(v, removed)` runs
+/// the identification on frame `v` with marker index `removed` (config
+/// order) taken out, or nothing for the "all present" column, and judges
+/// the answer by the image rule.
+pub fn image_rule_table(
+    constellation: &Constellation,
+    views: &[Vec<Correspondence>],
+    judge: impl Fn(usize, Option<usize>) -> Judgement + Sync,
+    ambiguity_tolerance_px: f64,
+    threads: usize,
+) -> OcclusionTable {
+    let n = constellation.markers.len();
+    let indexed: Vec<(usize, &Vec<Correspondence>)> = views.iter().enumerate().collect();
+    let per_view: Vec<(Cell, Vec<Cell>)> = parallel::map(&indexed, threads, |&(v, view)| {
+        let all = image_rule_cell(constellation, view, judge(v, None), ambiguity_tolerance_px);
+        let missing = (0..n)
+            .map(|k| {
+                let rest: Vec<Correspondence> =
+                    view.iter().filter(|c| c.marker != k).copied().collect();
+                image_rule_cell(
+                    constellation,
+                    &rest,
+                    judge(v, Some(k)),
+                    ambiguity_tolerance_px,
+                )
+            })
+            .collect();
+        (all, missing)
+    });
+    let mut table = OcclusionTable {
+        all_present: Cell::default(),
+        missing: constellation
+            .markers
+            .iter()
+            .map(|m| (m.id, Cell::default()))
+            .collect(),
+    };
+    for (all, missing) in &per_view {
+        table.all_present.add(all);
+        for (slot, cell) in table.missing.iter_mut().zip(missing) {
+            slot.1.add(cell);
+        }
+    }
+    table
 }

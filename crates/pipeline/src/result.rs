@@ -108,6 +108,11 @@ pub struct DetectionResult {
     /// Optional: why the image was rejected or not found.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// Optional: identification hypotheses verified for this image
+    /// ([`crate::Outcome::hypotheses`]); absent when the image was not
+    /// decoded.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hypotheses: Option<usize>,
 }
 
 impl DetectionResult {
@@ -127,6 +132,7 @@ impl DetectionResult {
             method: None,
             pose_ambiguous: None,
             reason: None,
+            hypotheses: None,
         }
     }
 }

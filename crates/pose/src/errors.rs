@@ -6,11 +6,12 @@
 //! `e_a, e_b, e_c` the absolute Euler angles of that error rotation with
 //! `R = Rz(c) Ry(b) Rx(a)`.
 //!
-//! Precision of repeated estimates at one pose (a `pose_group`): `e_x, e_y,
-//! e_z` are the standard deviations of the translation components, `e_t`
-//! the RMS distance of the estimates from their mean; `e_R` is the RMS angle
-//! between each estimate's rotation and the group's mean rotation, and
-//! `e_a, e_b, e_c` the RMS Euler angles of those deviations.
+//! Precision of repeated estimates at one pose (a `pose_group`), each the
+//! sample standard deviation (divisor `n - 1`) about the group mean (data
+//! contract, Scoring): `e_x, e_y, e_z` of the translation components, `e_t`
+//! of the translation vector (`sqrt(sum |t_i - mean|^2 / (n - 1))`); `e_R`
+//! of the angle between each estimate's rotation and the group's mean
+//! rotation, and `e_a, e_b, e_c` of the Euler angles of those deviations.
 
 use nalgebra::{Isometry3, Quaternion, Rotation3, UnitQuaternion, Vector3};
 use serde::Serialize;
@@ -77,13 +78,15 @@ pub fn accuracy(truth: &Isometry3<f64>, estimate: &Isometry3<f64>) -> PoseErrors
     }
 }
 
-/// Precision (spread) of repeated estimates of one pose; `None` for fewer
-/// than 2 estimates.
+/// Precision (spread) of repeated estimates of one pose, sample standard
+/// deviations (`n - 1`); `None` for fewer than 2 estimates.
 pub fn precision(estimates: &[Isometry3<f64>]) -> Option<PoseErrors> {
     if estimates.len() < 2 {
         return None;
     }
     let n = estimates.len() as f64;
+    // Bessel's correction: the mean is estimated from the same samples.
+    let dof = n - 1.0;
     let mean_t = estimates
         .iter()
         .fold(Vector3::zeros(), |a, e| a + e.translation.vector)
@@ -91,7 +94,7 @@ pub fn precision(estimates: &[Isometry3<f64>]) -> Option<PoseErrors> {
     let var = estimates.iter().fold(Vector3::zeros(), |a, e| {
         let d = e.translation.vector - mean_t;
         a + d.component_mul(&d)
-    }) / n;
+    }) / dof;
     // Mean rotation: normalised sum of sign-aligned quaternions.
     let first = estimates[0].rotation;
     let sum = estimates
@@ -119,10 +122,10 @@ pub fn precision(estimates: &[Isometry3<f64>]) -> Option<PoseErrors> {
         e_x: var.x.sqrt(),
         e_y: var.y.sqrt(),
         e_z: var.z.sqrt(),
-        e_r: (r2 / n).sqrt(),
-        e_a: (a2 / n).sqrt(),
-        e_b: (b2 / n).sqrt(),
-        e_c: (c2 / n).sqrt(),
+        e_r: (r2 / dof).sqrt(),
+        e_a: (a2 / dof).sqrt(),
+        e_b: (b2 / dof).sqrt(),
+        e_c: (c2 / dof).sqrt(),
     })
 }
 
@@ -170,6 +173,29 @@ mod tests {
     }
 
     #[test]
+    fn euler_errors_are_those_of_r_gt_transposed_times_r_est() {
+        let truth = Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, 600.0),
+            UnitQuaternion::from_euler_angles(0.7, -0.4, 2.0),
+        );
+        // R_gt^T R_est = Rz(-3 deg) Ry(2 deg) Rx(1 deg): e_a, e_b, e_c = 1, 2, 3.
+        let (a, b, c) = (1f64.to_radians(), 2f64.to_radians(), -3f64.to_radians());
+        let delta = Rotation3::from_axis_angle(&Vector3::z_axis(), c)
+            * Rotation3::from_axis_angle(&Vector3::y_axis(), b)
+            * Rotation3::from_axis_angle(&Vector3::x_axis(), a);
+        let est = Isometry3::from_parts(
+            truth.translation,
+            truth.rotation * UnitQuaternion::from_rotation_matrix(&delta),
+        );
+        let e = accuracy(&truth, &est);
+        assert!((e.e_a - 1.0).abs() < 1e-9, "{e:?}");
+        assert!((e.e_b - 2.0).abs() < 1e-9, "{e:?}");
+        assert!((e.e_c - 3.0).abs() < 1e-9, "{e:?}");
+        assert!((e.e_r - delta.angle().to_degrees()).abs() < 1e-9);
+        assert!(e.e_t.abs() < 1e-9);
+    }
+
+    #[test]
     fn precision_of_a_symmetric_spread() {
         let base = UnitQuaternion::from_euler_angles(0.3, 0.1, -1.0);
         let make = |dz: f64, angle: f64| {
@@ -178,9 +204,20 @@ mod tests {
                 base * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), angle.to_radians()),
             )
         };
+        // Deviations +-1 mm and +-0.5 deg about the mean: the sample
+        // standard deviation is sqrt(2 * 1^2 / (2 - 1)) = sqrt(2) mm (the
+        // population one would be 1 mm), and sqrt(2) * 0.5 deg.
         let p = precision(&[make(-1.0, -0.5), make(1.0, 0.5)]).expect("two estimates");
-        assert!((p.e_z - 1.0).abs() < 1e-9 && (p.e_t - 1.0).abs() < 1e-9);
-        assert!((p.e_r - 0.5).abs() < 1e-6 && (p.e_c - 0.5).abs() < 1e-6);
+        let s2 = std::f64::consts::SQRT_2;
+        assert!((p.e_z - s2).abs() < 1e-9 && (p.e_t - s2).abs() < 1e-9);
+        assert!(p.e_x.abs() < 1e-9 && p.e_y.abs() < 1e-9);
+        assert!((p.e_r - 0.5 * s2).abs() < 1e-6 && (p.e_c - 0.5 * s2).abs() < 1e-6);
+        assert!(p.e_a.abs() < 1e-6 && p.e_b.abs() < 1e-6);
+        // Three estimates 0, 1, 5 mm along x: mean 2, sample variance
+        // (4 + 1 + 9) / 2 = 7.
+        let at = |x: f64| Isometry3::from_parts(Translation3::new(x, 0.0, 500.0), base);
+        let p = precision(&[at(0.0), at(1.0), at(5.0)]).expect("three estimates");
+        assert!((p.e_x - 7f64.sqrt()).abs() < 1e-9 && (p.e_t - 7f64.sqrt()).abs() < 1e-9);
         assert!(precision(&[make(0.0, 0.0)]).is_none());
     }
 }

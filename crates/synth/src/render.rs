@@ -23,6 +23,14 @@ const DEPTH_TOLERANCE_MM: f32 = 1.0;
 /// (the issue: "more than half of its disc covered" makes it not visible).
 const MIN_VISIBLE_FRACTION: f64 = 0.5;
 
+/// A visible mark is `difficult` (data contract) when its centre lies
+/// within this of an occluding edge or of the frame border, pixels.
+const DIFFICULT_EDGE_PX: f64 = 1.5;
+
+/// A visible mark is `difficult` when less than this fraction of its disc
+/// is seen (data contract).
+const DIFFICULT_SEEN_FRACTION: f64 = 0.6;
+
 /// Resolution of the linear-to-gamma table (16 bits).
 const GAMMA_LUT_MAX: usize = 65535;
 
@@ -171,6 +179,7 @@ pub(crate) fn render(
                     id: m.id,
                     centre_px: constellation.camera.project(&p),
                     visible: false,
+                    difficult: false,
                 }
             })
             .collect()
@@ -470,6 +479,7 @@ fn draw_marks(
             id: marker.id,
             centre_px,
             visible: false,
+            difficult: false,
         };
         let Some(c) = centre_px.filter(|_| facing) else {
             labels.push(label);
@@ -488,6 +498,11 @@ fn draw_marks(
         let cos_view = (-n.dot(&p.coords.normalize())).max(0.05);
         let footprint_mm = p.z / cam.fx.min(cam.fy) / cos_view;
         let (mut disc_samples, mut seen_samples) = (0usize, 0usize);
+        // For `difficult`: the nearest disc sample hidden by a nearer face
+        // (distance from the centre to that sample's cell, pixels), and
+        // which occluders hide some of the disc.
+        let mut nearest_hidden_px = f64::INFINITY;
+        let mut hiding = vec![false; scene.occluders.len()];
         for y in by0..=by1 {
             for x in bx0..=bx1 {
                 let inside = x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h;
@@ -542,6 +557,16 @@ fn draw_marks(
                             disc_samples += weight;
                             if inside && !hidden && !occluded(fx, fy) {
                                 seen_samples += weight;
+                            } else if inside {
+                                if hidden {
+                                    let half = 0.5 / s as f64;
+                                    let dx = ((fx - c.x).abs() - half).max(0.0);
+                                    let dy = ((fy - c.y).abs() - half).max(0.0);
+                                    nearest_hidden_px = nearest_hidden_px.min(dx.hypot(dy));
+                                }
+                                for (o, flag) in scene.occluders.iter().zip(&mut hiding) {
+                                    *flag |= o.distance(fx, fy).0 < o.half_width;
+                                }
                             }
                         }
                         if hidden || !inside {
@@ -606,6 +631,22 @@ fn draw_marks(
         label.visible = centre_seen
             && disc_samples > 0
             && seen_samples as f64 > MIN_VISIBLE_FRACTION * disc_samples as f64;
+        // The occluders' edges are known exactly: the capsule's outline.
+        let occluder_edge_px = scene
+            .occluders
+            .iter()
+            .zip(&hiding)
+            .filter(|(_, hides)| **hides)
+            .map(|(o, _)| (o.distance(c.x, c.y).0 - o.half_width).abs())
+            .fold(f64::INFINITY, f64::min);
+        let border_px = (c.x + 0.5)
+            .min(w as f64 - 0.5 - c.x)
+            .min(c.y + 0.5)
+            .min(h as f64 - 0.5 - c.y);
+        label.difficult = label.visible
+            && (nearest_hidden_px.min(occluder_edge_px) <= DIFFICULT_EDGE_PX
+                || border_px <= DIFFICULT_EDGE_PX
+                || (seen_samples as f64) < DIFFICULT_SEEN_FRACTION * disc_samples as f64);
         labels.push(label);
     }
     labels
@@ -672,6 +713,70 @@ fn expose(mut img: FloatImage, scene: &Scene, rng: &mut Rng) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scene::Occluder;
+    use nalgebra::{Isometry3, Translation3};
+
+    fn knuckle() -> Constellation {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/knuckle.json");
+        Constellation::load(path).expect("shipped config")
+    }
+
+    struct Setup {
+        c: Constellation,
+        body: Body,
+        rays: RayMap,
+        scene: Scene,
+    }
+
+    /// A scene without occluders whose every mark is visible and not
+    /// difficult, and the projected radius of mark `0`, pixels.
+    fn setup() -> (Setup, f64) {
+        let c = knuckle();
+        let mut rng = Rng::new(5);
+        let body = Body::build(&c, &mut rng);
+        let rays = RayMap::new(&c);
+        let pose = c.working_range.sample_object_to_camera(&mut rng);
+        let scene = Scene::draw(&c, &body, pose, 0.0, &mut rng);
+        let mut s = Setup {
+            c,
+            body,
+            rays,
+            scene,
+        };
+        for _ in 0..200 {
+            if labels(&s).iter().all(|l| l.visible && !l.difficult) {
+                let z = (s.scene.object_to_camera * s.c.markers[0].position_mm).z;
+                let r_px = s.c.camera.fx * s.c.marker.diameter_mm / 2.0 / z;
+                return (s, r_px);
+            }
+            let pose = s.c.working_range.sample_object_to_camera(&mut rng);
+            s.scene = Scene::draw(&s.c, &s.body, pose, 0.0, &mut rng);
+        }
+        panic!("no pose with every mark plainly visible");
+    }
+
+    fn labels(s: &Setup) -> Vec<MarkerLabel> {
+        render(&s.c, &s.body, &s.rays, &s.scene, false, &mut Rng::new(1)).1
+    }
+
+    fn centre(s: &Setup) -> Point2<f64> {
+        labels(s)[0].centre_px.expect("in front")
+    }
+
+    /// A horizontal occluder whose near edge runs `offset` pixels below
+    /// (`+`) or above (`-`) the point.
+    fn occluder_at(p: Point2<f64>, offset: f64) -> Occluder {
+        let half_width = 12.0;
+        let y = p.y + offset + offset.signum() * half_width;
+        Occluder {
+            a: [p.x - 60.0, y],
+            b: [p.x + 60.0, y],
+            half_width,
+            level: 0.2,
+            stripe_at: 0.0,
+            stripe_level: 0.0,
+        }
+    }
 
     #[test]
     fn normal_table_has_unit_moments_and_symmetry() {
@@ -682,5 +787,70 @@ mod tests {
         assert!((var - 1.0).abs() < 2e-3, "{var}");
         assert!((inverse_normal_cdf(0.975) - 1.959_964).abs() < 1e-6);
         assert!((inverse_normal_cdf(0.001) + 3.090_232).abs() < 1e-6);
+    }
+
+    #[test]
+    fn marks_near_an_occluding_edge_are_difficult() {
+        let (mut s, r_px) = setup();
+        let c0 = centre(&s);
+        assert!(r_px > 4.0, "mark radius {r_px} px");
+        let mark0 = |s: &Setup| labels(s)[0].clone();
+
+        // Edge 1 px from the centre: seen (over half the disc) but difficult.
+        s.scene.occluders = vec![occluder_at(c0, 1.0)];
+        let m = mark0(&s);
+        assert!(m.visible && m.difficult, "edge at 1 px: {m:?}");
+        s.scene.occluders = vec![occluder_at(c0, -1.4)];
+        let m = mark0(&s);
+        assert!(m.visible && m.difficult, "edge at 1.4 px above: {m:?}");
+
+        // Edge well away (over half a radius): a small cap hidden, not difficult.
+        s.scene.occluders = vec![occluder_at(c0, (0.6 * r_px).max(1.8))];
+        let m = mark0(&s);
+        assert!(m.visible && !m.difficult, "edge at {:.1} px: {m:?}", 0.6 * r_px);
+
+        // Two edges 0.45 r away on either side: each more than 1.5 px from
+        // the centre, but only about 55% of the disc seen.
+        s.scene.occluders = vec![occluder_at(c0, 0.45 * r_px), occluder_at(c0, -0.45 * r_px)];
+        let m = mark0(&s);
+        assert!(0.45 * r_px > DIFFICULT_EDGE_PX);
+        assert!(m.visible && m.difficult, "55% seen: {m:?}");
+
+        // Over the centre: not visible, hence not difficult.
+        s.scene.occluders = vec![occluder_at(c0, -3.0)];
+        let m = mark0(&s);
+        assert!(!m.visible && !m.difficult, "centre covered: {m:?}");
+        // Other marks are untouched.
+        assert!(labels(&s)[1..].iter().all(|l| l.visible && !l.difficult));
+    }
+
+    #[test]
+    fn marks_near_the_frame_border_are_difficult() {
+        let (mut s, r_px) = setup();
+        let pose = s.scene.object_to_camera;
+        let z = (pose * s.c.markers[0].position_mm).z;
+        // Moves the part sideways until mark 0's centre is at `x`.
+        let place = |s: &mut Setup, x: f64| {
+            s.scene.object_to_camera = pose;
+            for _ in 0..8 {
+                let now = centre(s).x;
+                let shift = Translation3::new((x - now) * z / s.c.camera.fx, 0.0, 0.0);
+                s.scene.object_to_camera = Isometry3::from_parts(
+                    shift * s.scene.object_to_camera.translation,
+                    s.scene.object_to_camera.rotation,
+                );
+            }
+            assert!((centre(s).x - x).abs() < 1e-3, "placed at {}", centre(s).x);
+            labels(s)[0].clone()
+        };
+        // The frame's left edge is at x = -0.5: 1.4 px from x = 0.9.
+        let m = place(&mut s, 0.9);
+        assert!(m.visible && m.difficult, "1.4 px from the border: {m:?}");
+        let right = f64::from(s.c.camera.width) - 0.5;
+        let m = place(&mut s, right - 1.2);
+        assert!(m.visible && m.difficult, "1.2 px from the right border: {m:?}");
+        // Further in than the radius: the whole disc in the frame.
+        let m = place(&mut s, r_px + 2.0);
+        assert!(m.visible && !m.difficult, "inside: {m:?}");
     }
 }
