@@ -51,7 +51,7 @@ use itertag_pose::errors::{PoseErrors, accuracy, mean_max, precision};
 
 use crate::detect::Pipeline;
 use crate::occlusion::{
-    Answer, OcclusionTable, answer_from_ids, image_rule_table, occlusion_table, without_mark,
+    Answer, OcclusionTable, answer_from_ids, image_rule_table, judge_case, occlusion_table,
 };
 use crate::parallel;
 use crate::result::{DetectionResult, Status};
@@ -267,33 +267,32 @@ pub fn evaluate(
         views.clear();
     }
     let frame_judgement = |v: usize, removed: Option<usize>| -> Judgement {
+        progress();
         let run = view_runs[v];
         let Some(k) = removed else {
             // Nothing removed: the frame's own result.
             return records[run].judgement;
         };
-        progress();
         let label = test[run].1;
         let scored = &runs[run].1;
         let centres: Vec<Point2<f64>> = scored.iter().map(|s| s.candidate.centre_px).collect();
-        let keep = without_mark(c, label, &centres, c.markers[k].id, tol);
-        let subset: Vec<ScoredCandidate> = keep.iter().map(|&i| scored[i].clone()).collect();
-        let outcome = pipeline.identify(&subset);
-        let result = pipeline.result(&label.file, &subset, &outcome);
-        let judgement = judge_identification(
-            c,
-            label,
-            result.status == Status::Identified,
-            &reported(&result),
-            tol,
-        );
+        let mut reason = None;
+        let mut kept = 0;
+        let judgement = judge_case(c, label, &centres, c.markers[k].id, tol, |keep| {
+            kept = keep.len();
+            let subset: Vec<ScoredCandidate> = keep.iter().map(|&i| scored[i].clone()).collect();
+            let outcome = pipeline.identify(&subset);
+            let result = pipeline.result(&label.file, &subset, &outcome);
+            reason = outcome.reason;
+            (result.status == Status::Identified).then(|| reported(&result))
+        });
         if std::env::var_os("ITERTAG_DEBUG").is_some() && judgement != Judgement::Right {
             eprintln!(
                 "table3 {} without #{}: {judgement:?} ({} candidates removed; {:?})",
                 label.file,
                 c.markers[k].id,
-                scored.len() - keep.len(),
-                outcome.reason
+                scored.len() - kept,
+                reason
             );
         }
         judgement

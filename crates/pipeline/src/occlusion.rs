@@ -24,7 +24,7 @@ use serde::Serialize;
 
 use nalgebra::Point2;
 
-use itertag_core::metrics::Judgement;
+use itertag_core::metrics::{Judgement, judge_identification};
 use itertag_core::{Constellation, ImageLabel};
 use itertag_pose::Correspondence;
 use itertag_pose::ambiguity::margin;
@@ -199,6 +199,29 @@ pub fn without_mark(
         .collect()
 }
 
+/// Judges one Table III case of a frame by the image rule: every
+/// candidate within the match tolerance of mark `removed`'s label is taken
+/// out ([`without_mark`]), `identify` is given the indices (into
+/// `centres`) of the rest and answers the reported markers `(id, centre)`,
+/// or `None` when it rejects; the answer is judged over the whole frame
+/// (mark `removed` is not required, an id reported on clutter is wrong).
+pub fn judge_case(
+    constellation: &Constellation,
+    label: &ImageLabel,
+    centres: &[Point2<f64>],
+    removed: u32,
+    tolerance_override_px: Option<f64>,
+    identify: impl FnOnce(&[usize]) -> Option<Vec<(u32, Point2<f64>)>>,
+) -> Judgement {
+    let keep = without_mark(constellation, label, centres, removed, tolerance_override_px);
+    match identify(&keep) {
+        None => Judgement::NotIdentified,
+        Some(reported) => {
+            judge_identification(constellation, label, true, &reported, tolerance_override_px)
+        }
+    }
+}
+
 fn image_rule_cell(
     constellation: &Constellation,
     observed: &[Correspondence],
@@ -265,4 +288,154 @@ pub fn image_rule_table(
         }
     }
     table
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use itertag_core::{MarkerLabel, Split};
+
+    fn knuckle() -> Constellation {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/knuckle.json");
+        Constellation::load(path).expect("shipped config")
+    }
+
+    /// Marks 1..=5 at x = 100, ..., 500 (y = 50), all visible; no pose, so
+    /// every match tolerance is 3 px.
+    fn label() -> ImageLabel {
+        ImageLabel {
+            file: "f.png".into(),
+            split: Split::Test,
+            object_to_camera: None,
+            pose_group: None,
+            markers: (1..=5)
+                .map(|id| MarkerLabel {
+                    id,
+                    centre_px: Some(Point2::new(f64::from(id) * 100.0, 50.0)),
+                    visible: true,
+                    difficult: false,
+                })
+                .collect(),
+            labelled: true,
+        }
+    }
+
+    fn p(x: f64) -> Point2<f64> {
+        Point2::new(x, 50.0)
+    }
+
+    /// Candidates: every mark, a fragment of mark 1 (2 px off), a blob
+    /// 4 px from mark 1 (outside its tolerance) and clutter at x = 650.
+    fn centres() -> Vec<Point2<f64>> {
+        vec![p(100.0), p(200.0), p(300.0), p(400.0), p(500.0), p(102.0), p(104.0), p(650.0)]
+    }
+
+    /// An oracle: the id of each given candidate's labelled mark within
+    /// 3 px, nothing for the others.
+    fn oracle(given: &[usize]) -> Vec<(u32, Point2<f64>)> {
+        let c = centres();
+        given
+            .iter()
+            .filter_map(|&i| {
+                let id = ((c[i].x / 100.0).round() as u32).clamp(1, 9);
+                ((c[i].x - f64::from(id) * 100.0).abs() <= 3.0).then_some((id, c[i]))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn every_candidate_near_the_removed_mark_goes_fragments_included() {
+        let (c, l) = (knuckle(), label());
+        assert_eq!(without_mark(&c, &l, &centres(), 1, None), vec![1, 2, 3, 4, 6, 7]);
+        assert_eq!(without_mark(&c, &l, &centres(), 3, None), vec![0, 1, 3, 4, 5, 6, 7]);
+        // With a wider tolerance the 4 px blob goes too.
+        assert_eq!(without_mark(&c, &l, &centres(), 1, Some(5.0)), vec![1, 2, 3, 4, 7]);
+    }
+
+    #[test]
+    fn table_three_cases_are_judged_by_the_image_rule() {
+        let (c, l) = (knuckle(), label());
+        let case = |removed: u32, f: &dyn Fn(&[usize]) -> Option<Vec<(u32, Point2<f64>)>>| {
+            judge_case(&c, &l, &centres(), removed, None, f)
+        };
+        // The other four found: right (mark 1 is not required).
+        assert_eq!(case(1, &|g| Some(oracle(g))), Judgement::Right);
+        // The identifier never sees mark 1 or its fragment.
+        assert_eq!(
+            case(1, &|g| {
+                assert!(!g.contains(&0) && !g.contains(&5), "{g:?}");
+                Some(oracle(g))
+            }),
+            Judgement::Right
+        );
+        // An extra id on clutter, or on the blob beyond the tolerance: wrong.
+        assert_eq!(
+            case(1, &|g| {
+                let mut r = oracle(g);
+                r.push((1, p(650.0)));
+                Some(r)
+            }),
+            Judgement::Wrong
+        );
+        assert_eq!(
+            case(1, &|g| {
+                let mut r = oracle(g);
+                r.push((1, p(104.0)));
+                Some(r)
+            }),
+            Judgement::Wrong
+        );
+        // Two of the rest swapped: wrong.
+        assert_eq!(
+            case(5, &|_| Some(vec![(2, p(100.0)), (1, p(200.0)), (3, p(300.0)), (4, p(400.0))])),
+            Judgement::Wrong
+        );
+        // Three right and nothing wrong: too few, neither right nor wrong.
+        assert_eq!(
+            case(2, &|g| Some(oracle(g).into_iter().take(3).collect())),
+            Judgement::TooFew
+        );
+        // A rejection.
+        assert_eq!(case(4, &|_| None), Judgement::NotIdentified);
+    }
+
+    #[test]
+    fn image_rule_cells_count_right_wrong_and_too_few() {
+        let c = knuckle();
+        let pose = itertag_core::pose::object_to_camera_from_rvec_tvec(
+            [std::f64::consts::PI, 0.0, 0.0],
+            [0.0, 0.0, 650.0],
+        );
+        let view: Vec<Correspondence> = itertag_core::dataset::project_markers(&c, &pose)
+            .iter()
+            .enumerate()
+            .map(|(marker, px)| Correspondence {
+                marker,
+                pixel: px.expect("in front"),
+            })
+            .collect();
+        let views = vec![view.clone(), view.clone(), view];
+        // View 0 always right; view 1 wrong without marker 0, too few
+        // without marker 1, rejected without the others; view 2 right but
+        // without marker 2.
+        let judge = |v: usize, removed: Option<usize>| match (v, removed) {
+            (0, _) | (1, None) | (2, None) => Judgement::Right,
+            (1, Some(0)) => Judgement::Wrong,
+            (1, Some(1)) => Judgement::TooFew,
+            (1, Some(_)) | (2, Some(2)) => Judgement::NotIdentified,
+            (2, Some(_)) => Judgement::Right,
+            _ => unreachable!(),
+        };
+        let t = image_rule_table(&c, &views, judge, 1.0, 1);
+        assert_eq!(t.all_present.views, 3);
+        assert_eq!(t.all_present.rate(), Some(1.0));
+        let cell = |k: usize| t.missing[k].1;
+        assert_eq!((cell(0).right, cell(0).wrong, cell(0).too_few), (2, 1, 0));
+        assert_eq!((cell(1).right, cell(1).wrong, cell(1).too_few), (2, 0, 1));
+        assert_eq!((cell(2).right, cell(2).wrong, cell(2).too_few), (1, 0, 0));
+        assert_eq!(cell(2).rate(), Some(1.0 / 3.0));
+        assert_eq!(cell(3).rate(), Some(2.0 / 3.0));
+        assert_eq!(t.missing[0].0, c.markers[0].id);
+    }
 }

@@ -817,7 +817,9 @@ mod tests {
         assert!(m.visible && m.difficult, "55% seen: {m:?}");
 
         // Over the centre: not visible, hence not difficult.
-        s.scene.occluders = vec![occluder_at(c0, -3.0)];
+        let mut over = occluder_at(c0, 1.0);
+        (over.a[1], over.b[1]) = (c0.y, c0.y);
+        s.scene.occluders = vec![over];
         let m = mark0(&s);
         assert!(!m.visible && !m.difficult, "centre covered: {m:?}");
         // Other marks are untouched.
