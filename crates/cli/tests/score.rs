@@ -95,7 +95,7 @@ fn evaluate_agrees_with_the_independent_scorer_and_counts_unreadable_images() {
         .arg(&ds)
         .args([
             "--images",
-            "24",
+            "30",
             "--train",
             "12",
             "--seed",
@@ -127,9 +127,9 @@ fn evaluate_agrees_with_the_independent_scorer_and_counts_unreadable_images() {
     let out = evaluate(&report, &detections);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let r = read_json(&report.join("report.json"));
-    assert_eq!(r["test_images"], 12);
+    assert_eq!(r["test_images"], 18);
     let lines = std::fs::read_to_string(&detections).expect("detections");
-    assert_eq!(lines.lines().count(), 12, "one result per test image");
+    assert_eq!(lines.lines().count(), 18, "one result per test image");
     assert_agree(&r, &python_score(&ds, &detections));
     for key in [
         "kept_per_frame",
@@ -140,6 +140,68 @@ fn evaluate_agrees_with_the_independent_scorer_and_counts_unreadable_images() {
     }
     assert!(r["kept_per_frame"]["median"].is_number());
     assert!(r["error_images"].as_array().is_some_and(Vec::is_empty));
+
+    // Hand-edited labels that make every verdict occur, judged by both.
+    let results: Vec<Value> = lines
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("json line"))
+        .collect();
+    let identified: Vec<&Value> = results
+        .iter()
+        .filter(|r| r["status"] == "identified")
+        .collect();
+    assert!(identified.len() >= 3, "{} identified", identified.len());
+    let mut labels = read_json(&ds.join("labels.json"));
+    let mut edit = |file: &Value, id: &Value, change: &dyn Fn(&mut Value)| {
+        let image = labels["images"]
+            .as_array_mut()
+            .expect("images")
+            .iter_mut()
+            .find(|i| i["file"] == *file)
+            .expect("labelled image");
+        let mark = image["markers"]
+            .as_array_mut()
+            .expect("markers")
+            .iter_mut()
+            .find(|m| m["id"] == *id)
+            .expect("marker");
+        change(mark);
+    };
+    let shift = |m: &mut Value| m["x"] = (m["x"].as_f64().expect("x") + 50.0).into();
+    // A: all but 3 reported marks hidden where they are: excused, too few.
+    let a = identified[0];
+    let a_marks = a["markers"].as_array().expect("markers");
+    for m in &a_marks[3..] {
+        edit(&a["file"], &m["id"], &|m| m["visible"] = false.into());
+    }
+    // B: one reported mark hidden elsewhere: wrong.
+    let b = identified[1];
+    edit(&b["file"], &b["markers"][0]["id"], &|m| {
+        m["visible"] = false.into();
+        shift(m);
+    });
+    // C: one reported mark difficult, its label elsewhere: excused.
+    let c = identified[2];
+    edit(&c["file"], &c["markers"][0]["id"], &|m| {
+        m["difficult"] = true.into();
+        shift(m);
+    });
+    std::fs::write(ds.join("labels.json"), labels.to_string()).expect("write");
+    let (report, detections) = (tmp.path().join("r3"), tmp.path().join("d3.jsonl"));
+    let out = evaluate(&report, &detections);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r3 = read_json(&report.join("report.json"));
+    assert_agree(&r3, &python_score(&ds, &detections));
+    assert_eq!(
+        r3["identified_with_too_few_marks"],
+        serde_json::json!([a["file"]])
+    );
+    assert_eq!(
+        r3["identified_wrong"].as_u64(),
+        r["identified_wrong"].as_u64().map(|w| w + 1)
+    );
+    let excused = r3["reported_markers"]["excused"].as_u64().expect("excused");
+    assert_eq!(excused as usize, a_marks.len() - 3 + 1);
 
     // One test image deleted, one overwritten with junk: status error,
     // still in every denominator, named; exit 1 after the report is written.
@@ -163,7 +225,7 @@ fn evaluate_agrees_with_the_independent_scorer_and_counts_unreadable_images() {
         "{stderr}"
     );
     let r2 = read_json(&report.join("report.json"));
-    assert_eq!(r2["test_images"], 12);
+    assert_eq!(r2["test_images"], 18);
     assert_eq!(
         r2["error_images"],
         serde_json::json!([missing, broken]),
@@ -174,8 +236,8 @@ fn evaluate_agrees_with_the_independent_scorer_and_counts_unreadable_images() {
     // The rates' denominators still hold all 12 test images.
     let rate = |r: &Value, key: &str| r[key].as_f64().expect(key);
     let right2 = r2["identified_right"].as_u64().expect("right") as f64;
-    assert!((rate(&r2, "full_pipeline_detection_rate") - right2 / 12.0).abs() < AGREEMENT);
-    assert!(right2 <= r["identified_right"].as_f64().expect("right"));
+    assert!((rate(&r2, "full_pipeline_detection_rate") - right2 / 18.0).abs() < AGREEMENT);
+    assert!(right2 <= r3["identified_right"].as_f64().expect("right"));
     assert_agree(&r2, &python_score(&ds, &detections));
     // A detections file without the broken images' lines: the scorer
     // counts them as errors all the same.
