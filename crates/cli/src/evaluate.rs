@@ -161,7 +161,11 @@ fn markdown(e: &Evaluation, model: &str) -> String {
     ));
     let list = |v: &Value| -> Vec<String> {
         v.as_array()
-            .map(|a| a.iter().filter_map(|f| f.as_str().map(|f| format!("`{f}`"))).collect())
+            .map(|a| {
+                a.iter()
+                    .filter_map(|f| f.as_str().map(|f| format!("`{f}`")))
+                    .collect()
+            })
             .unwrap_or_default()
     };
     s.push_str(&format!(

@@ -125,7 +125,11 @@ fn evaluate_agrees_with_the_independent_scorer_and_counts_unreadable_images() {
     };
     let (report, detections) = (tmp.path().join("r1"), tmp.path().join("d1.jsonl"));
     let out = evaluate(&report, &detections);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let r = read_json(&report.join("report.json"));
     assert_eq!(r["test_images"], 18);
     let lines = std::fs::read_to_string(&detections).expect("detections");
@@ -189,7 +193,11 @@ fn evaluate_agrees_with_the_independent_scorer_and_counts_unreadable_images() {
     std::fs::write(ds.join("labels.json"), labels.to_string()).expect("write");
     let (report, detections) = (tmp.path().join("r3"), tmp.path().join("d3.jsonl"));
     let out = evaluate(&report, &detections);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let r3 = read_json(&report.join("report.json"));
     assert_agree(&r3, &python_score(&ds, &detections));
     assert_eq!(

@@ -498,7 +498,8 @@ mod tests {
     fn the_image_rule_needs_four_right_and_no_wrong() {
         let c = knuckle();
         let l = scoring_label();
-        let j = |reported: &[(u32, Point2<f64>)]| judge_identification(&c, &l, true, reported, None);
+        let j =
+            |reported: &[(u32, Point2<f64>)]| judge_identification(&c, &l, true, reported, None);
         let four = [at(1, 100.0), at(2, 201.0), at(4, 399.0), at(5, 500.0)];
         assert_eq!(j(&four), Judgement::Right);
         // Excused extras change nothing.
@@ -509,7 +510,13 @@ mod tests {
         plus.push(at(3, 250.0));
         assert_eq!(j(&plus), Judgement::Wrong);
         assert_eq!(
-            j(&[at(1, 100.0), at(2, 200.0), at(4, 400.0), at(5, 500.0), (3, Point2::new(300.0, 40.0))]),
+            j(&[
+                at(1, 100.0),
+                at(2, 200.0),
+                at(4, 400.0),
+                at(5, 500.0),
+                (3, Point2::new(300.0, 40.0))
+            ]),
             Judgement::Wrong
         );
         // Two ids swapped: both wrong.
@@ -518,7 +525,13 @@ mod tests {
             Judgement::Wrong
         );
         // Excused markers do not count towards the 4: too few.
-        let t = [at(1, 100.0), at(2, 200.0), at(4, 400.0), at(3, 300.0), at(5, 540.0)];
+        let t = [
+            at(1, 100.0),
+            at(2, 200.0),
+            at(4, 400.0),
+            at(3, 300.0),
+            at(5, 540.0),
+        ];
         assert_eq!(j(&t), Judgement::TooFew);
         assert_eq!(
             tally_markers(&c, &l, &t, None),

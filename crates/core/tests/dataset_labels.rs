@@ -60,9 +60,10 @@ fn difficult_is_optional_read_and_written_only_when_true() {
     assert_eq!(flags, [true, false, false, false, false]);
     assert!(!ds.images[0].markers[0].required() && ds.images[0].markers[1].required());
     ds.save().expect("save");
-    let on_disk: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("labels.json")).expect("read"))
-            .expect("json");
+    let on_disk: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("labels.json")).expect("read"),
+    )
+    .expect("json");
     let markers = on_disk["images"][0]["markers"].as_array().expect("markers");
     assert_eq!(markers[0]["difficult"], true);
     assert!(markers[1..].iter().all(|m| m.get("difficult").is_none()));

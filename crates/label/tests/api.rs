@@ -139,7 +139,10 @@ fn a_bare_folder_becomes_a_dataset_and_saves_land_at_once() {
         assert!(d < 3.0, "mark {} saved {d:.2} px from the truth", m.id);
     }
     assert!(!saved.images[1].labelled, "other images untouched");
-    assert!(image.markers.iter().all(|m| !m.difficult), "difficult defaults to false");
+    assert!(
+        image.markers.iter().all(|m| !m.difficult),
+        "difficult defaults to false"
+    );
 
     // A person marks a mark difficult: saved, read back by GET and the loader.
     let mut with_difficult = markers.clone();
@@ -150,7 +153,12 @@ fn a_bare_folder_becomes_a_dataset_and_saves_land_at_once() {
         0,
         &json!({"revision": 1, "markers": with_difficult}),
     );
-    assert_eq!(reply.status, 200, "{}", String::from_utf8_lossy(&reply.body));
+    assert_eq!(
+        reply.status,
+        200,
+        "{}",
+        String::from_utf8_lossy(&reply.body)
+    );
     let echoed = body(&reply);
     let flag = |v: &Value, id: u32| {
         v["markers"]
@@ -165,7 +173,11 @@ fn a_bare_folder_becomes_a_dataset_and_saves_land_at_once() {
     let m = reloaded.images[0].marker(first_id).expect("id");
     assert!(m.visible && m.difficult);
     assert_eq!(
-        reloaded.images[0].markers.iter().filter(|m| m.difficult).count(),
+        reloaded.images[0]
+            .markers
+            .iter()
+            .filter(|m| m.difficult)
+            .count(),
         1
     );
     // Not a boolean: refused, nothing changed.
@@ -173,11 +185,20 @@ fn a_bare_folder_becomes_a_dataset_and_saves_land_at_once() {
     bad[0]["difficult"] = json!("yes");
     let reply = put(&state, 0, &json!({"revision": 2, "markers": bad}));
     assert_eq!(reply.status, 400);
-    assert!(body(&reply)["error"].as_str().is_some_and(|e| e.contains("difficult")));
+    assert!(
+        body(&reply)["error"]
+            .as_str()
+            .is_some_and(|e| e.contains("difficult"))
+    );
     // Saved again without the flag: cleared.
     let reply = put(&state, 0, &json!({"revision": 2, "markers": markers}));
     assert_eq!(reply.status, 200);
-    assert!(Dataset::load(&bare).expect("load").images[0].markers.iter().all(|m| !m.difficult));
+    assert!(
+        Dataset::load(&bare).expect("load").images[0]
+            .markers
+            .iter()
+            .all(|m| !m.difficult)
+    );
     let saved = Dataset::load(&bare).expect("load");
 
     // A stale revision (another tab) is refused with the current labels.

@@ -371,13 +371,14 @@ pub fn evaluate(
     for (id, cell) in &occlusion_pipeline.missing {
         occlusion.insert(id.to_string(), opt(cell.rate()));
     }
-    let per_mark = |f: &dyn Fn(&crate::occlusion::Cell) -> Value| -> serde_json::Map<String, Value> {
-        occlusion_pipeline
-            .missing
-            .iter()
-            .map(|(id, cell)| (id.to_string(), f(cell)))
-            .collect()
-    };
+    let per_mark =
+        |f: &dyn Fn(&crate::occlusion::Cell) -> Value| -> serde_json::Map<String, Value> {
+            occlusion_pipeline
+                .missing
+                .iter()
+                .map(|(id, cell)| (id.to_string(), f(cell)))
+                .collect()
+        };
     let centre_error = mean_max(&centre_errors);
     let mut report = json!({
         "use_case": c.name,

@@ -213,7 +213,13 @@ pub fn judge_case(
     tolerance_override_px: Option<f64>,
     identify: impl FnOnce(&[usize]) -> Option<Vec<(u32, Point2<f64>)>>,
 ) -> Judgement {
-    let keep = without_mark(constellation, label, centres, removed, tolerance_override_px);
+    let keep = without_mark(
+        constellation,
+        label,
+        centres,
+        removed,
+        tolerance_override_px,
+    );
     match identify(&keep) {
         None => Judgement::NotIdentified,
         Some(reported) => {
@@ -321,6 +327,9 @@ mod tests {
         }
     }
 
+    /// What a stand-in identification reports for the given candidates.
+    type Reported = Option<Vec<(u32, Point2<f64>)>>;
+
     fn p(x: f64) -> Point2<f64> {
         Point2::new(x, 50.0)
     }
@@ -328,7 +337,16 @@ mod tests {
     /// Candidates: every mark, a fragment of mark 1 (2 px off), a blob
     /// 4 px from mark 1 (outside its tolerance) and clutter at x = 650.
     fn centres() -> Vec<Point2<f64>> {
-        vec![p(100.0), p(200.0), p(300.0), p(400.0), p(500.0), p(102.0), p(104.0), p(650.0)]
+        vec![
+            p(100.0),
+            p(200.0),
+            p(300.0),
+            p(400.0),
+            p(500.0),
+            p(102.0),
+            p(104.0),
+            p(650.0),
+        ]
     }
 
     /// An oracle: the id of each given candidate's labelled mark within
@@ -347,16 +365,25 @@ mod tests {
     #[test]
     fn every_candidate_near_the_removed_mark_goes_fragments_included() {
         let (c, l) = (knuckle(), label());
-        assert_eq!(without_mark(&c, &l, &centres(), 1, None), vec![1, 2, 3, 4, 6, 7]);
-        assert_eq!(without_mark(&c, &l, &centres(), 3, None), vec![0, 1, 3, 4, 5, 6, 7]);
+        assert_eq!(
+            without_mark(&c, &l, &centres(), 1, None),
+            vec![1, 2, 3, 4, 6, 7]
+        );
+        assert_eq!(
+            without_mark(&c, &l, &centres(), 3, None),
+            vec![0, 1, 3, 4, 5, 6, 7]
+        );
         // With a wider tolerance the 4 px blob goes too.
-        assert_eq!(without_mark(&c, &l, &centres(), 1, Some(5.0)), vec![1, 2, 3, 4, 7]);
+        assert_eq!(
+            without_mark(&c, &l, &centres(), 1, Some(5.0)),
+            vec![1, 2, 3, 4, 7]
+        );
     }
 
     #[test]
     fn table_three_cases_are_judged_by_the_image_rule() {
         let (c, l) = (knuckle(), label());
-        let case = |removed: u32, f: &dyn Fn(&[usize]) -> Option<Vec<(u32, Point2<f64>)>>| {
+        let case = |removed: u32, f: &dyn Fn(&[usize]) -> Reported| {
             judge_case(&c, &l, &centres(), removed, None, f)
         };
         // The other four found: right (mark 1 is not required).
@@ -388,7 +415,12 @@ mod tests {
         );
         // Two of the rest swapped: wrong.
         assert_eq!(
-            case(5, &|_| Some(vec![(2, p(100.0)), (1, p(200.0)), (3, p(300.0)), (4, p(400.0))])),
+            case(5, &|_| Some(vec![
+                (2, p(100.0)),
+                (1, p(200.0)),
+                (3, p(300.0)),
+                (4, p(400.0))
+            ])),
             Judgement::Wrong
         );
         // Three right and nothing wrong: too few, neither right nor wrong.

@@ -717,7 +717,8 @@ mod tests {
     use nalgebra::{Isometry3, Translation3};
 
     fn knuckle() -> Constellation {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/knuckle.json");
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/knuckle.json");
         Constellation::load(path).expect("shipped config")
     }
 
@@ -807,7 +808,11 @@ mod tests {
         // Edge well away (over half a radius): a small cap hidden, not difficult.
         s.scene.occluders = vec![occluder_at(c0, (0.6 * r_px).max(1.8))];
         let m = mark0(&s);
-        assert!(m.visible && !m.difficult, "edge at {:.1} px: {m:?}", 0.6 * r_px);
+        assert!(
+            m.visible && !m.difficult,
+            "edge at {:.1} px: {m:?}",
+            0.6 * r_px
+        );
 
         // Two edges 0.45 r away on either side: each more than 1.5 px from
         // the centre, but only about 55% of the disc seen.
@@ -850,7 +855,10 @@ mod tests {
         assert!(m.visible && m.difficult, "1.4 px from the border: {m:?}");
         let right = f64::from(s.c.camera.width) - 0.5;
         let m = place(&mut s, right - 1.2);
-        assert!(m.visible && m.difficult, "1.2 px from the right border: {m:?}");
+        assert!(
+            m.visible && m.difficult,
+            "1.2 px from the right border: {m:?}"
+        );
         // Further in than the radius: the whole disc in the frame.
         let m = place(&mut s, r_px + 2.0);
         assert!(m.visible && !m.difficult, "inside: {m:?}");
