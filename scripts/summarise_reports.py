@@ -7,7 +7,7 @@ crates/pipeline/src/paper.rs), is read from the reports.
 Usage: summarise_reports.py REPORTS_DIR"""
 import json
 import os
-import re
+
 import sys
 
 
@@ -88,12 +88,11 @@ def main(root):
         for c, f in real:
             rows = [json.loads(line) for line in open(f) if line.strip()]
             count = lambda s: sum(r["status"] == s for r in rows)
-            bounds = [float(m.group(1)) for r in rows
-                      for m in [re.search(r"bound ([0-9.e+-]+)", r.get("reason") or "")] if m]
+            bounds = [r["best_false_alarm_bound"] for r in rows if r.get("best_false_alarm_bound") is not None]
             times = sorted(r["timing_ms"]["total"] for r in rows if "timing_ms" in r)
             median = times[len(times) // 2] if times else None
             print(f"| {c} | {len(rows)} | {count('identified')} | {count('rejected')} | {count('not_found')} | "
-                  f"{count('error')} | {min(bounds) if bounds else 'n/a'} | {num(median)} |")
+                  f"{count('error')} | {f"{min(bounds):.2e}" if bounds else "n/a"} | {num(median)} |")
     video = load(root, "four_dots_video_evaluation")
     if video is not None:
         print("\n## Real 4-dot video (ViSP mire-2, 384x288; trained on its train frames, test split)\n")
@@ -151,7 +150,11 @@ def headline(root):
         return (r.get("paper", {}).get("table2") or {}).get(key)
 
     def worst_occlusion(r):
-        occ = [v for v in (r or {}).get("occlusion", {}).values() if v is not None]
+        occ = (r or {}).get("occlusion") or {}
+        # With 4 marks, one missing leaves 3: no frame can have 4 right.
+        if len(occ) <= 4:
+            return None
+        occ = [v for v in occ.values() if v is not None]
         return min(occ) if occ else None
 
     def paper_occlusion(c):

@@ -84,6 +84,7 @@ fn candidate(x: f64, y: f64, v: f64) -> Candidate {
         half_max_blob: Some(itertag_core::HalfMaxBlob {
             axis_ratio: v,
             area_px: 40.0 * v,
+            major_axis_rad: (v > 0.3).then_some(3.0 * v - 1.5),
         }),
         cut: (v > 0.5).then_some(itertag_core::Cut {
             point_px: nalgebra::Point2::new(3.0, 4.0),
