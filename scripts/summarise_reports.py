@@ -92,7 +92,7 @@ def main(root):
             times = sorted(r["timing_ms"]["total"] for r in rows if "timing_ms" in r)
             median = times[len(times) // 2] if times else None
             print(f"| {c} | {len(rows)} | {count('identified')} | {count('rejected')} | {count('not_found')} | "
-                  f"{count('error')} | {f"{min(bounds):.2e}" if bounds else "n/a"} | {num(median)} |")
+                  f"{count('error')} | {('%.2e' % min(bounds)) if bounds else 'n/a'} | {num(median)} |")
     video = load(root, "four_dots_video_evaluation")
     if video is not None:
         print("\n## Real 4-dot video (ViSP mire-2, 384x288; trained on its train frames, test split)\n")
