@@ -106,9 +106,13 @@ fn markdown(e: &Evaluation, model: &str) -> String {
     let p2 = paper::table2(uc);
     let pp = |i: usize| p2.map_or_else(|| "n/a".to_string(), |p| format!("{:.0}%", 100.0 * p[i]));
     let mut s = format!(
-        "# itertag evaluation: {uc}\n\nModel `{model}`, dataset `{}`: {} images, {} in the test split. \
+        "# itertag evaluation: {uc}\n\nModel `{model}`, dataset `{}` ({}): {} images, {} in the test split. \
          The paper's figures are from real images (synthetic for the bridging link); ours from the dataset named here.\n\n",
         r["dataset"].as_str().unwrap_or(""),
+        r["seed"].as_u64().map_or_else(
+            || "no seed recorded".to_string(),
+            |s| format!("rendered from seed {s}")
+        ),
         r["images"],
         r["test_images"]
     );

@@ -146,6 +146,9 @@ pub struct Dataset {
     pub constellation: Constellation,
     /// Every image entry, in file order.
     pub images: Vec<ImageLabel>,
+    /// The optional `seed` field: the seed a rendered dataset was drawn
+    /// from (`itertag synth` writes it; `None` for captured images).
+    pub seed: Option<u64>,
 }
 
 impl Dataset {
@@ -194,11 +197,18 @@ impl Dataset {
         let images = node.required("images", |list| {
             list.each(|_, n| parse_image(n, &constellation))
         })?;
+        let seed = match value.get("seed") {
+            None | Some(Value::Null) => None,
+            Some(v) => Some(v.as_u64().ok_or_else(|| {
+                CoreError::invalid(&labels_path, "seed", "a non-negative integer")
+            })?),
+        };
         Ok(Dataset {
             root,
             constellation_file,
             constellation,
             images,
+            seed,
         })
     }
 
@@ -214,7 +224,11 @@ impl Dataset {
 
     /// The labels as a JSON value in the contract's layout.
     pub fn to_json_value(&self) -> Value {
-        labels_json(&self.constellation_file, &self.images)
+        let mut value = labels_json(&self.constellation_file, &self.images);
+        if let Some(seed) = self.seed {
+            value["seed"] = json!(seed);
+        }
+        value
     }
 
     /// Writes `labels.json` atomically.

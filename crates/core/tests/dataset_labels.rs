@@ -157,3 +157,27 @@ fn bad_labels_are_rejected_with_their_field() {
     v["constellation"] = json!("missing.json");
     assert!(load_error(&v).contains("missing.json"));
 }
+
+#[test]
+fn the_optional_seed_is_read_kept_and_checked() {
+    let dir = tempfile::tempdir().expect("tmp");
+    write_dataset(dir.path(), &good_labels());
+    assert_eq!(Dataset::load(dir.path()).expect("valid").seed, None);
+    let mut labels = good_labels();
+    labels["seed"] = json!(7001);
+    write_dataset(dir.path(), &labels);
+    let ds = Dataset::load(dir.path()).expect("valid");
+    assert_eq!(ds.seed, Some(7001));
+    ds.save().expect("save");
+    assert_eq!(Dataset::load(dir.path()).expect("reload").seed, Some(7001));
+    labels["seed"] = json!(-3);
+    write_dataset(dir.path(), &labels);
+    let e = Dataset::load(dir.path()).expect_err("a negative seed is refused");
+    let text = e.to_string();
+    assert!(
+        text.contains("labels.json")
+            && text.contains("seed")
+            && text.contains("non-negative integer"),
+        "{text}"
+    );
+}

@@ -383,6 +383,7 @@ pub fn evaluate(
     let mut report = json!({
         "use_case": c.name,
         "dataset": dataset_name,
+        "seed": dataset.seed,
         "images": dataset.images.len(),
         "test_images": n_test,
         "candidate_detection_rate": opt(rates.candidate_detection_rate),

@@ -186,10 +186,11 @@ fn render_into(
         .flatten()
         .collect();
     debug_assert_eq!(labels.len(), request.images);
-    write_json_atomic(
-        &dir.join(LABELS_FILE),
-        &labels_json(CONSTELLATION_COPY, &labels),
-    )?;
+    // The seed travels with the data (an optional field of the contract),
+    // so that every report can say what it was measured on.
+    let mut document = labels_json(CONSTELLATION_COPY, &labels);
+    document["seed"] = serde_json::json!(request.seed);
+    write_json_atomic(&dir.join(LABELS_FILE), &document)?;
     Ok(())
 }
 
