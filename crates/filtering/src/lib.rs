@@ -33,7 +33,7 @@ use serde_json::Value;
 pub const FILTER_FORMAT: &str = "itertag-filter/1";
 
 /// Share of training marks the threshold must keep (out of bag).
-pub const TARGET_RECALL: f64 = 0.995;
+pub const TARGET_RECALL: f64 = 0.998;
 
 /// Fewest marks and non-marks training accepts.
 pub const MIN_SAMPLES_PER_CLASS: usize = 5;
