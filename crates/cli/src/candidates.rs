@@ -218,7 +218,7 @@ pub(crate) fn run_report(args: &CandidateReportArgs) -> Result<()> {
 /// each visible labelled mark, the nearest candidate within the data
 /// contract's match tolerance is a marker; candidates matching no visible
 /// mark are non-markers; further candidates beside a mark are left out. The threshold is chosen on out-of-bag
-/// scores to keep 99.5% of the training marks.
+/// scores to keep 99.8% of the training marks.
 #[derive(Args)]
 pub(crate) struct TrainFilterArgs {
     /// Dataset folder (itertag-dataset/1) with a train split.

@@ -32,7 +32,12 @@ use serde_json::Value;
 /// The `format` string of a filter model file.
 pub const FILTER_FORMAT: &str = "itertag-filter/1";
 
-/// Share of training marks the threshold must keep (out of bag).
+/// Share of training marks the threshold must keep (out of bag). The
+/// filter is judged by its recall on unseen images (per-candidate true
+/// positive rate >= 99.5%): keeping 99.5% out of bag left 99.1-99.3% on
+/// the bridging-link and pipe-flange test splits of development seed 1;
+/// 99.8% (with 80 training images: all but at most one training mark)
+/// gives 99.7-100% there, at 1.1-1.6x the kept candidates per frame.
 pub const TARGET_RECALL: f64 = 0.998;
 
 /// Fewest marks and non-marks training accepts.
