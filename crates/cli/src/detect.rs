@@ -63,7 +63,7 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
             "{}: constellation `{}`: the ids cannot be known: {}",
             args.dataset.display(),
             c.name,
-            crate::identify::SymmetryVerdict(s)
+            crate::identify::SymmetryVerdict(s, false)
         );
     }
     let params = CandidateParams::default();

@@ -534,7 +534,7 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
         }
     }
     for s in &report.symmetries {
-        verdict_lines.push(format!("{}", SymmetryVerdict(s)));
+        verdict_lines.push(format!("{}", SymmetryVerdict(s, true)));
     }
     if report.symmetries.is_empty() {
         verdict_lines.push(
@@ -553,21 +553,25 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
     Ok(())
 }
 
-/// A symmetry as a lint line (also the error `itertag train` gives).
-pub(crate) struct SymmetryVerdict<'a>(pub &'a itertag_pose::symmetry::Symmetry);
+/// A symmetry as a lint line (also the error `itertag train` gives, then
+/// without the leading verdict: `.1` false).
+pub(crate) struct SymmetryVerdict<'a>(pub &'a itertag_pose::symmetry::Symmetry, pub bool);
 
 impl std::fmt::Display for SymmetryVerdict<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let s = self.0;
         let [x, y, z] = s.axis;
-        let head = if s.admitted_fraction > 0.0 {
-            "ERROR: symmetric"
-        } else {
-            "symmetric, but outside the working range"
-        };
+        if self.1 {
+            let head = if s.admitted_fraction > 0.0 {
+                "ERROR: symmetric"
+            } else {
+                "symmetric, but outside the working range"
+            };
+            write!(f, "{head}: ")?;
+        }
         write!(
             f,
-            "{head}: a {:.0} degree rotation about ({x:.2}, {y:.2}, {z:.2}) of the part maps its marks onto each other (ids {} interchangeable); the working range admits the twin pose in {:.1}% of {} sampled views",
+            "a {:.0} degree rotation about ({x:.2}, {y:.2}, {z:.2}) of the part maps its marks onto each other (ids {} interchangeable); the working range admits the twin pose in {:.1}% of {} sampled views",
             s.angle_deg,
             s.describe_swaps(),
             100.0 * s.admitted_fraction,
