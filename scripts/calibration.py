@@ -16,7 +16,9 @@ Inputs are detection JSON Lines files (`itertag detect --out`, or
 counts) and OUT.png (observed against promised, log-log; needs Debian's
 python3-matplotlib, skipped with a note without it) and prints a table.
 Exit status 0 whether or not the promise holds: the verdict is in the
-output (`holds`), for the report to state honestly.
+output (`holds`: every count at most N t; `consistent`: every count has a
+Poisson chance of at least 1e-3 if the promise held exactly), for the
+report to state honestly.
 
 Usage: calibration.py OUT NAME=FILE.jsonl [NAME=FILE.jsonl ...]"""
 import json
@@ -25,6 +27,19 @@ import os
 import sys
 
 THRESHOLDS = [10 ** (-k / 2) for k in range(2, 11)]  # 1e-1 ... 1e-5
+
+
+def tail(observed, mean):
+    """P(X >= observed) for X Poisson of the given mean: how surprising the
+    count would be if the bound's promise held with equality."""
+    if observed <= 0:
+        return 1.0
+    term = math.exp(-mean)
+    below = term
+    for k in range(1, observed):
+        term *= mean / k
+        below += term
+    return max(0.0, 1.0 - below)
 
 
 def read(path):
@@ -62,7 +77,8 @@ def main():
     rows = []
     for t in THRESHOLDS:
         observed = sum(b <= t for b in bounds)
-        rows.append({"threshold": t, "observed": observed, "promised": n * t, "holds": observed <= n * t})
+        rows.append({"threshold": t, "observed": observed, "promised": n * t, "holds": observed <= n * t,
+                     "chance_of_as_many": tail(observed, n * t)})
     finite = sorted(b for b in bounds if math.isfinite(b))
     report = {
         "frames": n,
@@ -71,6 +87,7 @@ def main():
         "smallest_bound": finite[0] if finite else None,
         "rows": rows,
         "holds": all(r["holds"] for r in rows),
+        "consistent": all(r["chance_of_as_many"] >= 1e-3 for r in rows),
     }
     os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
     with open(out + ".json.part", "w", encoding="utf-8") as f:
@@ -78,13 +95,15 @@ def main():
     os.replace(out + ".json.part", out + ".json")
     print(f"\n## False-alarm bound on null data ({n} frames: "
           + ", ".join(f"{k} {len(v)}" for k, v in sets.items()) + ")\n")
-    print("| threshold t | null frames with bound <= t | promised (N t) | holds |")
-    print("|---|---|---|---|")
+    print("| threshold t | null frames with bound <= t | promised (N t) | holds | chance of as many if the promise held exactly |")
+    print("|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['threshold']:.0e} | {r['observed']} | {r['promised']:.1f} | {'yes' if r['holds'] else 'NO'} |")
+        print(f"| {r['threshold']:.0e} | {r['observed']} | {r['promised']:.1f} | {'yes' if r['holds'] else 'NO'} | "
+              f"{r['chance_of_as_many']:.2g} |")
     smallest = f"{finite[0]:.2e}" if finite else "none"
     print(f"\nsmallest bound on any null frame: {smallest}; the promise "
-          f"{'holds at every threshold' if report['holds'] else 'FAILS at some threshold'}")
+          f"{'holds at every threshold' if report['holds'] else 'FAILS at some threshold'}"
+          f"{'' if report['holds'] else (' (every count still has a chance of at least 1e-3 under it)' if report['consistent'] else ' (and some count is beyond chance under it)')}")
     try:
         import matplotlib
 

@@ -2,22 +2,21 @@
 //! dense random mark-like blobs (bright ellipses of random size, axis
 //! ratio and direction, blurred, on a dark ground), detected with a bundle
 //! trained on the committed real-video frames. An NFA is an expected
-//! number of false alarms per frame: over `N` null frames, at most about
-//! `N t` may have a best hypothesis with bound `<= t`, and at most
-//! `N * max_false_alarms` may be identified (these are adversarial frames:
+//! number of false alarms per frame: over `N` null frames, about `N t` at
+//! most may have a best hypothesis with bound `<= t` (more than a Poisson
+//! count of that mean exceeds with probability 1e-3 fails), and as many
+//! as `N * max_false_alarms` allows may be identified (these are adversarial frames:
 //! dozens of mark-like blobs in every orientation). (`scripts/reproduce`
 //! runs the same check on over 10 000 null frames of rendered scenes,
 //! other parts' marks and real photographs: `reports/calibration.md`.)
 
 use std::path::Path;
 
-use itertag_candidates::{CandidateDetector, CandidateParams, read_image};
-use itertag_core::metrics::training_labels;
-use itertag_core::{Dataset, FeatureSet, GrayImage, Rng, Split};
-use itertag_filtering::{FilterModel, ForestParams};
-use itertag_identification::{TrainingOptions, train};
-use itertag_pipeline::verify::{VerifyParams, null_admissible_rate};
-use itertag_pipeline::{ModelBundle, Pipeline, Status};
+use itertag_core::{Dataset, GrayImage, Rng};
+use itertag_pipeline::verify::VerifyParams;
+use itertag_pipeline::{Pipeline, Status};
+
+mod common;
 
 /// Null frames drawn.
 const FRAMES: usize = 600;
@@ -64,47 +63,35 @@ fn clutter(rng: &mut Rng, width: usize, height: usize) -> GrayImage {
     GrayImage::new(width, height, blurred).expect("frame")
 }
 
+/// The count a Poisson variable of mean `mean` exceeds with probability
+/// under 1e-3: the most null frames under a threshold that are still
+/// consistent with the bound's promise (an expected count).
+fn poisson_limit(mean: f64) -> usize {
+    let (mut k, mut term) = (0usize, (-mean).exp());
+    let mut cumulative = term;
+    while 1.0 - cumulative >= 1e-3 {
+        k += 1;
+        term *= mean / k as f64;
+        cumulative += term;
+    }
+    k
+}
+
+#[test]
+fn poisson_limits_are_right() {
+    // P(X > 0) for mean 1e-4 is 1e-4; P(X > 4) for mean 0.6 is 3.9e-4 but
+    // P(X > 3) is 3.4e-3.
+    assert_eq!(poisson_limit(1e-4), 0);
+    assert_eq!(poisson_limit(0.6), 4);
+    assert_eq!(poisson_limit(6.0), 15);
+}
+
 #[test]
 fn the_bound_keeps_its_promise_on_dense_clutter() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/four_dots_video");
     let dataset = Dataset::load(&root).expect("the committed video frames");
-    let c = dataset.constellation.clone();
-    let params = CandidateParams::default();
-    let detector = CandidateDetector::new(&c, params);
-    let mut samples = Vec::new();
-    for label in dataset.images.iter().filter(|i| i.split == Split::Train) {
-        let image = read_image(&dataset.image_path(label)).expect("image");
-        let candidates = detector.detect(&image).expect("detect");
-        let labels = training_labels(&c, label, &candidates);
-        samples.extend(
-            candidates
-                .into_iter()
-                .zip(labels)
-                .filter_map(|(cand, l)| l.map(|l| (cand, l))),
-        );
-    }
-    let forest = ForestParams {
-        trees: 30,
-        ..ForestParams::default()
-    };
-    let filter = FilterModel::train(&samples, FeatureSet::Extended, c.marker.appearance, &forest)
-        .expect("filter");
-    let options = TrainingOptions {
-        views: 2000,
-        max_iterations: 150,
-        ..TrainingOptions::improved()
-    };
-    let identifier = train(&c, &options, |_, _| {}).expect("identifier");
-    let pipeline = Pipeline::new(ModelBundle {
-        verification: VerifyParams {
-            null_admissible_rate: Some(null_admissible_rate(&c, 4000, 1)),
-            ..VerifyParams::default()
-        },
-        constellation: c.clone(),
-        candidates: params,
-        filter,
-        identifier,
-    });
+    let pipeline = Pipeline::new(common::train_bundle(&dataset));
+    let c = &dataset.constellation;
     let mut rng = Rng::for_stream(11, 0xca1);
     let (w, h) = (c.camera.width as usize, c.camera.height as usize);
     let mut bounds = Vec::new();
@@ -117,18 +104,19 @@ fn the_bound_keeps_its_promise_on_dense_clutter() {
     }
     for t in [1e-1, 3e-2, 1e-2, 3e-3] {
         let observed = bounds.iter().filter(|&&b| b <= t).count();
+        let promised = FRAMES as f64 * t;
+        let limit = poisson_limit(promised);
         assert!(
-            observed as f64 <= (FRAMES as f64 * t).max(1.0),
-            "{observed} of {FRAMES} null frames have a bound <= {t:e}: the bound promises at most {:.1}",
-            FRAMES as f64 * t
+            observed <= limit,
+            "{observed} of {FRAMES} null frames have a bound <= {t:e}: the bound promises {promised:.1} on average, and more than {limit} has a chance under 1e-3"
         );
     }
     // The acceptance threshold (1e-3) promises at most one false
     // identification per thousand such frames.
-    let promised = (FRAMES as f64 * VerifyParams::default().max_false_alarms).max(1.0);
+    let promised = FRAMES as f64 * VerifyParams::default().max_false_alarms;
     assert!(
-        identified as f64 <= promised,
-        "{identified} of {FRAMES} clutter frames identified: the threshold promises at most {promised:.1}"
+        identified <= poisson_limit(promised),
+        "{identified} of {FRAMES} clutter frames identified: the threshold promises {promised:.1} on average"
     );
     let reached = bounds.iter().filter(|b| b.is_finite()).count();
     assert!(

@@ -4,13 +4,10 @@
 
 use std::path::Path;
 
-use itertag_candidates::{CandidateDetector, CandidateParams, read_image};
-use itertag_core::metrics::training_labels;
-use itertag_core::{Dataset, FeatureSet, Split};
-use itertag_filtering::{FilterModel, ForestParams};
-use itertag_identification::{TrainingOptions, train};
-use itertag_pipeline::verify::{VerifyParams, null_admissible_rate};
-use itertag_pipeline::{ModelBundle, Pipeline, Status};
+use itertag_core::{Dataset, Split};
+use itertag_pipeline::{Pipeline, Status};
+
+mod common;
 
 /// The contract's match tolerance floor, pixels (the dots are 20-30 px
 /// across, so `0.5 d` is larger; the floor is the stricter test).
@@ -20,51 +17,7 @@ const TOLERANCE_PX: f64 = 2.0;
 fn identifies_real_frames_and_never_lies() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/four_dots_video");
     let dataset = Dataset::load(&root).expect("the committed video frames");
-    let c = dataset.constellation.clone();
-    let params = CandidateParams::default();
-    let detector = CandidateDetector::new(&c, params);
-    let (mut samples, mut groups) = (Vec::new(), Vec::new());
-    for (i, label) in dataset
-        .images
-        .iter()
-        .filter(|i| i.split == Split::Train)
-        .enumerate()
-    {
-        let image = read_image(&dataset.image_path(label)).expect("image");
-        let candidates = detector.detect(&image).expect("detect");
-        let labels = training_labels(&c, label, &candidates);
-        for (cand, l) in candidates.into_iter().zip(labels) {
-            if let Some(l) = l {
-                samples.push((cand, l));
-                groups.push(i);
-            }
-        }
-    }
-    // As `itertag train` does: the forest's bootstrap draws whole images.
-    let filter = FilterModel::train_grouped(
-        &samples,
-        &groups,
-        FeatureSet::Extended,
-        c.marker.appearance,
-        &ForestParams::default(),
-    )
-    .expect("filter");
-    let options = TrainingOptions {
-        views: 2000,
-        max_iterations: 150,
-        ..TrainingOptions::improved()
-    };
-    let identifier = train(&c, &options, |_, _| {}).expect("identifier");
-    let pipeline = Pipeline::new(ModelBundle {
-        verification: VerifyParams {
-            null_admissible_rate: Some(null_admissible_rate(&c, 4000, 1)),
-            ..VerifyParams::default()
-        },
-        constellation: c.clone(),
-        candidates: params,
-        filter,
-        identifier,
-    });
+    let pipeline = Pipeline::new(common::train_bundle(&dataset));
     let (mut right, mut tests) = (0, 0);
     for label in dataset.images.iter().filter(|i| i.split == Split::Test) {
         tests += 1;

@@ -6,13 +6,10 @@
 
 use std::path::Path;
 
-use itertag_candidates::{CandidateDetector, CandidateParams, read_image};
-use itertag_core::metrics::training_labels;
-use itertag_core::{Dataset, FeatureSet, Split};
-use itertag_filtering::{FilterModel, ForestParams};
-use itertag_identification::{TrainingOptions, train};
-use itertag_pipeline::verify::{VerifyParams, null_admissible_rate};
+use itertag_core::{Dataset, Split};
 use itertag_pipeline::{ModelBundle, Pipeline, Status};
+
+mod common;
 use itertag_synth::{DatasetRequest, SceneOptions, write_dataset};
 
 /// Half the square's side, mm.
@@ -75,45 +72,9 @@ fn identified(name: &str, points: &[(f64, f64)]) -> (usize, usize, usize) {
     };
     write_dataset(&request, &|| {}).expect("render");
     let dataset = Dataset::load(tmp.path().join("ds")).expect("dataset");
-    let c = dataset.constellation.clone();
-    let params = CandidateParams::default();
-    let detector = CandidateDetector::new(&c, params);
-    let mut samples = Vec::new();
-    for label in dataset.images.iter().filter(|i| i.split == Split::Train) {
-        let image = read_image(&dataset.image_path(label)).expect("image");
-        let candidates = detector.detect(&image).expect("detect");
-        let labels = training_labels(&c, label, &candidates);
-        samples.extend(
-            candidates
-                .into_iter()
-                .zip(labels)
-                .filter_map(|(cand, l)| l.map(|l| (cand, l))),
-        );
-    }
-    let forest = ForestParams {
-        trees: 30,
-        ..ForestParams::default()
-    };
-    let filter = FilterModel::train(&samples, FeatureSet::Extended, c.marker.appearance, &forest)
-        .expect("filter");
-    let options = TrainingOptions {
-        views: 2000,
-        max_iterations: 150,
-        ..TrainingOptions::improved()
-    };
-    let identifier = train(&c, &options, |_, _| {}).expect("identifier");
-    ModelBundle {
-        verification: VerifyParams {
-            null_admissible_rate: Some(null_admissible_rate(&c, 4000, 1)),
-            ..VerifyParams::default()
-        },
-        constellation: c.clone(),
-        candidates: params,
-        filter,
-        identifier,
-    }
-    .save(tmp.path().join("model"), false)
-    .expect("save");
+    common::train_bundle(&dataset)
+        .save(tmp.path().join("model"), false)
+        .expect("save");
     let bundle = |uniqueness_test: bool| {
         let mut b = ModelBundle::load(tmp.path().join("model")).expect("load");
         b.verification.uniqueness_test = uniqueness_test;
