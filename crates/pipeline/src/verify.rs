@@ -90,7 +90,12 @@
 //! `shape_evidence_ratio`, directions within `shape_evidence_angle_deg`)
 //! earns `q_j`: the share of the image's candidates whose major axis lies
 //! that close to the predicted direction (a candidate without a measured
-//! shape counts as aligned). The anchors count too: P3P and the fits use
+//! shape counts as aligned), or of the candidates inside the hypothesis'
+//! footprint where that is larger. Only a *complete* hypothesis (every
+//! expected mark confirmed) earns it: another part's circular marks that
+//! fit a pose share its viewing geometry, so their shapes agree with the
+//! prediction whatever their ids (a bridging-link model on a knuckle frame
+//! of fresh seed 8001 was identified so, 4 of 6 expected marks confirmed). The anchors count too: P3P and the fits use
 //! positions only. The filter's features do not depend on direction, so
 //! the share over all candidates holds for candidates as strong as the
 //! confirmation; it bounds the chance of the joint event. Measured on the
@@ -853,11 +858,22 @@ pub fn evidence(
         .sum();
     // Each confirmation's shape: the ellipse its blob draws against the
     // one the pose predicts for that mark (the anchors' too: no pose is
-    // fitted to shapes).
-    let ln_shapes: f64 = confirmed
-        .iter()
-        .map(|&(c, m, _)| shape_chance(constellation, params, candidates, &pose, c, m).ln())
-        .sum();
+    // fitted to shapes). Only for a complete hypothesis, one confirming
+    // every mark it expects: another part's circular marks that happen to
+    // fit a pose share its viewing geometry, so their shapes agree with it
+    // whatever their ids, and such a pose leaves predicted marks
+    // unconfirmed unless the layouts coincide.
+    let complete = confirmed.len() >= expected;
+    let ln_shapes: f64 = if complete {
+        confirmed
+            .iter()
+            .map(|&(c, m, _)| {
+                shape_chance(constellation, params, candidates, &pose, &window, c, m).ln()
+            })
+            .sum()
+    } else {
+        0.0
+    };
     let ln_chances = ln_chances + ln_shapes;
     let c = confirmed.len() - 3;
     let f = params.null_admissible_rate.unwrap_or(1.0);
@@ -975,6 +991,7 @@ fn shape_chance(
     params: &VerifyParams,
     candidates: &[ScoredCandidate],
     pose: &Isometry3<f64>,
+    window: &Window,
     c: usize,
     m: usize,
 ) -> f64 {
@@ -998,13 +1015,23 @@ fn shape_chance(
     if !agrees {
         return 1.0;
     }
-    let aligned = candidates
+    let is_aligned = |o: &&ScoredCandidate| {
+        measured_shape(&o.candidate).is_none_or(|s| axis_angle(s.1, predicted.1) <= tolerance)
+    };
+    let share = |population: &[&ScoredCandidate]| {
+        let aligned = population.iter().filter(|o| is_aligned(o)).count();
+        aligned.max(1) as f64 / population.len().max(1) as f64
+    };
+    let all: Vec<&ScoredCandidate> = candidates.iter().collect();
+    // Where the hypothesis lies, its own confirmations included: another
+    // part's marks (or a dotted pattern) share one viewing geometry, so
+    // their shapes agree with each other and with a pose fitted to them,
+    // which the image-wide share cannot see.
+    let near: Vec<&ScoredCandidate> = candidates
         .iter()
-        .filter(|o| {
-            measured_shape(&o.candidate).is_none_or(|s| axis_angle(s.1, predicted.1) <= tolerance)
-        })
-        .count();
-    aligned.max(1) as f64 / candidates.len().max(1) as f64
+        .filter(|o| window.contains(&o.candidate.centre_px))
+        .collect();
+    share(&all).max(share(&near))
 }
 
 /// How round a candidate's half-maximum profile is: the larger of the
