@@ -334,7 +334,10 @@ mod tests {
         let labels: Vec<bool> = (0..1000).map(|i| i >= 500).collect();
         let (t, tpr, fpr) = choose_threshold(&oob, &labels);
         assert!(tpr >= TARGET_RECALL, "{tpr}");
-        assert!((t - 0.502).abs() < 1e-9, "{t}");
+        // 500 marks scored 0.500, 0.501, ...: the lowest floor((1 - recall)
+        // 500) of them are let go, and the threshold is the next score.
+        let dropped = ((1.0 - TARGET_RECALL) * 500.0).floor();
+        assert!((t - (0.5 + dropped / 1000.0)).abs() < 1e-9, "{t}");
         assert_eq!(fpr, 0.0);
     }
 }
