@@ -440,6 +440,38 @@ fn label_candidates_in_headless_chromium_and_find_them_after_a_reload() {
     }
     assert!(!saved.images[1].labelled, "the next image is untouched");
 
+    // `d` marks the chosen id's mark difficult (seen, centre not sure), on
+    // the page and in labels.json.
+    let (second_id, _, _) = expected[1];
+    let position = truth
+        .constellation
+        .markers
+        .iter()
+        .position(|c| c.id == second_id)
+        .expect("id");
+    driver.script("document.getElementById('viewer').focus()");
+    driver.keys(&(position + 1).to_string());
+    driver.wait_for(
+        &format!("return window.itertag.chosen === {second_id}"),
+        "the chosen id",
+    );
+    driver.keys("d");
+    driver.wait_for(
+        &format!("return window.itertag.marks.get({second_id}).difficult === true"),
+        "the difficult flag on the page",
+    );
+    let on_disk = (0..50).any(|_| {
+        let flagged = Dataset::load(&bare)
+            .ok()
+            .and_then(|d| d.images[0].marker(second_id).map(|m| m.difficult))
+            .unwrap_or(false);
+        if !flagged {
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        flagged
+    });
+    assert!(on_disk, "mark {second_id} saved as difficult");
+
     // Keyboard navigation: next image.
     driver.script("document.getElementById('viewer').focus()");
     driver.keys("n");
