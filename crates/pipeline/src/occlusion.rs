@@ -153,21 +153,29 @@ pub fn occlusion_table(
             .collect();
         (all, missing)
     });
-    let mut table = OcclusionTable {
-        all_present: Cell::default(),
-        missing: constellation
-            .markers
-            .iter()
-            .map(|m| (m.id, Cell::default()))
-            .collect(),
-    };
-    for (all, missing) in &per_view {
-        table.all_present.add(all);
-        for (slot, cell) in table.missing.iter_mut().zip(missing) {
-            slot.1.add(cell);
+    OcclusionTable::sum(constellation, &per_view)
+}
+
+impl OcclusionTable {
+    /// The table of per-view cells: `(all present, one cell per mark
+    /// missing in config order)` for each view, summed.
+    fn sum(constellation: &Constellation, per_view: &[(Cell, Vec<Cell>)]) -> Self {
+        let mut table = OcclusionTable {
+            all_present: Cell::default(),
+            missing: constellation
+                .markers
+                .iter()
+                .map(|m| (m.id, Cell::default()))
+                .collect(),
+        };
+        for (all, missing) in per_view {
+            table.all_present.add(all);
+            for (slot, cell) in table.missing.iter_mut().zip(missing) {
+                slot.1.add(cell);
+            }
         }
+        table
     }
-    table
 }
 
 /// An [`Answer`] from an identifier that names every point (`ids` by point).
@@ -279,21 +287,7 @@ pub fn image_rule_table(
             .collect();
         (all, missing)
     });
-    let mut table = OcclusionTable {
-        all_present: Cell::default(),
-        missing: constellation
-            .markers
-            .iter()
-            .map(|m| (m.id, Cell::default()))
-            .collect(),
-    };
-    for (all, missing) in &per_view {
-        table.all_present.add(all);
-        for (slot, cell) in table.missing.iter_mut().zip(missing) {
-            slot.1.add(cell);
-        }
-    }
-    table
+    OcclusionTable::sum(constellation, &per_view)
 }
 
 #[cfg(test)]
