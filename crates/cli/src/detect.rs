@@ -10,7 +10,7 @@ use itertag_core::Dataset;
 use itertag_filtering::ForestParams;
 use itertag_identification::{TrainingOptions, train};
 use itertag_pipeline::verify::VerifyParams;
-use itertag_pipeline::{ModelBundle, Pipeline, Status};
+use itertag_pipeline::{DetectOptions, ModelBundle, NoObserver, Pipeline, Status};
 
 use crate::identify::VariantArg;
 use crate::progress::{bar, parallel_map};
@@ -196,7 +196,18 @@ pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
                     .map_or_else(|| "image".into(), |s| s.to_string_lossy())
             ))
         });
-        let r = pipeline.detect_file_annotated(path, &name, out.as_deref());
+        // The frames fill the cores: each detection on one thread.
+        let options = DetectOptions { threads: 1 };
+        let r = match &out {
+            Some(out) => {
+                let (r, written) = pipeline.detect_file_annotated(path, &name, out, &options);
+                if let Err(e) = written {
+                    eprintln!("warning: {e}");
+                }
+                r
+            }
+            None => pipeline.detect_file_with(path, &name, &options, &mut NoObserver),
+        };
         progress.inc(1);
         r
     });

@@ -8,7 +8,7 @@ use itertag_core::Dataset;
 use itertag_core::metrics::Judgement;
 use itertag_pipeline::evaluate::{Evaluation, EvaluationOptions, evaluate};
 use itertag_pipeline::occlusion::OcclusionTable;
-use itertag_pipeline::{ModelBundle, Pipeline, Status, paper, plot};
+use itertag_pipeline::{DetectOptions, ModelBundle, Pipeline, Status, paper, plot};
 use serde_json::Value;
 
 use crate::progress::bar;
@@ -383,11 +383,15 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
                     .file_stem()
                     .map_or_else(|| "image".into(), |s| s.to_string_lossy())
             );
-            let _ = pipeline.detect_file_annotated(
+            let (_, written) = pipeline.detect_file_annotated(
                 &dataset.image_path(label),
                 &label.file,
-                Some(&tmp.join("examples").join(&name)),
+                &tmp.join("examples").join(&name),
+                &DetectOptions::default(),
             );
+            if let Err(e) = written {
+                eprintln!("warning: {e}");
+            }
             examples.push_str(&format!(
                 "- {kind}: `{}` ({}{}) ![](examples/{name})\n",
                 label.file,

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 /// Shape and appearance of one candidate region (all dimensionless unless
 /// the name says otherwise; contrasts are signed so that positive means
 /// "like a mark of the config's appearance" and scaled to `[-1, 1]`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct CandidateFeatures {
     /// Region area over the expected mark area at mid working distance.
     pub normalized_area: f64,

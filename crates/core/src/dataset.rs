@@ -5,7 +5,7 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Isometry3, Point2, Point3};
+use nalgebra::{Isometry3, Point2};
 use serde_json::{Value, json};
 
 use crate::config::Constellation;
@@ -123,15 +123,16 @@ impl ImageLabel {
     /// with `d = fx * diameter_mm / z_cam` the mark's projected diameter when
     /// the pose is known, else 3 (data contract).
     pub fn match_tolerance_px(&self, constellation: &Constellation, id: u32) -> f64 {
-        let (Some(pose), Some(marker)) = (&self.object_to_camera, constellation.marker(id)) else {
+        let m = constellation.markers.iter().position(|m| m.id == id);
+        let (Some(pose), Some(m)) = (&self.object_to_camera, m) else {
             return UNKNOWN_POSE_MATCH_TOLERANCE_PX;
         };
-        let z = (pose * marker.position_mm).z;
+        let expected = constellation.expected_mark(pose, m);
+        let z = expected.camera_mm.z;
         if z.is_nan() || z <= 0.0 {
             return UNKNOWN_POSE_MATCH_TOLERANCE_PX;
         }
-        let d = constellation.camera.fx * constellation.marker.diameter_mm / z;
-        MIN_MATCH_TOLERANCE_PX.max(0.5 * d)
+        MIN_MATCH_TOLERANCE_PX.max(0.5 * expected.diameter_px)
     }
 }
 
@@ -356,12 +357,9 @@ pub fn project_markers(
     object_to_camera: &Isometry3<f64>,
 ) -> Vec<Option<Point2<f64>>> {
     constellation
-        .markers
+        .expected_marks(object_to_camera)
         .iter()
-        .map(|m| {
-            let p: Point3<f64> = object_to_camera * m.position_mm;
-            constellation.camera.project(&p)
-        })
+        .map(|e| e.centre_px)
         .collect()
 }
 
@@ -374,17 +372,9 @@ pub fn expected_visible_markers(
     constellation: &Constellation,
     object_to_camera: &Isometry3<f64>,
 ) -> Vec<Option<Point2<f64>>> {
-    let camera = &constellation.camera;
     constellation
-        .markers
+        .expected_marks(object_to_camera)
         .iter()
-        .map(|m| {
-            let p: Point3<f64> = object_to_camera * m.position_mm;
-            let n = object_to_camera.rotation * m.normal.into_inner();
-            if p.z <= 0.0 || n.dot(&p.coords) >= 0.0 {
-                return None;
-            }
-            camera.project(&p).filter(|c| camera.contains(c))
-        })
+        .map(|e| e.visible_centre(constellation))
         .collect()
 }

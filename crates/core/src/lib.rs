@@ -17,6 +17,7 @@ pub mod candidate;
 pub mod config;
 pub mod dataset;
 pub mod error;
+pub mod expected;
 pub mod geometry;
 pub mod image;
 pub mod io;
@@ -31,5 +32,6 @@ pub use candidate::{Candidate, CandidateFeatures, Cut, FeatureSet, HalfMaxBlob, 
 pub use config::{Appearance, Constellation, Marker, MarkerStyle, WorkingRange};
 pub use dataset::{Dataset, ImageLabel, MarkerLabel, Split};
 pub use error::{CoreError, Result};
+pub use expected::ExpectedMark;
 pub use image::{GrayImage, GrayView};
 pub use rng::Rng;

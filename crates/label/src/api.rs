@@ -186,7 +186,7 @@ impl State {
             error: Some(e),
         };
         match &self.prelabels {
-            Prelabels::Model(pipeline) => match pipeline.score(image) {
+            Prelabels::Model(pipeline) => match pipeline.score(image, 0) {
                 Err(e) => failed(e),
                 Ok((scored, _, _)) => {
                     let cam = &pipeline.bundle().constellation.camera;

@@ -49,7 +49,7 @@ use itertag_core::{Dataset, ImageLabel, ScoredCandidate, Split};
 use itertag_pose::Correspondence;
 use itertag_pose::errors::{PoseErrors, accuracy, mean_max, precision};
 
-use crate::detect::Pipeline;
+use crate::detect::{DetectOptions, Keep, Pipeline};
 use crate::occlusion::{
     Answer, OcclusionTable, answer_from_ids, image_rule_table, judge_case, occlusion_table,
 };
@@ -179,9 +179,12 @@ pub fn evaluate(
     let runs: Vec<(DetectionResult, Vec<ScoredCandidate>)> =
         parallel::map(&test, options.threads, |(_, label)| {
             let path = dataset.image_path(label);
-            let r = pipeline.detect_file_scored(&path, &label.file);
+            // The frames fill the cores: each detection on one thread.
+            let options = DetectOptions { threads: 1 };
+            let mut keep = Keep::default();
+            let r = pipeline.detect_file_with(&path, &label.file, &options, &mut keep);
             progress();
-            r
+            (r, keep.scored)
         });
 
     let mut counts = CandidateCounts::default();
@@ -276,26 +279,12 @@ pub fn evaluate(
         let label = test[run].1;
         let scored = &runs[run].1;
         let centres: Vec<Point2<f64>> = scored.iter().map(|s| s.candidate.centre_px).collect();
-        let mut reason = None;
-        let mut kept = 0;
-        let judgement = judge_case(c, label, &centres, c.markers[k].id, tol, |keep| {
-            kept = keep.len();
+        judge_case(c, label, &centres, c.markers[k].id, tol, |keep| {
             let subset: Vec<ScoredCandidate> = keep.iter().map(|&i| scored[i].clone()).collect();
             let outcome = pipeline.identify(&subset);
             let result = pipeline.result(&label.file, &subset, &outcome);
-            reason = outcome.reason;
             (result.status == Status::Identified).then(|| reported(&result))
-        });
-        if std::env::var_os("ITERTAG_DEBUG").is_some() && judgement != Judgement::Right {
-            eprintln!(
-                "table3 {} without #{}: {judgement:?} ({} candidates removed; {:?})",
-                label.file,
-                c.markers[k].id,
-                scored.len() - kept,
-                reason
-            );
-        }
-        judgement
+        })
     };
     let occlusion_pipeline = image_rule_table(
         c,

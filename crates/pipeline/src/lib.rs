@@ -34,9 +34,11 @@ pub mod paper;
 pub mod parallel;
 pub mod plot;
 pub mod result;
+pub mod search;
 pub mod verify;
 
 pub use bundle::ModelBundle;
-pub use detect::{Outcome, Pipeline};
+pub use detect::{DetectOptions, Keep, NoObserver, Observer, Pipeline, Stage};
 pub use error::{PipelineError, Result};
 pub use result::{DetectionResult, Status};
+pub use search::Outcome;

@@ -1,22 +1,13 @@
 //! A small order-keeping parallel map over a slice (scoped threads).
 
-use std::cell::Cell;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-thread_local! {
-    static IN_WORKER: Cell<bool> = const { Cell::new(false) };
-}
-
-/// True on a thread [`map`] runs work on (so nested work should not spawn
-/// more threads of its own).
-pub fn in_worker() -> bool {
-    IN_WORKER.with(Cell::get)
-}
-
 /// Maps `f` over `items` on up to `threads` threads (0: all cores), keeping
 /// the order of the results. `f` must not depend on which thread runs it,
-/// so results are the same for any thread count.
+/// so results are the same for any thread count. Work inside `f` that
+/// could itself run on several threads (a detection's MSER bands) should
+/// be given one: the frames already fill the cores.
 pub fn map<T: Sync, R: Send>(items: &[T], threads: usize, f: impl Fn(&T) -> R + Sync) -> Vec<R> {
     let threads = if threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
@@ -28,7 +19,6 @@ pub fn map<T: Sync, R: Send>(items: &[T], threads: usize, f: impl Fn(&T) -> R + 
     std::thread::scope(|s| {
         for _ in 0..threads.min(items.len()).max(1) {
             s.spawn(|| {
-                IN_WORKER.with(|w| w.set(true));
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     if i >= items.len() {

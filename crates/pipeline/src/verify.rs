@@ -106,329 +106,63 @@
 //! The bound is an expected number
 //! of false alarms per frame, not a probability: no `confidence` is derived
 //! from it.
+//!
+//! **The steps.** [`evidence`] runs them in order, each a function of its
+//! own returning the matches it keeps or the [`Refusal`] that ends the
+//! hypothesis: [`gather`], [`drop_dragging_match`], [`visibility_gate`],
+//! [`leave_one_out`], [`anchor`], [`tighten`], the working range, and
+//! [`acceptance_bound`].
 
-use nalgebra::{Isometry3, Point2, Point3};
-use serde::{Deserialize, Serialize};
+mod background;
+mod null;
+mod params;
+mod shape;
+
+use nalgebra::{Isometry3, Point2};
 
 use itertag_core::{Constellation, ScoredCandidate};
 use itertag_pose::{Correspondence, PoseOptions, refine, refine_minimal};
 
-/// Verification settings (stored in the model bundle).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct VerifyParams {
-    /// Smallest confirmation radius, pixels.
-    pub min_radius_px: f64,
-    /// Confirmation radius as a fraction of the projected mark diameter.
-    pub radius_fraction: f64,
-    /// Gathering radius (for refinement) as a multiple of the confirmation
-    /// radius.
-    pub gather_factor: f64,
-    /// Accepted bound on the number of false alarms (see the module docs).
-    pub max_false_alarms: f64,
-    /// Largest accepted reprojection RMS of the confirmations, as a
-    /// fraction of their mean confirmation radius (good centres fit far
-    /// better than the radius allows for one).
-    pub max_rms_fraction: f64,
-    /// How much flatter than the predicted ellipse (axis ratio `cos` of
-    /// the viewing angle) a matched candidate may be: `max(shape_tolerance,
-    /// shape_tolerance_px / d)` (small marks measure their shape poorly).
-    pub shape_tolerance: f64,
-    /// See `shape_tolerance`, pixels.
-    pub shape_tolerance_px: f64,
-    /// Marks smaller than this (projected diameter, pixels) are not
-    /// shape-checked: a few pixels say little about an ellipse.
-    pub shape_min_diameter_px: f64,
-    /// Smallest share a confirmation's half-maximum blob may cover of its
-    /// predicted (foreshortened) disc, relative to the median share over
-    /// the hypothesis' confirmations: a sliver of a mark more than half
-    /// hidden confirms nothing.
-    pub min_visible_fraction: f64,
-    /// How far on the seen side of its cut the pose fitted to the other
-    /// confirmations must put a clipped mark's centre, pixels. The labels'
-    /// rule (a mark is visible when its centre is seen) is fuzzy by about
-    /// a pixel at an edge (the rule looks at the centre's rounded pixel),
-    /// and the cut found in the image is itself a few tenths of a pixel
-    /// off. On the rendered sets, marks labelled hidden had true centres
-    /// up to 1.22 px (predicted: 1.06 px) on the seen side of the found
-    /// cut, and marks labelled visible from 0.3 px.
-    pub cut_margin_px: f64,
-    /// Accepted range of a matched candidate's area over the predicted
-    /// (foreshortened) area of the mark: a fragment of a mostly hidden
-    /// mark, or a blob of another size, confirms nothing.
-    pub area_ratio: [f64; 2],
-    /// Kept candidates (best scores first) the identifier's subsets and the
-    /// P3P search draw from, beyond the constellation's marker count.
-    pub extra_candidates: usize,
-    /// Most candidate subsets given to the identifier per image.
-    pub max_subsets: usize,
-    /// Assignments per subset tried when no subset's best verifies: the
-    /// network's runners-up by summed probability (1: the best only).
-    pub assignments_per_subset: usize,
-    /// Kept candidates (best first) whose triples seed the P3P search.
-    pub search_candidates: usize,
-    /// Markers a P3P-search identification must confirm (at most `N`),
-    /// unless it is *complete*: at least 4 confirmed and at most
-    /// `thin_max_unconfirmed` expected markers unconfirmed.
-    pub min_search_confirmations: usize,
-    /// Expected markers a thin hypothesis may leave unconfirmed: one whose
-    /// pose rests on only 3 candidates the filter kept (the others
-    /// doubted), or a P3P-search pose below `min_search_confirmations`.
-    pub thin_max_unconfirmed: usize,
-    /// Smallest `eps` of the test, pixels: fits tighter than the centres'
-    /// precision earn no more.
-    pub precision_floor_px: f64,
-    /// `f` of the test: expected admissible poses per hypothesis under the
-    /// null, measured by [`null_admissible_rate`] (`None`: 1, the most
-    /// conservative).
-    pub null_admissible_rate: Option<f64>,
-    /// Whether `null_admissible_rate` was measured on part-sized clutter
-    /// (as [`null_admissible_rate`] now does). Bundles written before lack
-    /// the field: their `f`, measured on points spread over the whole
-    /// image, understates chance, and loading re-measures it.
-    #[serde(default)]
-    pub null_part_sized: bool,
-    /// Whether each confirmation's shape counts as evidence in the
-    /// acceptance test: the chance that a candidate as strong agrees with
-    /// the ellipse the pose predicts, measured as the share of the image's
-    /// candidates that do (see the module docs). Default on; bundles
-    /// written before it lack the field and keep it off.
-    #[serde(default)]
-    pub shape_evidence: bool,
-    /// Largest difference of axis ratios (minor over major) for a shape to
-    /// agree with its prediction. Default 0.1.
-    #[serde(default = "default_shape_evidence_ratio")]
-    pub shape_evidence_ratio: f64,
-    /// Largest angle between the major axes, degrees, where the predicted
-    /// ellipse is elongated. Default 10.
-    #[serde(default = "default_shape_evidence_angle_deg")]
-    pub shape_evidence_angle_deg: f64,
-    /// Predicted axis ratio at or above which the direction is not judged
-    /// (a near-round ellipse has none to speak of). Default 0.85.
-    #[serde(default = "default_shape_evidence_round")]
-    pub shape_evidence_round: f64,
-    /// Whether an identification must pass the uniqueness test (the
-    /// runner-up giving the same candidates other ids is at least
-    /// [`crate::detect::UNIQUENESS_RATIO`] times weaker). Default on, also
-    /// for bundles written before the field; off only to measure what the
-    /// test prevents.
-    #[serde(default = "default_true")]
-    pub uniqueness_test: bool,
-}
+pub use background::{Background, Window, footprint};
+pub use null::null_admissible_rate;
+pub use params::{
+    ANCHORS, FOOTPRINT_MARGIN_DIAMETERS, GATHER_ROUNDS, MIN_CHANCE, MIN_CONFIRMED,
+    MIN_FOR_LEAVE_ONE_OUT, MIN_SHARES_FOR_MEDIAN, REGATHER_FACTOR, VerifyParams,
+};
+pub use shape::predicted_shape;
 
-fn default_true() -> bool {
-    true
-}
+use shape::{half_max_roundness, shape_chance, view};
 
-fn default_shape_evidence_ratio() -> f64 {
-    0.1
-}
-
-fn default_shape_evidence_angle_deg() -> f64 {
-    10.0
-}
-
-fn default_shape_evidence_round() -> f64 {
-    0.85
-}
-
-impl Default for VerifyParams {
-    fn default() -> Self {
-        VerifyParams {
-            min_radius_px: 0.75,
-            radius_fraction: 0.08,
-            gather_factor: 3.0,
-            area_ratio: [0.02, 2.0],
-            cut_margin_px: 1.5,
-            min_visible_fraction: 0.5,
-            max_rms_fraction: 0.6,
-            shape_tolerance: 0.25,
-            shape_tolerance_px: 3.0,
-            shape_min_diameter_px: 10.0,
-            max_false_alarms: 1e-3,
-            extra_candidates: 2,
-            max_subsets: 60,
-            assignments_per_subset: 3,
-            search_candidates: 6,
-            min_search_confirmations: 5,
-            thin_max_unconfirmed: 1,
-            precision_floor_px: 0.1,
-            null_admissible_rate: None,
-            null_part_sized: true,
-            shape_evidence: true,
-            shape_evidence_ratio: default_shape_evidence_ratio(),
-            shape_evidence_angle_deg: default_shape_evidence_angle_deg(),
-            shape_evidence_round: default_shape_evidence_round(),
-            uniqueness_test: true,
-        }
-    }
-}
-
-impl VerifyParams {
-    /// Checks the settings; the error names the bad field.
-    pub fn check(&self) -> Result<(), String> {
-        let positive = |v: f64| v.is_finite() && v > 0.0;
-        if !positive(self.min_radius_px) {
-            return Err("min_radius_px`: expected a positive number".into());
-        }
-        if !(self.radius_fraction.is_finite() && self.radius_fraction >= 0.0) {
-            return Err("radius_fraction`: expected a number >= 0".into());
-        }
-        if !(self.max_rms_fraction.is_finite() && self.max_rms_fraction > 0.0) {
-            return Err("max_rms_fraction`: expected a positive number".into());
-        }
-        if !(self.gather_factor.is_finite() && self.gather_factor >= 1.0) {
-            return Err("gather_factor`: expected a number >= 1".into());
-        }
-        if !(positive(self.max_false_alarms) && self.max_false_alarms < 1.0) {
-            return Err("max_false_alarms`: expected a number in (0, 1)".into());
-        }
-        if !(self.area_ratio[0] >= 0.0
-            && self.area_ratio[0] < self.area_ratio[1]
-            && self.area_ratio[1].is_finite())
-        {
-            return Err("area_ratio`: expected [low, high] with 0 <= low < high".into());
-        }
-        if !(self.min_visible_fraction.is_finite()
-            && (0.0..1.0).contains(&self.min_visible_fraction))
-        {
-            return Err("min_visible_fraction`: expected a number in [0, 1)".into());
-        }
-        if !(self.cut_margin_px.is_finite() && self.cut_margin_px >= 0.0) {
-            return Err("cut_margin_px`: expected a number >= 0".into());
-        }
-        if !positive(self.precision_floor_px) {
-            return Err("precision_floor_px`: expected a positive number".into());
-        }
-        if self.search_candidates < 3 {
-            return Err("search_candidates`: expected at least 3".into());
-        }
-        if !(self.shape_evidence_ratio.is_finite() && self.shape_evidence_ratio >= 0.0) {
-            return Err("shape_evidence_ratio`: expected a number >= 0".into());
-        }
-        if !(self.shape_evidence_angle_deg.is_finite()
-            && (0.0..=90.0).contains(&self.shape_evidence_angle_deg))
-        {
-            return Err("shape_evidence_angle_deg`: expected degrees in [0, 90]".into());
-        }
-        if !(self.shape_evidence_round.is_finite()
-            && (0.0..=1.0).contains(&self.shape_evidence_round))
-        {
-            return Err("shape_evidence_round`: expected a number in [0, 1]".into());
-        }
-        if let Some(f) = self.null_admissible_rate {
-            if !(f.is_finite() && f > 0.0 && f <= 4.0) {
-                return Err("null_admissible_rate`: expected a number in (0, 4]".into());
-            }
-        }
-        Ok(())
-    }
-}
-
-/// Per-image facts the test needs: candidate densities by score.
-#[derive(Clone, Debug)]
-pub struct Background {
-    /// Candidate scores, best first.
-    sorted_scores: Vec<f64>,
-    /// Every candidate's centre and score, in candidate order.
-    points: Vec<(Point2<f64>, f64)>,
-    area_px: f64,
-}
-
-/// An image rectangle `[x0, x1] x [y0, y1]`, pixels.
+/// A candidate matched to a marker.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Window {
-    /// Left edge.
-    pub x0: f64,
-    /// Top edge.
-    pub y0: f64,
-    /// Right edge.
-    pub x1: f64,
-    /// Bottom edge.
-    pub y1: f64,
+pub struct Match {
+    /// Index of the candidate (in the image's scored candidates).
+    pub candidate: usize,
+    /// Index of the marker (in the constellation's markers).
+    pub marker: usize,
+    /// Distance of the candidate's centre from the marker's prediction
+    /// under the pose the match was last judged by, pixels.
+    pub residual_px: f64,
+    /// The marker's confirmation radius under that pose, pixels.
+    pub radius_px: f64,
 }
 
-impl Window {
-    fn area(&self) -> f64 {
-        (self.x1 - self.x0).max(0.0) * (self.y1 - self.y0).max(0.0)
-    }
-
-    fn contains(&self, p: &Point2<f64>) -> bool {
-        (self.x0..=self.x1).contains(&p.x) && (self.y0..=self.y1).contains(&p.y)
-    }
+/// How a hypothesis was formed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// The identifier network's answer for a subset of kept candidates.
+    Identifier,
+    /// The P3P search over triples of kept candidates.
+    P3pSearch,
 }
 
-impl Background {
-    /// From the image's scored candidates.
-    pub fn new(constellation: &Constellation, candidates: &[ScoredCandidate]) -> Self {
-        let mut sorted_scores: Vec<f64> = candidates.iter().map(|c| c.score).collect();
-        sorted_scores.sort_by(|a, b| b.total_cmp(a));
-        let cam = &constellation.camera;
-        Background {
-            sorted_scores,
-            points: candidates
-                .iter()
-                .map(|c| (c.candidate.centre_px, c.score))
-                .collect(),
-            area_px: f64::from(cam.width) * f64::from(cam.height),
+impl Method {
+    /// The name the detection result's `method` field gives it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Method::Identifier => "identifier",
+            Method::P3pSearch => "p3p_search",
         }
-    }
-
-    /// Density (per pixel) of candidates scoring at least `score`.
-    pub fn density(&self, score: f64) -> f64 {
-        let n = self.sorted_scores.partition_point(|&s| s >= score);
-        n.max(1) as f64 / self.area_px
-    }
-
-    /// The larger of [`Background::density`] and the density of candidates
-    /// scoring at least `score` inside `window`, not counting `exclude`
-    /// (the confirmations anchoring the hypothesis' pose): where candidates
-    /// crowd around a
-    /// hypothesis (another part's marks, a dotted pattern) chance agreement
-    /// is that much likelier than the image-wide density says.
-    pub fn density_near(&self, score: f64, window: &Window, exclude: &[usize]) -> f64 {
-        let area = window.area();
-        let global = self.density(score);
-        if area < 1.0 {
-            return global;
-        }
-        let n = self
-            .points
-            .iter()
-            .enumerate()
-            .filter(|(i, (p, s))| *s >= score && window.contains(p) && !exclude.contains(i))
-            .count();
-        global.max(n as f64 / area)
-    }
-}
-
-/// Where a pose puts the constellation: the bounding box of the markers'
-/// projections, widened on each side by two projected mark diameters,
-/// clipped to the image.
-pub fn footprint(constellation: &Constellation, pose: &Isometry3<f64>) -> Window {
-    let cam = &constellation.camera;
-    let (mut x0, mut y0, mut x1, mut y1) = (
-        f64::INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::NEG_INFINITY,
-    );
-    let mut d_max: f64 = 0.0;
-    for m in &constellation.markers {
-        let p: Point3<f64> = pose * m.position_mm;
-        if p.z <= 0.0 {
-            continue;
-        }
-        let Some(q) = cam.project(&p) else { continue };
-        (x0, y0, x1, y1) = (x0.min(q.x), y0.min(q.y), x1.max(q.x), y1.max(q.y));
-        d_max = d_max.max(cam.fx * constellation.marker.diameter_mm / p.z);
-    }
-    let margin = 2.0 * d_max;
-    Window {
-        x0: (x0 - margin).max(0.0),
-        y0: (y0 - margin).max(0.0),
-        x1: (x1 + margin).min(f64::from(cam.width)),
-        y1: (y1 + margin).min(f64::from(cam.height)),
     }
 }
 
@@ -437,8 +171,9 @@ pub fn footprint(constellation: &Constellation, pose: &Isometry3<f64>) -> Window
 pub struct Verified {
     /// The refined pose.
     pub object_to_camera: Isometry3<f64>,
-    /// `(candidate index, marker index)` of every confirmed marker.
-    pub matches: Vec<(usize, usize)>,
+    /// Every confirmed marker, residuals under the refined pose, in
+    /// candidate order.
+    pub matches: Vec<Match>,
     /// Reprojection RMS over the confirmed markers, pixels.
     pub reprojection_rms_px: f64,
     /// The bound on false alarms (see the module docs).
@@ -450,10 +185,29 @@ pub struct Verified {
     pub expected: usize,
 }
 
+impl Verified {
+    /// Whether candidate `candidate` confirms marker `marker`.
+    pub fn pairs(&self, candidate: usize, marker: usize) -> bool {
+        self.matches
+            .iter()
+            .any(|x| x.candidate == candidate && x.marker == marker)
+    }
+
+    /// Whether some confirmation uses candidate `candidate`.
+    pub fn uses_candidate(&self, candidate: usize) -> bool {
+        self.matches.iter().any(|x| x.candidate == candidate)
+    }
+
+    /// Whether some confirmation is of marker `marker`.
+    pub fn confirms_marker(&self, marker: usize) -> bool {
+        self.matches.iter().any(|x| x.marker == marker)
+    }
+}
+
 /// Why a hypothesis was not accepted.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Refusal {
-    /// Fewer than 4 markers confirmed.
+    /// Fewer than [`MIN_CONFIRMED`] markers confirmed.
     TooFewConfirmed(usize),
     /// The pose failed its checks.
     Pose(String),
@@ -510,30 +264,163 @@ pub fn evidence(
     family: f64,
     seeds: &[usize],
 ) -> Result<Verified, Refusal> {
-    let cam = &constellation.camera;
-    let options = PoseOptions::default();
+    let scene = Scene {
+        constellation,
+        params,
+        candidates,
+    };
+    // Step 1: match every expected marker to its nearest candidate, refit.
+    let Gathered {
+        pose,
+        matches,
+        expected,
+    } = gather(&scene, initial)?;
+    // Step 2: a fit dragged off by one match is refitted without it.
+    let (pose, confirmed) = drop_dragging_match(&scene, pose, &matches);
+    // Step 3: a sliver of a mark more than half hidden confirms nothing.
+    let confirmed = at_least_four(visibility_gate(&scene, &pose, confirmed))?;
+    // Step 4: each confirmation must be predicted by the others.
+    let confirmed = at_least_four(leave_one_out(&scene, &pose, confirmed))?;
+    // Step 5: the pose rests on the candidates the filter kept.
+    let (pose, confirmed) = anchor(&scene, pose, confirmed, expected)?;
+    // Step 6: the confirmations must fit the pose tightly.
+    let (pose, confirmed, rms) = tighten(&scene, pose, confirmed)?;
+    // Step 7: the working range must admit the pose.
+    if !constellation.working_range.admits(&pose) {
+        return Err(Refusal::OutOfRange);
+    }
+    // Step 8: the acceptance test's bound.
+    let nfa = acceptance_bound(
+        &scene, background, &pose, &confirmed, expected, family, seeds,
+    );
+    Ok(Verified {
+        object_to_camera: pose,
+        matches: confirmed
+            .iter()
+            .map(|x| Match {
+                residual_px: scene.residual(&pose, x),
+                ..*x
+            })
+            .collect(),
+        reprojection_rms_px: rms,
+        nfa,
+        family,
+        expected,
+    })
+}
+
+/// What every step reads: the constellation, the settings and the image's
+/// scored candidates.
+struct Scene<'a> {
+    constellation: &'a Constellation,
+    params: &'a VerifyParams,
+    candidates: &'a [ScoredCandidate],
+}
+
+impl Scene<'_> {
+    /// Distance of a match's candidate from where `pose` puts its marker,
+    /// pixels (infinite when the marker is behind the camera).
+    fn residual(&self, pose: &Isometry3<f64>, x: &Match) -> f64 {
+        self.constellation
+            .expected_mark(pose, x.marker)
+            .centre_px
+            .map_or(f64::INFINITY, |q| {
+                (q - self.candidates[x.candidate].candidate.centre_px).norm()
+            })
+    }
+
+    /// Whether a match's candidate lies within its radius of `pose`'s
+    /// prediction.
+    fn confirms(&self, pose: &Isometry3<f64>, x: &Match) -> bool {
+        self.residual(pose, x) <= x.radius_px
+    }
+
+    /// The matches as pose correspondences (only the kept candidates'
+    /// when `kept_only`).
+    fn correspondences(&self, set: &[Match], kept_only: bool) -> Vec<Correspondence> {
+        set.iter()
+            .filter(|x| !kept_only || self.candidates[x.candidate].kept)
+            .map(|x| Correspondence {
+                marker: x.marker,
+                pixel: self.candidates[x.candidate].candidate.centre_px,
+            })
+            .collect()
+    }
+
+    /// The pose refined (Levenberg-Marquardt) on `correspondences` from
+    /// `pose`.
+    fn refit(
+        &self,
+        correspondences: &[Correspondence],
+        pose: &Isometry3<f64>,
+    ) -> Result<Isometry3<f64>, Refusal> {
+        refine(
+            self.constellation,
+            correspondences,
+            pose,
+            &PoseOptions::default(),
+        )
+        .map(|est| est.object_to_camera)
+        .map_err(|e| Refusal::Pose(e.to_string()))
+    }
+
+    /// Reprojection RMS of `set` under `pose`, pixels.
+    fn rms(&self, pose: &Isometry3<f64>, set: &[Match]) -> f64 {
+        let sum: f64 = set.iter().map(|x| self.residual(pose, x).powi(2)).sum();
+        (sum / set.len().max(1) as f64).sqrt()
+    }
+
+    /// The largest reprojection RMS `set` may have: `max_rms_fraction` of
+    /// its mean confirmation radius.
+    fn rms_limit(&self, set: &[Match]) -> f64 {
+        self.params.max_rms_fraction * set.iter().map(|x| x.radius_px).sum::<f64>()
+            / set.len().max(1) as f64
+    }
+}
+
+/// `set`, or a refusal when it holds fewer than [`MIN_CONFIRMED`].
+fn at_least_four(set: Vec<Match>) -> Result<Vec<Match>, Refusal> {
+    if set.len() < MIN_CONFIRMED {
+        Err(Refusal::TooFewConfirmed(set.len()))
+    } else {
+        Ok(set)
+    }
+}
+
+/// The outcome of the gathering step.
+#[derive(Debug)]
+struct Gathered {
+    /// The pose refined on the last round's matches.
+    pose: Isometry3<f64>,
+    /// The last round's matches, in candidate order.
+    matches: Vec<Match>,
+    /// Markers the pose expects in view (facing the camera, on the image).
+    expected: usize,
+}
+
+/// Step 1, gathering: [`GATHER_ROUNDS`] times, every expected marker is
+/// matched to the nearest candidate within its gathering radius that
+/// passes the size and shape gates (a candidate claimed by two markers
+/// goes to the nearer), and the pose is refined on the matches.
+fn gather(scene: &Scene, initial: &Isometry3<f64>) -> Result<Gathered, Refusal> {
+    let (c, params, candidates) = (scene.constellation, scene.params, scene.candidates);
     let mut pose = *initial;
-    let mut matches: Vec<(usize, usize, f64, f64)> = Vec::new(); // (cand, marker, dist, radius)
+    let mut matches: Vec<Match> = Vec::new();
     let mut expected = 0;
-    for round in 0..3 {
+    for round in 0..GATHER_ROUNDS {
         expected = 0;
-        let mut claimed: Vec<Option<(usize, f64, f64)>> = vec![None; candidates.len()];
-        for (m, marker) in constellation.markers.iter().enumerate() {
-            let p: Point3<f64> = pose * marker.position_mm;
-            let n = pose.rotation * marker.normal.into_inner();
-            if p.z <= 0.0 || n.dot(&p.coords) >= 0.0 {
-                continue;
-            }
-            let Some(q) = cam.project(&p).filter(|q| cam.contains(q)) else {
+        let mut claimed: Vec<Option<Match>> = vec![None; candidates.len()];
+        for e in c.expected_marks(&pose) {
+            let Some(q) = e.visible_centre(c) else {
                 continue;
             };
             expected += 1;
-            let View { d, cos_view, area } = view(constellation, &pose, m);
-            let r = params.min_radius_px.max(params.radius_fraction * d);
-            let gather = if round == 0 {
+            let shape::View { d, cos_view, area } = view(c, &pose, e.marker);
+            let r = params.confirmation_radius(d);
+            let reach = if round == 0 {
                 params.gather_factor * r
             } else {
-                1.5 * r
+                REGATHER_FACTOR * r
             };
             // The candidate's area must be comparable with the disc's; a
             // disc seen at this angle has axis ratio cos_view, and a mark
@@ -544,282 +431,283 @@ pub fn evidence(
                 0.0
             };
             let nearest =
-                nearest_candidate(candidates, &q, gather, area, params.area_ratio, min_axis);
-            if let Some((c, dist)) = nearest {
-                if claimed[c].is_none_or(|(_, best, _)| dist < best) {
-                    claimed[c] = Some((m, dist, r));
+                nearest_candidate(candidates, &q, reach, area, params.area_ratio, min_axis);
+            if let Some((k, dist)) = nearest {
+                if claimed[k].is_none_or(|x| dist < x.residual_px) {
+                    claimed[k] = Some(Match {
+                        candidate: k,
+                        marker: e.marker,
+                        residual_px: dist,
+                        radius_px: r,
+                    });
                 }
             }
         }
-        matches = claimed
-            .iter()
-            .enumerate()
-            .filter_map(|(c, v)| v.map(|(m, d, r)| (c, m, d, r)))
-            .collect();
-        if matches.len() < 4 {
+        matches = claimed.into_iter().flatten().collect();
+        if matches.len() < MIN_CONFIRMED {
             return Err(Refusal::TooFewConfirmed(matches.len()));
         }
-        let corr: Vec<Correspondence> = matches
-            .iter()
-            .map(|&(c, m, _, _)| Correspondence {
-                marker: m,
-                pixel: candidates[c].candidate.centre_px,
-            })
-            .collect();
-        match refine(constellation, &corr, &pose, &options) {
-            Ok(est) => pose = est.object_to_camera,
-            Err(e) => return Err(Refusal::Pose(e.to_string())),
-        }
+        pose = scene.refit(&scene.correspondences(&matches, false), &pose)?;
     }
-    // Final confirmations under the refined pose. When some gathered
-    // match misses its radius, the pose may have been dragged by one bad
-    // match (e.g. the fragment of a mostly hidden mark): refit without each
-    // match in turn and keep the fit confirming the most (ties: the
-    // tightest); a match still outside its radius then confirms nothing.
-    let residual = |pose: &Isometry3<f64>, c: usize, m: usize| -> f64 {
-        let p: Point3<f64> = pose * constellation.markers[m].position_mm;
-        cam.project(&p).map_or(f64::INFINITY, |q| {
-            (q - candidates[c].candidate.centre_px).norm()
-        })
-    };
+    Ok(Gathered {
+        pose,
+        matches,
+        expected,
+    })
+}
+
+/// Step 2, dropping a dragging match: when some gathered match misses its
+/// confirmation radius under the refined pose (with at least
+/// [`MIN_FOR_LEAVE_ONE_OUT`] matches), the pose may have been dragged by
+/// one bad match (the fragment of a mostly hidden mark, clutter gathered at
+/// a hidden mark). The pose is refitted without each match in turn and the
+/// refit confirming the most is kept (of equals, the tightest: leaving out
+/// a clutter candidate fits the marks far better than leaving out a good
+/// mark and keeping the clutter). Returns the pose and the matches within
+/// their radii of it, the one left out excluded.
+fn drop_dragging_match(
+    scene: &Scene,
+    pose: Isometry3<f64>,
+    matches: &[Match],
+) -> (Isometry3<f64>, Vec<Match>) {
     let within = |pose: &Isometry3<f64>, skip: Option<usize>| -> usize {
         matches
             .iter()
             .enumerate()
-            .filter(|&(i, &(c, m, _, r))| Some(i) != skip && residual(pose, c, m) <= r)
+            .filter(|&(i, x)| Some(i) != skip && scene.confirms(pose, x))
             .count()
     };
+    let spread = |pose: &Isometry3<f64>, skip: usize| -> f64 {
+        matches
+            .iter()
+            .enumerate()
+            .filter(|&(i, _)| i != skip)
+            .map(|(_, x)| scene.residual(pose, x).powi(2))
+            .sum::<f64>()
+    };
+    let mut pose = pose;
     let mut skip: Option<usize> = None;
-    if within(&pose, None) < matches.len() && matches.len() >= 5 {
-        // Ties (as many confirmed) go to the tighter fit: leaving out a
-        // clutter candidate gathered at a hidden mark fits the marks far
-        // better than leaving out a good mark and keeping the clutter.
-        let spread = |pose: &Isometry3<f64>, skip: Option<usize>| -> f64 {
-            matches
-                .iter()
-                .enumerate()
-                .filter(|&(i, _)| Some(i) != skip)
-                .map(|(_, &(c, m, _, _))| residual(pose, c, m).powi(2))
-                .sum::<f64>()
-        };
-        let mut best = (within(&pose, None), 0usize, pose, f64::INFINITY);
+    if within(&pose, None) < matches.len() && matches.len() >= MIN_FOR_LEAVE_ONE_OUT {
+        let mut most = within(&pose, None);
+        // The refit chosen so far: (left out, pose, summed squared residuals).
+        let mut chosen: Option<(usize, Isometry3<f64>, f64)> = None;
         for j in 0..matches.len() {
-            let others: Vec<Correspondence> = matches
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| *i != j)
-                .map(|(_, &(c, m, _, _))| Correspondence {
-                    marker: m,
-                    pixel: candidates[c].candidate.centre_px,
-                })
-                .collect();
-            if let Ok(est) = refine(constellation, &others, &pose, &options) {
-                let k = within(&est.object_to_camera, Some(j));
-                let e = spread(&est.object_to_camera, Some(j));
-                if k > best.0 || (k == best.0 && best.1 > 0 && e < best.3) {
-                    best = (k, j + 1, est.object_to_camera, e);
-                }
+            let others: Vec<Match> = without(matches, j);
+            let Ok(refit) = scene.refit(&scene.correspondences(&others, false), &pose) else {
+                continue;
+            };
+            let k = within(&refit, Some(j));
+            let e = spread(&refit, j);
+            let tighter = chosen.as_ref().is_some_and(|b| e < b.2);
+            if k > most || (k == most && tighter) {
+                most = k;
+                chosen = Some((j, refit, e));
             }
         }
-        if best.1 > 0 {
-            skip = Some(best.1 - 1);
-            pose = best.2;
+        if let Some((j, refit, _)) = chosen {
+            skip = Some(j);
+            pose = refit;
         }
     }
-    let mut confirmed: Vec<(usize, usize, f64)> = Vec::new(); // (cand, marker, radius)
-    for (i, &(c, m, _, r)) in matches.iter().enumerate() {
-        if Some(i) != skip && residual(&pose, c, m) <= r {
-            confirmed.push((c, m, r));
-        }
-    }
-    // Visibility: a confirmation's half-maximum blob over its predicted
-    // (foreshortened) disc, against the median of that ratio over the
-    // confirmations (the marks of one image share blur and appearance):
-    // below `min_visible_fraction` of it, the mark is more than half hidden
-    // (not visible by the labels' rule), whatever its size.
+    let confirmed = matches
+        .iter()
+        .enumerate()
+        .filter(|&(i, x)| Some(i) != skip && scene.confirms(&pose, x))
+        .map(|(_, x)| *x)
+        .collect();
+    (pose, confirmed)
+}
+
+/// `set` without its `j`-th element.
+fn without(set: &[Match], j: usize) -> Vec<Match> {
+    set.iter()
+        .enumerate()
+        .filter(|&(i, _)| i != j)
+        .map(|(_, x)| *x)
+        .collect()
+}
+
+/// Step 3, the visibility gate: a confirmation's half-maximum blob over its
+/// predicted (foreshortened) disc, against the median of that share over
+/// the confirmations (the marks of one image share blur and appearance):
+/// below `min_visible_fraction` of it, the mark is more than half hidden
+/// (not visible by the labels' rule), whatever its size. Needs
+/// [`MIN_SHARES_FOR_MEDIAN`] measured blobs; otherwise nothing is dropped.
+fn visibility_gate(scene: &Scene, pose: &Isometry3<f64>, confirmed: Vec<Match>) -> Vec<Match> {
     let shown: Vec<Option<f64>> = confirmed
         .iter()
-        .map(|&(c, m, _)| {
-            let blob = candidates[c].candidate.half_max_blob?;
-            Some(blob.area_px / view(constellation, &pose, m).area)
+        .map(|x| {
+            let blob = scene.candidates[x.candidate].candidate.half_max_blob?;
+            Some(blob.area_px / view(scene.constellation, pose, x.marker).area)
         })
         .collect();
     let mut known: Vec<f64> = shown.iter().flatten().copied().collect();
-    if known.len() >= 3 {
-        known.sort_by(f64::total_cmp);
-        let floor = params.min_visible_fraction * known[known.len() / 2];
-        confirmed = confirmed
-            .into_iter()
-            .zip(&shown)
-            .filter(|(_, s)| s.is_none_or(|v| v >= floor))
-            .map(|(x, _)| x)
-            .collect();
+    if known.len() < MIN_SHARES_FOR_MEDIAN {
+        return confirmed;
     }
-    if confirmed.len() < 4 {
-        return Err(Refusal::TooFewConfirmed(confirmed.len()));
-    }
-    // Leave-one-out (with 5 or more confirmations; with 4, three points
-    // fix the pose exactly and the prediction of the fourth is too noisy
-    // to judge, except for a clipped mark, see below): each confirmation
-    // must also be predicted, within
-    // `gather_factor` times its radius, by the pose fitted to the others (so
-    // no single point, e.g. the fragment of an occluded mark, drags the pose
-    // onto itself).
-    let all: Vec<Correspondence> = confirmed
-        .iter()
-        .map(|&(c, m, _)| Correspondence {
-            marker: m,
-            pixel: candidates[c].candidate.centre_px,
-        })
-        .collect();
-    // A clipped mark's centre (from the arc of its outline) is checked
-    // this way whenever the others can fix a pose, and must lie within its
-    // confirmation radius of their prediction: an arc fit over little more
-    // than half the outline can be off by a pixel or more.
-    let loo_ok: Vec<bool> = (0..confirmed.len())
-        .map(|i| {
-            let (c, m, r) = confirmed[i];
-            let cut = candidates[c].candidate.cut;
-            if confirmed.len() < 5 && cut.is_none() {
-                return true;
-            }
-            let others: Vec<Correspondence> = all
-                .iter()
-                .enumerate()
-                .filter(|(j, _)| *j != i)
-                .map(|(_, c)| *c)
-                .collect();
-            let reach = if cut.is_some() {
-                r
-            } else {
-                params.gather_factor * r
-            };
-            refine_minimal(constellation, &others, &pose).is_some_and(|p| {
-                let q: Point3<f64> = p * constellation.markers[m].position_mm;
-                let seen = |q: &Point2<f64>| {
-                    cut.is_none_or(|cut| cut.seen_side_px(q) >= params.cut_margin_px)
-                };
-                cam.project(&q).is_some_and(|q| {
-                    (q - candidates[c].candidate.centre_px).norm() <= reach && seen(&q)
-                })
-            })
-        })
-        .collect();
-    let confirmed: Vec<(usize, usize, f64)> = confirmed
+    known.sort_by(f64::total_cmp);
+    let floor = scene.params.min_visible_fraction * known[known.len() / 2];
+    confirmed
         .into_iter()
-        .zip(&loo_ok)
-        .filter(|(_, ok)| **ok)
+        .zip(&shown)
+        .filter(|(_, s)| s.is_none_or(|v| v >= floor))
         .map(|(x, _)| x)
+        .collect()
+}
+
+/// Step 4, leave-one-out: with [`MIN_FOR_LEAVE_ONE_OUT`] or more
+/// confirmations, each must also be predicted, within `gather_factor`
+/// times its radius, by the exact pose fitted to the others (so no single
+/// point, e.g. the fragment of an occluded mark, drags the pose onto
+/// itself). A *clipped* mark's centre (from the arc of its outline) is
+/// checked whenever the others can fix a pose, more strictly: within its
+/// confirmation radius (an arc fit over little more than half the outline
+/// can be off by a pixel or more), and that pose must put the centre on
+/// the seen side of the cut by `cut_margin_px`.
+fn leave_one_out(scene: &Scene, pose: &Isometry3<f64>, confirmed: Vec<Match>) -> Vec<Match> {
+    let (c, params) = (scene.constellation, scene.params);
+    let all = scene.correspondences(&confirmed, false);
+    let predicted_by_others = |i: usize| -> bool {
+        let x = &confirmed[i];
+        let candidate = &scene.candidates[x.candidate].candidate;
+        let cut = candidate.cut;
+        if confirmed.len() < MIN_FOR_LEAVE_ONE_OUT && cut.is_none() {
+            return true;
+        }
+        let others: Vec<Correspondence> = all
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .map(|(_, c)| *c)
+            .collect();
+        let reach = if cut.is_some() {
+            x.radius_px
+        } else {
+            params.gather_factor * x.radius_px
+        };
+        let seen =
+            |q: &Point2<f64>| cut.is_none_or(|cut| cut.seen_side_px(q) >= params.cut_margin_px);
+        refine_minimal(c, &others, pose).is_some_and(|p| {
+            c.expected_mark(&p, x.marker)
+                .centre_px
+                .is_some_and(|q| (q - candidate.centre_px).norm() <= reach && seen(&q))
+        })
+    };
+    let ok: Vec<bool> = (0..confirmed.len()).map(predicted_by_others).collect();
+    confirmed
+        .into_iter()
+        .zip(ok)
+        .filter(|(_, ok)| *ok)
+        .map(|(x, _)| x)
+        .collect()
+}
+
+/// Step 5, anchoring: the pose is refitted on the confirmations whose
+/// candidates the filter kept (at least [`MIN_CONFIRMED`] of them); a
+/// doubted candidate stays a confirmation (is *recovered*) only where that
+/// pose predicts it within its radius. A *thin* hypothesis rests on
+/// [`ANCHORS`] kept candidates: they fix the pose exactly, so only the
+/// doubted marks can check it. Each must then lie where that exact pose
+/// predicts it (no fit bends to it), at least [`MIN_CONFIRMED`] must be
+/// confirmed and at most `thin_max_unconfirmed` expected markers may go
+/// unconfirmed; the pose is then refitted on all of them.
+fn anchor(
+    scene: &Scene,
+    pose: Isometry3<f64>,
+    confirmed: Vec<Match>,
+    expected: usize,
+) -> Result<(Isometry3<f64>, Vec<Match>), Refusal> {
+    let params = scene.params;
+    let kept = scene.correspondences(&confirmed, true);
+    let thin = kept.len() == ANCHORS;
+    let too_sparse = |set: &[Match]| expected > set.len() + params.thin_max_unconfirmed;
+    if kept.len() < ANCHORS || (thin && too_sparse(&confirmed)) {
+        return Err(Refusal::TooFewConfirmed(kept.len()));
+    }
+    let pose = if thin {
+        refine_minimal(scene.constellation, &kept, &pose)
+            .ok_or_else(|| Refusal::Pose("the three kept marks fit no physical pose".into()))?
+    } else {
+        scene.refit(&kept, &pose)?
+    };
+    let confirmed: Vec<Match> = confirmed
+        .into_iter()
+        .filter(|x| scene.candidates[x.candidate].kept || scene.confirms(&pose, x))
         .collect();
-    if confirmed.len() < 4 {
+    if !thin {
+        return Ok((pose, confirmed));
+    }
+    // Still thin enough? Then the pose uses every confirmation.
+    if confirmed.len() < MIN_CONFIRMED || too_sparse(&confirmed) {
         return Err(Refusal::TooFewConfirmed(confirmed.len()));
     }
-    let correspondences = |set: &[(usize, usize, f64)], kept_only: bool| -> Vec<Correspondence> {
-        set.iter()
-            .filter(|&&(c, _, _)| !kept_only || candidates[c].kept)
-            .map(|&(c, m, _)| Correspondence {
-                marker: m,
-                pixel: candidates[c].candidate.centre_px,
-            })
-            .collect()
-    };
-    // The pose rests on kept candidates only: at least 4 of them. A
-    // candidate the filter did not keep is reported (recovered) only when
-    // that pose predicts it within its radius.
-    let kept_corr = correspondences(&confirmed, true);
-    // A thin hypothesis: three kept candidates fix the pose exactly, so
-    // only marks the filter doubted can check it. Each must then lie where
-    // that exact pose predicts it (no fit bends to it), and at most
-    // `thin_max_unconfirmed` expected markers may go unconfirmed.
-    let thin = kept_corr.len() == 3;
-    if kept_corr.len() < 3 || (thin && expected > confirmed.len() + params.thin_max_unconfirmed) {
-        return Err(Refusal::TooFewConfirmed(kept_corr.len()));
+    let pose = scene.refit(&scene.correspondences(&confirmed, false), &pose)?;
+    Ok((pose, confirmed))
+}
+
+/// Step 6, tightening: the confirmations' reprojection RMS must stay below
+/// `max_rms_fraction` of their mean radius. With
+/// [`MIN_FOR_LEAVE_ONE_OUT`] or more, when it does not, one confirmation
+/// (typically the fragment of a partly hidden mark, still inside its
+/// radius) may be dragging the pose: the tightest refit on the kept
+/// candidates without one of them stands in if it passes and keeps the
+/// rest inside their radii. Returns the pose, the confirmations and their
+/// RMS.
+fn tighten(
+    scene: &Scene,
+    pose: Isometry3<f64>,
+    confirmed: Vec<Match>,
+) -> Result<(Isometry3<f64>, Vec<Match>, f64), Refusal> {
+    let rms = scene.rms(&pose, &confirmed);
+    if rms <= scene.rms_limit(&confirmed) {
+        return Ok((pose, confirmed, rms));
     }
-    if thin {
-        match refine_minimal(constellation, &kept_corr, &pose) {
-            Some(p) => pose = p,
-            None => {
-                return Err(Refusal::Pose(
-                    "the three kept marks fit no physical pose".into(),
-                ));
-            }
-        }
-    } else {
-        match refine(constellation, &kept_corr, &pose, &options) {
-            Ok(est) => pose = est.object_to_camera,
-            Err(e) => return Err(Refusal::Pose(e.to_string())),
-        }
-    }
-    let mut confirmed: Vec<(usize, usize, f64)> = confirmed
-        .into_iter()
-        .filter(|&(c, m, r)| candidates[c].kept || residual(&pose, c, m) <= r)
-        .collect();
-    if thin {
-        // Still thin enough? Then the pose uses every confirmation.
-        if confirmed.len() < 4 || expected > confirmed.len() + params.thin_max_unconfirmed {
-            return Err(Refusal::TooFewConfirmed(confirmed.len()));
-        }
-        match refine(
-            constellation,
-            &correspondences(&confirmed, false),
-            &pose,
-            &options,
-        ) {
-            Ok(est) => pose = est.object_to_camera,
-            Err(e) => return Err(Refusal::Pose(e.to_string())),
-        }
-    }
-    let fit_rms = |pose: &Isometry3<f64>, set: &[(usize, usize, f64)]| -> f64 {
-        let sum: f64 = set
-            .iter()
-            .map(|&(c, m, _)| residual(pose, c, m).powi(2))
-            .sum();
-        (sum / set.len().max(1) as f64).sqrt()
-    };
-    let mut rms = fit_rms(&pose, &confirmed);
-    let limit = |set: &[(usize, usize, f64)]| {
-        params.max_rms_fraction * set.iter().map(|x| x.2).sum::<f64>() / set.len().max(1) as f64
-    };
-    // Too loose with 5 or more: one confirmation (typically the fragment of
-    // a partly hidden mark, still inside its radius) may be dragging the
-    // pose. Refit without each in turn; keep the tightest fit if it passes.
-    if rms > limit(&confirmed) && confirmed.len() >= 5 {
-        let mut best: Option<(f64, usize, Isometry3<f64>)> = None;
-        for j in 0..confirmed.len() {
-            let mut rest = confirmed.clone();
-            rest.remove(j);
-            let corr = correspondences(&rest, true);
-            if corr.len() < 4 {
-                continue;
-            }
-            let Ok(est) = refine(constellation, &corr, &pose, &options) else {
-                continue;
-            };
-            let e = fit_rms(&est.object_to_camera, &rest);
-            if best.as_ref().is_none_or(|b| e < b.0) {
-                best = Some((e, j, est.object_to_camera));
-            }
-        }
-        if let Some((e, j, p)) = best {
-            let mut rest = confirmed.clone();
-            rest.remove(j);
-            let rest_ok = rest.iter().all(|&(c, m, r)| residual(&p, c, m) <= r);
-            if e <= limit(&rest) && rest_ok {
-                confirmed = rest;
-                pose = p;
-                rms = e;
-            }
-        }
-    }
-    if rms > limit(&confirmed) {
+    if confirmed.len() < MIN_FOR_LEAVE_ONE_OUT {
         return Err(Refusal::Inconsistent);
     }
-    if !constellation.working_range.admits(&pose) {
-        return Err(Refusal::OutOfRange);
+    // The tightest refit without one: (its RMS, the one left out, pose).
+    let mut best: Option<(f64, usize, Isometry3<f64>)> = None;
+    for j in 0..confirmed.len() {
+        let rest = without(&confirmed, j);
+        let kept = scene.correspondences(&rest, true);
+        if kept.len() < MIN_CONFIRMED {
+            continue;
+        }
+        let Ok(refit) = scene.refit(&kept, &pose) else {
+            continue;
+        };
+        let e = scene.rms(&refit, &rest);
+        if best.as_ref().is_none_or(|b| e < b.0) {
+            best = Some((e, j, refit));
+        }
     }
-    // The chance of each confirmation under the null (module docs), with
-    // the density of candidates around the hypothesis when they crowd there.
-    let window = footprint(constellation, &pose);
+    if let Some((e, j, refit)) = best {
+        let rest = without(&confirmed, j);
+        let rest_ok = rest.iter().all(|x| scene.confirms(&refit, x));
+        if e <= scene.rms_limit(&rest) && rest_ok {
+            return Ok((refit, rest, e));
+        }
+    }
+    Err(Refusal::Inconsistent)
+}
+
+/// Step 8, the acceptance test: the bound on the number of false alarms of
+/// a hypothesis whose refined pose `pose` the matches `confirmed` support
+/// (see the module docs), from the family size `family` and the P3P seeds
+/// `seeds` (discounted first).
+fn acceptance_bound(
+    scene: &Scene,
+    background: &Background,
+    pose: &Isometry3<f64>,
+    confirmed: &[Match],
+    expected: usize,
+    family: f64,
+    seeds: &[usize],
+) -> f64 {
+    let (c, params, candidates) = (scene.constellation, scene.params, scene.candidates);
+    // The chance of each confirmation under the null, with the density of
+    // candidates around the hypothesis when they crowd there.
+    let window = footprint(c, pose);
     // A confirmation is as strong as the fit is tight: the chance is that
     // of landing within `eps` of the prediction, `eps` the largest residual
     // of the confirmations (at least `precision_floor_px`, at most the
@@ -827,33 +715,34 @@ pub fn evidence(
     // confirmations in the bound.
     let eps = confirmed
         .iter()
-        .map(|&(c, m, _)| residual(&pose, c, m))
+        .map(|x| scene.residual(pose, x))
         .fold(params.precision_floor_px, f64::max);
+    // Each confirmation's reach: `eps`, at most its own radius.
+    let reach = |x: &Match| eps.min(x.radius_px);
+    use std::f64::consts::PI;
     // Three confirmations are discounted: the hypothesis' seeds (a P3P
     // pose sits on them by construction) first, then the strongest (by
     // their image-wide chance): the bound must hold whichever three anchor
     // the pose, so the weakest are the ones counted. The others could have
     // landed on any candidate near the hypothesis, themselves included.
-    let global = |&(c, _, r): &(usize, usize, f64)| -> f64 {
-        let e = eps.min(r);
-        background.density(candidates[c].score) * std::f64::consts::PI * e * e
+    let global = |x: &Match| {
+        let e = reach(x);
+        background.density(candidates[x.candidate].score) * PI * e * e
     };
-    let mut order: Vec<&(usize, usize, f64)> = confirmed.iter().collect();
+    let mut order: Vec<&Match> = confirmed.iter().collect();
     order.sort_by(|a, b| {
         seeds
-            .contains(&b.0)
-            .cmp(&seeds.contains(&a.0))
+            .contains(&b.candidate)
+            .cmp(&seeds.contains(&a.candidate))
             .then(global(a).total_cmp(&global(b)))
     });
-    let anchors: Vec<usize> = order[..3].iter().map(|x| x.0).collect();
-    let ln_chances: f64 = order[3..]
+    let anchors: Vec<usize> = order[..ANCHORS].iter().map(|x| x.candidate).collect();
+    let ln_chances: f64 = order[ANCHORS..]
         .iter()
-        .map(|&&(c, _, r)| {
-            let rho = background.density_near(candidates[c].score, &window, &anchors);
-            let e = eps.min(r);
-            (1.0 - (-rho * std::f64::consts::PI * e * e).exp())
-                .max(1e-300)
-                .ln()
+        .map(|x| {
+            let rho = background.density_near(candidates[x.candidate].score, &window, &anchors);
+            let e = reach(x);
+            (1.0 - (-rho * PI * e * e).exp()).max(MIN_CHANCE).ln()
         })
         .sum();
     // Each confirmation's shape: the ellipse its blob draws against the
@@ -867,187 +756,20 @@ pub fn evidence(
     let ln_shapes: f64 = if complete {
         confirmed
             .iter()
-            .map(|&(c, m, _)| {
-                shape_chance(constellation, params, candidates, &pose, &window, c, m).ln()
-            })
+            .map(|x| shape_chance(c, params, candidates, pose, &window, x.candidate, x.marker).ln())
             .sum()
     } else {
         0.0
     };
     let ln_chances = ln_chances + ln_shapes;
-    let c = confirmed.len() - 3;
+    let further = confirmed.len() - ANCHORS;
     let f = params.null_admissible_rate.unwrap_or(1.0);
     let ln_nfa = family.max(1.0).ln()
         + f.ln()
         + (confirmed.len() as f64).ln()
-        + ln_choose(expected.max(confirmed.len()) - 3, c)
+        + ln_choose(expected.max(confirmed.len()) - ANCHORS, further)
         + ln_chances;
-    Ok(Verified {
-        object_to_camera: pose,
-        matches: confirmed.iter().map(|&(c, m, _)| (c, m)).collect(),
-        reprojection_rms_px: rms,
-        nfa: ln_nfa.exp(),
-        family,
-        expected,
-    })
-}
-
-/// How a marker appears under a pose: its projected diameter `d` (pixels),
-/// the cosine of its viewing angle (clamped to `[0.05, 1]`) and the area of
-/// its foreshortened disc (pixels).
-struct View {
-    d: f64,
-    cos_view: f64,
-    area: f64,
-}
-
-fn view(constellation: &Constellation, pose: &Isometry3<f64>, m: usize) -> View {
-    let marker = &constellation.markers[m];
-    let p: Point3<f64> = pose * marker.position_mm;
-    let n = pose.rotation * marker.normal.into_inner();
-    let d = constellation.camera.fx * constellation.marker.diameter_mm / p.z;
-    let cos_view = (-n.dot(&p.coords.normalize())).clamp(0.05, 1.0);
-    View {
-        d,
-        cos_view,
-        area: std::f64::consts::FRAC_PI_4 * d * d * cos_view,
-    }
-}
-
-/// The ellipse a pose predicts for marker `m`'s disc: `(minor over major
-/// axis, major-axis direction in radians from the image's x axis towards
-/// y)`, from the projections of the disc's rim at its two in-plane axes
-/// (distortion included, locally affine). `None` for a mark behind the
-/// camera.
-pub fn predicted_shape(
-    constellation: &Constellation,
-    pose: &Isometry3<f64>,
-    m: usize,
-) -> Option<(f64, f64)> {
-    let cam = &constellation.camera;
-    let marker = &constellation.markers[m];
-    let n = marker.normal.into_inner();
-    let helper = if n.x.abs() < 0.9 {
-        nalgebra::Vector3::x()
-    } else {
-        nalgebra::Vector3::y()
-    };
-    let u = n.cross(&helper).normalize();
-    let v = n.cross(&u);
-    let r = 0.5 * constellation.marker.diameter_mm;
-    let at = |d: nalgebra::Vector3<f64>| -> Option<Point2<f64>> {
-        let p: Point3<f64> = pose * (marker.position_mm + d);
-        if p.z <= 0.0 { None } else { cam.project(&p) }
-    };
-    let a = (at(u * r)? - at(-u * r)?) * 0.5;
-    let b = (at(v * r)? - at(-v * r)?) * 0.5;
-    // Covariance of the rim: M M^T with M = [a b].
-    let (sxx, syy, sxy) = (
-        a.x * a.x + b.x * b.x,
-        a.y * a.y + b.y * b.y,
-        a.x * a.y + b.x * b.y,
-    );
-    let tr = sxx + syy;
-    let disc = ((sxx - syy).powi(2) + 4.0 * sxy * sxy).sqrt();
-    let major = 0.5 * (tr + disc);
-    if major <= 0.0 {
-        return None;
-    }
-    let ratio = ((0.5 * (tr - disc)).max(0.0) / major).sqrt();
-    Some((ratio, 0.5 * (2.0 * sxy).atan2(sxx - syy)))
-}
-
-/// The measured ellipse of a candidate for the shape evidence: the
-/// half-maximum blob's axis ratio and major-axis direction (`None` when
-/// not measured, or for a clipped candidate, whose blob the cut flattens).
-fn measured_shape(c: &itertag_core::Candidate) -> Option<(f64, f64)> {
-    if c.cut.is_some() {
-        return None;
-    }
-    let blob = c.half_max_blob?;
-    Some((blob.axis_ratio, blob.major_axis_rad?))
-}
-
-/// The angle between two axes (directions modulo pi), radians.
-fn axis_angle(a: f64, b: f64) -> f64 {
-    let d = (a - b).rem_euclid(std::f64::consts::PI);
-    d.min(std::f64::consts::PI - d)
-}
-
-/// The chance, under the null, that the candidate at a prediction has a
-/// shape as close to the ellipse `pose` predicts for marker `m` as
-/// candidate `c`'s. Evidence only where the prediction is elongated (axis
-/// ratio below `shape_evidence_round`), the mark large enough to measure
-/// (`shape_min_diameter_px`), and `c`'s blob agrees with it (axis
-/// ratios within `shape_evidence_ratio`, major axes within
-/// `shape_evidence_angle_deg`); otherwise 1. The chance is the share of
-/// the image's candidates whose major axis lies within the angle (one
-/// without a measured shape counts as agreeing). The filter's features
-/// are rotation invariant, so a candidate's direction says nothing of its
-/// score: the share over all candidates holds for those as strong as `c`,
-/// and it bounds the chance of the joint event (direction and ratio).
-fn shape_chance(
-    constellation: &Constellation,
-    params: &VerifyParams,
-    candidates: &[ScoredCandidate],
-    pose: &Isometry3<f64>,
-    window: &Window,
-    c: usize,
-    m: usize,
-) -> f64 {
-    if !params.shape_evidence {
-        return 1.0;
-    }
-    let Some(predicted) = predicted_shape(constellation, pose, m) else {
-        return 1.0;
-    };
-    // Too small a mark, or too round a prediction: its direction is noise.
-    if predicted.0 >= params.shape_evidence_round
-        || view(constellation, pose, m).d < params.shape_min_diameter_px
-    {
-        return 1.0;
-    }
-    let tolerance = params.shape_evidence_angle_deg.to_radians();
-    let agrees = measured_shape(&candidates[c].candidate).is_some_and(|s| {
-        (s.0 - predicted.0).abs() <= params.shape_evidence_ratio
-            && axis_angle(s.1, predicted.1) <= tolerance
-    });
-    if !agrees {
-        return 1.0;
-    }
-    let is_aligned = |o: &&ScoredCandidate| {
-        measured_shape(&o.candidate).is_none_or(|s| axis_angle(s.1, predicted.1) <= tolerance)
-    };
-    let share = |population: &[&ScoredCandidate]| {
-        let aligned = population.iter().filter(|o| is_aligned(o)).count();
-        aligned.max(1) as f64 / population.len().max(1) as f64
-    };
-    let all: Vec<&ScoredCandidate> = candidates.iter().collect();
-    // Where the hypothesis lies, its own confirmations included: another
-    // part's marks (or a dotted pattern) share one viewing geometry, so
-    // their shapes agree with each other and with a pose fitted to them,
-    // which the image-wide share cannot see.
-    let near: Vec<&ScoredCandidate> = candidates
-        .iter()
-        .filter(|o| window.contains(&o.candidate.centre_px))
-        .collect();
-    share(&all).max(share(&near))
-}
-
-/// How round a candidate's half-maximum profile is: the larger of the
-/// window's half-maximum axis ratio (lowered when a neighbouring blob falls
-/// in the window) and the connected blob's (lowered when noise cuts a faint
-/// mark's blob apart). A fragment of a hidden mark is flat in both. For a
-/// clipped candidate, the ellipse through its visible arc (the mark's
-/// outline, where the cut flattens the blob): its centre is then held to
-/// the stricter leave-one-out and seen-side rules instead.
-fn half_max_roundness(c: &itertag_core::Candidate) -> f64 {
-    if let Some(ratio) = c.cut.and_then(|cut| cut.axis_ratio) {
-        return ratio;
-    }
-    let window = c.features.half_max_axis_ratio;
-    c.half_max_blob
-        .map_or(window, |blob| blob.axis_ratio.max(window))
+    ln_nfa.exp()
 }
 
 /// The candidate nearest `q` within `radius` that passes the size and shape
@@ -1074,79 +796,419 @@ fn nearest_candidate(
     best
 }
 
-/// Measures `f` of the acceptance test: over `trials` random triples of
-/// image points each given a random ordered triple of markers, the mean
-/// number of P3P poses that are physical (in front, those marks facing the
-/// camera) and admitted by the working range. The points are drawn as
-/// clutter that looks like a part would: uniformly within a square the
-/// size of the constellation's image at mid working distance, placed
-/// uniformly on the image, at least 10 px apart (another part's marks or a
-/// dotted pattern; uniform points over the whole image would rarely admit
-/// a pose, and would understate `f` tens of times). Seeded; a floor of
-/// `1 / trials` keeps it positive.
-pub fn null_admissible_rate(constellation: &Constellation, trials: usize, seed: u64) -> f64 {
-    let mut rng = itertag_core::Rng::for_stream(seed, 0xadd1);
-    let cam = &constellation.camera;
-    let n = constellation.markers.len();
-    let w = &constellation.working_range;
-    let span = constellation
-        .markers
-        .iter()
-        .flat_map(|a| {
-            constellation
-                .markers
-                .iter()
-                .map(move |b| (a.position_mm - b.position_mm).norm())
-        })
-        .fold(0.0, f64::max);
-    let (width, height) = (f64::from(cam.width) - 1.0, f64::from(cam.height) - 1.0);
-    let side = (cam.fx * span / (0.5 * (w.distance_mm[0] + w.distance_mm[1])))
-        .clamp(20.0, width.min(height));
-    let mut admitted = 0usize;
-    let mut done = 0usize;
-    while done < trials {
-        let (x0, y0) = (rng.range(0.0, width - side), rng.range(0.0, height - side));
-        let pts: Vec<Point2<f64>> = (0..3)
-            .map(|_| Point2::new(x0 + rng.range(0.0, side), y0 + rng.range(0.0, side)))
-            .collect();
-        if (pts[0] - pts[1]).norm() < 10.0
-            || (pts[1] - pts[2]).norm() < 10.0
-            || (pts[0] - pts[2]).norm() < 10.0
-        {
-            continue;
+#[cfg(test)]
+mod tests {
+    //! Each step on a hand-built scene: the pipe flange's 8 marks seen
+    //! head-on from 400 mm, a candidate exactly at each mark (unless a test
+    //! moves it), blobs the size the pose predicts.
+    use super::*;
+    use itertag_core::{Candidate, CandidateFeatures, Cut, HalfMaxBlob};
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+
+    fn flange() -> Constellation {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        Constellation::load(root.join("../../configs/pipe_flange.json")).expect("config")
+    }
+
+    /// Head-on at 400 mm, turned 20 degrees about the optical axis.
+    fn truth(c: &Constellation) -> Isometry3<f64> {
+        let roll = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 20f64.to_radians());
+        let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        let pose = Isometry3::from_parts(Translation3::new(5.0, -3.0, 400.0), roll * tilt);
+        if !c.working_range.admits(&pose) {
+            // The other way up: the marks' normal faces the camera.
+            let pose = Isometry3::from_parts(Translation3::new(5.0, -3.0, 400.0), roll);
+            assert!(c.working_range.admits(&pose), "test pose outside the range");
+            return pose;
         }
-        let a = rng.below(n);
-        let mut b = rng.below(n - 1);
-        if b >= a {
-            b += 1;
-        }
-        let mut c = rng.below(n - 2);
-        for taken in [a.min(b), a.max(b)] {
-            if c >= taken {
-                c += 1;
-            }
-        }
-        done += 1;
-        let triple = [
-            Correspondence {
-                marker: a,
-                pixel: pts[0],
+        pose
+    }
+
+    /// A kept, mark-like candidate at `centre` for marker `m` under `pose`.
+    fn candidate(
+        c: &Constellation,
+        pose: &Isometry3<f64>,
+        m: usize,
+        offset: (f64, f64),
+    ) -> ScoredCandidate {
+        let q = c.expected_mark(pose, m).centre_px.expect("in front");
+        let area = view(c, pose, m).area;
+        ScoredCandidate {
+            candidate: Candidate {
+                centre_px: Point2::new(q.x + offset.0, q.y + offset.1),
+                area_px: area.round() as usize,
+                bbox_px: [q.x as i32 - 3, q.y as i32 - 3, 7, 7],
+                features: CandidateFeatures {
+                    half_max_axis_ratio: 1.0,
+                    ..CandidateFeatures::default()
+                },
+                half_max_blob: Some(HalfMaxBlob {
+                    axis_ratio: 1.0,
+                    area_px: area,
+                    major_axis_rad: None,
+                }),
+                cut: None,
             },
-            Correspondence {
-                marker: b,
-                pixel: pts[1],
-            },
-            Correspondence {
-                marker: c,
-                pixel: pts[2],
-            },
-        ];
-        if let Ok(poses) = itertag_pose::p3p(constellation, &triple) {
-            admitted += poses
-                .iter()
-                .filter(|p| constellation.working_range.admits(p))
-                .count();
+            score: 0.9,
+            kept: true,
         }
     }
-    (admitted as f64 / trials as f64).max(1.0 / trials as f64)
+
+    /// A candidate at every mark, exactly.
+    fn exact(c: &Constellation, pose: &Isometry3<f64>) -> Vec<ScoredCandidate> {
+        (0..c.markers.len())
+            .map(|m| candidate(c, pose, m, (0.0, 0.0)))
+            .collect()
+    }
+
+    /// Candidate `k` matched to marker `k`, with the radius the params give.
+    fn matched(scene: &Scene, pose: &Isometry3<f64>, ks: &[usize]) -> Vec<Match> {
+        ks.iter()
+            .map(|&k| Match {
+                candidate: k,
+                marker: k,
+                residual_px: 0.0,
+                radius_px: scene
+                    .params
+                    .confirmation_radius(view(scene.constellation, pose, k).d),
+            })
+            .collect()
+    }
+
+    fn markers(set: &[Match]) -> Vec<usize> {
+        set.iter().map(|x| x.marker).collect()
+    }
+
+    #[test]
+    fn gathering_finds_every_mark_from_a_nearby_pose_and_refines_onto_them() {
+        let c = flange();
+        let pose = truth(&c);
+        let candidates = exact(&c, &pose);
+        let params = VerifyParams::default();
+        let scene = Scene {
+            constellation: &c,
+            params: &params,
+            candidates: &candidates,
+        };
+        // 0.5 mm off: about 1.1 px, inside the first round's reach (2.25 px).
+        let start = Translation3::new(0.5, 0.25, 0.0) * pose;
+        let g = gather(&scene, &start).expect("gathered");
+        assert_eq!(g.expected, 8);
+        assert_eq!(markers(&g.matches), (0..8).collect::<Vec<_>>());
+        assert!(g.matches.iter().all(|x| x.candidate == x.marker));
+        assert!(scene.rms(&g.pose, &g.matches) < 1e-3);
+    }
+
+    #[test]
+    fn gathering_refuses_fewer_than_four_matches_and_oversized_candidates() {
+        let c = flange();
+        let pose = truth(&c);
+        let params = VerifyParams::default();
+        let mut candidates = exact(&c, &pose);
+        // Five marks 10 px away (outside any reach), one three times the
+        // predicted disc's area (the gate allows twice).
+        for s in &mut candidates[..5] {
+            s.candidate.centre_px.x += 10.0;
+        }
+        candidates[5].candidate.area_px *= 3;
+        let scene = Scene {
+            constellation: &c,
+            params: &params,
+            candidates: &candidates,
+        };
+        assert_eq!(
+            gather(&scene, &pose).map(|g| g.matches.len()).unwrap_err(),
+            Refusal::TooFewConfirmed(2)
+        );
+    }
+
+    #[test]
+    fn a_match_dragging_the_pose_is_dropped_and_the_others_confirm() {
+        let c = flange();
+        let pose = truth(&c);
+        let params = VerifyParams::default();
+        let mut candidates = exact(&c, &pose);
+        // Mark 0's candidate 2 px off: inside the gathering reach, outside
+        // its 0.75 px confirmation radius.
+        candidates[0].candidate.centre_px.x += 2.0;
+        let scene = Scene {
+            constellation: &c,
+            params: &params,
+            candidates: &candidates,
+        };
+        let all = matched(&scene, &pose, &(0..8).collect::<Vec<_>>());
+        // The fit to all eight is dragged towards the bad one.
+        let dragged = scene
+            .refit(&scene.correspondences(&all, false), &pose)
+            .expect("fit");
+        assert!(!scene.confirms(&dragged, &all[0]));
+        let (fixed, confirmed) = drop_dragging_match(&scene, dragged, &all);
+        assert_eq!(markers(&confirmed), (1..8).collect::<Vec<_>>());
+        // No refit confirms more than the seven: the pose stays (ties go
+        // to a refit only once one confirmed more).
+        assert_eq!(fixed, dragged);
+        // From a pose that confirms none (0.8 px off everywhere), the
+        // refit without the bad match confirms the seven and is taken.
+        let off = Translation3::new(0.4, 0.0, 0.0) * pose;
+        let (refit, confirmed) = drop_dragging_match(&scene, off, &all);
+        assert_eq!(markers(&confirmed), (1..8).collect::<Vec<_>>());
+        assert!(scene.rms(&refit, &confirmed) < 1e-3);
+        // With every match good, nothing is dropped.
+        let good = exact(&c, &pose);
+        let scene = Scene {
+            candidates: &good,
+            ..scene
+        };
+        let (_, confirmed) = drop_dragging_match(&scene, pose, &all);
+        assert_eq!(confirmed.len(), 8);
+    }
+
+    #[test]
+    fn the_visibility_gate_drops_a_sliver_and_needs_three_blobs_to_judge() {
+        let c = flange();
+        let pose = truth(&c);
+        let params = VerifyParams::default();
+        let mut candidates = exact(&c, &pose);
+        // Mark 3's blob covers 30% of its disc (the median share is 1).
+        if let Some(b) = candidates[3].candidate.half_max_blob.as_mut() {
+            b.area_px *= 0.3;
+        }
+        let scene = Scene {
+            constellation: &c,
+            params: &params,
+            candidates: &candidates,
+        };
+        let all = matched(&scene, &pose, &(0..8).collect::<Vec<_>>());
+        let kept = visibility_gate(&scene, &pose, all.clone());
+        assert_eq!(markers(&kept), vec![0, 1, 2, 4, 5, 6, 7]);
+        // Blobs measured on two candidates only: no median, nothing dropped.
+        let mut unmeasured = candidates.clone();
+        for s in unmeasured.iter_mut().skip(4) {
+            s.candidate.half_max_blob = None;
+        }
+        unmeasured[0].candidate.half_max_blob = None;
+        unmeasured[1].candidate.half_max_blob = None;
+        let scene = Scene {
+            candidates: &unmeasured,
+            ..scene
+        };
+        assert_eq!(visibility_gate(&scene, &pose, all).len(), 8);
+    }
+
+    #[test]
+    fn leave_one_out_drops_a_mark_the_others_do_not_predict() {
+        let c = flange();
+        let pose = truth(&c);
+        let params = VerifyParams::default();
+        let mut candidates = exact(&c, &pose);
+        // 3 px off: beyond gather_factor (3) times its 0.75 px radius.
+        candidates[6].candidate.centre_px.y += 3.0;
+        let scene = Scene {
+            constellation: &c,
+            params: &params,
+            candidates: &candidates,
+        };
+        let all = matched(&scene, &pose, &(0..8).collect::<Vec<_>>());
+        let kept = leave_one_out(&scene, &pose, all.clone());
+        assert_eq!(markers(&kept), vec![0, 1, 2, 3, 4, 5, 7]);
+        // With four, the three others fix the pose exactly: not judged.
+        let four = matched(&scene, &pose, &[0, 2, 4, 6]);
+        assert_eq!(leave_one_out(&scene, &pose, four).len(), 4);
+    }
+
+    #[test]
+    fn a_clipped_mark_must_lie_on_the_seen_side_of_its_cut() {
+        let c = flange();
+        let pose = truth(&c);
+        let params = VerifyParams::default();
+        let mut candidates = exact(&c, &pose);
+        let centre = candidates[2].candidate.centre_px;
+        // A cut 1 px from the centre (less than cut_margin_px, 1.5 px).
+        let near = Cut {
+            point_px: Point2::new(centre.x - 1.0, centre.y),
+            normal: [1.0, 0.0],
+            axis_ratio: Some(1.0),
+        };
+        candidates[2].candidate.cut = Some(near);
+        let scene = Scene {
+            constellation: &c,
+            params: &params,
+            candidates: &candidates,
+        };
+        let four = matched(&scene, &pose, &[0, 2, 4, 6]);
+        assert_eq!(
+            markers(&leave_one_out(&scene, &pose, four.clone())),
+            vec![0, 4, 6]
+        );
+        // 3 px away from the cut: seen, kept.
+        let mut far = candidates.clone();
+        far[2].candidate.cut = Some(Cut {
+            point_px: Point2::new(centre.x - 3.0, centre.y),
+            ..near
+        });
+        let scene = Scene {
+            candidates: &far,
+            ..scene
+        };
+        assert_eq!(leave_one_out(&scene, &pose, four).len(), 4);
+    }
+
+    #[test]
+    fn anchoring_rests_on_kept_candidates_and_recovers_doubted_ones_only_where_predicted() {
+        let c = flange();
+        let pose = truth(&c);
+        let params = VerifyParams::default();
+        let mut candidates = exact(&c, &pose);
+        // Marks 4-7 doubted by the filter; mark 7's candidate 1 px off
+        // (outside its radius).
+        for s in &mut candidates[4..] {
+            s.kept = false;
+            s.score = 0.1;
+        }
+        candidates[7].candidate.centre_px.x += 1.0;
+        let scene = Scene {
+            constellation: &c,
+            params: &params,
+            candidates: &candidates,
+        };
+        let all = matched(&scene, &pose, &(0..8).collect::<Vec<_>>());
+        let (p, kept) = anchor(&scene, pose, all.clone(), 8).expect("anchored");
+        assert_eq!(markers(&kept), (0..7).collect::<Vec<_>>());
+        assert!(scene.rms(&p, &kept) < 1e-6);
+        // Thin: three kept fix the pose; with 8 expected and 7 confirmed
+        // (at most 1 unconfirmed) it stands.
+        let mut thin = candidates.clone();
+        thin[3].kept = false;
+        let scene = Scene {
+            candidates: &thin,
+            ..scene
+        };
+        let (_, kept) = anchor(&scene, pose, all.clone(), 8).expect("thin anchored");
+        assert_eq!(kept.len(), 7);
+        // Thin with two expected marks unconfirmed: refused.
+        let six = matched(&scene, &pose, &[0, 1, 2, 3, 4, 5]);
+        assert!(matches!(
+            anchor(&scene, pose, six, 8),
+            Err(Refusal::TooFewConfirmed(_))
+        ));
+        // Two kept: nothing to rest on.
+        let mut two = thin.clone();
+        two[2].kept = false;
+        let scene = Scene {
+            candidates: &two,
+            ..scene
+        };
+        assert_eq!(
+            anchor(&scene, pose, all, 8).unwrap_err(),
+            Refusal::TooFewConfirmed(2)
+        );
+    }
+
+    #[test]
+    fn tightening_refuses_a_loose_fit_and_drops_one_match_that_loosens_it() {
+        let c = flange();
+        let pose = truth(&c);
+        let params = VerifyParams::default();
+        let candidates = exact(&c, &pose);
+        let scene = Scene {
+            constellation: &c,
+            params: &params,
+            candidates: &candidates,
+        };
+        let all = matched(&scene, &pose, &(0..8).collect::<Vec<_>>());
+        let (_, tight, rms) = tighten(&scene, pose, all.clone()).expect("tight");
+        assert_eq!(tight.len(), 8);
+        assert!(rms < 1e-9);
+        // Every candidate 0.6 px off in a pattern no pose absorbs: RMS 0.6
+        // px against a limit of 0.6 x 0.75 px.
+        let mut loose = candidates.clone();
+        for (k, s) in loose.iter_mut().enumerate() {
+            let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+            s.candidate.centre_px.x += 0.6 * sign;
+            s.candidate.centre_px.y += 0.6 * sign * if k % 4 < 2 { 1.0 } else { -1.0 };
+        }
+        let scene_loose = Scene {
+            candidates: &loose,
+            ..scene
+        };
+        assert_eq!(
+            tighten(&scene_loose, pose, all.clone()).unwrap_err(),
+            Refusal::Inconsistent
+        );
+        // One wide-radius match 3 px off loosens five: dropping it passes.
+        let mut one_off = candidates.clone();
+        one_off[4].candidate.centre_px.x += 3.0;
+        let scene_one = Scene {
+            candidates: &one_off,
+            ..scene
+        };
+        let mut five = matched(&scene_one, &pose, &[0, 1, 2, 3, 4]);
+        five[4].radius_px = 4.0;
+        let (_, rest, rms) = tighten(&scene_one, pose, five).expect("rescued");
+        assert_eq!(markers(&rest), vec![0, 1, 2, 3]);
+        assert!(rms < 1e-6);
+    }
+
+    #[test]
+    fn the_bound_falls_with_confirmations_and_rises_with_clutter() {
+        let c = flange();
+        let pose = truth(&c);
+        let params = VerifyParams::default();
+        let candidates = exact(&c, &pose);
+        let scene = Scene {
+            constellation: &c,
+            params: &params,
+            candidates: &candidates,
+        };
+        let background = Background::new(&c, &candidates);
+        let bound = |scene: &Scene, background: &Background, ks: &[usize]| {
+            let set = matched(scene, &pose, ks);
+            acceptance_bound(scene, background, &pose, &set, 8, 1000.0, &[])
+        };
+        let eight = bound(&scene, &background, &(0..8).collect::<Vec<_>>());
+        let five = bound(&scene, &background, &[0, 1, 2, 3, 4]);
+        assert!(eight < five, "{eight:e} vs {five:e}");
+        // 400 strong clutter candidates over the image: chance agreement
+        // is likelier.
+        let mut cluttered = candidates.clone();
+        for i in 0..400 {
+            let mut s = candidates[0].clone();
+            s.candidate.centre_px =
+                Point2::new((i % 20) as f64 * 35.0 + 10.0, (i / 20) as f64 * 28.0 + 10.0);
+            cluttered.push(s);
+        }
+        let crowded = Background::new(&c, &cluttered);
+        let scene_crowded = Scene {
+            candidates: &cluttered,
+            ..scene
+        };
+        let eight_crowded = bound(&scene_crowded, &crowded, &(0..8).collect::<Vec<_>>());
+        assert!(eight_crowded > eight, "{eight_crowded:e} vs {eight:e}");
+        // The bound scales with the family T.
+        let set = matched(&scene, &pose, &(0..8).collect::<Vec<_>>());
+        let t10 = acceptance_bound(&scene, &background, &pose, &set, 8, 10_000.0, &[]);
+        assert!((t10 / eight - 10.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn evidence_runs_every_step_and_accepts_a_clean_view() {
+        let c = flange();
+        let pose = truth(&c);
+        let params = VerifyParams::default();
+        let candidates = exact(&c, &pose);
+        let background = Background::new(&c, &candidates);
+        let v =
+            verify(&c, &params, &background, &candidates, &pose, 1000.0, &[]).expect("verified");
+        assert_eq!(v.matches.len(), 8);
+        assert_eq!(v.expected, 8);
+        assert!(v.nfa < params.max_false_alarms);
+        assert!(v.matches.iter().all(|x| x.residual_px < 1e-6));
+        // Three candidates only: refused with the count.
+        let four = candidates[..3].to_vec();
+        let background = Background::new(&c, &four);
+        assert_eq!(
+            verify(&c, &params, &background, &four, &pose, 1000.0, &[]).unwrap_err(),
+            Refusal::TooFewConfirmed(3)
+        );
+    }
 }

@@ -54,7 +54,7 @@ use std::path::Path;
 
 use itertag_core::pose::object_to_camera_from_rvec_tvec;
 use itertag_core::{Constellation, ScoredCandidate};
-use itertag_pipeline::verify::{Background, Refusal, VerifyParams, verify};
+use itertag_pipeline::verify::{Background, Match, Refusal, VerifyParams, verify};
 use itertag_pose::{Correspondence, PoseOptions, estimate};
 use serde::Deserialize;
 
@@ -125,8 +125,13 @@ fn shift_cuts(candidates: &[ScoredCandidate], by_px: f64) -> Vec<ScoredCandidate
 }
 
 /// Every reported mark lies within 2 px of its visible label.
-fn assert_right(c: &Constellation, f: &Fixture, matches: &[(usize, usize)]) {
-    for &(k, m) in matches {
+fn assert_right(c: &Constellation, f: &Fixture, matches: &[Match]) {
+    for &Match {
+        candidate: k,
+        marker: m,
+        ..
+    } in matches
+    {
         let id = c.markers[m].id;
         let truth = f.markers.iter().find(|t| t.id == id).expect("label");
         let centre = f.candidates[k].candidate.centre_px;
@@ -267,7 +272,7 @@ fn three_kept_marks_and_a_doubted_one_verify_as_a_thin_hypothesis() {
     assert_eq!(v.matches.len(), 4, "{:?}", v.matches);
     assert_right(&c, &f, &v.matches);
     assert!(
-        v.matches.iter().any(|&(k, _)| !f.candidates[k].kept),
+        v.matches.iter().any(|x| !f.candidates[x.candidate].kept),
         "the doubted mark is among the confirmations"
     );
     assert!(v.nfa < params.max_false_alarms, "{}", v.nfa);
@@ -331,13 +336,13 @@ fn clipped_mark_4_is_left_out_unless(
     let background = Background::new(&c, &f.candidates);
     let v = verify(&c, &params, &background, &f.candidates, &pose, family, &[])
         .expect("the four whole marks verify");
-    let ids: Vec<u32> = v.matches.iter().map(|&(_, m)| c.markers[m].id).collect();
+    let ids: Vec<u32> = v.matches.iter().map(|x| c.markers[x.marker].id).collect();
     assert_eq!(ids.len(), 4, "{ids:?}");
     assert!(!ids.contains(&4), "{ids:?}");
     assert_right(&c, &f, &v.matches);
     let altered = alter(&f.candidates);
     let v = verify(&c, &params, &background, &altered, &pose, family, &[]).expect("verifies");
-    assert!(v.matches.iter().any(|&(_, m)| c.markers[m].id == 4));
+    assert!(v.matches.iter().any(|x| c.markers[x.marker].id == 4));
 }
 
 #[test]
@@ -369,7 +374,7 @@ fn a_clipped_mark_is_judged_by_the_shape_of_its_arc() {
         let v = verify(&c, &params, &background, candidates, &pose, family, &[])
             .expect("the four whole marks verify");
         assert_right(&c, &f, &v.matches);
-        let mut ids: Vec<u32> = v.matches.iter().map(|&(_, m)| c.markers[m].id).collect();
+        let mut ids: Vec<u32> = v.matches.iter().map(|x| c.markers[x.marker].id).collect();
         ids.sort_unstable();
         ids
     };

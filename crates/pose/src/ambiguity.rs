@@ -18,7 +18,7 @@
 //! marks seen and with each single mark and each pair missing (as long as
 //! 4 remain), how often the margin falls below a tolerance.
 
-use nalgebra::{Isometry3, Point2, Point3};
+use nalgebra::{Isometry3, Point2};
 use serde::Serialize;
 
 use itertag_core::dataset::expected_visible_markers;
@@ -165,14 +165,8 @@ fn project_facing(
     pose: &Isometry3<f64>,
     out: &mut [Option<Point2<f64>>],
 ) {
-    for (slot, m) in out.iter_mut().zip(&constellation.markers) {
-        let p: Point3<f64> = pose * m.position_mm;
-        let n = pose.rotation * m.normal.into_inner();
-        *slot = if p.z > 0.0 && n.dot(&p.coords) < 0.0 {
-            constellation.camera.project(&p)
-        } else {
-            None
-        };
+    for (m, slot) in out.iter_mut().enumerate() {
+        *slot = constellation.expected_mark(pose, m).facing_centre();
     }
 }
 

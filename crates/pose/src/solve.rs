@@ -349,14 +349,13 @@ fn implausibility(
         return Some("not finite".into());
     }
     for c in c {
-        let m = &constellation.markers[c.marker];
-        let p: Point3<f64> = pose * m.position_mm;
-        if p.z <= 0.0 {
-            return Some(format!("marker {} behind the camera", m.id));
+        let id = constellation.markers[c.marker].id;
+        let expected = constellation.expected_mark(pose, c.marker);
+        if expected.camera_mm.z <= 0.0 {
+            return Some(format!("marker {id} behind the camera"));
         }
-        let n = pose.rotation * m.normal.into_inner();
-        if n.dot(&p.coords) >= 0.0 {
-            return Some(format!("marker {} would face away from the camera", m.id));
+        if !expected.facing {
+            return Some(format!("marker {id} would face away from the camera"));
         }
     }
     None

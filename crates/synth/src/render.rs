@@ -470,18 +470,20 @@ fn draw_marks(
             .any(|o| o.distance(x, y).0 < o.half_width)
     };
     let mut labels = Vec::with_capacity(constellation.markers.len());
-    for marker in &constellation.markers {
-        let p: Point3<f64> = pose * marker.position_mm;
-        let n = pose.rotation * marker.normal.into_inner();
-        let centre_px = cam.project(&p);
-        let facing = p.z > 0.0 && n.dot(&p.coords) < 0.0;
+    for (m, marker) in constellation.markers.iter().enumerate() {
+        let expected = constellation.expected_mark(pose, m);
+        let (p, n, centre_px) = (
+            expected.camera_mm,
+            expected.normal_camera,
+            expected.centre_px,
+        );
         let mut label = MarkerLabel {
             id: marker.id,
             centre_px,
             visible: false,
             difficult: false,
         };
-        let Some(c) = centre_px.filter(|_| facing) else {
+        let Some(c) = expected.facing_centre() else {
             labels.push(label);
             continue;
         };
@@ -495,7 +497,7 @@ fn draw_marks(
         let (bx0, bx1) = ((c.x - reach).floor() as i64, (c.x + reach).ceil() as i64);
         let (by0, by1) = ((c.y - reach).floor() as i64, (c.y + reach).ceil() as i64);
         // Size of a pixel on the mark's plane (worst case for foreshortening).
-        let cos_view = (-n.dot(&p.coords.normalize())).max(0.05);
+        let cos_view = expected.view_cosine().max(0.05);
         let footprint_mm = p.z / cam.fx.min(cam.fy) / cos_view;
         let (mut disc_samples, mut seen_samples) = (0usize, 0usize);
         // For `difficult`: the nearest disc sample hidden by a nearer face

@@ -1,0 +1,115 @@
+//! What the acceptance test knows of an image: how densely candidates lie,
+//! by score, over the image and around a hypothesis.
+
+use nalgebra::{Isometry3, Point2};
+
+use itertag_core::{Constellation, ScoredCandidate};
+
+use super::params::FOOTPRINT_MARGIN_DIAMETERS;
+
+/// Per-image facts the test needs: candidate densities by score.
+#[derive(Clone, Debug)]
+pub struct Background {
+    /// Candidate scores, best first.
+    sorted_scores: Vec<f64>,
+    /// Every candidate's centre and score, in candidate order.
+    points: Vec<(Point2<f64>, f64)>,
+    area_px: f64,
+}
+
+/// An image rectangle `[x0, x1] x [y0, y1]`, pixels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Window {
+    /// Left edge.
+    pub x0: f64,
+    /// Top edge.
+    pub y0: f64,
+    /// Right edge.
+    pub x1: f64,
+    /// Bottom edge.
+    pub y1: f64,
+}
+
+impl Window {
+    pub(super) fn area(&self) -> f64 {
+        (self.x1 - self.x0).max(0.0) * (self.y1 - self.y0).max(0.0)
+    }
+
+    pub(super) fn contains(&self, p: &Point2<f64>) -> bool {
+        (self.x0..=self.x1).contains(&p.x) && (self.y0..=self.y1).contains(&p.y)
+    }
+}
+
+impl Background {
+    /// From the image's scored candidates.
+    pub fn new(constellation: &Constellation, candidates: &[ScoredCandidate]) -> Self {
+        let mut sorted_scores: Vec<f64> = candidates.iter().map(|c| c.score).collect();
+        sorted_scores.sort_by(|a, b| b.total_cmp(a));
+        let cam = &constellation.camera;
+        Background {
+            sorted_scores,
+            points: candidates
+                .iter()
+                .map(|c| (c.candidate.centre_px, c.score))
+                .collect(),
+            area_px: f64::from(cam.width) * f64::from(cam.height),
+        }
+    }
+
+    /// Density (per pixel) of candidates scoring at least `score`.
+    pub fn density(&self, score: f64) -> f64 {
+        let n = self.sorted_scores.partition_point(|&s| s >= score);
+        n.max(1) as f64 / self.area_px
+    }
+
+    /// The larger of [`Background::density`] and the density of candidates
+    /// scoring at least `score` inside `window`, not counting `exclude`
+    /// (the confirmations anchoring the hypothesis' pose): where candidates
+    /// crowd around a
+    /// hypothesis (another part's marks, a dotted pattern) chance agreement
+    /// is that much likelier than the image-wide density says.
+    pub fn density_near(&self, score: f64, window: &Window, exclude: &[usize]) -> f64 {
+        let area = window.area();
+        let global = self.density(score);
+        if area < 1.0 {
+            return global;
+        }
+        let n = self
+            .points
+            .iter()
+            .enumerate()
+            .filter(|(i, (p, s))| *s >= score && window.contains(p) && !exclude.contains(i))
+            .count();
+        global.max(n as f64 / area)
+    }
+}
+
+/// Where a pose puts the constellation: the bounding box of the markers'
+/// projections, widened on each side by [`FOOTPRINT_MARGIN_DIAMETERS`]
+/// projected mark diameters,
+/// clipped to the image.
+pub fn footprint(constellation: &Constellation, pose: &Isometry3<f64>) -> Window {
+    let cam = &constellation.camera;
+    let (mut x0, mut y0, mut x1, mut y1) = (
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    );
+    let mut d_max: f64 = 0.0;
+    for e in constellation.expected_marks(pose) {
+        if e.camera_mm.z <= 0.0 {
+            continue;
+        }
+        let Some(q) = e.centre_px else { continue };
+        (x0, y0, x1, y1) = (x0.min(q.x), y0.min(q.y), x1.max(q.x), y1.max(q.y));
+        d_max = d_max.max(e.diameter_px);
+    }
+    let margin = FOOTPRINT_MARGIN_DIAMETERS * d_max;
+    Window {
+        x0: (x0 - margin).max(0.0),
+        y0: (y0 - margin).max(0.0),
+        x1: (x1 + margin).min(f64::from(cam.width)),
+        y1: (y1 + margin).min(f64::from(cam.height)),
+    }
+}

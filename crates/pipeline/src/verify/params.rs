@@ -1,0 +1,273 @@
+//! Verification settings, stored in the model bundle, and the constants
+//! of the verifier that are not settings.
+
+use serde::{Deserialize, Serialize};
+
+/// Fewest confirmed marks a hypothesis needs: a pose has six degrees of
+/// freedom, so three marks fix it exactly (up to P3P's few solutions) and
+/// only a fourth can check it.
+pub const MIN_CONFIRMED: usize = 4;
+
+/// Confirmations the acceptance test discounts as the pose's anchors
+/// (three points can always be fitted), and the size of a minimal
+/// (exact) pose fit.
+pub const ANCHORS: usize = 3;
+
+/// Fewest confirmations at which each must also be predicted by the pose
+/// fitted to the others (leave-one-out), and at which one dragging the pose
+/// may be dropped: with four, the other three fix the pose exactly and
+/// their prediction of the fourth is too noisy to judge.
+pub const MIN_FOR_LEAVE_ONE_OUT: usize = 5;
+
+/// Match-and-refit rounds of the gathering step: the first gathers within
+/// `gather_factor` confirmation radii of the initial pose; the next two,
+/// from the refined pose, within [`REGATHER_FACTOR`]. Two refits bring a
+/// P3P pose's predictions within a fraction of a radius of the marks.
+pub const GATHER_ROUNDS: usize = 3;
+
+/// Gathering radius after the first round, in confirmation radii: the
+/// refined pose predicts the marks well, and a wider reach would gather
+/// clutter beside them.
+pub const REGATHER_FACTOR: f64 = 1.5;
+
+/// Most poses P3P yields for one triple: the bound on `f`, admissible
+/// poses per hypothesis.
+pub const MAX_P3P_POSES: f64 = 4.0;
+
+/// Fewest visible-share measurements (half-maximum blobs) for the
+/// visibility gate to have a median to compare against.
+pub const MIN_SHARES_FOR_MEDIAN: usize = 3;
+
+/// Smallest chance the acceptance test takes for one confirmation (so its
+/// logarithm stays finite; far below any threshold in use).
+pub const MIN_CHANCE: f64 = 1e-300;
+
+/// Widening of the hypothesis' footprint on each side, in projected mark
+/// diameters: a mark's own candidate and its near neighbours fall inside.
+pub const FOOTPRINT_MARGIN_DIAMETERS: f64 = 2.0;
+
+/// Verification settings (stored in the model bundle).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct VerifyParams {
+    /// Smallest confirmation radius, pixels.
+    pub min_radius_px: f64,
+    /// Confirmation radius as a fraction of the projected mark diameter.
+    pub radius_fraction: f64,
+    /// Gathering radius (for refinement) as a multiple of the confirmation
+    /// radius.
+    pub gather_factor: f64,
+    /// Accepted bound on the number of false alarms (see the module docs).
+    pub max_false_alarms: f64,
+    /// Largest accepted reprojection RMS of the confirmations, as a
+    /// fraction of their mean confirmation radius (good centres fit far
+    /// better than the radius allows for one).
+    pub max_rms_fraction: f64,
+    /// How much flatter than the predicted ellipse (axis ratio `cos` of
+    /// the viewing angle) a matched candidate may be: `max(shape_tolerance,
+    /// shape_tolerance_px / d)` (small marks measure their shape poorly).
+    pub shape_tolerance: f64,
+    /// See `shape_tolerance`, pixels.
+    pub shape_tolerance_px: f64,
+    /// Marks smaller than this (projected diameter, pixels) are not
+    /// shape-checked: a few pixels say little about an ellipse.
+    pub shape_min_diameter_px: f64,
+    /// Smallest share a confirmation's half-maximum blob may cover of its
+    /// predicted (foreshortened) disc, relative to the median share over
+    /// the hypothesis' confirmations: a sliver of a mark more than half
+    /// hidden confirms nothing.
+    pub min_visible_fraction: f64,
+    /// How far on the seen side of its cut the pose fitted to the other
+    /// confirmations must put a clipped mark's centre, pixels. The labels'
+    /// rule (a mark is visible when its centre is seen) is fuzzy by about
+    /// a pixel at an edge (the rule looks at the centre's rounded pixel),
+    /// and the cut found in the image is itself a few tenths of a pixel
+    /// off. On the rendered sets, marks labelled hidden had true centres
+    /// up to 1.22 px (predicted: 1.06 px) on the seen side of the found
+    /// cut, and marks labelled visible from 0.3 px.
+    pub cut_margin_px: f64,
+    /// Accepted range of a matched candidate's area over the predicted
+    /// (foreshortened) area of the mark: a fragment of a mostly hidden
+    /// mark, or a blob of another size, confirms nothing.
+    pub area_ratio: [f64; 2],
+    /// Kept candidates (best scores first) the identifier's subsets and the
+    /// P3P search draw from, beyond the constellation's marker count.
+    pub extra_candidates: usize,
+    /// Most candidate subsets given to the identifier per image.
+    pub max_subsets: usize,
+    /// Assignments per subset tried when no subset's best verifies: the
+    /// network's runners-up by summed probability (1: the best only).
+    pub assignments_per_subset: usize,
+    /// Kept candidates (best first) whose triples seed the P3P search.
+    pub search_candidates: usize,
+    /// Markers a P3P-search identification must confirm (at most `N`),
+    /// unless it is *complete*: at least 4 confirmed and at most
+    /// `thin_max_unconfirmed` expected markers unconfirmed.
+    pub min_search_confirmations: usize,
+    /// Expected markers a thin hypothesis may leave unconfirmed: one whose
+    /// pose rests on only 3 candidates the filter kept (the others
+    /// doubted), or a P3P-search pose below `min_search_confirmations`.
+    pub thin_max_unconfirmed: usize,
+    /// Smallest `eps` of the test, pixels: fits tighter than the centres'
+    /// precision earn no more.
+    pub precision_floor_px: f64,
+    /// `f` of the test: expected admissible poses per hypothesis under the
+    /// null, measured by [`null_admissible_rate`] (`None`: 1, the most
+    /// conservative).
+    pub null_admissible_rate: Option<f64>,
+    /// Whether `null_admissible_rate` was measured on part-sized clutter
+    /// (as [`null_admissible_rate`] now does). Bundles written before lack
+    /// the field: their `f`, measured on points spread over the whole
+    /// image, understates chance, and loading re-measures it.
+    #[serde(default)]
+    pub null_part_sized: bool,
+    /// Whether each confirmation's shape counts as evidence in the
+    /// acceptance test: the chance that a candidate as strong agrees with
+    /// the ellipse the pose predicts, measured as the share of the image's
+    /// candidates that do (see the module docs). Default on; bundles
+    /// written before it lack the field and keep it off.
+    #[serde(default)]
+    pub shape_evidence: bool,
+    /// Largest difference of axis ratios (minor over major) for a shape to
+    /// agree with its prediction. Default 0.1.
+    #[serde(default = "default_shape_evidence_ratio")]
+    pub shape_evidence_ratio: f64,
+    /// Largest angle between the major axes, degrees, where the predicted
+    /// ellipse is elongated. Default 10.
+    #[serde(default = "default_shape_evidence_angle_deg")]
+    pub shape_evidence_angle_deg: f64,
+    /// Predicted axis ratio at or above which the direction is not judged
+    /// (a near-round ellipse has none to speak of). Default 0.85.
+    #[serde(default = "default_shape_evidence_round")]
+    pub shape_evidence_round: f64,
+    /// Whether an identification must pass the uniqueness test (the
+    /// runner-up giving the same candidates other ids is at least
+    /// [`crate::search::UNIQUENESS_RATIO`] times weaker). Default on, also
+    /// for bundles written before the field; off only to measure what the
+    /// test prevents.
+    #[serde(default = "default_true")]
+    pub uniqueness_test: bool,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+fn default_shape_evidence_ratio() -> f64 {
+    0.1
+}
+
+fn default_shape_evidence_angle_deg() -> f64 {
+    10.0
+}
+
+fn default_shape_evidence_round() -> f64 {
+    0.85
+}
+
+impl Default for VerifyParams {
+    fn default() -> Self {
+        VerifyParams {
+            min_radius_px: 0.75,
+            radius_fraction: 0.08,
+            gather_factor: 3.0,
+            area_ratio: [0.02, 2.0],
+            cut_margin_px: 1.5,
+            min_visible_fraction: 0.5,
+            max_rms_fraction: 0.6,
+            shape_tolerance: 0.25,
+            shape_tolerance_px: 3.0,
+            shape_min_diameter_px: 10.0,
+            max_false_alarms: 1e-3,
+            extra_candidates: 2,
+            max_subsets: 60,
+            assignments_per_subset: 3,
+            search_candidates: 6,
+            min_search_confirmations: 5,
+            thin_max_unconfirmed: 1,
+            precision_floor_px: 0.1,
+            null_admissible_rate: None,
+            null_part_sized: true,
+            shape_evidence: true,
+            shape_evidence_ratio: default_shape_evidence_ratio(),
+            shape_evidence_angle_deg: default_shape_evidence_angle_deg(),
+            shape_evidence_round: default_shape_evidence_round(),
+            uniqueness_test: true,
+        }
+    }
+}
+
+impl VerifyParams {
+    /// The confirmation radius of a mark of projected diameter
+    /// `diameter_px`: `max(min_radius_px, radius_fraction * diameter_px)`,
+    /// pixels.
+    pub fn confirmation_radius(&self, diameter_px: f64) -> f64 {
+        self.min_radius_px.max(self.radius_fraction * diameter_px)
+    }
+
+    /// The gathering radius of a mark of projected diameter
+    /// `diameter_px`: `gather_factor` confirmation radii, pixels (how far
+    /// from its prediction a candidate may be to be considered at all).
+    pub fn gathering_radius(&self, diameter_px: f64) -> f64 {
+        self.gather_factor * self.confirmation_radius(diameter_px)
+    }
+
+    /// Checks the settings; the error names the bad field.
+    pub fn check(&self) -> Result<(), String> {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if !positive(self.min_radius_px) {
+            return Err("min_radius_px`: expected a positive number".into());
+        }
+        if !(self.radius_fraction.is_finite() && self.radius_fraction >= 0.0) {
+            return Err("radius_fraction`: expected a number >= 0".into());
+        }
+        if !(self.max_rms_fraction.is_finite() && self.max_rms_fraction > 0.0) {
+            return Err("max_rms_fraction`: expected a positive number".into());
+        }
+        if !(self.gather_factor.is_finite() && self.gather_factor >= 1.0) {
+            return Err("gather_factor`: expected a number >= 1".into());
+        }
+        if !(positive(self.max_false_alarms) && self.max_false_alarms < 1.0) {
+            return Err("max_false_alarms`: expected a number in (0, 1)".into());
+        }
+        if !(self.area_ratio[0] >= 0.0
+            && self.area_ratio[0] < self.area_ratio[1]
+            && self.area_ratio[1].is_finite())
+        {
+            return Err("area_ratio`: expected [low, high] with 0 <= low < high".into());
+        }
+        if !(self.min_visible_fraction.is_finite()
+            && (0.0..1.0).contains(&self.min_visible_fraction))
+        {
+            return Err("min_visible_fraction`: expected a number in [0, 1)".into());
+        }
+        if !(self.cut_margin_px.is_finite() && self.cut_margin_px >= 0.0) {
+            return Err("cut_margin_px`: expected a number >= 0".into());
+        }
+        if !positive(self.precision_floor_px) {
+            return Err("precision_floor_px`: expected a positive number".into());
+        }
+        if self.search_candidates < 3 {
+            return Err("search_candidates`: expected at least 3".into());
+        }
+        if !(self.shape_evidence_ratio.is_finite() && self.shape_evidence_ratio >= 0.0) {
+            return Err("shape_evidence_ratio`: expected a number >= 0".into());
+        }
+        if !(self.shape_evidence_angle_deg.is_finite()
+            && (0.0..=90.0).contains(&self.shape_evidence_angle_deg))
+        {
+            return Err("shape_evidence_angle_deg`: expected degrees in [0, 90]".into());
+        }
+        if !(self.shape_evidence_round.is_finite()
+            && (0.0..=1.0).contains(&self.shape_evidence_round))
+        {
+            return Err("shape_evidence_round`: expected a number in [0, 1]".into());
+        }
+        if let Some(f) = self.null_admissible_rate {
+            if !(f.is_finite() && f > 0.0 && f <= MAX_P3P_POSES) {
+                return Err("null_admissible_rate`: expected a number in (0, 4]".into());
+            }
+        }
+        Ok(())
+    }
+}
