@@ -129,6 +129,8 @@ pub fn fixture() -> &'static Fixture {
             filter,
             identifier,
             verification: Default::default(),
+            format: itertag_pipeline::bundle::BUNDLE_FORMAT,
+            assumed: Vec::new(),
         };
         let bundle_dir = dir.path().join("bundle");
         bundle.save(&bundle_dir, false).expect("bundle");

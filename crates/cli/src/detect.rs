@@ -113,10 +113,13 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
         candidates: params,
         filter,
         identifier,
-        verification: VerifyParams {
-            null_admissible_rate: Some(null_rate),
-            ..VerifyParams::default()
+        verification: {
+            let mut p = VerifyParams::default();
+            p.gates.null_admissible_rate = Some(null_rate);
+            p
         },
+        format: itertag_pipeline::bundle::BUNDLE_FORMAT,
+        assumed: Vec::new(),
     };
     bundle.save(&args.out, args.force)?;
     eprintln!(
@@ -200,7 +203,9 @@ pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
         let options = DetectOptions { threads: 1 };
         let r = match &out {
             Some(out) => {
-                let (r, written) = pipeline.detect_file_annotated(path, &name, out, &options);
+                let (r, written) = itertag_eval::annotate::detect_file_annotated(
+                    &pipeline, path, &name, out, &options,
+                );
                 if let Err(e) = written {
                     eprintln!("warning: {e}");
                 }

@@ -6,9 +6,10 @@ use anyhow::{Context, Result};
 use clap::Args;
 use itertag_core::Dataset;
 use itertag_core::metrics::Judgement;
-use itertag_pipeline::evaluate::{Evaluation, EvaluationOptions, evaluate};
-use itertag_pipeline::occlusion::OcclusionTable;
-use itertag_pipeline::{DetectOptions, ModelBundle, Pipeline, Status, paper, plot};
+use itertag_eval::evaluate::{Evaluation, EvaluationOptions, evaluate};
+use itertag_eval::occlusion::OcclusionTable;
+use itertag_eval::{paper, plot};
+use itertag_pipeline::{DetectOptions, ModelBundle, Pipeline, Status};
 use serde_json::Value;
 
 use crate::progress::bar;
@@ -74,8 +75,8 @@ fn table3_md(use_case: &str, ours: &OcclusionTable, alone: &OcclusionTable) -> S
     );
     let mut row = |name: String,
                    p: Option<f64>,
-                   a: &itertag_pipeline::occlusion::Cell,
-                   b: &itertag_pipeline::occlusion::Cell| {
+                   a: &itertag_eval::occlusion::Cell,
+                   b: &itertag_eval::occlusion::Cell| {
         s.push_str(&format!(
             "| {name} | {} | {} | {} | {} | {} | {} | {} of {} |\n",
             pctf(p),
@@ -383,7 +384,8 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
                     .file_stem()
                     .map_or_else(|| "image".into(), |s| s.to_string_lossy())
             );
-            let (_, written) = pipeline.detect_file_annotated(
+            let (_, written) = itertag_eval::annotate::detect_file_annotated(
+                &pipeline,
                 &dataset.image_path(label),
                 &label.file,
                 &tmp.join("examples").join(&name),

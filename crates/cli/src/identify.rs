@@ -177,7 +177,7 @@ pub(crate) struct IdentificationReportArgs {
 }
 
 pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
-    use itertag_pipeline::occlusion::occlusion_table;
+    use itertag_eval::occlusion::occlusion_table;
     use itertag_pose::Correspondence;
 
     let (constellation, views, source) = match (&args.dataset, &args.config) {
@@ -238,7 +238,7 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
                 progress.inc(1);
                 let points: Vec<nalgebra::Point2<f64>> = observed.iter().map(|c| c.pixel).collect();
                 let id = identifier.identify(&points).ok()?;
-                itertag_pipeline::occlusion::answer_from_ids(&constellation, &id.ids)
+                itertag_eval::occlusion::answer_from_ids(&constellation, &id.ids)
             },
             args.ambiguity_tolerance,
             0,
@@ -280,10 +280,10 @@ fn pct(v: Option<f64>) -> String {
 pub(crate) fn render_table3(
     use_case: &str,
     source: &str,
-    tables: &[(String, itertag_pipeline::occlusion::OcclusionTable)],
+    tables: &[(String, itertag_eval::occlusion::OcclusionTable)],
     views: usize,
 ) -> String {
-    use itertag_pipeline::paper;
+    use itertag_eval::paper;
     let mut s = format!(
         "## Table III — {use_case}: true correspondence rate with one mark missing\n\n\
          Ours: {source} ({views} views). Paper: real images (synthetic for the bridging link).\n\
@@ -304,8 +304,8 @@ pub(crate) fn render_table3(
     let mut row = |name: String,
                    paper: Option<f64>,
                    pick: &dyn Fn(
-        &itertag_pipeline::occlusion::OcclusionTable,
-    ) -> itertag_pipeline::occlusion::Cell| {
+        &itertag_eval::occlusion::OcclusionTable,
+    ) -> itertag_eval::occlusion::Cell| {
         s.push_str(&format!("| {name} | {} |", pct(paper)));
         for (_, t) in tables {
             let c = pick(t);

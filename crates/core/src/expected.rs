@@ -72,6 +72,24 @@ impl Constellation {
     }
 
     /// How every mark appears under `object_to_camera`, in marker order.
+    ///
+    /// ```
+    /// use itertag_core::Constellation;
+    /// use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+    ///
+    /// let c = Constellation::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/knuckle.json"))?;
+    /// // The part 700 mm straight ahead, turned so that its marks (normals
+    /// // +z on the part) face the camera.
+    /// let turn = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+    /// let pose = Isometry3::from_parts(Translation3::new(0.0, 0.0, 700.0), turn);
+    /// for e in c.expected_marks(&pose) {
+    ///     if let Some(q) = e.visible_centre(&c) {
+    ///         println!("mark {} at ({:.1}, {:.1}), {:.1} px across", c.markers[e.marker].id, q.x, q.y, e.diameter_px);
+    ///     }
+    /// }
+    /// assert!(c.expected_marks(&pose).iter().any(|e| e.visible_centre(&c).is_some()));
+    /// # Ok::<(), itertag_core::CoreError>(())
+    /// ```
     pub fn expected_marks(&self, object_to_camera: &Isometry3<f64>) -> Vec<ExpectedMark> {
         (0..self.markers.len())
             .map(|m| self.expected_mark(object_to_camera, m))

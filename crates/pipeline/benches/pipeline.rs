@@ -76,14 +76,17 @@ fn bench(c: &mut Criterion) {
         let identifier =
             train(&constellation, &TrainingOptions::improved(), |_, _| {}).expect("identifier");
         let pipeline = Pipeline::new(ModelBundle {
-            verification: VerifyParams {
-                null_admissible_rate: Some(null_admissible_rate(&constellation, 5000, 1)),
-                ..VerifyParams::default()
+            verification: {
+                let mut p = VerifyParams::default();
+                p.gates.null_admissible_rate = Some(null_admissible_rate(&constellation, 5000, 1));
+                p
             },
             constellation: constellation.clone(),
             candidates: CandidateParams::default(),
             filter,
             identifier,
+            format: itertag_pipeline::bundle::BUNDLE_FORMAT,
+            assumed: Vec::new(),
         });
         let test: Vec<Vec<u8>> = pngs[TRAIN..].to_vec();
         let image = decode_image(&test[0], Path::new("bench.png")).expect("decode");

@@ -2,13 +2,27 @@
 //!
 //! ```text
 //! MODEL/
-//!   model.json          {"format": "itertag-model/1", "constellation": "constellation.json",
+//!   model.json          {"format": "itertag-model/2", "constellation": "constellation.json",
 //!                        "filter": "filter.json", "identifier": "identifier.json",
-//!                        "candidates": {...CandidateParams}, "verification": {...VerifyParams}}
+//!                        "candidates": {...CandidateParams},
+//!                        "verification": {"search": {...SearchBudget}, "gates": {...AcceptanceGates}}}
 //!   constellation.json  the use case's config (itertag-constellation/1)
 //!   filter.json         the candidate filter (itertag-filter/1)
 //!   identifier.json     the identifier (itertag-identifier/1)
 //! ```
+//!
+//! **Formats.** `itertag train` writes `itertag-model/2`, every setting
+//! spelled out (a missing or unknown field is an error). Bundles of the
+//! earlier `itertag-model/1` (flat `verification` settings, fields added
+//! over time optional) are read by that format's own reader, which says
+//! what it assumed for what such a bundle lacks:
+//! - no `candidates.nest_choice`: `smallest` (its filter was trained on
+//!   the smallest region of each nest);
+//! - no `verification.shape_evidence`: off; no `null_part_sized` (its `f`
+//!   was measured on points spread over the whole image, understating
+//!   chance): `f` is measured again on part-sized clutter.
+//!
+//! [`ModelBundle::format`] tells which format a bundle was read from.
 //!
 //! Loading checks every part against the others: the filter must be for
 //! the config's mark appearance and the identifier for the config's exact
@@ -27,10 +41,13 @@ use itertag_filtering::FilterModel;
 use itertag_identification::Identifier;
 
 use crate::error::{PipelineError, Result};
-use crate::verify::{VerifyParams, null_admissible_rate};
+use crate::verify::{VerifyParams, VerifyParamsV1, null_admissible_rate};
 
-/// Format tag of a bundle's `model.json`.
-pub const BUNDLE_FORMAT: &str = "itertag-model/1";
+/// Format tag of the `model.json` that [`ModelBundle::save`] writes.
+pub const BUNDLE_FORMAT: &str = "itertag-model/2";
+
+/// Format tag of the earlier bundles, still read (see the module docs).
+pub const BUNDLE_FORMAT_V1: &str = "itertag-model/1";
 /// Name of the index file inside a bundle folder.
 pub const INDEX_FILE: &str = "model.json";
 
@@ -51,18 +68,101 @@ pub struct ModelBundle {
     pub identifier: Identifier,
     /// Verification settings.
     pub verification: VerifyParams,
+    /// The format the bundle was read from ([`BUNDLE_FORMAT`] for a bundle
+    /// built in memory).
+    pub format: &'static str,
+    /// What the reader of an earlier format assumed for settings such a
+    /// bundle lacks (empty for the current format).
+    pub assumed: Vec<String>,
 }
 
+/// `model.json` of an `itertag-model/2` bundle: every field required.
 #[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct Index {
     format: String,
     constellation: String,
     filter: String,
     identifier: String,
-    #[serde(default)]
     candidates: CandidateParams,
-    #[serde(default)]
     verification: VerifyParams,
+}
+
+/// `model.json` of an `itertag-model/1` bundle, as that format defined it.
+#[derive(Deserialize)]
+struct IndexV1 {
+    constellation: String,
+    filter: String,
+    identifier: String,
+    #[serde(default)]
+    candidates: Option<Value>,
+    #[serde(default)]
+    verification: Option<VerifyParamsV1>,
+}
+
+/// The parts of a bundle index, whatever its format.
+struct Parts {
+    constellation: String,
+    filter: String,
+    identifier: String,
+    candidates: CandidateParams,
+    verification: VerifyParams,
+    /// `null_admissible_rate` must be measured again on part-sized clutter.
+    remeasure_f: bool,
+    format: &'static str,
+    assumed: Vec<String>,
+}
+
+/// Reads an `itertag-model/1` index (see the module docs).
+fn read_v1(value: Value) -> std::result::Result<Parts, String> {
+    let index: IndexV1 =
+        serde_json::from_value(value).map_err(|e| format!("not a model bundle index: {e}"))?;
+    let mut assumed = Vec::new();
+    let mut candidates = match index.candidates {
+        Some(Value::Object(c)) => c,
+        Some(_) => return Err("field `candidates`: expected an object".into()),
+        None => Default::default(),
+    };
+    if !candidates.contains_key("nest_choice") {
+        candidates.insert("nest_choice".into(), Value::from("smallest"));
+        assumed.push("candidates.nest_choice = \"smallest\"".into());
+    }
+    let candidates: CandidateParams = serde_json::from_value(Value::Object(candidates))
+        .map_err(|e| format!("field `candidates`: {e}"))?;
+    let v1 = index.verification.unwrap_or_default();
+    let remeasure_f = v1.null_admissible_rate.is_some() && !v1.null_part_sized;
+    if remeasure_f {
+        assumed.push("verification f measured again on part-sized clutter".into());
+    }
+    if !v1.shape_evidence {
+        assumed.push("verification.shape_evidence off".into());
+    }
+    Ok(Parts {
+        constellation: index.constellation,
+        filter: index.filter,
+        identifier: index.identifier,
+        candidates,
+        verification: VerifyParams::from(v1),
+        remeasure_f,
+        format: BUNDLE_FORMAT_V1,
+        assumed,
+    })
+}
+
+/// Reads an `itertag-model/2` index.
+fn read_v2(value: Value) -> std::result::Result<Parts, String> {
+    let index: Index =
+        serde_json::from_value(value).map_err(|e| format!("not a model bundle index: {e}"))?;
+    Ok(Parts {
+        constellation: index.constellation,
+        filter: index.filter,
+        identifier: index.identifier,
+        candidates: index.candidates,
+        verification: index.verification,
+        remeasure_f: false,
+        format: BUNDLE_FORMAT,
+        assumed: Vec::new(),
+    })
 }
 
 fn io(path: &Path, action: &'static str) -> impl FnOnce(std::io::Error) -> PipelineError {
@@ -94,52 +194,39 @@ impl ModelBundle {
         };
         let value: Value =
             serde_json::from_str(&text).map_err(|e| bad(format!("not valid JSON: {e}")))?;
-        match value.get("format").and_then(Value::as_str) {
-            Some(BUNDLE_FORMAT) => {}
+        let parts = match value.get("format").and_then(Value::as_str) {
+            Some(BUNDLE_FORMAT) => read_v2(value),
+            Some(BUNDLE_FORMAT_V1) => read_v1(value),
             other => {
                 return Err(bad(format!(
-                    "field `format`: expected \"{BUNDLE_FORMAT}\", found {}",
+                    "field `format`: expected \"{BUNDLE_FORMAT}\" (or the earlier \"{BUNDLE_FORMAT_V1}\"), found {}",
                     other.map_or("nothing".to_string(), |s| format!("\"{s}\""))
                 )));
             }
         }
-        // Bundles written before `candidates.nest_choice` existed had their
-        // filters trained on the smallest region of each nest.
-        let mut value = value;
-        if let Some(index) = value.as_object_mut() {
-            let c = index
-                .entry("candidates")
-                .or_insert_with(|| Value::Object(Default::default()));
-            if let Some(c) = c.as_object_mut() {
-                c.entry("nest_choice")
-                    .or_insert_with(|| Value::from("smallest"));
-            }
-        }
-        let index: Index = serde_json::from_value(value)
-            .map_err(|e| bad(format!("not a model bundle index: {e}")))?;
-        let constellation = Constellation::load(dir.join(&index.constellation))?;
-        let filter_path = dir.join(&index.filter);
+        .map_err(bad)?;
+        let constellation = Constellation::load(dir.join(&parts.constellation))?;
+        let filter_path = dir.join(&parts.filter);
         let filter = FilterModel::load(&filter_path)?;
         filter.check_appearance(constellation.marker.appearance, &filter_path)?;
-        let identifier = Identifier::load(dir.join(&index.identifier), &constellation)?;
-        index
+        let identifier = Identifier::load(dir.join(&parts.identifier), &constellation)?;
+        parts
             .verification
             .check()
             .map_err(|m| bad(format!("field `verification.{m}")))?;
-        let mut verification = index.verification;
-        if verification.null_admissible_rate.is_some() && !verification.null_part_sized {
-            // Written before `f` was measured on part-sized clutter: the
-            // stored one understates chance (module docs of `verify`).
-            verification.null_admissible_rate =
+        let mut verification = parts.verification;
+        if parts.remeasure_f {
+            verification.gates.null_admissible_rate =
                 Some(null_admissible_rate(&constellation, NULL_TRIALS, 1));
-            verification.null_part_sized = true;
         }
         Ok(ModelBundle {
             constellation,
-            candidates: index.candidates,
+            candidates: parts.candidates,
             filter,
             identifier,
             verification,
+            format: parts.format,
+            assumed: parts.assumed,
         })
     }
 

@@ -140,39 +140,6 @@ impl Pipeline {
         self.detect_with(image, name, &DetectOptions::default(), &mut NoObserver)
     }
 
-    /// As [`Pipeline::detect_file_with`], also writing an annotated PNG to
-    /// `annotate` (see [`crate::annotate`]). A failure to annotate does not
-    /// change the result; it is returned beside it.
-    pub fn detect_file_annotated(
-        &self,
-        path: &Path,
-        name: &str,
-        annotate: &Path,
-        options: &DetectOptions,
-    ) -> (DetectionResult, Result<(), String>) {
-        let mut keep = Keep::default();
-        let result = self.detect_file_with(path, name, options, &mut keep);
-        let written = match &keep.image {
-            Some(image) => {
-                let marks: Vec<(f64, f64, bool)> = keep
-                    .scored
-                    .iter()
-                    .map(|s| (s.candidate.centre_px.x, s.candidate.centre_px.y, s.kept))
-                    .collect();
-                crate::annotate::write_detection(
-                    annotate,
-                    image,
-                    &self.bundle.constellation,
-                    &result,
-                    &marks,
-                )
-                .map_err(|e| format!("{}: cannot write annotated image: {e}", annotate.display()))
-            }
-            None => Ok(()),
-        };
-        (result, written)
-    }
-
     /// As [`Pipeline::detect_with`], on an image file (decoded with
     /// OpenCV; the decoding time is in the result and is reported to the
     /// observer as [`Stage::Decode`], with the decoded image).

@@ -1,21 +1,32 @@
-//! `itertag-pipeline`: the stages stitched together, and their evaluation.
+//! `itertag-pipeline`: the stages stitched together, for runtime detection
+//! (evaluation lives in `itertag-eval`, the command line in `itertag-cli`).
 //!
 //! - [`bundle`]: the model bundle (config + filter + identifier + settings);
-//! - [`detect`]: [`Pipeline`], one call per image, hypotheses verified by
-//!   [`verify`]'s explicit acceptance test; results as [`result`]'s
-//!   contract objects;
-//! - [`occlusion`]: the paper's Table III (true correspondence rate with
-//!   each mark missing), with the geometrically indistinguishable cases
-//!   named, for any identification procedure.
-//! - [`paper`]: the paper's published figures, for side-by-side tables.
+//! - [`detect`]: [`Pipeline`], one entry point per frame
+//!   ([`Pipeline::detect_with`], with [`DetectOptions`] and an [`Observer`]
+//!   of the stages), results as [`result`]'s contract objects;
+//! - [`search`]: the hypothesis search (identifier, P3P search, the
+//!   uniqueness test);
+//! - [`verify`]: the verifier's steps and its explicit acceptance test;
+//! - [`parallel`]: an order-keeping parallel map for batches of frames.
 //!
-//! Detecting with a trained bundle (from `itertag train`):
+//! Detecting with a trained bundle (from `itertag train`), timing the
+//! stages with an observer:
 //!
 //! ```no_run
-//! use itertag_pipeline::{ModelBundle, Pipeline, Status};
+//! use itertag_pipeline::{DetectOptions, ModelBundle, Observer, Pipeline, Stage, Status};
+//!
+//! struct Times(Vec<(Stage, f64)>);
+//! impl Observer for Times {
+//!     fn stage_done(&mut self, stage: Stage, ms: f64) {
+//!         self.0.push((stage, ms));
+//!     }
+//! }
 //!
 //! let pipeline = Pipeline::new(ModelBundle::load("models/knuckle")?);
-//! let result = pipeline.detect_file("frame.png".as_ref(), "frame.png");
+//! let mut times = Times(Vec::new());
+//! let options = DetectOptions { threads: 1 };
+//! let result = pipeline.detect_file_with("frame.png".as_ref(), "frame.png", &options, &mut times);
 //! if result.status == Status::Identified {
 //!     for m in &result.markers {
 //!         println!("mark {} at ({:.2}, {:.2})", m.id, m.x, m.y);
@@ -24,15 +35,10 @@
 //! # Ok::<(), itertag_pipeline::PipelineError>(())
 //! ```
 
-pub mod annotate;
 pub mod bundle;
 pub mod detect;
 pub mod error;
-pub mod evaluate;
-pub mod occlusion;
-pub mod paper;
 pub mod parallel;
-pub mod plot;
 pub mod result;
 pub mod search;
 pub mod verify;

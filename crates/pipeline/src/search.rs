@@ -173,6 +173,14 @@ pub(crate) fn falling(n: usize, k: usize) -> f64 {
 }
 
 /// The `k`-subsets of `0..n` in lexicographic order (none when `k > n`).
+///
+/// ```
+/// use itertag_pipeline::search::Subsets;
+///
+/// let all: Vec<Vec<usize>> = Subsets::new(4, 2).collect();
+/// assert_eq!(all, [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]);
+/// assert_eq!(Subsets::new(2, 3).count(), 0);
+/// ```
 #[derive(Clone, Debug)]
 pub struct Subsets {
     n: usize,
@@ -327,7 +335,7 @@ impl Search<'_> {
     /// (ties: the larger), at most `max_subsets`.
     fn candidate_sets(&self) -> Vec<Vec<usize>> {
         let n = self.c.markers.len();
-        let pool = &self.kept[..self.kept.len().min(n + self.params.extra_candidates)];
+        let pool = &self.kept[..self.kept.len().min(n + self.params.search.extra_candidates)];
         let mut sets: Vec<Vec<usize>> = Vec::new();
         for size in [n.min(pool.len()), (n - 1).min(pool.len() - 1)] {
             if size < MIN_CONFIRMED || sets.first().is_some_and(|s| s.len() == size) {
@@ -339,7 +347,7 @@ impl Search<'_> {
         }
         let total = |set: &Vec<usize>| set.iter().map(|&k| self.scored[k].score).sum::<f64>();
         sets.sort_by(|a, b| total(b).total_cmp(&total(a)).then(b.len().cmp(&a.len())));
-        sets.truncate(self.params.max_subsets);
+        sets.truncate(self.params.search.max_subsets);
         sets
     }
 
@@ -352,7 +360,7 @@ impl Search<'_> {
         if self.try_subsets(&sets, sets.len(), Answers::Best, findings, outcome) {
             return;
         }
-        let ranked = self.params.assignments_per_subset.max(1);
+        let ranked = self.params.search.assignments_per_subset.max(1);
         if findings.found.is_empty() && ranked >= 2 {
             self.try_subsets(
                 &sets,
@@ -435,7 +443,7 @@ impl Search<'_> {
         // An answer its own points do not fit (one spurious point, or ids
         // mixed up) is left to the subsets without that point.
         let fits = |e: &itertag_pose::PoseEstimate| {
-            e.reprojection_rms_px <= params.gather_factor * params.min_radius_px
+            e.reprojection_rms_px <= params.gates.gather_factor * params.gates.min_radius_px
         };
         let Ok(est) = estimate(c, &corr, &PoseOptions::default())
             .map_err(|_| ())
@@ -503,7 +511,7 @@ impl Search<'_> {
             v.expected >= OVERWHELMING_MIN_EXPECTED
                 && v.matches.len() >= MIN_CONFIRMED
                 && v.matches.len() + 1 >= v.expected
-                && v.nfa < OVERWHELMING_FACTOR * self.params.max_false_alarms
+                && v.nfa < OVERWHELMING_FACTOR * self.params.gates.max_false_alarms
         };
         found
             .iter()
@@ -520,7 +528,7 @@ impl Search<'_> {
             .filter(|e| !v.confirms_marker(e.marker))
             .any(|e| {
                 e.visible_centre(self.c).is_some_and(|q| {
-                    (q - pixel).norm() <= self.params.gathering_radius(e.diameter_px)
+                    (q - pixel).norm() <= self.params.gates.gathering_radius(e.diameter_px)
                 })
             })
     }
@@ -538,7 +546,7 @@ impl Search<'_> {
         let t = Instant::now();
         // `T`: the triples of the candidates the search draws from times
         // the ordered marker triples.
-        let drawn = self.kept.len().min(params.search_candidates);
+        let drawn = self.kept.len().min(params.search.search_candidates);
         let family = choose(drawn, 3) * falling(n, 3);
         for (pose, seeds) in hypotheses {
             findings.hypotheses += 1;
@@ -552,8 +560,8 @@ impl Search<'_> {
                 &seeds,
             ) {
                 Ok(v)
-                    if v.matches.len() >= params.min_search_confirmations.min(n)
-                        || v.expected <= v.matches.len() + params.thin_max_unconfirmed =>
+                    if v.matches.len() >= params.gates.min_search_confirmations.min(n)
+                        || v.expected <= v.matches.len() + params.gates.thin_max_unconfirmed =>
                 {
                     findings.push(v, Method::P3pSearch, false);
                 }
@@ -606,7 +614,7 @@ impl Search<'_> {
         // Uniqueness: the best runner-up that gives the same candidates
         // other ids (any pose inside the working range) must be far weaker.
         let t = Instant::now();
-        let runner_up = if params.uniqueness_test {
+        let runner_up = if params.gates.uniqueness_test {
             runner_up(
                 self.c,
                 params,
@@ -639,10 +647,13 @@ impl Search<'_> {
         match refusal {
             Some(Refusal::Chance(v)) => format!(
                 "no hypothesis verified: the best agreement could be chance (false-alarm bound {v:.2e} >= {:.0e})",
-                params.max_false_alarms
+                params.gates.max_false_alarms
             ),
             Some(Refusal::TooFewConfirmed(k)) => {
-                let search = params.min_search_confirmations.min(self.c.markers.len());
+                let search = params
+                    .gates
+                    .min_search_confirmations
+                    .min(self.c.markers.len());
                 if search > MIN_CONFIRMED {
                     format!(
                         "no hypothesis verified: at most {k} markers confirmed, {MIN_CONFIRMED} needed ({search} for a P3P-search pose)"
@@ -731,7 +742,8 @@ fn score_search_pose(
         }
         let e = c.expected_mark(pose, m);
         let Some(q) = e.facing_centre() else { continue };
-        if let Some((dd, is_kept)) = strip.nearest(&q, params.gathering_radius(e.diameter_px)) {
+        if let Some((dd, is_kept)) = strip.nearest(&q, params.gates.gathering_radius(e.diameter_px))
+        {
             hits += 1;
             kept_hits += usize::from(is_kept);
             err += dd;
@@ -761,7 +773,7 @@ fn p3p_search(
 ) -> Vec<(Isometry3<f64>, [usize; 3])> {
     let cam = &c.camera;
     let n = c.markers.len();
-    let pool = &kept[..kept.len().min(params.search_candidates)];
+    let pool = &kept[..kept.len().min(params.search.search_candidates)];
     let strip = Strip::new(scored);
     let models: Vec<Point3<f64>> = c.markers.iter().map(|m| m.position_mm).collect();
     let mut poses: Vec<SearchPose> = Vec::new();
@@ -819,7 +831,7 @@ fn choose_search_poses(poses: Vec<SearchPose>) -> Vec<(Isometry3<f64>, [usize; 3
 /// its bound is at least [`UNIQUENESS_RATIO`] times the best's, both
 /// counted against the best's family of hypotheses.
 fn unique(params: &VerifyParams, best: &Verified, runner_up: &Verified) -> bool {
-    runner_up.nfa >= params.max_false_alarms && runner_up.nfa >= UNIQUENESS_RATIO * best.nfa
+    runner_up.nfa >= params.gates.max_false_alarms && runner_up.nfa >= UNIQUENESS_RATIO * best.nfa
 }
 
 /// How a runner-up pose explains `best`'s confirmed candidates: how many
@@ -843,7 +855,7 @@ fn runner_up_hits(
             .filter_map(|e| {
                 let q = e.facing_centre()?;
                 let d = (q - p).norm();
-                (d <= params.gathering_radius(e.diameter_px)).then_some((e.marker, d))
+                (d <= params.gates.gathering_radius(e.diameter_px)).then_some((e.marker, d))
             })
             .min_by(|x, y| x.1.total_cmp(&y.1));
         if let Some((m, d)) = nearest {
@@ -981,10 +993,11 @@ mod tests {
             std::fs::read_to_string(root.join("tests/fixtures/pipe_flange_occluded_000262.json"))
                 .expect("fixture");
         let f: Fixture = serde_json::from_str(&text).expect("fixture json");
-        let params = VerifyParams {
+        let params = {
+            let mut p = VerifyParams::default();
             // `f` of the pipe-flange bundle.
-            null_admissible_rate: Some(0.0324),
-            ..VerifyParams::default()
+            p.gates.null_admissible_rate = Some(0.0324);
+            p
         };
         let scored = &f.candidates;
         let mut kept: Vec<usize> = (0..scored.len()).filter(|&i| scored[i].kept).collect();
@@ -992,13 +1005,13 @@ mod tests {
         assert_eq!(kept.len(), 6, "the fixture keeps six candidates");
         let hypotheses = p3p_search(&c, &params, scored, &kept);
         let background = Background::new(&c, scored);
-        let family = choose(kept.len().min(params.search_candidates), 3) * falling(8, 3);
+        let family = choose(kept.len().min(params.search.search_candidates), 3) * falling(8, 3);
         let verified: Vec<Option<Verified>> = hypotheses
             .iter()
             .map(|(pose, seeds)| {
                 verify(&c, &params, &background, scored, pose, family, seeds)
                     .ok()
-                    .filter(|v| v.matches.len() >= params.min_search_confirmations)
+                    .filter(|v| v.matches.len() >= params.gates.min_search_confirmations)
             })
             .collect();
         assert!(

@@ -126,8 +126,9 @@ use itertag_pose::{Correspondence, PoseOptions, refine, refine_minimal};
 pub use background::{Background, Window, footprint};
 pub use null::null_admissible_rate;
 pub use params::{
-    ANCHORS, FOOTPRINT_MARGIN_DIAMETERS, GATHER_ROUNDS, MIN_CHANCE, MIN_CONFIRMED,
-    MIN_FOR_LEAVE_ONE_OUT, MIN_SHARES_FOR_MEDIAN, REGATHER_FACTOR, VerifyParams,
+    ANCHORS, AcceptanceGates, FOOTPRINT_MARGIN_DIAMETERS, GATHER_ROUNDS, MAX_P3P_POSES, MIN_CHANCE,
+    MIN_CONFIRMED, MIN_FOR_LEAVE_ONE_OUT, MIN_SHARES_FOR_MEDIAN, REGATHER_FACTOR, SearchBudget,
+    VerifyParams, VerifyParamsV1,
 };
 pub use shape::predicted_shape;
 
@@ -245,7 +246,7 @@ pub fn verify(
         family,
         seeds,
     )?;
-    if v.nfa >= params.max_false_alarms {
+    if v.nfa >= params.gates.max_false_alarms {
         return Err(Refusal::Chance(v.nfa));
     }
     Ok(v)
@@ -373,7 +374,7 @@ impl Scene<'_> {
     /// The largest reprojection RMS `set` may have: `max_rms_fraction` of
     /// its mean confirmation radius.
     fn rms_limit(&self, set: &[Match]) -> f64 {
-        self.params.max_rms_fraction * set.iter().map(|x| x.radius_px).sum::<f64>()
+        self.params.gates.max_rms_fraction * set.iter().map(|x| x.radius_px).sum::<f64>()
             / set.len().max(1) as f64
     }
 }
@@ -416,22 +417,32 @@ fn gather(scene: &Scene, initial: &Isometry3<f64>) -> Result<Gathered, Refusal> 
             };
             expected += 1;
             let shape::View { d, cos_view, area } = view(c, &pose, e.marker);
-            let r = params.confirmation_radius(d);
+            let r = params.gates.confirmation_radius(d);
             let reach = if round == 0 {
-                params.gather_factor * r
+                params.gates.gather_factor * r
             } else {
                 REGATHER_FACTOR * r
             };
             // The candidate's area must be comparable with the disc's; a
             // disc seen at this angle has axis ratio cos_view, and a mark
             // mostly hidden leaves a much flatter fragment.
-            let min_axis = if d >= params.shape_min_diameter_px {
-                cos_view - params.shape_tolerance.max(params.shape_tolerance_px / d)
+            let min_axis = if d >= params.gates.shape_min_diameter_px {
+                cos_view
+                    - params
+                        .gates
+                        .shape_tolerance
+                        .max(params.gates.shape_tolerance_px / d)
             } else {
                 0.0
             };
-            let nearest =
-                nearest_candidate(candidates, &q, reach, area, params.area_ratio, min_axis);
+            let nearest = nearest_candidate(
+                candidates,
+                &q,
+                reach,
+                area,
+                params.gates.area_ratio,
+                min_axis,
+            );
             if let Some((k, dist)) = nearest {
                 if claimed[k].is_none_or(|x| dist < x.residual_px) {
                     claimed[k] = Some(Match {
@@ -546,7 +557,7 @@ fn visibility_gate(scene: &Scene, pose: &Isometry3<f64>, confirmed: Vec<Match>) 
         return confirmed;
     }
     known.sort_by(f64::total_cmp);
-    let floor = scene.params.min_visible_fraction * known[known.len() / 2];
+    let floor = scene.params.gates.min_visible_fraction * known[known.len() / 2];
     confirmed
         .into_iter()
         .zip(&shown)
@@ -583,10 +594,11 @@ fn leave_one_out(scene: &Scene, pose: &Isometry3<f64>, confirmed: Vec<Match>) ->
         let reach = if cut.is_some() {
             x.radius_px
         } else {
-            params.gather_factor * x.radius_px
+            params.gates.gather_factor * x.radius_px
         };
-        let seen =
-            |q: &Point2<f64>| cut.is_none_or(|cut| cut.seen_side_px(q) >= params.cut_margin_px);
+        let seen = |q: &Point2<f64>| {
+            cut.is_none_or(|cut| cut.seen_side_px(q) >= params.gates.cut_margin_px)
+        };
         refine_minimal(c, &others, pose).is_some_and(|p| {
             c.expected_mark(&p, x.marker)
                 .centre_px
@@ -620,7 +632,7 @@ fn anchor(
     let params = scene.params;
     let kept = scene.correspondences(&confirmed, true);
     let thin = kept.len() == ANCHORS;
-    let too_sparse = |set: &[Match]| expected > set.len() + params.thin_max_unconfirmed;
+    let too_sparse = |set: &[Match]| expected > set.len() + params.gates.thin_max_unconfirmed;
     if kept.len() < ANCHORS || (thin && too_sparse(&confirmed)) {
         return Err(Refusal::TooFewConfirmed(kept.len()));
     }
@@ -716,7 +728,7 @@ fn acceptance_bound(
     let eps = confirmed
         .iter()
         .map(|x| scene.residual(pose, x))
-        .fold(params.precision_floor_px, f64::max);
+        .fold(params.gates.precision_floor_px, f64::max);
     // Each confirmation's reach: `eps`, at most its own radius.
     let reach = |x: &Match| eps.min(x.radius_px);
     use std::f64::consts::PI;
@@ -763,7 +775,7 @@ fn acceptance_bound(
     };
     let ln_chances = ln_chances + ln_shapes;
     let further = confirmed.len() - ANCHORS;
-    let f = params.null_admissible_rate.unwrap_or(1.0);
+    let f = params.gates.null_admissible_rate.unwrap_or(1.0);
     let ln_nfa = family.max(1.0).ln()
         + f.ln()
         + (confirmed.len() as f64).ln()
@@ -870,6 +882,7 @@ mod tests {
                 residual_px: 0.0,
                 radius_px: scene
                     .params
+                    .gates
                     .confirmation_radius(view(scene.constellation, pose, k).d),
             })
             .collect()
@@ -1201,7 +1214,7 @@ mod tests {
             verify(&c, &params, &background, &candidates, &pose, 1000.0, &[]).expect("verified");
         assert_eq!(v.matches.len(), 8);
         assert_eq!(v.expected, 8);
-        assert!(v.nfa < params.max_false_alarms);
+        assert!(v.nfa < params.gates.max_false_alarms);
         assert!(v.matches.iter().all(|x| x.residual_px < 1e-6));
         // Three candidates only: refused with the count.
         let four = candidates[..3].to_vec();

@@ -113,7 +113,7 @@ fn the_bound_keeps_its_promise_on_dense_clutter() {
     }
     // The acceptance threshold (1e-3) promises at most one false
     // identification per thousand such frames.
-    let promised = FRAMES as f64 * VerifyParams::default().max_false_alarms;
+    let promised = FRAMES as f64 * VerifyParams::default().gates.max_false_alarms;
     assert!(
         identified <= poisson_limit(promised),
         "{identified} of {FRAMES} clutter frames identified: the threshold promises {promised:.1} on average"

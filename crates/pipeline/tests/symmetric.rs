@@ -77,7 +77,7 @@ fn identified(name: &str, points: &[(f64, f64)]) -> (usize, usize, usize) {
         .expect("save");
     let bundle = |uniqueness_test: bool| {
         let mut b = ModelBundle::load(tmp.path().join("model")).expect("load");
-        b.verification.uniqueness_test = uniqueness_test;
+        b.verification.gates.uniqueness_test = uniqueness_test;
         b
     };
     let count = |pipeline: &Pipeline| {

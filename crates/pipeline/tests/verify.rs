@@ -105,9 +105,10 @@ impl Fixture {
 
 /// The default verification settings with the knuckle bundle's `f`.
 fn knuckle_params() -> VerifyParams {
-    VerifyParams {
-        null_admissible_rate: Some(KNUCKLE_F),
-        ..VerifyParams::default()
+    {
+        let mut p = VerifyParams::default();
+        p.gates.null_admissible_rate = Some(KNUCKLE_F);
+        p
     }
 }
 
@@ -179,9 +180,10 @@ fn clutter_at_a_hidden_mark_is_left_out_not_a_good_mark() {
     // The fixture's candidates are the smallest regions of their nests,
     // centred less precisely than the regions the pipeline now chooses; the
     // tie-break, not the bound, is under test here.
-    let params = VerifyParams {
-        max_false_alarms: 0.01,
-        ..params
+    let params = {
+        let mut p = params;
+        p.gates.max_false_alarms = 0.01;
+        p
     };
     let v = verify(
         &c,
@@ -195,7 +197,7 @@ fn clutter_at_a_hidden_mark_is_left_out_not_a_good_mark() {
     .expect("the four marks verify");
     assert_eq!(v.matches.len(), 4, "{:?}", v.matches);
     assert_right(&c, &f, &v.matches);
-    assert!(v.nfa < params.max_false_alarms, "{}", v.nfa);
+    assert!(v.nfa < params.gates.max_false_alarms, "{}", v.nfa);
 }
 
 #[test]
@@ -204,10 +206,11 @@ fn a_fragment_dragging_the_fit_is_left_out() {
     let pose = f.pose();
     // The gate, not the bound, is under test (a fixture of smallest-region
     // candidates, centred less precisely than the pipeline's).
-    let params = VerifyParams {
-        null_admissible_rate: Some(KNUCKLE_F),
-        max_false_alarms: 0.01,
-        ..VerifyParams::default()
+    let params = {
+        let mut p = VerifyParams::default();
+        p.gates.null_admissible_rate = Some(KNUCKLE_F);
+        p.gates.max_false_alarms = 0.01;
+        p
     };
     let background = Background::new(&c, &f.candidates);
     // T as for a 5-point identifier answer among the kept candidates.
@@ -217,17 +220,18 @@ fn a_fragment_dragging_the_fit_is_left_out() {
         .expect("the four good marks verify");
     assert!(v.matches.len() >= 4, "{:?}", v.matches);
     assert_right(&c, &f, &v.matches);
-    assert!(v.nfa < params.max_false_alarms, "{}", v.nfa);
+    assert!(v.nfa < params.gates.max_false_alarms, "{}", v.nfa);
 }
 
 #[test]
 fn a_sliver_of_a_hidden_mark_confirms_nothing() {
     let (c, f) = load_for("bridging_link", "bridging_link_occluded_000234.json");
     // The gate, not the bound, is under test.
-    let params = VerifyParams {
-        null_admissible_rate: Some(0.01415),
-        max_false_alarms: 0.01,
-        ..VerifyParams::default()
+    let params = {
+        let mut p = VerifyParams::default();
+        p.gates.null_admissible_rate = Some(0.01415);
+        p.gates.max_false_alarms = 0.01;
+        p
     };
     let background = Background::new(&c, &f.candidates);
     let pose = f.pose();
@@ -239,9 +243,10 @@ fn a_sliver_of_a_hidden_mark_confirms_nothing() {
     assert_eq!(v.matches.len(), 4, "{:?}", v.matches);
     // Without the visibility gate the sliver is confirmed (the check
     // checks something).
-    let loose = VerifyParams {
-        min_visible_fraction: 0.0,
-        ..params.clone()
+    let loose = {
+        let mut p = params.clone();
+        p.gates.min_visible_fraction = 0.0;
+        p
     };
     let w = verify(&c, &loose, &background, &f.candidates, &pose, family, &[]).expect("verifies");
     assert_eq!(w.matches.len(), 5, "{:?}", w.matches);
@@ -275,12 +280,13 @@ fn three_kept_marks_and_a_doubted_one_verify_as_a_thin_hypothesis() {
         v.matches.iter().any(|x| !f.candidates[x.candidate].kept),
         "the doubted mark is among the confirmations"
     );
-    assert!(v.nfa < params.max_false_alarms, "{}", v.nfa);
+    assert!(v.nfa < params.gates.max_false_alarms, "{}", v.nfa);
     // Mark 4 is expected but hidden: with no expected mark allowed
     // unconfirmed, the thin hypothesis is refused.
-    let strict = VerifyParams {
-        thin_max_unconfirmed: 0,
-        ..params.clone()
+    let strict = {
+        let mut p = params.clone();
+        p.gates.thin_max_unconfirmed = 0;
+        p
     };
     assert!(
         verify(
@@ -310,15 +316,16 @@ fn another_parts_marks_do_not_verify() {
         panic!("refused by chance, not {refusal:?}");
     };
     // Every other gate passes: with a lax bound the four confirm.
-    let lax = VerifyParams {
-        max_false_alarms: 0.5,
-        ..params.clone()
+    let lax = {
+        let mut p = params.clone();
+        p.gates.max_false_alarms = 0.5;
+        p
     };
     let v = verify(&c, &lax, &background, &f.candidates, &pose, family, &[])
         .expect("verifies under a lax bound");
     assert_eq!(v.matches.len(), 4, "{:?}", v.matches);
     assert!((v.nfa - nfa).abs() < 1e-12 * nfa.max(1.0));
-    assert!(nfa > params.max_false_alarms, "{nfa}");
+    assert!(nfa > params.gates.max_false_alarms, "{nfa}");
 }
 
 /// A clipped mark 4 beside four whole marks (knuckle fixture `name`):

@@ -46,10 +46,324 @@ pub const MIN_CHANCE: f64 = 1e-300;
 /// diameters: a mark's own candidate and its near neighbours fall inside.
 pub const FOOTPRINT_MARGIN_DIAMETERS: f64 = 2.0;
 
-/// Verification settings (stored in the model bundle).
+/// Verification settings (stored in the model bundle, format
+/// `itertag-model/2`): how much searching a frame may cost, and what a
+/// hypothesis must pass to be accepted. Every field has a default (the one
+/// `itertag train` writes) and is checked by [`VerifyParams::check`].
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VerifyParams {
+    /// How many hypotheses a frame may try.
+    pub search: SearchBudget,
+    /// What a hypothesis must pass.
+    pub gates: AcceptanceGates,
+}
+
+/// How many hypotheses a frame may try: more costs time, never safety (the
+/// acceptance test counts every hypothesis a search could form).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SearchBudget {
+    /// Kept candidates (best scores first) the identifier's subsets draw
+    /// from, beyond the constellation's marker count. Default 2; any count.
+    pub extra_candidates: usize,
+    /// Most candidate subsets given to the identifier per frame. Default
+    /// 60; at least 1.
+    pub max_subsets: usize,
+    /// Assignments per subset tried when no subset's best verifies: the
+    /// network's runners-up by summed probability (1: the best only).
+    /// Default 3; at least 1.
+    pub assignments_per_subset: usize,
+    /// Kept candidates (best first) whose triples seed the P3P search.
+    /// Default 6; at least 3.
+    pub search_candidates: usize,
+}
+
+impl Default for SearchBudget {
+    fn default() -> Self {
+        let v1 = VerifyParamsV1::default();
+        SearchBudget {
+            extra_candidates: v1.extra_candidates,
+            max_subsets: v1.max_subsets,
+            assignments_per_subset: v1.assignments_per_subset,
+            search_candidates: v1.search_candidates,
+        }
+    }
+}
+
+/// What a hypothesis must pass to be accepted (see the `verify` module's
+/// docs for how each is used).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AcceptanceGates {
+    /// Smallest confirmation radius, pixels. Default 0.75; positive.
+    pub min_radius_px: f64,
+    /// Confirmation radius as a fraction of the projected mark diameter:
+    /// `r = max(min_radius_px, radius_fraction * d)`. Default 0.08; >= 0.
+    pub radius_fraction: f64,
+    /// Gathering radius (how far from its prediction a candidate is
+    /// considered at all) in confirmation radii. Default 3; >= 1.
+    pub gather_factor: f64,
+    /// Accepted range of a matched candidate's area over the predicted
+    /// (foreshortened) area of the mark: a fragment of a mostly hidden
+    /// mark, or a blob of another size, confirms nothing. Default
+    /// [0.02, 2]; 0 <= low < high.
+    pub area_ratio: [f64; 2],
+    /// How much flatter than the predicted ellipse (axis ratio: the cosine
+    /// of the viewing angle) a matched candidate may be: `max(shape_tolerance,
+    /// shape_tolerance_px / d)` (small marks measure their shape poorly).
+    /// Default 0.25; in [0, 1].
+    pub shape_tolerance: f64,
+    /// See `shape_tolerance`, pixels. Default 3; >= 0.
+    pub shape_tolerance_px: f64,
+    /// Marks smaller than this (projected diameter, pixels) are not
+    /// shape-checked, nor do they earn shape evidence: a few pixels say
+    /// little about an ellipse. Default 10; >= 0.
+    pub shape_min_diameter_px: f64,
+    /// Smallest share a confirmation's half-maximum blob may cover of its
+    /// predicted disc, relative to the median share over the hypothesis'
+    /// confirmations: a sliver of a mark more than half hidden confirms
+    /// nothing. Default 0.5; in [0, 1).
+    pub min_visible_fraction: f64,
+    /// How far on the seen side of its cut the pose fitted to the other
+    /// confirmations must put a clipped mark's centre, pixels. The labels'
+    /// rule (a mark is visible when its centre is seen) is fuzzy by about
+    /// a pixel at an edge, and the cut found in the image is itself a few
+    /// tenths of a pixel off: on the rendered sets, marks labelled hidden
+    /// had true centres up to 1.22 px (predicted: 1.06 px) on the seen
+    /// side of the found cut, and marks labelled visible from 0.3 px.
+    /// Default 1.5; >= 0.
+    pub cut_margin_px: f64,
+    /// Largest accepted reprojection RMS of the confirmations, as a
+    /// fraction of their mean confirmation radius (good centres fit far
+    /// better than the radius allows for one). Default 0.6; positive.
+    pub max_rms_fraction: f64,
+    /// Markers a P3P-search identification must confirm (at most `N`),
+    /// unless it is *complete*: at least 4 confirmed and at most
+    /// `thin_max_unconfirmed` expected markers unconfirmed. Default 5; at
+    /// least 4.
+    pub min_search_confirmations: usize,
+    /// Expected markers a thin hypothesis may leave unconfirmed: one whose
+    /// pose rests on only 3 candidates the filter kept (the others
+    /// doubted), or a P3P-search pose below `min_search_confirmations`.
+    /// Default 1; any count.
+    pub thin_max_unconfirmed: usize,
+    /// Accepted bound on the expected number of false alarms per frame.
+    /// Default 1e-3; in (0, 1).
+    pub max_false_alarms: f64,
+    /// Smallest `eps` of the test, pixels: fits tighter than the centres'
+    /// precision earn no more. Default 0.1; positive.
+    pub precision_floor_px: f64,
+    /// `f` of the test: expected admissible poses per hypothesis under the
+    /// null, measured on part-sized clutter by
+    /// [`null_admissible_rate`](super::null_admissible_rate) (`None`: 1,
+    /// the most conservative). Default `None` (`itertag train` measures
+    /// it); in (0, 4].
+    pub null_admissible_rate: Option<f64>,
+    /// Whether each confirmation's shape counts as evidence in the
+    /// acceptance test (see the `verify` module's docs). Default on.
+    pub shape_evidence: bool,
+    /// Largest difference of axis ratios (minor over major) for a shape to
+    /// agree with its prediction. Default 0.1; >= 0.
+    pub shape_evidence_ratio: f64,
+    /// Largest angle between the major axes, degrees, where the predicted
+    /// ellipse is elongated. Default 10; in [0, 90].
+    pub shape_evidence_angle_deg: f64,
+    /// Predicted axis ratio at or above which the direction is not judged
+    /// (a near-round ellipse has none to speak of). Default 0.85; in [0, 1].
+    pub shape_evidence_round: f64,
+    /// Whether an identification must pass the uniqueness test (the
+    /// runner-up giving the same candidates other ids is at least
+    /// [`UNIQUENESS_RATIO`](crate::search::UNIQUENESS_RATIO) times weaker).
+    /// Default on; off only to measure what the test prevents.
+    pub uniqueness_test: bool,
+}
+
+impl Default for AcceptanceGates {
+    fn default() -> Self {
+        VerifyParams::from(VerifyParamsV1::default()).gates
+    }
+}
+
+impl From<VerifyParamsV1> for VerifyParams {
+    /// The settings of an `itertag-model/1` bundle, field for field (its
+    /// `null_part_sized` is the bundle reader's to act on).
+    fn from(v1: VerifyParamsV1) -> Self {
+        VerifyParams {
+            search: SearchBudget {
+                extra_candidates: v1.extra_candidates,
+                max_subsets: v1.max_subsets,
+                assignments_per_subset: v1.assignments_per_subset,
+                search_candidates: v1.search_candidates,
+            },
+            gates: AcceptanceGates {
+                min_radius_px: v1.min_radius_px,
+                radius_fraction: v1.radius_fraction,
+                gather_factor: v1.gather_factor,
+                area_ratio: v1.area_ratio,
+                shape_tolerance: v1.shape_tolerance,
+                shape_tolerance_px: v1.shape_tolerance_px,
+                shape_min_diameter_px: v1.shape_min_diameter_px,
+                min_visible_fraction: v1.min_visible_fraction,
+                cut_margin_px: v1.cut_margin_px,
+                max_rms_fraction: v1.max_rms_fraction,
+                min_search_confirmations: v1.min_search_confirmations,
+                thin_max_unconfirmed: v1.thin_max_unconfirmed,
+                max_false_alarms: v1.max_false_alarms,
+                precision_floor_px: v1.precision_floor_px,
+                null_admissible_rate: v1.null_admissible_rate,
+                shape_evidence: v1.shape_evidence,
+                shape_evidence_ratio: v1.shape_evidence_ratio,
+                shape_evidence_angle_deg: v1.shape_evidence_angle_deg,
+                shape_evidence_round: v1.shape_evidence_round,
+                uniqueness_test: v1.uniqueness_test,
+            },
+        }
+    }
+}
+
+impl AcceptanceGates {
+    /// The confirmation radius of a mark of projected diameter
+    /// `diameter_px`: `max(min_radius_px, radius_fraction * diameter_px)`,
+    /// pixels.
+    pub fn confirmation_radius(&self, diameter_px: f64) -> f64 {
+        self.min_radius_px.max(self.radius_fraction * diameter_px)
+    }
+
+    /// The gathering radius of a mark of projected diameter
+    /// `diameter_px`: `gather_factor` confirmation radii, pixels (how far
+    /// from its prediction a candidate may be to be considered at all).
+    pub fn gathering_radius(&self, diameter_px: f64) -> f64 {
+        self.gather_factor * self.confirmation_radius(diameter_px)
+    }
+}
+
+impl VerifyParams {
+    /// Checks every setting; the error names the bad field (as
+    /// `search.x` or `gates.x`) and what was expected.
+    pub fn check(&self) -> Result<(), String> {
+        let s = &self.search;
+        let g = &self.gates;
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        let at_least = |v: f64, low: f64| v.is_finite() && v >= low;
+        let within = |v: f64, low: f64, high: f64| v.is_finite() && (low..=high).contains(&v);
+        let checks: [(bool, &str, &str); 22] = [
+            (s.max_subsets >= 1, "search.max_subsets", "at least 1"),
+            (
+                s.assignments_per_subset >= 1,
+                "search.assignments_per_subset",
+                "at least 1",
+            ),
+            (
+                s.search_candidates >= 3,
+                "search.search_candidates",
+                "at least 3",
+            ),
+            (
+                positive(g.min_radius_px),
+                "gates.min_radius_px",
+                "a positive number",
+            ),
+            (
+                at_least(g.radius_fraction, 0.0),
+                "gates.radius_fraction",
+                "a number >= 0",
+            ),
+            (
+                at_least(g.gather_factor, 1.0),
+                "gates.gather_factor",
+                "a number >= 1",
+            ),
+            (
+                g.area_ratio[0] >= 0.0
+                    && g.area_ratio[0] < g.area_ratio[1]
+                    && g.area_ratio[1].is_finite(),
+                "gates.area_ratio",
+                "[low, high] with 0 <= low < high",
+            ),
+            (
+                within(g.shape_tolerance, 0.0, 1.0),
+                "gates.shape_tolerance",
+                "a number in [0, 1]",
+            ),
+            (
+                at_least(g.shape_tolerance_px, 0.0),
+                "gates.shape_tolerance_px",
+                "a number >= 0",
+            ),
+            (
+                at_least(g.shape_min_diameter_px, 0.0),
+                "gates.shape_min_diameter_px",
+                "a number >= 0",
+            ),
+            (
+                g.min_visible_fraction.is_finite() && (0.0..1.0).contains(&g.min_visible_fraction),
+                "gates.min_visible_fraction",
+                "a number in [0, 1)",
+            ),
+            (
+                at_least(g.cut_margin_px, 0.0),
+                "gates.cut_margin_px",
+                "a number >= 0",
+            ),
+            (
+                positive(g.max_rms_fraction),
+                "gates.max_rms_fraction",
+                "a positive number",
+            ),
+            (
+                g.min_search_confirmations >= MIN_CONFIRMED,
+                "gates.min_search_confirmations",
+                "at least 4",
+            ),
+            (
+                positive(g.max_false_alarms) && g.max_false_alarms < 1.0,
+                "gates.max_false_alarms",
+                "a number in (0, 1)",
+            ),
+            (
+                positive(g.precision_floor_px),
+                "gates.precision_floor_px",
+                "a positive number",
+            ),
+            (
+                g.null_admissible_rate
+                    .is_none_or(|f| positive(f) && f <= MAX_P3P_POSES),
+                "gates.null_admissible_rate",
+                "a number in (0, 4]",
+            ),
+            (
+                at_least(g.shape_evidence_ratio, 0.0),
+                "gates.shape_evidence_ratio",
+                "a number >= 0",
+            ),
+            (
+                within(g.shape_evidence_angle_deg, 0.0, 90.0),
+                "gates.shape_evidence_angle_deg",
+                "degrees in [0, 90]",
+            ),
+            (
+                within(g.shape_evidence_round, 0.0, 1.0),
+                "gates.shape_evidence_round",
+                "a number in [0, 1]",
+            ),
+            (true, "search.extra_candidates", "any count"),
+            (true, "gates.thin_max_unconfirmed", "any count"),
+        ];
+        match checks.iter().find(|(ok, _, _)| !ok) {
+            Some((_, field, expected)) => Err(format!("{field}`: expected {expected}")),
+            None => Ok(()),
+        }
+    }
+}
+
+/// The flat verification settings of an `itertag-model/1` bundle, read as
+/// that format defined them (fields it lacked take its defaults:
+/// `null_part_sized` and `shape_evidence` off, the others as below);
+/// [`VerifyParams::from`] carries them over field for field.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
-pub struct VerifyParams {
+pub struct VerifyParamsV1 {
     /// Smallest confirmation radius, pixels.
     pub min_radius_px: f64,
     /// Confirmation radius as a fraction of the projected mark diameter.
@@ -112,11 +426,11 @@ pub struct VerifyParams {
     /// precision earn no more.
     pub precision_floor_px: f64,
     /// `f` of the test: expected admissible poses per hypothesis under the
-    /// null, measured by [`null_admissible_rate`] (`None`: 1, the most
+    /// null, measured by [`null_admissible_rate`](super::null_admissible_rate) (`None`: 1, the most
     /// conservative).
     pub null_admissible_rate: Option<f64>,
     /// Whether `null_admissible_rate` was measured on part-sized clutter
-    /// (as [`null_admissible_rate`] now does). Bundles written before lack
+    /// (as [`null_admissible_rate`](super::null_admissible_rate) now does). Bundles written before lack
     /// the field: their `f`, measured on points spread over the whole
     /// image, understates chance, and loading re-measures it.
     #[serde(default)]
@@ -142,7 +456,7 @@ pub struct VerifyParams {
     pub shape_evidence_round: f64,
     /// Whether an identification must pass the uniqueness test (the
     /// runner-up giving the same candidates other ids is at least
-    /// [`crate::search::UNIQUENESS_RATIO`] times weaker). Default on, also
+    /// [`UNIQUENESS_RATIO`](crate::search::UNIQUENESS_RATIO) times weaker). Default on, also
     /// for bundles written before the field; off only to measure what the
     /// test prevents.
     #[serde(default = "default_true")]
@@ -165,9 +479,9 @@ fn default_shape_evidence_round() -> f64 {
     0.85
 }
 
-impl Default for VerifyParams {
+impl Default for VerifyParamsV1 {
     fn default() -> Self {
-        VerifyParams {
+        VerifyParamsV1 {
             min_radius_px: 0.75,
             radius_fraction: 0.08,
             gather_factor: 3.0,
@@ -194,80 +508,5 @@ impl Default for VerifyParams {
             shape_evidence_round: default_shape_evidence_round(),
             uniqueness_test: true,
         }
-    }
-}
-
-impl VerifyParams {
-    /// The confirmation radius of a mark of projected diameter
-    /// `diameter_px`: `max(min_radius_px, radius_fraction * diameter_px)`,
-    /// pixels.
-    pub fn confirmation_radius(&self, diameter_px: f64) -> f64 {
-        self.min_radius_px.max(self.radius_fraction * diameter_px)
-    }
-
-    /// The gathering radius of a mark of projected diameter
-    /// `diameter_px`: `gather_factor` confirmation radii, pixels (how far
-    /// from its prediction a candidate may be to be considered at all).
-    pub fn gathering_radius(&self, diameter_px: f64) -> f64 {
-        self.gather_factor * self.confirmation_radius(diameter_px)
-    }
-
-    /// Checks the settings; the error names the bad field.
-    pub fn check(&self) -> Result<(), String> {
-        let positive = |v: f64| v.is_finite() && v > 0.0;
-        if !positive(self.min_radius_px) {
-            return Err("min_radius_px`: expected a positive number".into());
-        }
-        if !(self.radius_fraction.is_finite() && self.radius_fraction >= 0.0) {
-            return Err("radius_fraction`: expected a number >= 0".into());
-        }
-        if !(self.max_rms_fraction.is_finite() && self.max_rms_fraction > 0.0) {
-            return Err("max_rms_fraction`: expected a positive number".into());
-        }
-        if !(self.gather_factor.is_finite() && self.gather_factor >= 1.0) {
-            return Err("gather_factor`: expected a number >= 1".into());
-        }
-        if !(positive(self.max_false_alarms) && self.max_false_alarms < 1.0) {
-            return Err("max_false_alarms`: expected a number in (0, 1)".into());
-        }
-        if !(self.area_ratio[0] >= 0.0
-            && self.area_ratio[0] < self.area_ratio[1]
-            && self.area_ratio[1].is_finite())
-        {
-            return Err("area_ratio`: expected [low, high] with 0 <= low < high".into());
-        }
-        if !(self.min_visible_fraction.is_finite()
-            && (0.0..1.0).contains(&self.min_visible_fraction))
-        {
-            return Err("min_visible_fraction`: expected a number in [0, 1)".into());
-        }
-        if !(self.cut_margin_px.is_finite() && self.cut_margin_px >= 0.0) {
-            return Err("cut_margin_px`: expected a number >= 0".into());
-        }
-        if !positive(self.precision_floor_px) {
-            return Err("precision_floor_px`: expected a positive number".into());
-        }
-        if self.search_candidates < 3 {
-            return Err("search_candidates`: expected at least 3".into());
-        }
-        if !(self.shape_evidence_ratio.is_finite() && self.shape_evidence_ratio >= 0.0) {
-            return Err("shape_evidence_ratio`: expected a number >= 0".into());
-        }
-        if !(self.shape_evidence_angle_deg.is_finite()
-            && (0.0..=90.0).contains(&self.shape_evidence_angle_deg))
-        {
-            return Err("shape_evidence_angle_deg`: expected degrees in [0, 90]".into());
-        }
-        if !(self.shape_evidence_round.is_finite()
-            && (0.0..=1.0).contains(&self.shape_evidence_round))
-        {
-            return Err("shape_evidence_round`: expected a number in [0, 1]".into());
-        }
-        if let Some(f) = self.null_admissible_rate {
-            if !(f.is_finite() && f > 0.0 && f <= MAX_P3P_POSES) {
-                return Err("null_admissible_rate`: expected a number in (0, 4]".into());
-            }
-        }
-        Ok(())
     }
 }

@@ -118,21 +118,21 @@ pub(super) fn shape_chance(
     c: usize,
     m: usize,
 ) -> f64 {
-    if !params.shape_evidence {
+    if !params.gates.shape_evidence {
         return 1.0;
     }
     let Some(predicted) = predicted_shape(constellation, pose, m) else {
         return 1.0;
     };
     // Too small a mark, or too round a prediction: its direction is noise.
-    if predicted.0 >= params.shape_evidence_round
-        || view(constellation, pose, m).d < params.shape_min_diameter_px
+    if predicted.0 >= params.gates.shape_evidence_round
+        || view(constellation, pose, m).d < params.gates.shape_min_diameter_px
     {
         return 1.0;
     }
-    let tolerance = params.shape_evidence_angle_deg.to_radians();
+    let tolerance = params.gates.shape_evidence_angle_deg.to_radians();
     let agrees = measured_shape(&candidates[c].candidate).is_some_and(|s| {
-        (s.0 - predicted.0).abs() <= params.shape_evidence_ratio
+        (s.0 - predicted.0).abs() <= params.gates.shape_evidence_ratio
             && axis_angle(s.1, predicted.1) <= tolerance
     });
     if !agrees {

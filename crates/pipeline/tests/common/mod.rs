@@ -55,13 +55,16 @@ pub fn train_bundle(dataset: &Dataset) -> ModelBundle {
     };
     let identifier = train(&c, &options, |_, _| {}).expect("identifier");
     ModelBundle {
-        verification: VerifyParams {
-            null_admissible_rate: Some(null_admissible_rate(&c, 4000, 1)),
-            ..VerifyParams::default()
+        verification: {
+            let mut p = VerifyParams::default();
+            p.gates.null_admissible_rate = Some(null_admissible_rate(&c, 4000, 1));
+            p
         },
         constellation: c,
         candidates: params,
         filter,
         identifier,
+        format: itertag_pipeline::bundle::BUNDLE_FORMAT,
+        assumed: Vec::new(),
     }
 }

@@ -49,12 +49,12 @@ use itertag_core::{Dataset, ImageLabel, ScoredCandidate, Split};
 use itertag_pose::Correspondence;
 use itertag_pose::errors::{PoseErrors, accuracy, mean_max, precision};
 
-use crate::detect::{DetectOptions, Keep, Pipeline};
 use crate::occlusion::{
     Answer, OcclusionTable, answer_from_ids, image_rule_table, judge_case, occlusion_table,
 };
-use crate::parallel;
-use crate::result::{DetectionResult, Status};
+use itertag_pipeline::parallel;
+use itertag_pipeline::{DetectOptions, Keep, Pipeline};
+use itertag_pipeline::{DetectionResult, Status};
 
 /// Evaluation settings.
 #[derive(Clone, Debug)]

@@ -9,9 +9,9 @@ use std::path::Path;
 use itertag_candidates::{CandidateDetector, CandidateParams, NestChoice, read_image};
 use itertag_core::metrics::training_labels;
 use itertag_core::{Constellation, Dataset, FeatureSet, Split};
+use itertag_eval::evaluate::{EvaluationOptions, evaluate};
 use itertag_filtering::{FilterModel, ForestParams};
 use itertag_identification::{TrainingOptions, train};
-use itertag_pipeline::evaluate::{EvaluationOptions, evaluate};
 use itertag_pipeline::verify::{VerifyParams, null_admissible_rate};
 use itertag_pipeline::{ModelBundle, Pipeline, Status};
 use itertag_synth::{DatasetRequest, SceneOptions, write_dataset};
@@ -74,14 +74,17 @@ fn train_bundle(dataset: &Dataset) -> ModelBundle {
     };
     let identifier = train(&c, &options, |_, _| {}).expect("identifier");
     ModelBundle {
-        verification: VerifyParams {
-            null_admissible_rate: Some(null_admissible_rate(&c, 4000, 1)),
-            ..VerifyParams::default()
+        verification: {
+            let mut p = VerifyParams::default();
+            p.gates.null_admissible_rate = Some(null_admissible_rate(&c, 4000, 1));
+            p
         },
         constellation: c,
         candidates: params,
         filter,
         identifier,
+        format: itertag_pipeline::bundle::BUNDLE_FORMAT,
+        assumed: Vec::new(),
     }
 }
 
@@ -192,30 +195,60 @@ fn bad_bundles_are_refused_naming_the_file() {
     let loaded = ModelBundle::load(&dir).expect("loads");
     assert_eq!(loaded.candidates.nest_choice, NestChoice::HighestContrast);
 
-    // A bundle written before `nest_choice` existed keeps the rule its
-    // filter was trained on.
+    assert_eq!(loaded.format, itertag_pipeline::bundle::BUNDLE_FORMAT);
+    assert!(loaded.assumed.is_empty());
+
+    // The current format spells every setting out: one missing is an
+    // error naming it.
     let index_path = dir.join("model.json");
-    let mut index: serde_json::Value =
+    let index: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&index_path).expect("read")).expect("json");
-    index["candidates"]
+    let mut missing = index.clone();
+    missing["verification"]["gates"]
+        .as_object_mut()
+        .expect("gates")
+        .remove("max_false_alarms");
+    std::fs::write(&index_path, missing.to_string()).expect("write");
+    let err = ModelBundle::load(&dir).expect_err("missing field").to_string();
+    assert!(
+        err.contains("model.json") && err.contains("max_false_alarms"),
+        "{err}"
+    );
+
+    // An `itertag-model/1` bundle (flat settings) written before
+    // `nest_choice` and `null_part_sized` existed, its `f` measured on
+    // whole-image clutter: read by that format's reader, which keeps the
+    // rule its filter was trained on and measures `f` again.
+    let mut v1 = index.clone();
+    v1["format"] = "itertag-model/1".into();
+    let mut flat = serde_json::Map::new();
+    for part in ["search", "gates"] {
+        for (k, v) in index["verification"][part].as_object().expect("part") {
+            flat.insert(k.clone(), v.clone());
+        }
+    }
+    flat.insert("null_admissible_rate".into(), 0.0022.into());
+    v1["verification"] = flat.into();
+    v1["candidates"]
         .as_object_mut()
         .expect("candidates")
         .remove("nest_choice");
-    std::fs::write(&index_path, index.to_string()).expect("write");
-    let old = ModelBundle::load(&dir).expect("loads");
+    std::fs::write(&index_path, v1.to_string()).expect("write");
+    let old = ModelBundle::load(&dir).expect("a v1 bundle loads");
+    assert_eq!(old.format, "itertag-model/1");
     assert_eq!(old.candidates.nest_choice, NestChoice::Smallest);
-
-    // A bundle whose `f` was measured on whole-image clutter (no
-    // `null_part_sized`) has it re-measured on part-sized clutter.
-    let verification = index["verification"].as_object_mut().expect("verification");
-    verification.remove("null_part_sized");
-    verification.insert("null_admissible_rate".into(), 0.0022.into());
-    std::fs::write(&index_path, index.to_string()).expect("write");
-    let old = ModelBundle::load(&dir).expect("loads");
     let c = Constellation::load(config_path("knuckle")).expect("config");
     let f = itertag_pipeline::verify::null_admissible_rate(&c, 20_000, 1);
-    assert_eq!(old.verification.null_admissible_rate, Some(f));
-    assert!(old.verification.null_part_sized && f > 0.0022);
+    assert_eq!(old.verification.gates.null_admissible_rate, Some(f));
+    assert!(f > 0.0022);
+    assert!(
+        old.assumed.iter().any(|a| a.contains("nest_choice"))
+            && old.assumed.iter().any(|a| a.contains("measured again")),
+        "{:?}",
+        old.assumed
+    );
+    // The other settings carried over field for field.
+    assert_eq!(old.verification.search, bundle.verification.search);
 
     // Another constellation's config in the bundle: the identifier refuses.
     let other = Constellation::load(config_path("bridging_link")).expect("config");

@@ -12,7 +12,40 @@ use opencv::{imgcodecs, imgproc};
 use itertag_core::pose::object_to_camera_from_rvec_tvec;
 use itertag_core::{Constellation, GrayImage};
 
-use crate::result::{DetectionResult, Status};
+use itertag_pipeline::{DetectOptions, DetectionResult, Keep, Pipeline, Status};
+
+/// Detects in an image file (as [`Pipeline::detect_file_with`]) and
+/// writes the annotated image to `out` (PNG, atomically). A failure to
+/// annotate does not change the result; it is returned beside it.
+pub fn detect_file_annotated(
+    pipeline: &Pipeline,
+    path: &Path,
+    name: &str,
+    out: &Path,
+    options: &DetectOptions,
+) -> (DetectionResult, Result<(), String>) {
+    let mut keep = Keep::default();
+    let result = pipeline.detect_file_with(path, name, options, &mut keep);
+    let written = match &keep.image {
+        Some(image) => {
+            let marks: Vec<(f64, f64, bool)> = keep
+                .scored
+                .iter()
+                .map(|s| (s.candidate.centre_px.x, s.candidate.centre_px.y, s.kept))
+                .collect();
+            write_detection(
+                out,
+                image,
+                &pipeline.bundle().constellation,
+                &result,
+                &marks,
+            )
+            .map_err(|e| format!("{}: cannot write annotated image: {e}", out.display()))
+        }
+        None => Ok(()),
+    };
+    (result, written)
+}
 
 /// Writes the annotated image as PNG (atomically).
 pub fn write_detection(

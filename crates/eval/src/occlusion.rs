@@ -29,7 +29,7 @@ use itertag_core::{Constellation, ImageLabel};
 use itertag_pose::Correspondence;
 use itertag_pose::ambiguity::margin;
 
-use crate::parallel;
+use itertag_pipeline::parallel;
 
 /// Counts for one column of Table III.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]

@@ -1,0 +1,18 @@
+//! `itertag-eval`: how well a model bundle does on a labelled dataset, by
+//! the data contract's scoring, beside the paper's figures.
+//!
+//! - [`evaluate`]: the paper's Tables II-V on a dataset's test split, with
+//!   the contract's right / excused / wrong markers and its Table III by
+//!   the image rule;
+//! - [`occlusion`]: Table III (true correspondence rate with each mark
+//!   missing), with the geometrically indistinguishable cases named, for
+//!   any identification procedure;
+//! - [`paper`]: the paper's published figures, for side-by-side tables;
+//! - [`plot`]: bar charts and histograms (PNG, drawn with OpenCV);
+//! - [`annotate`]: annotated detection images (the paper's Figures 4-6).
+
+pub mod annotate;
+pub mod evaluate;
+pub mod occlusion;
+pub mod paper;
+pub mod plot;
