@@ -30,8 +30,9 @@ pub(crate) struct SynthArgs {
     #[arg(long, default_value_t = 400, value_name = "N")]
     images: usize,
     /// How many of the images (the first ones) go to the "train" split; the rest are "test".
-    #[arg(long, default_value_t = 80, value_name = "N")]
-    train: usize,
+    /// Default: a fifth of --images, rounded down to a multiple of --repeats (80 of 400).
+    #[arg(long, value_name = "N")]
+    train: Option<usize>,
     /// Seed of every random choice (poses, part, scenes, noise).
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -55,12 +56,21 @@ pub(crate) struct SynthArgs {
     force: bool,
 }
 
+/// The default size of the train split: a fifth of the images, whole
+/// pose groups only.
+fn default_train(images: usize, repeats: usize) -> usize {
+    let repeats = repeats.max(1);
+    images / 5 / repeats * repeats
+}
+
 pub(crate) fn run(args: &SynthArgs) -> Result<()> {
     let request = DatasetRequest {
         config_path: args.config.clone(),
         out: args.out.clone(),
         images: args.images,
-        train: args.train,
+        train: args
+            .train
+            .unwrap_or_else(|| default_train(args.images, args.repeats)),
         seed: args.seed,
         scene: SceneOptions {
             occlusion_probability: args.occlusion,
@@ -88,4 +98,18 @@ pub(crate) fn run(args: &SynthArgs) -> Result<()> {
         started.elapsed().as_secs_f64()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::default_train;
+
+    #[test]
+    fn the_default_train_split_fits_any_image_count() {
+        assert_eq!(default_train(400, 1), 80);
+        assert_eq!(default_train(400, 5), 80);
+        assert_eq!(default_train(2, 1), 0);
+        assert_eq!(default_train(30, 4), 4);
+        assert_eq!(default_train(10, 0), 2);
+    }
 }

@@ -130,3 +130,32 @@ fn unreadable_config_and_bad_numbers_fail_cleanly() {
         .expect("run");
     assert_eq!(out.status.code(), Some(2), "usage errors exit with 2");
 }
+
+#[test]
+fn synth_needs_no_train_count_for_a_small_set() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    for (images, train) in [(2, 0), (10, 2)] {
+        let ds = tmp.path().join(format!("ds{images}"));
+        let out = itertag()
+            .args(["synth", "--config"])
+            .arg(repo().join("configs/bridging_link.json"))
+            .arg("--out")
+            .arg(&ds)
+            .args(["--images", &images.to_string()])
+            .output()
+            .expect("run");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let ds = itertag_core::Dataset::load(&ds).expect("valid dataset");
+        assert_eq!(ds.images.len(), images);
+        let n = ds
+            .images
+            .iter()
+            .filter(|i| i.split == itertag_core::Split::Train)
+            .count();
+        assert_eq!(n, train, "a fifth of {images} images");
+    }
+}
