@@ -184,7 +184,7 @@ pub(crate) fn run_report(args: &CandidateReportArgs) -> Result<()> {
             }
             Err(e) => {
                 errors += 1;
-                eprintln!("error: {e:#}");
+                eprintln!("error: {}", crate::render_error(&e));
             }
         }
     }
@@ -319,7 +319,7 @@ pub(crate) fn train_filter(
             }
             Err(e) => {
                 errors += 1;
-                eprintln!("error: {e:#}, skipped");
+                eprintln!("error: {}, skipped", crate::render_error(&e));
             }
         }
     }

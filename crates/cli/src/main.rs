@@ -48,6 +48,25 @@ enum Command {
     Label(label::LabelArgs),
 }
 
+/// An error and its causes on one line, each cause once: library errors
+/// often include their source in their own message as well.
+pub(crate) fn render_error(e: &anyhow::Error) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if parts.iter().any(|p| p.contains(&text)) {
+            continue;
+        }
+        // A cause that restates its context (`path` then `path: reason`)
+        // replaces it.
+        match parts.last_mut() {
+            Some(last) if text.starts_with(last.as_str()) => *last = text,
+            _ => parts.push(text),
+        }
+    }
+    parts.join(": ")
+}
+
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -64,7 +83,35 @@ fn main() {
         Command::Label(args) => label::run(&args),
     };
     if let Err(e) = result {
-        eprintln!("error: {e:#}");
+        eprintln!("error: {}", render_error(&e));
         std::process::exit(EXIT_FAILURE);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_cause_is_rendered_once() {
+        let io = std::io::Error::from(std::io::ErrorKind::NotFound);
+        let text = io.to_string();
+        #[derive(Debug)]
+        struct Wrapper(std::io::Error);
+        impl std::fmt::Display for Wrapper {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                write!(f, "a.json: cannot read: {}", self.0)
+            }
+        }
+        impl std::error::Error for Wrapper {
+            fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+                Some(&self.0)
+            }
+        }
+        let e = anyhow::Error::new(Wrapper(io)).context("a.json");
+        let rendered = render_error(&e);
+        assert_eq!(rendered, format!("a.json: cannot read: {text}"));
+        let plain = anyhow::anyhow!("outer").context("context");
+        assert_eq!(render_error(&plain), "context: outer");
     }
 }

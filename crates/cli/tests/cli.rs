@@ -159,3 +159,17 @@ fn synth_needs_no_train_count_for_a_small_set() {
         assert_eq!(n, train, "a fifth of {images} images");
     }
 }
+
+#[test]
+fn an_os_error_is_printed_once() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let out = itertag()
+        .args(["synth", "--config", "/nonexistent/config.json", "--out"])
+        .arg(tmp.path().join("ds"))
+        .output()
+        .expect("run");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(err.matches("(os error 2)").count(), 1, "{err}");
+    assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
+}
