@@ -261,6 +261,7 @@ pub(crate) fn feature_set(name: &str) -> FeatureSet {
 }
 
 pub(crate) fn run_train_filter(args: &TrainFilterArgs) -> Result<()> {
+    crate::output::check_file(&args.out, "--out")?;
     let dataset = Dataset::load(&args.dataset)?;
     let c = &dataset.constellation;
     let detector = CandidateDetector::new(c, parse_params(&args.params)?);

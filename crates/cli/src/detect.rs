@@ -1,9 +1,9 @@
 //! `itertag train` and `itertag detect`.
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use itertag_candidates::{CandidateDetector, CandidateParams};
 use itertag_core::Dataset;
@@ -13,6 +13,7 @@ use itertag_pipeline::verify::VerifyParams;
 use itertag_pipeline::{ModelBundle, Pipeline, Status};
 
 use crate::identify::VariantArg;
+use crate::output::{check_file, check_folder};
 use crate::progress::{bar, parallel_map};
 
 /// Train a model bundle (filter + identifier) from a labelled dataset.
@@ -47,14 +48,15 @@ pub(crate) struct TrainArgs {
 }
 
 pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
-    let dataset = Dataset::load(&args.dataset)?;
-    let c = dataset.constellation.clone();
     if args.out.exists() && !args.force {
         anyhow::bail!(
             "{}: exists already; pass --force to replace it",
             args.out.display()
         );
     }
+    check_folder(&args.out, "--out")?;
+    let dataset = Dataset::load(&args.dataset)?;
+    let c = dataset.constellation.clone();
     // A layout whose ids no image can reveal is refused before any work.
     let symmetries =
         itertag_pose::symmetry::symmetries(&c, itertag_pose::ambiguity::SYMMETRY_VIEWS, args.seed);
@@ -133,70 +135,70 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
 /// data contract's detection result): status `identified` (verified
 /// identification and pose), `rejected` (marks found, nothing verified:
 /// nothing is reported as known), `not_found` (fewer than 4 candidates
-/// kept) or `error` (unreadable file; the batch goes on). Directories are
-/// searched for PNG, JPEG and TIFF files (sorted by name). Uses all cores.
-/// Exit code 1 when any image had status `error`.
+/// kept) or `error` (unreadable file, or not the model camera's size; the
+/// batch goes on, and each such file is named on stderr). Folders are
+/// searched with their sub-folders for PNG, JPEG and TIFF files (sorted by
+/// their path in the folder; names starting with '.' are left out); a
+/// folder without any is refused (exit code 2). --out and --annotate are
+/// checked before the first image. Uses all cores. Exit code 1 when any
+/// image had status `error`.
 #[derive(Args)]
 pub(crate) struct DetectArgs {
     /// Model bundle (from `itertag train`).
     #[arg(long, value_name = "MODEL")]
     model: PathBuf,
-    /// Images, or folders of images.
+    /// Images, or folders of images (searched with their sub-folders).
     #[arg(required = true, value_name = "IMAGE_OR_DIR")]
     inputs: Vec<PathBuf>,
-    /// Write the JSON Lines here (atomically) instead of standard output.
+    /// Write the JSON Lines to this file (atomically) instead of standard
+    /// output.
     #[arg(long, value_name = "results.jsonl")]
     out: Option<PathBuf>,
-    /// Write annotated copies of the images into this folder.
+    /// Write annotated copies of the images (PNG) into this folder, named
+    /// by their path in the folder argument they came from (a file
+    /// argument: its name); inputs whose copies would share a name are
+    /// refused before the work starts.
     #[arg(long, value_name = "DIR")]
     annotate: Option<PathBuf>,
 }
 
-fn is_image(path: &Path) -> bool {
-    path.extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase())
-        .is_some_and(|e| matches!(e.as_str(), "png" | "jpg" | "jpeg" | "tif" | "tiff"))
-}
-
-/// Expands folders into their image files (sorted); files are kept as given.
-pub(crate) fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
-    let mut out = Vec::new();
-    for input in inputs {
-        if input.is_dir() {
-            let mut files: Vec<PathBuf> = std::fs::read_dir(input)
-                .with_context(|| format!("{}: cannot list folder", input.display()))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.is_file() && is_image(p))
-                .collect();
-            files.sort();
-            out.extend(files);
-        } else {
-            out.push(input.clone());
-        }
+/// A failed image's message for stderr, naming the file once.
+pub(crate) fn failure_line(file: &str, error: Option<&str>) -> String {
+    let error = error.unwrap_or("cannot be processed");
+    if error.contains(file) {
+        format!("error: {error}")
+    } else {
+        format!("error: {file}: {error}")
     }
-    Ok(out)
 }
 
 pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
+    if let Some(dir) = &args.annotate {
+        crate::inputs::check_annotate_folder(dir)?;
+    }
+    let files = crate::inputs::expand(&args.inputs, args.annotate.as_deref())?;
+    let annotated: Option<Vec<PathBuf>> = args
+        .annotate
+        .as_ref()
+        .map(|dir| files.iter().map(|f| f.annotated_path(dir)).collect());
+    if let Some(dir) = &args.annotate {
+        crate::inputs::check_annotated_names(&files, dir)?;
+    }
+    if let Some(out) = &args.out {
+        check_file(out, "--out")?;
+    }
+    if let (Some(dir), Some(targets)) = (&args.annotate, &annotated) {
+        crate::output::create_folder_for(dir, "--annotate", targets)?;
+    }
     let bundle = ModelBundle::load(&args.model)?;
     let pipeline = Pipeline::new(bundle);
-    let files = expand_inputs(&args.inputs)?;
-    if let Some(dir) = &args.annotate {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("{}: cannot create", dir.display()))?;
-    }
     let progress = bar(files.len(), "detecting");
-    let results = parallel_map(&files, |path| {
+    let indices: Vec<usize> = (0..files.len()).collect();
+    let results = parallel_map(&indices, |&i| {
+        let path = &files[i].path;
         let name = path.display().to_string();
-        let out = args.annotate.as_ref().map(|dir| {
-            dir.join(format!(
-                "{}.png",
-                path.file_stem()
-                    .map_or_else(|| "image".into(), |s| s.to_string_lossy())
-            ))
-        });
-        let r = pipeline.detect_file_annotated(path, &name, out.as_deref());
+        let out = annotated.as_ref().map(|a| a[i].as_path());
+        let r = pipeline.detect_file_annotated(path, &name, out);
         progress.inc(1);
         r
     });
@@ -210,6 +212,9 @@ pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
         Some(out) => itertag_core::io::write_atomic(out, text.as_bytes())?,
         None => std::io::stdout().write_all(text.as_bytes())?,
     }
+    for r in results.iter().filter(|r| r.status == Status::Error) {
+        eprintln!("{}", failure_line(&r.file, r.error.as_deref()));
+    }
     let count = |s: Status| results.iter().filter(|r| r.status == s).count();
     eprintln!(
         "{} images: {} identified, {} rejected, {} not found, {} errors",
@@ -221,7 +226,7 @@ pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
     );
     if count(Status::Error) > 0 {
         anyhow::bail!(
-            "{} of {} images could not be processed (status \"error\")",
+            "{} of {} images could not be processed (status \"error\", named above)",
             count(Status::Error),
             results.len()
         );

@@ -11,6 +11,7 @@ use itertag_pipeline::occlusion::OcclusionTable;
 use itertag_pipeline::{ModelBundle, Pipeline, Status, paper, plot};
 use serde_json::Value;
 
+use crate::output::{check_file, check_folder};
 use crate::progress::bar;
 
 /// Evaluate a model bundle on a dataset's test split: the paper's Tables II-V.
@@ -20,11 +21,12 @@ use crate::progress::bar;
 /// (per-mark occlusion rates, pose-error distributions) and annotated
 /// examples (identified, rejected, and every wrong identification, up to a
 /// few each) under DIR/examples. The folder is built beside DIR and renamed
-/// into place when complete. Scoring follows the data contract's Scoring
-/// section (formats.md). Exit code 1 when any test image is missing or
-/// cannot be decoded (status "error": counted in every rate's denominator,
-/// named in report.md, report.json's `error_images` and on stderr), after
-/// the report is written.
+/// into place when complete; --report and --detections are checked before
+/// the work starts. Scoring follows the data contract's Scoring section
+/// (formats.md). Exit code 1 when any test image is missing or cannot be
+/// decoded (status "error": counted in every rate's denominator, named in
+/// report.md, report.json's `error_images` and on stderr), after the report
+/// is written.
 #[derive(Args)]
 pub(crate) struct EvaluateArgs {
     /// Model bundle (from `itertag train`).
@@ -269,6 +271,10 @@ fn markdown(e: &Evaluation, model: &str) -> String {
 }
 
 pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
+    check_folder(&args.report, "--report")?;
+    if let Some(path) = &args.detections {
+        check_file(path, "--detections")?;
+    }
     let bundle = ModelBundle::load(&args.model)?;
     let dataset = Dataset::load(&args.dataset)?;
     if dataset.constellation.fingerprint() != bundle.constellation.fingerprint() {
@@ -287,10 +293,12 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
         .filter(|i| i.split == itertag_core::Split::Test && i.labelled)
         .count();
     // Images, then up to (N + 1) Table III cases per image.
-    let progress = bar(
-        n_test * (2 + pipeline.bundle().constellation.markers.len()),
-        "evaluating",
-    );
+    let per_image = if args.skip_table3 {
+        1
+    } else {
+        2 + pipeline.bundle().constellation.markers.len()
+    };
+    let progress = bar(n_test * per_image, "evaluating");
     let options = EvaluationOptions {
         tolerance_override_px: args.tolerance,
         table3: !args.skip_table3,
@@ -445,9 +453,8 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     if !unreadable.is_empty() {
         for r in &unreadable {
             eprintln!(
-                "error: {}: {}",
-                r.file,
-                r.error.as_deref().unwrap_or("cannot be read")
+                "{}",
+                crate::detect::failure_line(&r.file, r.error.as_deref())
             );
         }
         anyhow::bail!(

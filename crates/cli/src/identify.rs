@@ -105,6 +105,7 @@ impl TrainIdentifierArgs {
 }
 
 pub(crate) fn run_train(args: &TrainIdentifierArgs) -> Result<()> {
+    crate::output::check_file(&args.out, "--out")?;
     let constellation = Constellation::load(&args.config)?;
     let options = args.options();
     let progress = bar(options.max_iterations, "training identifier");
@@ -179,6 +180,10 @@ pub(crate) struct IdentificationReportArgs {
 pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
     use itertag_pipeline::occlusion::occlusion_table;
     use itertag_pose::Correspondence;
+
+    if let Some(out) = &args.json {
+        crate::output::check_file(out, "--json")?;
+    }
 
     let (constellation, views, source) = match (&args.dataset, &args.config) {
         (Some(dir), _) => {

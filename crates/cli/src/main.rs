@@ -1,14 +1,17 @@
 //! `itertag`: the command-line front end of the itertag framework.
 //!
 //! Exit codes: 0 success; 1 the work failed (bad config, bad dataset,
-//! unwritable output: the message names the file and the field); 2 the
-//! command line itself is wrong (clap's usage errors).
+//! unwritable output, unreadable images: the message names the file and
+//! the field); 2 the command line itself is wrong (clap's usage errors, and
+//! arguments that name nothing to work on: see [`UsageError`]).
 
 mod candidates;
 mod detect;
 mod evaluate;
 mod identify;
+mod inputs;
 mod label;
+mod output;
 mod progress;
 mod synth;
 
@@ -16,6 +19,10 @@ use clap::{Parser, Subcommand};
 
 /// Exit code when the work failed because of its input or output.
 const EXIT_FAILURE: i32 = 1;
+
+/// Exit code when the command line is wrong (clap's own usage errors exit
+/// with it too).
+const EXIT_USAGE: i32 = 2;
 
 #[derive(Parser)]
 #[command(
@@ -47,6 +54,27 @@ enum Command {
     Evaluate(evaluate::EvaluateArgs),
     Label(label::LabelArgs),
 }
+
+/// An error in the arguments that clap cannot see (a folder without
+/// images, two inputs whose annotated copies would collide): exit code 2.
+#[derive(Debug)]
+pub(crate) struct UsageError(pub String);
+
+impl std::fmt::Display for UsageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for UsageError {}
+
+/// Returns early with a [`UsageError`] (exit code 2).
+macro_rules! usage_error {
+    ($($arg:tt)*) => {
+        return Err(anyhow::Error::new($crate::UsageError(format!($($arg)*))))
+    };
+}
+pub(crate) use usage_error;
 
 /// An error and its causes on one line, each cause once: library errors
 /// often include their source in their own message as well.
@@ -84,7 +112,12 @@ fn main() {
     };
     if let Err(e) = result {
         eprintln!("error: {}", render_error(&e));
-        std::process::exit(EXIT_FAILURE);
+        let code = if e.downcast_ref::<UsageError>().is_some() {
+            EXIT_USAGE
+        } else {
+            EXIT_FAILURE
+        };
+        std::process::exit(code);
     }
 }
 

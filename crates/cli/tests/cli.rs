@@ -173,3 +173,31 @@ fn an_os_error_is_printed_once() {
     assert_eq!(err.matches("(os error 2)").count(), 1, "{err}");
     assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
 }
+
+#[test]
+fn outputs_of_the_training_commands_are_checked_before_the_work() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let blocker = tmp.path().join("blocker");
+    std::fs::write(&blocker, "x").expect("write");
+    // No dataset exists: a check after loading it would name the dataset.
+    let missing = tmp.path().join("no_dataset");
+    for args in [
+        vec!["train", "--out"],
+        vec!["train-filter", "--out"],
+        vec!["evaluate", "--model", "m", "--report"],
+    ] {
+        let out = itertag()
+            .args(&args)
+            .arg(blocker.join("x"))
+            .arg("--dataset")
+            .arg(&missing)
+            .output()
+            .expect("run");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+        assert!(
+            err.contains(&format!("cannot write ({})", args[args.len() - 1])),
+            "{args:?}: {err}"
+        );
+    }
+}

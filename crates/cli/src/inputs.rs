@@ -1,0 +1,204 @@
+//! Image arguments: files as given, folders searched with their sub-folders.
+
+use std::collections::{BTreeMap, HashSet};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+
+use crate::usage_error;
+
+/// The image file extensions a folder is searched for (any case).
+const IMAGE_EXTENSIONS: &[&str] = &["png", "jpg", "jpeg", "tif", "tiff"];
+
+/// One image to process.
+#[derive(Debug)]
+pub(crate) struct Input {
+    /// The file, as given or as found in a folder argument.
+    pub path: PathBuf,
+    /// Its path relative to the argument it came from (the file name for a
+    /// file argument): the name of its annotated copy.
+    pub relative: PathBuf,
+}
+
+impl Input {
+    /// Where its annotated copy goes in the folder `dir`: the relative
+    /// path, as PNG.
+    pub fn annotated_path(&self, dir: &Path) -> PathBuf {
+        dir.join(self.relative.with_extension("png"))
+    }
+}
+
+fn is_image(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+}
+
+fn is_hidden(path: &Path) -> bool {
+    path.file_name()
+        .is_some_and(|n| n.to_string_lossy().starts_with('.'))
+}
+
+/// Expands folders into their image files (with sub-folders; names
+/// starting with '.' and the folder `skip`, such as the --annotate folder,
+/// left out), sorted by their path relative to the folder; files are kept
+/// as given (one that cannot be read is the pipeline's to report). A
+/// folder without any image is a usage error naming it.
+pub(crate) fn expand(inputs: &[PathBuf], skip: Option<&Path>) -> Result<Vec<Input>> {
+    let skip = skip.and_then(|s| s.canonicalize().ok());
+    let mut out = Vec::new();
+    for input in inputs {
+        if input.is_dir() {
+            let mut found = Vec::new();
+            let mut visited = HashSet::new();
+            walk(
+                input,
+                Path::new(""),
+                skip.as_deref(),
+                &mut visited,
+                &mut found,
+            )?;
+            if found.is_empty() {
+                usage_error!(
+                    "{}: no images (PNG, JPEG or TIFF) in this folder or its sub-folders",
+                    input.display()
+                );
+            }
+            found.sort();
+            out.extend(found.into_iter().map(|relative| Input {
+                path: input.join(&relative),
+                relative,
+            }));
+        } else {
+            out.push(Input {
+                path: input.clone(),
+                relative: input
+                    .file_name()
+                    .map_or_else(|| PathBuf::from("image"), PathBuf::from),
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Collects the images under `root.join(relative)` as paths relative to
+/// `root`; each real folder is entered once (symbolic links cannot loop).
+fn walk(
+    root: &Path,
+    relative: &Path,
+    skip: Option<&Path>,
+    visited: &mut HashSet<PathBuf>,
+    found: &mut Vec<PathBuf>,
+) -> Result<()> {
+    let dir = root.join(relative);
+    let real = dir.canonicalize().unwrap_or_else(|_| dir.clone());
+    if Some(real.as_path()) == skip || !visited.insert(real) {
+        return Ok(());
+    }
+    let entries = std::fs::read_dir(&dir)
+        .with_context(|| format!("{}: cannot list folder", dir.display()))?;
+    for entry in entries {
+        let entry = entry.with_context(|| format!("{}: cannot list folder", dir.display()))?;
+        let path = entry.path();
+        if is_hidden(&path) {
+            continue;
+        }
+        let rel = relative.join(entry.file_name());
+        if path.is_dir() {
+            walk(root, &rel, skip, visited, found)?;
+        } else if path.is_file() && is_image(&path) {
+            found.push(rel);
+        }
+    }
+    Ok(())
+}
+
+/// Refuses inputs whose annotated copies in `dir` would overwrite each
+/// other (the same relative name from two arguments, or `a.png` beside
+/// `a.jpg`), before any work.
+pub(crate) fn check_annotated_names(inputs: &[Input], dir: &Path) -> Result<()> {
+    let mut seen: BTreeMap<PathBuf, &Path> = BTreeMap::new();
+    for input in inputs {
+        let target = input.annotated_path(dir);
+        if let Some(first) = seen.insert(target.clone(), &input.path) {
+            usage_error!(
+                "--annotate: {} and {} would both be written to {}; annotate them in separate runs (each with its own --annotate folder)",
+                first.display(),
+                input.path.display(),
+                target.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Refuses an --annotate value that names a file (an image or an existing
+/// file) rather than a folder.
+pub(crate) fn check_annotate_folder(dir: &Path) -> Result<()> {
+    if dir.is_file() || (!dir.exists() && is_image(dir)) {
+        usage_error!(
+            "--annotate {}: a folder is expected (the annotated copies are written into it, named as their images)",
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn touch(path: &Path) {
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent).expect("mkdir");
+        }
+        std::fs::write(path, b"x").expect("write");
+    }
+
+    #[test]
+    fn folders_are_searched_with_sub_folders_and_sorted() {
+        let tmp = tempfile::tempdir().expect("tmp");
+        let root = tmp.path().join("in");
+        for f in ["b.png", "a/z.JPG", "a/y.txt", ".hidden/c.png", "c.tif"] {
+            touch(&root.join(f));
+        }
+        touch(&root.join("out/annotated.png"));
+        let found = expand(std::slice::from_ref(&root), Some(&root.join("out"))).expect("expand");
+        let names: Vec<String> = found
+            .iter()
+            .map(|i| i.relative.display().to_string())
+            .collect();
+        assert_eq!(names, ["a/z.JPG", "b.png", "c.tif"]);
+        assert_eq!(found[1].path, root.join("b.png"));
+    }
+
+    #[test]
+    fn an_empty_folder_is_a_usage_error_naming_it() {
+        let tmp = tempfile::tempdir().expect("tmp");
+        touch(&tmp.path().join("notes.txt"));
+        let e = expand(&[tmp.path().to_path_buf()], None).expect_err("refused");
+        assert!(e.downcast_ref::<crate::UsageError>().is_some());
+        assert!(e.to_string().contains(&tmp.path().display().to_string()));
+    }
+
+    #[test]
+    fn colliding_annotated_names_are_refused() {
+        let inputs = [
+            Input {
+                path: "x/a.png".into(),
+                relative: "a.png".into(),
+            },
+            Input {
+                path: "y/a.jpg".into(),
+                relative: "a.jpg".into(),
+            },
+        ];
+        let e = check_annotated_names(&inputs, Path::new("ann")).expect_err("refused");
+        let text = e.to_string();
+        assert!(
+            text.contains("x/a.png") && text.contains("y/a.jpg"),
+            "{text}"
+        );
+        assert!(check_annotated_names(&inputs[..1], Path::new("ann")).is_ok());
+    }
+}

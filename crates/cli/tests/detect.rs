@@ -1,0 +1,274 @@
+//! `itertag detect` fails loudly and early: an empty folder, an unwritable
+//! output, colliding annotated copies, each failing file named, sub-folders
+//! searched. One small bundle is trained (with `itertag train`) and shared.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+fn itertag() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_itertag"))
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn run(cmd: &mut Command) -> Output {
+    let out = cmd.output().expect("run");
+    assert!(out.status.success(), "{}", stderr(&out));
+    out
+}
+
+/// A rendered bridging-link dataset and a bundle trained on it, made once
+/// per test run (under Cargo's scratch folder for integration tests).
+struct Fixture {
+    dataset: PathBuf,
+    model: PathBuf,
+}
+
+fn fixture() -> &'static Fixture {
+    static FIXTURE: OnceLock<Fixture> = OnceLock::new();
+    FIXTURE.get_or_init(|| {
+        let root = Path::new(env!("CARGO_TARGET_TMPDIR")).join("detect-conventions");
+        let _ = std::fs::remove_dir_all(&root);
+        std::fs::create_dir_all(&root).expect("mkdir");
+        let dataset = root.join("ds");
+        run(itertag()
+            .args(["synth", "--config"])
+            .arg(repo().join("configs/bridging_link.json"))
+            .arg("--out")
+            .arg(&dataset)
+            .args(["--images", "20", "--train", "12", "--seed", "4"]));
+        let model = root.join("model");
+        run(itertag()
+            .args(["train", "--dataset"])
+            .arg(&dataset)
+            .arg("--out")
+            .arg(&model));
+        Fixture { dataset, model }
+    })
+}
+
+fn image(n: usize) -> PathBuf {
+    fixture().dataset.join(format!("images/{n:06}.png"))
+}
+
+/// A valid greyscale PNG of the given size (not the camera's).
+fn small_png(path: &Path, width: u32, height: u32) {
+    let mut raw = Vec::new();
+    for _ in 0..height {
+        raw.push(0u8);
+        raw.extend(std::iter::repeat_n(128u8, width as usize));
+    }
+    // Stored (uncompressed) deflate blocks inside a zlib stream.
+    let mut z = vec![0x78, 0x01];
+    let chunks: Vec<&[u8]> = raw.chunks(65535).collect();
+    for (i, c) in chunks.iter().enumerate() {
+        z.push(u8::from(i + 1 == chunks.len()));
+        let len = c.len() as u16;
+        z.extend(len.to_le_bytes());
+        z.extend((!len).to_le_bytes());
+        z.extend(*c);
+    }
+    let (mut a, mut b) = (1u32, 0u32);
+    for &x in &raw {
+        a = (a + u32::from(x)) % 65521;
+        b = (b + a) % 65521;
+    }
+    z.extend(((b << 16) | a).to_be_bytes());
+    let crc = |data: &[u8]| {
+        let mut c = 0xffff_ffffu32;
+        for &x in data {
+            c ^= u32::from(x);
+            for _ in 0..8 {
+                c = if c & 1 == 1 {
+                    0xedb8_8320 ^ (c >> 1)
+                } else {
+                    c >> 1
+                };
+            }
+        }
+        !c
+    };
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut chunk = |kind: &[u8], data: &[u8]| {
+        png.extend((data.len() as u32).to_be_bytes());
+        let mut body = kind.to_vec();
+        body.extend(data);
+        png.extend(&body);
+        png.extend(crc(&body).to_be_bytes());
+    };
+    let mut ihdr = Vec::new();
+    ihdr.extend(width.to_be_bytes());
+    ihdr.extend(height.to_be_bytes());
+    ihdr.extend([8, 0, 0, 0, 0]);
+    chunk(b"IHDR", &ihdr);
+    chunk(b"IDAT", &z);
+    chunk(b"IEND", &[]);
+    std::fs::write(path, png).expect("write png");
+}
+
+#[test]
+fn an_empty_folder_is_a_usage_error_naming_it() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir(&empty).expect("mkdir");
+    std::fs::write(empty.join("notes.txt"), "not an image").expect("write");
+    let out = itertag()
+        .args(["detect", "--model"])
+        .arg(&fixture().model)
+        .arg(&empty)
+        .output()
+        .expect("run");
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("{}: no images", empty.display())),
+        "{err}"
+    );
+    assert!(out.stdout.is_empty());
+}
+
+#[test]
+fn sub_folders_are_searched() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let dir = tmp.path().join("in");
+    std::fs::create_dir_all(dir.join("sub")).expect("mkdir");
+    std::fs::copy(image(13), dir.join("top.png")).expect("copy");
+    std::fs::copy(image(14), dir.join("sub/deep.png")).expect("copy");
+    let out = run(itertag()
+        .args(["detect", "--model"])
+        .arg(&fixture().model)
+        .arg(&dir));
+    let files: Vec<String> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).expect("json");
+            v["file"].as_str().expect("file").to_string()
+        })
+        .collect();
+    let expected: Vec<String> = ["sub/deep.png", "top.png"]
+        .iter()
+        .map(|f| dir.join(f).display().to_string())
+        .collect();
+    assert_eq!(files, expected);
+}
+
+#[test]
+fn an_unwritable_out_fails_before_any_image_is_processed() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    // A regular file where --out needs a folder (refused even for root).
+    let blocker = tmp.path().join("blocker");
+    std::fs::write(&blocker, "x").expect("write");
+    let results = blocker.join("results.jsonl");
+    let annotated = tmp.path().join("annotated");
+    let out = itertag()
+        .args(["detect", "--model"])
+        .arg(&fixture().model)
+        .arg(fixture().dataset.join("images"))
+        .arg("--out")
+        .arg(&results)
+        .arg("--annotate")
+        .arg(&annotated)
+        .output()
+        .expect("run");
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&format!("{}: cannot write (--out)", results.display())),
+        "{err}"
+    );
+    assert!(!err.contains("images:"), "the batch ran: {err}");
+    // No image was processed: not one annotated copy.
+    let written = std::fs::read_dir(&annotated).map_or(0, |d| d.count());
+    assert_eq!(written, 0, "annotated copies written before the failure");
+
+    // A folder given where --out is a file.
+    let out = itertag()
+        .args(["detect", "--model"])
+        .arg(&fixture().model)
+        .arg(image(13))
+        .arg("--out")
+        .arg(tmp.path())
+        .output()
+        .expect("run");
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("is a folder"), "{}", stderr(&out));
+}
+
+#[test]
+fn every_failing_file_is_named_on_stderr() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let broken = tmp.path().join("broken.png");
+    std::fs::write(&broken, b"\x89PNG broken").expect("write");
+    let small = tmp.path().join("small.png");
+    small_png(&small, 64, 48);
+    let missing = tmp.path().join("missing.png");
+    let results = tmp.path().join("results.jsonl");
+    let out = itertag()
+        .args(["detect", "--model"])
+        .arg(&fixture().model)
+        .arg(&broken)
+        .arg(image(13))
+        .arg(&small)
+        .arg(&missing)
+        .arg("--out")
+        .arg(&results)
+        .output()
+        .expect("run");
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    for bad in [&broken, &small, &missing] {
+        let line = format!("error: {}:", bad.display());
+        assert_eq!(err.matches(&line).count(), 1, "{line} once in: {err}");
+    }
+    // The wrong-size error names the file and both sizes.
+    assert!(
+        err.contains(&format!("error: {}: image is 64x48", small.display())),
+        "{err}"
+    );
+    // Each OS error once.
+    assert_eq!(err.matches("(os error 2)").count(), 1, "{err}");
+    let lines = std::fs::read_to_string(&results).expect("results");
+    assert_eq!(lines.lines().count(), 4, "the batch went on");
+}
+
+#[test]
+fn colliding_annotated_copies_are_refused_before_the_work() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    for d in ["x", "y"] {
+        std::fs::create_dir(tmp.path().join(d)).expect("mkdir");
+        std::fs::copy(image(13), tmp.path().join(d).join("a.png")).expect("copy");
+    }
+    let annotated = tmp.path().join("annotated");
+    let out = itertag()
+        .args(["detect", "--model"])
+        .arg(&fixture().model)
+        .arg(tmp.path().join("x/a.png"))
+        .arg(tmp.path().join("y/a.png"))
+        .arg("--annotate")
+        .arg(&annotated)
+        .output()
+        .expect("run");
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("x/a.png") && err.contains("y/a.png"), "{err}");
+    assert!(!annotated.exists());
+
+    // Folders keep their layout in the annotate folder: no collision.
+    let out = run(itertag()
+        .args(["detect", "--model"])
+        .arg(&fixture().model)
+        .arg(tmp.path())
+        .arg("--annotate")
+        .arg(&annotated));
+    assert_eq!(String::from_utf8_lossy(&out.stdout).lines().count(), 2);
+    for f in ["x/a.png", "y/a.png"] {
+        assert!(annotated.join(f).is_file(), "{f} not annotated");
+    }
+}
