@@ -16,28 +16,40 @@ use crate::progress::{bar, parallel_map};
 ///
 /// Prints one JSON object per image: the file, the MSER area limits used
 /// and every candidate with its sub-pixel centre, area and features.
+/// Folders are searched as by `itertag detect`.
 #[derive(Args)]
 pub(crate) struct CandidatesArgs {
     /// Constellation config: sets polarity (bright/dark) and expected mark size.
-    #[arg(long, value_name = "CONFIG.json")]
+    #[arg(long, value_name = "FILE")]
     config: PathBuf,
-    /// Images to examine.
-    #[arg(required = true, value_name = "IMAGE")]
+    /// Images, or folders of images (searched with their sub-folders).
+    #[arg(required = true, value_name = "IMAGE_OR_DIR")]
     images: Vec<PathBuf>,
-    /// Write the (first) image with its candidates circled to this PNG.
-    #[arg(long, value_name = "OUT.png")]
+    /// Write every image with its candidates circled (PNG) into this
+    /// folder, named as by `itertag detect --annotate`.
+    #[arg(long, value_name = "DIR")]
     annotate: Option<PathBuf>,
-    /// Score the candidates with this filter model (adds `score` and `kept`).
-    #[arg(long, value_name = "FILTER.json")]
+    /// Score the candidates with this filter (adds `score` and `kept`).
+    #[arg(long, value_name = "FILE")]
     filter: Option<PathBuf>,
 }
 
 pub(crate) fn run(args: &CandidatesArgs) -> Result<()> {
+    if let Some(dir) = &args.annotate {
+        crate::inputs::check_annotate_folder(dir)?;
+    }
+    let inputs = crate::inputs::expand(&args.images, args.annotate.as_deref())?;
+    if let Some(dir) = &args.annotate {
+        crate::inputs::check_annotated_names(&inputs, dir)?;
+        let targets: Vec<PathBuf> = inputs.iter().map(|i| i.annotated_path(dir)).collect();
+        crate::output::create_folder_for(dir, "--annotate", &targets)?;
+    }
     let constellation = Constellation::load(&args.config)?;
     let detector = CandidateDetector::new(&constellation, CandidateParams::default());
     let filter = load_filter(&args.filter, &constellation)?;
     let mut failed = 0;
-    for (i, path) in args.images.iter().enumerate() {
+    for input in &inputs {
+        let path = &input.path;
         let result = read_image(path).and_then(|img| {
             let c = detector.detect(&img)?;
             Ok((img, c))
@@ -54,8 +66,8 @@ pub(crate) fn run(args: &CandidatesArgs) -> Result<()> {
                         "candidates": scored,
                     })
                 );
-                if let (0, Some(out)) = (i, &args.annotate) {
-                    write_annotated(out, &img, &scored, filter.is_some())?;
+                if let Some(dir) = &args.annotate {
+                    write_annotated(&input.annotated_path(dir), &img, &scored, filter.is_some())?;
                 }
             }
             Err(e) => {
@@ -64,12 +76,15 @@ pub(crate) fn run(args: &CandidatesArgs) -> Result<()> {
                     "{}",
                     json!({ "file": path.display().to_string(), "error": e.to_string() })
                 );
-                eprintln!("error: {e}");
+                eprintln!(
+                    "{}",
+                    crate::detect::failure_line(&path.display().to_string(), Some(&e.to_string()))
+                );
             }
         }
     }
     if failed > 0 {
-        anyhow::bail!("{failed} of {} images could not be read", args.images.len());
+        anyhow::bail!("{failed} of {} images could not be read", inputs.len());
     }
     Ok(())
 }
@@ -124,8 +139,8 @@ pub(crate) struct CandidateReportArgs {
     /// Candidate settings as JSON (fields of CandidateParams; missing ones take defaults).
     #[arg(long, value_name = "JSON")]
     params: Option<String>,
-    /// A filter model (from `itertag train-filter`): adds the filter rows.
-    #[arg(long, value_name = "FILTER.json")]
+    /// A candidate filter (from `itertag train-filter`): adds the filter rows.
+    #[arg(long, value_name = "FILE")]
     filter: Option<PathBuf>,
 }
 
@@ -224,8 +239,9 @@ pub(crate) struct TrainFilterArgs {
     /// Dataset folder (itertag-dataset/1) with a train split.
     #[arg(long, value_name = "DIR")]
     dataset: PathBuf,
-    /// Where to write the model (JSON, itertag-filter/1).
-    #[arg(long, value_name = "FILTER.json")]
+    /// The filter file to write (JSON, itertag-filter/1; replaced if it
+    /// exists).
+    #[arg(long, value_name = "FILE")]
     out: PathBuf,
     /// Features: the paper's seven; ours ("extended", the default: the
     /// paper's plus contrast, shape, texture and the grey-level profile);

@@ -28,12 +28,14 @@ pub(crate) struct TrainArgs {
     /// Dataset folder (itertag-dataset/1) with a train split.
     #[arg(long, value_name = "DIR")]
     dataset: PathBuf,
-    /// Where to write the model bundle (a folder).
-    #[arg(long, value_name = "MODEL")]
+    /// The model bundle folder to create; refused if it exists, unless
+    /// --force.
+    #[arg(long, value_name = "DIR")]
     out: PathBuf,
-    /// Identifier variant: the paper's encoding or ours.
-    #[arg(long, value_enum, default_value = "improved")]
-    identifier: VariantArg,
+    /// Identifier variant: the paper's settings or ours (as in `itertag
+    /// train-identifier --variant`).
+    #[arg(long, value_enum, default_value = "improved", alias = "identifier")]
+    variant: VariantArg,
     /// Filter features: the paper's seven, ours ("extended", the default),
     /// or ours with both areas measured against the working range
     /// ("ranged"; see `itertag train-filter --help`).
@@ -86,7 +88,7 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
         filter.training().oob_true_positive_rate,
         filter.training().oob_false_positive_rate
     );
-    let mut options = match args.identifier {
+    let mut options = match args.variant {
         VariantArg::Paper => TrainingOptions::default(),
         VariantArg::Improved => TrainingOptions::improved(),
     };
@@ -144,15 +146,15 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
 /// image had status `error`.
 #[derive(Args)]
 pub(crate) struct DetectArgs {
-    /// Model bundle (from `itertag train`).
-    #[arg(long, value_name = "MODEL")]
+    /// Model bundle folder (from `itertag train`).
+    #[arg(long, value_name = "DIR")]
     model: PathBuf,
     /// Images, or folders of images (searched with their sub-folders).
     #[arg(required = true, value_name = "IMAGE_OR_DIR")]
     inputs: Vec<PathBuf>,
     /// Write the JSON Lines to this file (atomically) instead of standard
     /// output.
-    #[arg(long, value_name = "results.jsonl")]
+    #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
     /// Write annotated copies of the images (PNG) into this folder, named
     /// by their path in the folder argument they came from (a file
@@ -190,7 +192,7 @@ pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
     if let (Some(dir), Some(targets)) = (&args.annotate, &annotated) {
         crate::output::create_folder_for(dir, "--annotate", targets)?;
     }
-    let bundle = ModelBundle::load(&args.model)?;
+    let bundle = crate::bundle::load(&args.model)?;
     let pipeline = Pipeline::new(bundle);
     let progress = bar(files.len(), "detecting");
     let indices: Vec<usize> = (0..files.len()).collect();

@@ -8,7 +8,7 @@ use itertag_core::Dataset;
 use itertag_core::metrics::Judgement;
 use itertag_pipeline::evaluate::{Evaluation, EvaluationOptions, evaluate};
 use itertag_pipeline::occlusion::OcclusionTable;
-use itertag_pipeline::{ModelBundle, Pipeline, Status, paper, plot};
+use itertag_pipeline::{Pipeline, Status, paper, plot};
 use serde_json::Value;
 
 use crate::output::{check_file, check_folder};
@@ -21,23 +21,23 @@ use crate::progress::bar;
 /// (per-mark occlusion rates, pose-error distributions) and annotated
 /// examples (identified, rejected, and every wrong identification, up to a
 /// few each) under DIR/examples. The folder is built beside DIR and renamed
-/// into place when complete; --report and --detections are checked before
-/// the work starts. Scoring follows the data contract's Scoring section
+/// into place when complete; --out and --detections are checked before the
+/// work starts. Scoring follows the data contract's Scoring section
 /// (formats.md). Exit code 1 when any test image is missing or cannot be
 /// decoded (status "error": counted in every rate's denominator, named in
 /// report.md, report.json's `error_images` and on stderr), after the report
 /// is written.
 #[derive(Args)]
 pub(crate) struct EvaluateArgs {
-    /// Model bundle (from `itertag train`).
-    #[arg(long, value_name = "MODEL")]
+    /// Model bundle folder (from `itertag train`).
+    #[arg(long, value_name = "DIR")]
     model: PathBuf,
     /// Dataset folder (itertag-dataset/1); its test split is evaluated.
     #[arg(long, value_name = "DIR")]
     dataset: PathBuf,
-    /// Report folder to write (replaced if it exists).
-    #[arg(long, value_name = "DIR")]
-    report: PathBuf,
+    /// The report folder to write (replaced if it exists).
+    #[arg(long, value_name = "DIR", alias = "report")]
+    out: PathBuf,
     /// Override the match tolerance, pixels.
     #[arg(long, value_name = "PX")]
     tolerance: Option<f64>,
@@ -271,11 +271,11 @@ fn markdown(e: &Evaluation, model: &str) -> String {
 }
 
 pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
-    check_folder(&args.report, "--report")?;
+    check_folder(&args.out, "--out")?;
     if let Some(path) = &args.detections {
         check_file(path, "--detections")?;
     }
-    let bundle = ModelBundle::load(&args.model)?;
+    let bundle = crate::bundle::load(&args.model)?;
     let dataset = Dataset::load(&args.dataset)?;
     if dataset.constellation.fingerprint() != bundle.constellation.fingerprint() {
         anyhow::bail!(
@@ -313,7 +313,7 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     );
     progress.finish_and_clear();
 
-    let tmp = itertag_core::io::temporary_sibling(&args.report);
+    let tmp = itertag_core::io::temporary_sibling(&args.out);
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp)?;
     }
@@ -419,12 +419,12 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
         }
         itertag_core::io::write_atomic(path, text.as_bytes())?;
     }
-    if args.report.exists() {
-        std::fs::remove_dir_all(&args.report)
-            .with_context(|| format!("{}: cannot replace", args.report.display()))?;
+    if args.out.exists() {
+        std::fs::remove_dir_all(&args.out)
+            .with_context(|| format!("{}: cannot replace", args.out.display()))?;
     }
-    std::fs::rename(&tmp, &args.report)
-        .with_context(|| format!("{}: cannot move into place", args.report.display()))?;
+    std::fs::rename(&tmp, &args.out)
+        .with_context(|| format!("{}: cannot move into place", args.out.display()))?;
     let r = &e.report;
     println!(
         "{}: full pipeline {} | wrong {} | rejected {} | identification {} | Table III min {} | e_t mean {} mm | median {} ms -> {}",
@@ -442,7 +442,7 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
         ),
         num(&r["pose"]["accuracy"]["e_t"]["mean"]),
         num(&r["timing_ms"]["median_total"]),
-        args.report.display()
+        args.out.display()
     );
     let unreadable: Vec<&itertag_pipeline::DetectionResult> = e
         .images

@@ -41,10 +41,11 @@ impl From<EncodingArg> for Encoding {
 #[derive(Args)]
 pub(crate) struct TrainIdentifierArgs {
     /// Constellation config the identifier is for.
-    #[arg(long, value_name = "CONFIG.json")]
+    #[arg(long, value_name = "FILE")]
     config: PathBuf,
-    /// Where to write the model (JSON, format itertag-identifier/1).
-    #[arg(long, value_name = "MODEL.json")]
+    /// The identifier file to write (JSON, itertag-identifier/1; replaced
+    /// if it exists).
+    #[arg(long, value_name = "FILE")]
     out: PathBuf,
     /// Start from the paper's settings or ours; the flags below override.
     #[arg(long, value_enum, default_value = "paper")]
@@ -148,14 +149,19 @@ pub(crate) fn run_train(args: &TrainIdentifierArgs) -> Result<()> {
 /// with a physical pose explains the same points within
 /// `--ambiguity-tolerance` are named indistinguishable (computed, for the failures, from the
 /// geometry) and the rate over the distinguishable ones is given too. The
-/// paper's figures are printed beside ours.
+/// paper's figures are printed beside ours. The identifiers compared are
+/// the --identifier files, then the identifiers of the --model bundles, in
+/// the order given.
 #[derive(Args)]
+#[command(
+    group(clap::ArgGroup::new("compared").args(["identifiers", "models"]).required(true).multiple(true)),
+)]
 pub(crate) struct IdentificationReportArgs {
     /// Dataset folder: its test images are run through candidate detection.
     #[arg(long, value_name = "DIR", required_unless_present = "config")]
     dataset: Option<PathBuf>,
     /// Constellation config, for synthetic views instead of a dataset.
-    #[arg(long, value_name = "CONFIG.json", conflicts_with = "dataset")]
+    #[arg(long, value_name = "FILE", conflicts_with = "dataset")]
     config: Option<PathBuf>,
     /// Synthetic views to draw (with --config).
     #[arg(long, default_value_t = 1000)]
@@ -163,15 +169,21 @@ pub(crate) struct IdentificationReportArgs {
     /// Centre noise of synthetic views, pixels (standard deviation).
     #[arg(long, default_value_t = 0.3)]
     noise: f64,
-    /// Identifier models to compare (from `itertag train-identifier`).
-    #[arg(long = "model", value_name = "MODEL.json", required = true)]
+    /// An identifier to compare (from `itertag train-identifier`); may be
+    /// repeated.
+    #[arg(long = "identifier", value_name = "FILE")]
+    identifiers: Vec<PathBuf>,
+    /// A model bundle folder (from `itertag train`) whose identifier to
+    /// compare; may be repeated.
+    #[arg(long = "model", value_name = "DIR")]
     models: Vec<PathBuf>,
     /// Reprojection margin below which a case is indistinguishable, pixels.
     #[arg(long, default_value_t = 1.0)]
     ambiguity_tolerance: f64,
-    /// Also write the tables as JSON here.
-    #[arg(long, value_name = "OUT.json")]
-    json: Option<PathBuf>,
+    /// Also write the tables as JSON to this file (the Markdown tables are
+    /// printed either way).
+    #[arg(long, value_name = "FILE", alias = "json")]
+    out: Option<PathBuf>,
     /// Seed of synthetic views.
     #[arg(long, default_value_t = 7)]
     seed: u64,
@@ -181,8 +193,8 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
     use itertag_pipeline::occlusion::occlusion_table;
     use itertag_pose::Correspondence;
 
-    if let Some(out) = &args.json {
-        crate::output::check_file(out, "--json")?;
+    if let Some(out) = &args.out {
+        crate::output::check_file(out, "--out")?;
     }
 
     let (constellation, views, source) = match (&args.dataset, &args.config) {
@@ -229,9 +241,31 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
         }
         (None, None) => anyhow::bail!("give --dataset or --config"),
     };
-    let mut tables = Vec::new();
-    for path in &args.models {
+    let mut identifiers = Vec::new();
+    for path in &args.identifiers {
         let identifier = itertag_identification::Identifier::load(path, &constellation)?;
+        let name = path
+            .file_stem()
+            .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+        identifiers.push((name, identifier));
+    }
+    for path in &args.models {
+        let bundle = crate::bundle::load(path)?;
+        if bundle.constellation.fingerprint() != constellation.fingerprint() {
+            anyhow::bail!(
+                "{}: the model is for constellation `{}`, but the views are of `{}`",
+                path.display(),
+                bundle.constellation.name,
+                constellation.name
+            );
+        }
+        let name = path
+            .file_name()
+            .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+        identifiers.push((name, bundle.identifier));
+    }
+    let mut tables = Vec::new();
+    for (name, identifier) in &identifiers {
         let progress = bar(
             views.len() * (constellation.markers.len() + 1),
             "identifying",
@@ -249,9 +283,6 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
             0,
         );
         progress.finish_and_clear();
-        let name = path
-            .file_stem()
-            .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
         let label = format!(
             "{name} ({}, {} hidden)",
             identifier.encoding().as_str(),
@@ -263,7 +294,7 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
         "{}",
         render_table3(&constellation.name, &source, &tables, views.len())
     );
-    if let Some(out) = &args.json {
+    if let Some(out) = &args.out {
         let value = serde_json::json!({
             "use_case": constellation.name,
             "source": source,
@@ -395,7 +426,7 @@ fn dataset_views(
 /// marks on the same image points (P3P on the widest triple against every
 /// ordered marker triple, then Levenberg-Marquardt on all points). The
 /// margin of a view is the largest reprojection distance of the best such
-/// alternative; a view is ambiguous when it is below `--tolerance`. Prints
+/// alternative; a view is ambiguous when it is below `--ambiguity-tolerance`. Prints
 /// a table and a verdict; exits 0 unless the config cannot be read or the
 /// layout is symmetric within its working range.
 #[derive(Args)]
@@ -403,20 +434,21 @@ pub(crate) struct LintArgs {
     /// Constellation config to check (as every other command takes it).
     #[arg(
         long = "config",
-        value_name = "CONFIG.json",
+        value_name = "FILE",
         required_unless_present = "config_positional",
         conflicts_with = "config_positional"
     )]
     config_flag: Option<PathBuf>,
     /// The config, given without `--config` (the older form).
-    #[arg(value_name = "CONFIG.json", hide = true)]
+    #[arg(value_name = "FILE", hide = true)]
     config_positional: Option<PathBuf>,
     /// Poses to sample (only those seeing every mark count).
     #[arg(long, default_value_t = 100)]
     views: usize,
-    /// Margin below which a view is ambiguous, pixels.
-    #[arg(long, default_value_t = 1.0)]
-    tolerance: f64,
+    /// Margin below which a view is ambiguous, pixels (as in
+    /// identification-report).
+    #[arg(long, default_value_t = 1.0, alias = "tolerance", value_name = "PX")]
+    ambiguity_tolerance: f64,
     /// Seed of the sampled poses.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -443,8 +475,13 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
         .or(args.config_positional.as_ref())
         .ok_or_else(|| anyhow::anyhow!("lint: --config CONFIG.json is required"))?;
     let c = Constellation::load(config)?;
-    let report =
-        itertag_pose::ambiguity::lint(&c, args.views, args.tolerance, !args.any_pose, args.seed);
+    let report = itertag_pose::ambiguity::lint(
+        &c,
+        args.views,
+        args.ambiguity_tolerance,
+        !args.any_pose,
+        args.seed,
+    );
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
@@ -459,7 +496,7 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
         } else {
             "within the working range (widened by its slack)"
         },
-        args.tolerance
+        args.ambiguity_tolerance
     );
     println!("| missing | views | ambiguous | smallest margin | median margin |");
     println!("|---|---|---|---|---|");
@@ -490,7 +527,10 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
                 "WARNING: ambiguous with every mark seen in {:.1}% of views: the layout is (nearly) symmetric; move a mark",
                 100.0 * all.ambiguous_fraction()
             ));
-        } else if all.min_margin_px.is_some_and(|m| m < 3.0 * args.tolerance) {
+        } else if all
+            .min_margin_px
+            .is_some_and(|m| m < 3.0 * args.ambiguity_tolerance)
+        {
             verdict_lines.push(format!(
                 "WARNING: near-symmetric: with every mark seen the best alternative comes within {}",
                 fmt_px(all.min_margin_px)

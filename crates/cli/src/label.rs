@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
-use itertag_label::{LabelOptions, LabelServer};
+use itertag_label::{LabelError, LabelOptions, LabelServer};
 
 /// Label real images in the browser: mark which candidates are markers and
 /// give them ids.
@@ -31,13 +31,13 @@ pub(crate) struct LabelArgs {
     #[arg(long, value_name = "DIR")]
     dataset: PathBuf,
     /// Constellation config; required when the folder has no labels.json.
-    #[arg(long, value_name = "CONFIG.json")]
+    #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
-    /// Model bundle (`itertag train`) for pre-labels with ids.
-    #[arg(long, value_name = "MODEL", conflicts_with = "filter")]
+    /// Model bundle folder (`itertag train`) for pre-labels with ids.
+    #[arg(long, value_name = "DIR", conflicts_with = "filter")]
     model: Option<PathBuf>,
     /// Candidate filter (`itertag train-filter`) for pre-labels.
-    #[arg(long, value_name = "FILTER.json")]
+    #[arg(long, value_name = "FILE")]
     filter: Option<PathBuf>,
     /// Address to bind; other than loopback exposes your images to the
     /// network.
@@ -60,6 +60,10 @@ pub(crate) fn run(args: &LabelArgs) -> Result<()> {
         filter: args.filter.clone(),
         model: args.model.clone(),
         address: format!("{host}:{}", args.port),
+    })
+    .map_err(|e| match (e, &args.model) {
+        (LabelError::Bundle(e), Some(model)) => crate::bundle::explain(model, e),
+        (e, _) => e.into(),
     })?;
     if server.added() > 0 {
         eprintln!(

@@ -5,6 +5,7 @@
 //! the field); 2 the command line itself is wrong (clap's usage errors, and
 //! arguments that name nothing to work on: see [`UsageError`]).
 
+mod bundle;
 mod candidates;
 mod detect;
 mod evaluate;
@@ -124,6 +125,21 @@ fn main() {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn old_spellings_still_parse() {
+        for line in [
+            "itertag lint configs/knuckle.json --tolerance 1.5",
+            "itertag train --dataset d --out m --identifier paper",
+            "itertag evaluate --model m --dataset d --report r",
+            "itertag identification-report --config c.json --identifier a.json --json t.json",
+        ] {
+            let words: Vec<&str> = line.split_whitespace().collect();
+            if let Err(e) = Cli::try_parse_from(&words) {
+                panic!("{line}: {e}");
+            }
+        }
+    }
 
     #[test]
     fn each_cause_is_rendered_once() {

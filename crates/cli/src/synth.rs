@@ -21,7 +21,7 @@ use itertag_synth::{DatasetRequest, SceneOptions, write_dataset};
 )]
 pub(crate) struct SynthArgs {
     /// Constellation config (itertag-constellation/1) to render.
-    #[arg(long, value_name = "CONFIG.json")]
+    #[arg(long, value_name = "FILE")]
     config: PathBuf,
     /// Dataset folder to create; refused if it exists, unless --force.
     #[arg(long, value_name = "DIR")]

@@ -132,6 +132,48 @@ fn unreadable_config_and_bad_numbers_fail_cleanly() {
 }
 
 #[test]
+fn one_meaning_per_flag_in_every_command_help() {
+    let help = |name: &str| {
+        let out = itertag().args([name, "--help"]).output().expect("run");
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    for name in ["detect", "evaluate", "label", "identification-report"] {
+        let text = help(name);
+        assert!(text.contains("--model <DIR>"), "{name}: {text}");
+    }
+    for name in ["detect", "candidates"] {
+        let text = help(name);
+        assert!(text.contains("--annotate <DIR>"), "{name}: {text}");
+    }
+    for (name, kind) in [
+        ("synth", "DIR"),
+        ("train", "DIR"),
+        ("evaluate", "DIR"),
+        ("detect", "FILE"),
+        ("train-filter", "FILE"),
+        ("train-identifier", "FILE"),
+        ("identification-report", "FILE"),
+    ] {
+        let text = help(name);
+        assert!(text.contains(&format!("--out <{kind}>")), "{name}: {text}");
+    }
+}
+
+#[test]
+fn an_os_error_is_printed_once() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let out = itertag()
+        .args(["synth", "--config", "/nonexistent/config.json", "--out"])
+        .arg(tmp.path().join("ds"))
+        .output()
+        .expect("run");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(err.matches("(os error 2)").count(), 1, "{err}");
+    assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
+}
+
+#[test]
 fn synth_needs_no_train_count_for_a_small_set() {
     let tmp = tempfile::tempdir().expect("tmp");
     for (images, train) in [(2, 0), (10, 2)] {
@@ -161,20 +203,6 @@ fn synth_needs_no_train_count_for_a_small_set() {
 }
 
 #[test]
-fn an_os_error_is_printed_once() {
-    let tmp = tempfile::tempdir().expect("tmp");
-    let out = itertag()
-        .args(["synth", "--config", "/nonexistent/config.json", "--out"])
-        .arg(tmp.path().join("ds"))
-        .output()
-        .expect("run");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1));
-    assert_eq!(err.matches("(os error 2)").count(), 1, "{err}");
-    assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
-}
-
-#[test]
 fn outputs_of_the_training_commands_are_checked_before_the_work() {
     let tmp = tempfile::tempdir().expect("tmp");
     let blocker = tmp.path().join("blocker");
@@ -184,7 +212,7 @@ fn outputs_of_the_training_commands_are_checked_before_the_work() {
     for args in [
         vec!["train", "--out"],
         vec!["train-filter", "--out"],
-        vec!["evaluate", "--model", "m", "--report"],
+        vec!["evaluate", "--model", "m", "--out"],
     ] {
         let out = itertag()
             .args(&args)
@@ -195,9 +223,6 @@ fn outputs_of_the_training_commands_are_checked_before_the_work() {
             .expect("run");
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
-        assert!(
-            err.contains(&format!("cannot write ({})", args[args.len() - 1])),
-            "{args:?}: {err}"
-        );
+        assert!(err.contains("cannot write (--out)"), "{args:?}: {err}");
     }
 }

@@ -1,6 +1,7 @@
-//! `itertag detect` fails loudly and early: an empty folder, an unwritable
-//! output, colliding annotated copies, each failing file named, sub-folders
-//! searched. One small bundle is trained (with `itertag train`) and shared.
+//! `itertag detect` and the commands around it fail loudly and early: an
+//! empty folder, an unwritable output, colliding annotated copies, each
+//! failing file named, sub-folders searched, a mismatched bundle blamed on
+//! the bundle. One small bundle is trained (with `itertag train`) and shared.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -271,4 +272,91 @@ fn colliding_annotated_copies_are_refused_before_the_work() {
     for f in ["x/a.png", "y/a.png"] {
         assert!(annotated.join(f).is_file(), "{f} not annotated");
     }
+}
+
+#[test]
+fn a_bundle_with_mismatched_parts_is_blamed_and_retrained_with_train() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let model = tmp.path().join("model");
+    std::fs::create_dir(&model).expect("mkdir");
+    for f in std::fs::read_dir(&fixture().model).expect("ls") {
+        let f = f.expect("entry").path();
+        std::fs::copy(&f, model.join(f.file_name().expect("name"))).expect("copy");
+    }
+    // Another layout in the bundle's constellation.json.
+    let path = model.join("constellation.json");
+    let mut c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).expect("read")).expect("json");
+    let x = c["markers"][0]["position_mm"][0].as_f64().expect("x");
+    c["markers"][0]["position_mm"][0] = serde_json::json!(x + 5.0);
+    std::fs::write(&path, c.to_string()).expect("write");
+    let out = itertag()
+        .args(["detect", "--model"])
+        .arg(&model)
+        .arg(image(13))
+        .output()
+        .expect("run");
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&format!("{}: the bundle's parts", model.display())),
+        "{err}"
+    );
+    assert!(err.contains("`itertag train "), "{err}");
+    assert!(!err.contains("train-identifier"), "{err}");
+
+    // An identifier file given as --model is named as such.
+    let out = itertag()
+        .args(["detect", "--model"])
+        .arg(fixture().model.join("identifier.json"))
+        .arg(image(13))
+        .output()
+        .expect("run");
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("not a model bundle"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+#[test]
+fn identification_report_takes_a_bundle_as_model() {
+    let out = run(itertag()
+        .args(["identification-report", "--config"])
+        .arg(repo().join("configs/bridging_link.json"))
+        .args(["--views", "20", "--model"])
+        .arg(&fixture().model));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("| model (") && text.contains("all present"),
+        "{text}"
+    );
+}
+
+#[test]
+fn candidates_annotates_every_image_into_a_folder() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let annotated = tmp.path().join("annotated");
+    let out = run(itertag()
+        .args(["candidates", "--config"])
+        .arg(repo().join("configs/bridging_link.json"))
+        .arg(image(13))
+        .arg(image(14))
+        .arg("--annotate")
+        .arg(&annotated));
+    assert_eq!(String::from_utf8_lossy(&out.stdout).lines().count(), 2);
+    for n in [13, 14] {
+        assert!(annotated.join(format!("{n:06}.png")).is_file());
+    }
+    // A file name for --annotate is refused.
+    let out = itertag()
+        .args(["candidates", "--config"])
+        .arg(repo().join("configs/bridging_link.json"))
+        .arg(image(13))
+        .arg("--annotate")
+        .arg(tmp.path().join("first.png"))
+        .output()
+        .expect("run");
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
 }

@@ -43,9 +43,9 @@ fn trains_an_identifier_and_reports_table_three() {
     let out = itertag()
         .args(["identification-report", "--config"])
         .arg(&config)
-        .args(["--views", "60", "--model"])
+        .args(["--views", "60", "--identifier"])
         .arg(&model)
-        .arg("--json")
+        .arg("--out")
         .arg(&json)
         .output()
         .expect("run");
@@ -72,7 +72,7 @@ fn trains_an_identifier_and_reports_table_three() {
     let out = itertag()
         .args(["identification-report", "--config"])
         .arg(repo().join("configs/bridging_link.json"))
-        .args(["--views", "5", "--model"])
+        .args(["--views", "5", "--identifier"])
         .arg(&model)
         .output()
         .expect("run");

@@ -108,7 +108,7 @@ fn train_detect_evaluate() {
         .arg(&model)
         .arg("--dataset")
         .arg(&ds)
-        .arg("--report")
+        .arg("--out")
         .arg(&report));
     for f in [
         "report.md",
@@ -141,7 +141,7 @@ fn train_detect_evaluate() {
         .arg(&model)
         .arg("--dataset")
         .arg(&other)
-        .arg("--report")
+        .arg("--out")
         .arg(tmp.path().join("r2"))
         .output()
         .expect("run");

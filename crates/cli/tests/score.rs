@@ -116,7 +116,7 @@ fn evaluate_agrees_with_the_independent_scorer_and_counts_unreadable_images() {
             .arg(&model)
             .arg("--dataset")
             .arg(&ds)
-            .arg("--report")
+            .arg("--out")
             .arg(report)
             .arg("--detections")
             .arg(detections)
