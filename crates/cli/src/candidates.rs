@@ -18,6 +18,9 @@ use crate::progress::{bar, parallel_map};
 /// and every candidate with its sub-pixel centre, area and features.
 /// Folders are searched as by `itertag detect`.
 #[derive(Args)]
+#[command(
+    after_help = "Example:\n  itertag candidates --config configs/knuckle.json datasets/knuckle/images/000001.png \\\n      --annotate annotated_candidates\n\nThe images come from `itertag synth --config configs/knuckle.json --out datasets/knuckle`."
+)]
 pub(crate) struct CandidatesArgs {
     /// Constellation config: sets polarity (bright/dark) and expected mark size.
     #[arg(long, value_name = "FILE")]
@@ -126,6 +129,9 @@ fn score_all(
 /// mark / candidates (matching: the data contract's tolerance). Also the
 /// sub-pixel centre error of the detected marks.
 #[derive(Args)]
+#[command(
+    after_help = "Example:\n  itertag candidate-report --dataset datasets/knuckle \\\n      --filter reports/knuckle_filter.json\n\nThe filter comes from `itertag train-filter` (without --filter: the candidate rows only)."
+)]
 pub(crate) struct CandidateReportArgs {
     /// Dataset folder (itertag-dataset/1).
     #[arg(long, value_name = "DIR")]
@@ -235,6 +241,9 @@ pub(crate) fn run_report(args: &CandidateReportArgs) -> Result<()> {
 /// mark are non-markers; further candidates beside a mark are left out. The threshold is chosen on out-of-bag
 /// scores to keep 99.8% of the training marks.
 #[derive(Args)]
+#[command(
+    after_help = "Example:\n  itertag train-filter --dataset datasets/knuckle --out reports/knuckle_filter.json\n\n`itertag train` trains a filter too, inside the model bundle; this one is for\nthe Table II rows (`itertag candidate-report --filter`) and `itertag label --filter`."
+)]
 pub(crate) struct TrainFilterArgs {
     /// Dataset folder (itertag-dataset/1) with a train split.
     #[arg(long, value_name = "DIR")]

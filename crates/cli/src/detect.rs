@@ -24,6 +24,9 @@ use crate::progress::{bar, parallel_map};
 /// a bundle folder: model.json, constellation.json, filter.json,
 /// identifier.json (written to a hidden folder, renamed when complete).
 #[derive(Args)]
+#[command(
+    after_help = "Example:\n  itertag train --dataset datasets/knuckle --out models/knuckle\n\nThe dataset comes from `itertag synth` or `itertag label`; the bundle is what\n`itertag detect --model` and `itertag evaluate --model` take."
+)]
 pub(crate) struct TrainArgs {
     /// Dataset folder (itertag-dataset/1) with a train split.
     #[arg(long, value_name = "DIR")]
@@ -145,6 +148,9 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
 /// checked before the first image. Uses all cores. Exit code 1 when any
 /// image had status `error`.
 #[derive(Args)]
+#[command(
+    after_help = "Example:\n  itertag detect --model models/knuckle datasets/knuckle/images --out results.jsonl \\\n      --annotate annotated\n\nThe model is a bundle from `itertag train`."
+)]
 pub(crate) struct DetectArgs {
     /// Model bundle folder (from `itertag train`).
     #[arg(long, value_name = "DIR")]

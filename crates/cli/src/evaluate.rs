@@ -28,6 +28,9 @@ use crate::progress::bar;
 /// report.md, report.json's `error_images` and on stderr), after the report
 /// is written.
 #[derive(Args)]
+#[command(
+    after_help = "Example:\n  itertag evaluate --model models/knuckle --dataset datasets/knuckle --out reports/knuckle\n\nThe model is a bundle from `itertag train`; the dataset is labelled (from\n`itertag synth` or `itertag label`)."
+)]
 pub(crate) struct EvaluateArgs {
     /// Model bundle folder (from `itertag train`).
     #[arg(long, value_name = "DIR")]

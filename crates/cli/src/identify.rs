@@ -39,6 +39,9 @@ impl From<EncodingArg> for Encoding {
 /// accuracy. The defaults are the paper's configuration (`--variant paper`);
 /// `--variant improved` is ours (see the Table III ablation).
 #[derive(Args)]
+#[command(
+    after_help = "Example:\n  itertag train-identifier --config configs/knuckle.json --variant improved \\\n      --out reports/knuckle_identifier_improved.json\n\n`itertag train` trains an identifier too, inside the model bundle; this one is\nfor Table III (`itertag identification-report --identifier`)."
+)]
 pub(crate) struct TrainIdentifierArgs {
     /// Constellation config the identifier is for.
     #[arg(long, value_name = "FILE")]
@@ -155,6 +158,7 @@ pub(crate) fn run_train(args: &TrainIdentifierArgs) -> Result<()> {
 #[derive(Args)]
 #[command(
     group(clap::ArgGroup::new("compared").args(["identifiers", "models"]).required(true).multiple(true)),
+    after_help = "Example:\n  itertag identification-report --dataset datasets/knuckle \\\n      --identifier reports/knuckle_identifier_paper.json \\\n      --identifier reports/knuckle_identifier_improved.json\n\nThe identifiers come from `itertag train-identifier`; `--model models/knuckle`\nadds the one inside a bundle from `itertag train`."
 )]
 pub(crate) struct IdentificationReportArgs {
     /// Dataset folder: its test images are run through candidate detection.
@@ -415,8 +419,6 @@ fn dataset_views(
 
 /// Check a constellation layout: which missing marks leave it ambiguous, and its symmetries.
 ///
-/// Example: `itertag lint --config configs/knuckle.json`
-///
 /// Finds every rotation of the part that maps its marks (positions and
 /// normals) onto each other: where the working range admits the twin pose,
 /// those ids cannot be known from any image, and lint exits 1 (`itertag
@@ -430,6 +432,9 @@ fn dataset_views(
 /// a table and a verdict; exits 0 unless the config cannot be read or the
 /// layout is symmetric within its working range.
 #[derive(Args)]
+#[command(
+    after_help = "Example:\n  itertag lint --config configs/knuckle.json\n\nRun it on a new part's config before rendering or labelling anything."
+)]
 pub(crate) struct LintArgs {
     /// Constellation config to check (as every other command takes it).
     #[arg(

@@ -25,6 +25,9 @@ use itertag_label::{LabelError, LabelOptions, LabelServer};
 /// train images are labelled, `itertag train --dataset DIR` trains a model.
 /// Stop with Ctrl-C.
 #[derive(Args)]
+#[command(
+    after_help = "Example:\n  itertag label --dataset datasets/knuckle\n\nThat opens a dataset rendered by `itertag synth`; a folder of your own images\nneeds the config the first time: `itertag label --dataset my_images --config my_part.json`."
+)]
 pub(crate) struct LabelArgs {
     /// Dataset folder: images (PNG, JPEG, TIFF; sub-folders too), with or
     /// without labels.json.

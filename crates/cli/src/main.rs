@@ -16,7 +16,7 @@ mod output;
 mod progress;
 mod synth;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 /// Exit code when the work failed because of its input or output.
 const EXIT_FAILURE: i32 = 1;
@@ -24,6 +24,53 @@ const EXIT_FAILURE: i32 = 1;
 /// Exit code when the command line is wrong (clap's own usage errors exit
 /// with it too).
 const EXIT_USAGE: i32 = 2;
+
+/// The commands of the main workflow, in the order a new part goes through them.
+const MAIN_WORKFLOW: &[&str] = &["lint", "synth", "label", "train", "detect", "evaluate"];
+
+/// The commands that measure one stage alone (the paper's Tables II and III).
+const PAPER_TABLES: &[&str] = &[
+    "candidates",
+    "candidate-report",
+    "train-filter",
+    "train-identifier",
+    "identification-report",
+];
+
+/// The conventions every command follows, and the way from a config to
+/// detections (the top-level help's closing section).
+const CONVENTIONS: &str = "\
+Every flag means the same in every command:
+  --config FILE      a constellation config (itertag-constellation/1; configs/*.json)
+  --dataset DIR      a dataset folder (itertag-dataset/1: labels.json and its images)
+  --model DIR        a model bundle folder, from `itertag train`
+  --filter FILE      a candidate filter, from `itertag train-filter`
+  --identifier FILE  a mark identifier, from `itertag train-identifier`
+  --out              the command's result: DIR where it is a set of files (synth: a
+                     dataset, train: a model bundle, evaluate: a report), FILE where it
+                     is one file (detect, train-filter, train-identifier,
+                     identification-report); checked before the work starts
+                     (missing parent folders are created)
+  --annotate DIR     a folder for annotated copies of the images
+  --json             print JSON instead of a table (a switch, never a file)
+  --seed N           the seed of every random choice (same seed, same output)
+Images may be given as files or as folders (searched with their sub-folders for
+PNG, JPEG and TIFF files; names starting with '.' are left out).
+
+A new part, from the repository root:
+  itertag lint --config configs/knuckle.json
+  itertag synth --config configs/knuckle.json --out datasets/knuckle --images 400
+  itertag train --dataset datasets/knuckle --out models/knuckle
+  itertag detect --model models/knuckle datasets/knuckle/images --out results.jsonl
+  itertag evaluate --model models/knuckle --dataset datasets/knuckle --out reports/knuckle
+For real images, label a folder of them in the browser first
+(`itertag label --dataset my_images --config my_part.json`), then train on it.
+`itertag <command> --help` explains a command and gives an example.
+
+Exit codes: 0 success; 1 the work failed (bad config or dataset, unwritable
+output, unreadable images: the message names the file); 2 the command line is
+wrong (unknown flags, bad values, a folder without images, annotated copies
+that would overwrite each other).";
 
 #[derive(Parser)]
 #[command(
@@ -34,26 +81,28 @@ const EXIT_USAGE: i32 = 2;
 engravings) in greyscale images, works out which mark is which from the constellation's \
 geometry alone, and estimates the 6-DoF pose of the part they sit on.\n\n\
 Every use case is described by one constellation config (configs/*.json, format \
-itertag-constellation/1): the marks' positions, the camera and the working range."
+itertag-constellation/1): the marks' positions, the camera and the working range.",
+    after_help = CONVENTIONS
 )]
 struct Cli {
     #[command(subcommand)]
     command: Command,
 }
 
+/// The subcommands, main workflow first (see [`MAIN_WORKFLOW`]).
 #[derive(Subcommand)]
 enum Command {
+    Lint(identify::LintArgs),
     Synth(synth::SynthArgs),
+    Label(label::LabelArgs),
+    Train(detect::TrainArgs),
+    Detect(detect::DetectArgs),
+    Evaluate(evaluate::EvaluateArgs),
     Candidates(candidates::CandidatesArgs),
     CandidateReport(candidates::CandidateReportArgs),
     TrainFilter(candidates::TrainFilterArgs),
     TrainIdentifier(identify::TrainIdentifierArgs),
     IdentificationReport(identify::IdentificationReportArgs),
-    Lint(identify::LintArgs),
-    Train(detect::TrainArgs),
-    Detect(detect::DetectArgs),
-    Evaluate(evaluate::EvaluateArgs),
-    Label(label::LabelArgs),
 }
 
 /// An error in the arguments that clap cannot see (a folder without
@@ -77,6 +126,55 @@ macro_rules! usage_error {
 }
 pub(crate) use usage_error;
 
+/// The top-level command: clap's, with the subcommands listed in two
+/// groups (main workflow, paper tables) instead of one flat list.
+fn command() -> clap::Command {
+    let cmd = Cli::command();
+    let groups = command_groups(&cmd);
+    cmd.help_template(format!(
+        "{{before-help}}{{about-with-newline}}\n{{usage-heading}} {{usage}}\n\n{groups}\nOptions:\n{{options}}{{after-help}}"
+    ))
+}
+
+/// The subcommands with their one-line descriptions, in two groups.
+fn command_groups(cmd: &clap::Command) -> String {
+    let about = |name: &str| {
+        cmd.find_subcommand(name)
+            .and_then(|c| c.get_about())
+            .map(ToString::to_string)
+            .unwrap_or_default()
+    };
+    let width = MAIN_WORKFLOW
+        .iter()
+        .chain(PAPER_TABLES)
+        .map(|n| n.len())
+        .max()
+        .unwrap_or(0);
+    let mut s = String::new();
+    for (heading, names) in [
+        (
+            "Main workflow (a new part goes through them in this order):",
+            MAIN_WORKFLOW,
+        ),
+        (
+            "Paper tables (one stage alone: the rows of Tables II and III):",
+            PAPER_TABLES,
+        ),
+    ] {
+        s.push_str(heading);
+        s.push('\n');
+        for name in names {
+            s.push_str(&format!("  {name:width$}  {}\n", about(name)));
+        }
+        s.push('\n');
+    }
+    s.push_str(&format!(
+        "  {:width$}  Print this message or the help of the given command\n",
+        "help"
+    ));
+    s
+}
+
 /// An error and its causes on one line, each cause once: library errors
 /// often include their source in their own message as well.
 pub(crate) fn render_error(e: &anyhow::Error) -> String {
@@ -97,7 +195,8 @@ pub(crate) fn render_error(e: &anyhow::Error) -> String {
 }
 
 fn main() {
-    let cli = Cli::parse();
+    let matches = command().get_matches();
+    let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     let result = match cli.command {
         Command::Synth(args) => synth::run(&args),
         Command::Candidates(args) => candidates::run(&args),
@@ -125,6 +224,63 @@ fn main() {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_command_is_in_exactly_one_group() {
+        let cmd = Cli::command();
+        for sub in cmd.get_subcommands() {
+            let name = sub.get_name();
+            let n = MAIN_WORKFLOW
+                .iter()
+                .chain(PAPER_TABLES)
+                .filter(|g| **g == name)
+                .count();
+            assert_eq!(n, 1, "{name} is in {n} groups");
+        }
+        for name in MAIN_WORKFLOW.iter().chain(PAPER_TABLES) {
+            assert!(cmd.find_subcommand(name).is_some(), "no command {name}");
+        }
+    }
+
+    /// The invocations an `Example:` section gives (continuation lines joined).
+    fn examples(text: &str) -> Vec<Vec<String>> {
+        let joined = text.replace("\\\n", " ");
+        joined
+            .lines()
+            .map(str::trim)
+            .filter(|l| l.starts_with("itertag "))
+            .map(|l| {
+                let l = l.split("  #").next().unwrap_or(l);
+                l.split_whitespace().map(str::to_string).collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn every_command_has_an_example_that_parses() {
+        let cmd = Cli::command();
+        for sub in cmd.get_subcommands() {
+            let name = sub.get_name();
+            let after = sub
+                .get_after_help()
+                .map(ToString::to_string)
+                .unwrap_or_default();
+            assert!(after.starts_with("Example"), "{name}: no example");
+            let runs = examples(&after);
+            assert!(!runs.is_empty(), "{name}: no invocation in {after}");
+            for words in runs {
+                assert_eq!(words[1], name, "{name}: example of another command");
+                if let Err(e) = Cli::try_parse_from(&words) {
+                    panic!("{name}: example {words:?} does not parse: {e}");
+                }
+            }
+        }
+        for words in examples(CONVENTIONS) {
+            if let Err(e) = Cli::try_parse_from(&words) {
+                panic!("top-level example {words:?} does not parse: {e}");
+            }
+        }
+    }
 
     #[test]
     fn old_spellings_still_parse() {

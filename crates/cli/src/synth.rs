@@ -17,7 +17,7 @@ use itertag_synth::{DatasetRequest, SceneOptions, write_dataset};
 /// the number of threads. The folder appears only when complete.
 #[derive(Args)]
 #[command(
-    after_help = "Example:\n  itertag synth --config configs/knuckle.json --out datasets/knuckle \\\n      --images 400 --train 80 --seed 1 --occlusion 0.3 --repeats 5"
+    after_help = "Example:\n  itertag synth --config configs/knuckle.json --out datasets/knuckle --images 400\n  itertag synth --config configs/knuckle.json --out datasets/knuckle_occluded \\\n      --images 400 --seed 101 --occlusion 0.3\n\nThe dataset is what `itertag train --dataset` and `itertag evaluate --dataset` take."
 )]
 pub(crate) struct SynthArgs {
     /// Constellation config (itertag-constellation/1) to render.

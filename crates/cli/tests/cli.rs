@@ -132,6 +132,58 @@ fn unreadable_config_and_bad_numbers_fail_cleanly() {
 }
 
 #[test]
+fn help_groups_the_commands_and_every_command_has_an_example() {
+    let out = itertag().arg("--help").output().expect("run");
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    let main = text.find("Main workflow").expect("main workflow group");
+    let tables = text.find("Paper tables").expect("paper tables group");
+    assert!(main < tables, "{text}");
+    let listed = |name: &str| {
+        text.find(&format!("\n  {name} "))
+            .unwrap_or_else(|| panic!("{name} not listed: {text}"))
+    };
+    let mut last = main;
+    for name in ["lint", "synth", "label", "train", "detect", "evaluate"] {
+        let at = listed(name);
+        assert!(last < at && at < tables, "{name} out of place: {text}");
+        last = at;
+    }
+    for name in [
+        "candidates",
+        "candidate-report",
+        "train-filter",
+        "train-identifier",
+        "identification-report",
+    ] {
+        assert!(listed(name) > tables, "{name} out of place: {text}");
+        let out = itertag().args([name, "--help"]).output().expect("run");
+        let help = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            help.contains(&format!("Example:\n  itertag {name} ")),
+            "{name}: {help}"
+        );
+    }
+    for name in ["lint", "synth", "label", "train", "detect", "evaluate"] {
+        let out = itertag().args([name, "--help"]).output().expect("run");
+        let help = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            help.contains(&format!("Example:\n  itertag {name} ")),
+            "{name}: {help}"
+        );
+    }
+    // The conventions: one meaning per flag, stated once.
+    for line in [
+        "--model DIR",
+        "--annotate DIR",
+        "--identifier FILE",
+        "--out",
+    ] {
+        assert!(text.contains(&format!("\n  {line}")), "{line}: {text}");
+    }
+}
+
+#[test]
 fn one_meaning_per_flag_in_every_command_help() {
     let help = |name: &str| {
         let out = itertag().args([name, "--help"]).output().expect("run");
