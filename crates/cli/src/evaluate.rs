@@ -9,9 +9,10 @@ use itertag_core::metrics::Judgement;
 use itertag_eval::evaluate::{Evaluation, EvaluationOptions, evaluate};
 use itertag_eval::occlusion::OcclusionTable;
 use itertag_eval::{paper, plot};
-use itertag_pipeline::{DetectOptions, ModelBundle, Pipeline, Status};
+use itertag_pipeline::{DetectOptions, Pipeline, Status};
 use serde_json::Value;
 
+use crate::output::{check_file, check_folder};
 use crate::progress::bar;
 
 /// Evaluate a model bundle on a dataset's test split: the paper's Tables II-V.
@@ -21,22 +22,26 @@ use crate::progress::bar;
 /// (per-mark occlusion rates, pose-error distributions) and annotated
 /// examples (identified, rejected, and every wrong identification, up to a
 /// few each) under DIR/examples. The folder is built beside DIR and renamed
-/// into place when complete. Scoring follows the data contract's Scoring
-/// section (formats.md). Exit code 1 when any test image is missing or
-/// cannot be decoded (status "error": counted in every rate's denominator,
-/// named in report.md, report.json's `error_images` and on stderr), after
-/// the report is written.
+/// into place when complete; --out and --detections are checked before the
+/// work starts. Scoring follows the data contract's Scoring section
+/// (formats.md). Exit code 1 when any test image is missing or cannot be
+/// decoded (status "error": counted in every rate's denominator, named in
+/// report.md, report.json's `error_images` and on stderr), after the report
+/// is written.
 #[derive(Args)]
+#[command(
+    after_help = "Example:\n  itertag evaluate --model models/knuckle --dataset datasets/knuckle --out reports/knuckle\n\nThe model is a bundle from `itertag train`; the dataset is labelled (from\n`itertag synth` or `itertag label`)."
+)]
 pub(crate) struct EvaluateArgs {
-    /// Model bundle (from `itertag train`).
-    #[arg(long, value_name = "MODEL")]
+    /// Model bundle folder (from `itertag train`).
+    #[arg(long, value_name = "DIR")]
     model: PathBuf,
     /// Dataset folder (itertag-dataset/1); its test split is evaluated.
     #[arg(long, value_name = "DIR")]
     dataset: PathBuf,
-    /// Report folder to write (replaced if it exists).
-    #[arg(long, value_name = "DIR")]
-    report: PathBuf,
+    /// The report folder to write (replaced if it exists).
+    #[arg(long, value_name = "DIR", alias = "report")]
+    out: PathBuf,
     /// Override the match tolerance, pixels.
     #[arg(long, value_name = "PX")]
     tolerance: Option<f64>,
@@ -270,7 +275,11 @@ fn markdown(e: &Evaluation, model: &str) -> String {
 }
 
 pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
-    let bundle = ModelBundle::load(&args.model)?;
+    check_folder(&args.out, "--out")?;
+    if let Some(path) = &args.detections {
+        check_file(path, "--detections")?;
+    }
+    let bundle = crate::bundle::load(&args.model)?;
     let dataset = Dataset::load(&args.dataset)?;
     if dataset.constellation.fingerprint() != bundle.constellation.fingerprint() {
         anyhow::bail!(
@@ -288,10 +297,12 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
         .filter(|i| i.split == itertag_core::Split::Test && i.labelled)
         .count();
     // Images, then up to (N + 1) Table III cases per image.
-    let progress = bar(
-        n_test * (2 + pipeline.bundle().constellation.markers.len()),
-        "evaluating",
-    );
+    let per_image = if args.skip_table3 {
+        1
+    } else {
+        2 + pipeline.bundle().constellation.markers.len()
+    };
+    let progress = bar(n_test * per_image, "evaluating");
     let options = EvaluationOptions {
         tolerance_override_px: args.tolerance,
         table3: !args.skip_table3,
@@ -306,7 +317,7 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     );
     progress.finish_and_clear();
 
-    let tmp = itertag_core::io::temporary_sibling(&args.report);
+    let tmp = itertag_core::io::temporary_sibling(&args.out);
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp)?;
     }
@@ -417,12 +428,12 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
         }
         itertag_core::io::write_atomic(path, text.as_bytes())?;
     }
-    if args.report.exists() {
-        std::fs::remove_dir_all(&args.report)
-            .with_context(|| format!("{}: cannot replace", args.report.display()))?;
+    if args.out.exists() {
+        std::fs::remove_dir_all(&args.out)
+            .with_context(|| format!("{}: cannot replace", args.out.display()))?;
     }
-    std::fs::rename(&tmp, &args.report)
-        .with_context(|| format!("{}: cannot move into place", args.report.display()))?;
+    std::fs::rename(&tmp, &args.out)
+        .with_context(|| format!("{}: cannot move into place", args.out.display()))?;
     let r = &e.report;
     println!(
         "{}: full pipeline {} | wrong {} | rejected {} | identification {} | Table III min {} | e_t mean {} mm | median {} ms -> {}",
@@ -440,7 +451,7 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
         ),
         num(&r["pose"]["accuracy"]["e_t"]["mean"]),
         num(&r["timing_ms"]["median_total"]),
-        args.report.display()
+        args.out.display()
     );
     let unreadable: Vec<&itertag_pipeline::DetectionResult> = e
         .images
@@ -451,9 +462,8 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     if !unreadable.is_empty() {
         for r in &unreadable {
             eprintln!(
-                "error: {}: {}",
-                r.file,
-                r.error.as_deref().unwrap_or("cannot be read")
+                "{}",
+                crate::detect::failure_line(&r.file, r.error.as_deref())
             );
         }
         anyhow::bail!(

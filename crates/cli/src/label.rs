@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
-use itertag_label::{LabelOptions, LabelServer};
+use itertag_label::{LabelError, LabelOptions, LabelServer};
 
 /// Label real images in the browser: mark which candidates are markers and
 /// give them ids.
@@ -25,19 +25,22 @@ use itertag_label::{LabelOptions, LabelServer};
 /// train images are labelled, `itertag train --dataset DIR` trains a model.
 /// Stop with Ctrl-C.
 #[derive(Args)]
+#[command(
+    after_help = "Example:\n  itertag label --dataset datasets/knuckle\n\nThat opens a dataset rendered by `itertag synth`; a folder of your own images\nneeds the config the first time: `itertag label --dataset my_images --config my_part.json`."
+)]
 pub(crate) struct LabelArgs {
     /// Dataset folder: images (PNG, JPEG, TIFF; sub-folders too), with or
     /// without labels.json.
     #[arg(long, value_name = "DIR")]
     dataset: PathBuf,
     /// Constellation config; required when the folder has no labels.json.
-    #[arg(long, value_name = "CONFIG.json")]
+    #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
-    /// Model bundle (`itertag train`) for pre-labels with ids.
-    #[arg(long, value_name = "MODEL", conflicts_with = "filter")]
+    /// Model bundle folder (`itertag train`) for pre-labels with ids.
+    #[arg(long, value_name = "DIR", conflicts_with = "filter")]
     model: Option<PathBuf>,
     /// Candidate filter (`itertag train-filter`) for pre-labels.
-    #[arg(long, value_name = "FILTER.json")]
+    #[arg(long, value_name = "FILE")]
     filter: Option<PathBuf>,
     /// Address to bind; other than loopback exposes your images to the
     /// network.
@@ -60,6 +63,10 @@ pub(crate) fn run(args: &LabelArgs) -> Result<()> {
         filter: args.filter.clone(),
         model: args.model.clone(),
         address: format!("{host}:{}", args.port),
+    })
+    .map_err(|e| match (e, &args.model) {
+        (LabelError::Bundle(e), Some(model)) => crate::bundle::explain(model, e),
+        (e, _) => e.into(),
     })?;
     if server.added() > 0 {
         eprintln!(

@@ -17,11 +17,11 @@ use itertag_synth::{DatasetRequest, SceneOptions, write_dataset};
 /// the number of threads. The folder appears only when complete.
 #[derive(Args)]
 #[command(
-    after_help = "Example:\n  itertag synth --config configs/knuckle.json --out datasets/knuckle \\\n      --images 400 --train 80 --seed 1 --occlusion 0.3 --repeats 5"
+    after_help = "Example:\n  itertag synth --config configs/knuckle.json --out datasets/knuckle --images 400\n  itertag synth --config configs/knuckle.json --out datasets/knuckle_occluded \\\n      --images 400 --seed 101 --occlusion 0.3\n\nThe dataset is what `itertag train --dataset` and `itertag evaluate --dataset` take."
 )]
 pub(crate) struct SynthArgs {
     /// Constellation config (itertag-constellation/1) to render.
-    #[arg(long, value_name = "CONFIG.json")]
+    #[arg(long, value_name = "FILE")]
     config: PathBuf,
     /// Dataset folder to create; refused if it exists, unless --force.
     #[arg(long, value_name = "DIR")]
@@ -30,8 +30,9 @@ pub(crate) struct SynthArgs {
     #[arg(long, default_value_t = 400, value_name = "N")]
     images: usize,
     /// How many of the images (the first ones) go to the "train" split; the rest are "test".
-    #[arg(long, default_value_t = 80, value_name = "N")]
-    train: usize,
+    /// Default: a fifth of --images, rounded down to a multiple of --repeats (80 of 400).
+    #[arg(long, value_name = "N")]
+    train: Option<usize>,
     /// Seed of every random choice (poses, part, scenes, noise).
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -55,12 +56,21 @@ pub(crate) struct SynthArgs {
     force: bool,
 }
 
+/// The default size of the train split: a fifth of the images, whole
+/// pose groups only.
+fn default_train(images: usize, repeats: usize) -> usize {
+    let repeats = repeats.max(1);
+    images / 5 / repeats * repeats
+}
+
 pub(crate) fn run(args: &SynthArgs) -> Result<()> {
     let request = DatasetRequest {
         config_path: args.config.clone(),
         out: args.out.clone(),
         images: args.images,
-        train: args.train,
+        train: args
+            .train
+            .unwrap_or_else(|| default_train(args.images, args.repeats)),
         seed: args.seed,
         scene: SceneOptions {
             occlusion_probability: args.occlusion,
@@ -88,4 +98,18 @@ pub(crate) fn run(args: &SynthArgs) -> Result<()> {
         started.elapsed().as_secs_f64()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::default_train;
+
+    #[test]
+    fn the_default_train_split_fits_any_image_count() {
+        assert_eq!(default_train(400, 1), 80);
+        assert_eq!(default_train(400, 5), 80);
+        assert_eq!(default_train(2, 1), 0);
+        assert_eq!(default_train(30, 4), 4);
+        assert_eq!(default_train(10, 0), 2);
+    }
 }

@@ -209,7 +209,9 @@ fn bad_bundles_are_refused_naming_the_file() {
         .expect("gates")
         .remove("max_false_alarms");
     std::fs::write(&index_path, missing.to_string()).expect("write");
-    let err = ModelBundle::load(&dir).expect_err("missing field").to_string();
+    let err = ModelBundle::load(&dir)
+        .expect_err("missing field")
+        .to_string();
     assert!(
         err.contains("model.json") && err.contains("max_false_alarms"),
         "{err}"
