@@ -8,6 +8,7 @@ use itertag_candidates::{CandidateDetector, CandidateParams, read_image, write_a
 use itertag_core::metrics::CandidateCounts;
 use itertag_core::{Constellation, Dataset, FeatureSet, ScoredCandidate, Split};
 use itertag_filtering::{FilterModel, ForestParams};
+use itertag_pipeline::train::{TrainEvent, TrainOptions};
 use serde_json::json;
 
 use crate::progress::{bar, parallel_map};
@@ -290,17 +291,34 @@ pub(crate) fn run_train_filter(args: &TrainFilterArgs) -> Result<()> {
     let dataset = Dataset::load(&args.dataset)?;
     let c = &dataset.constellation;
     let detector = CandidateDetector::new(c, parse_params(&args.params)?);
-    let images = train_images(&dataset)?;
+    let report = |event: TrainEvent| match event {
+        TrainEvent::Unlabelled { skipped, of } => eprintln!(
+            "note: {skipped} of {of} train images are not labelled yet (\"labelled\": false) and are skipped"
+        ),
+        TrainEvent::ImageSkipped { file, error } => {
+            eprintln!("error: {}: {error}, skipped", file.display());
+        }
+        _ => {}
+    };
+    let images = itertag_pipeline::train::train_images(&dataset, &report)?;
     let started = std::time::Instant::now();
-    let feature_set = feature_set(&args.features);
-    let params = ForestParams {
+    let mut options = TrainOptions::new(args.seed);
+    options.features = feature_set(&args.features);
+    options.forest = ForestParams {
         seed: args.seed,
         trees: args.trees,
         max_depth: args.max_depth,
         min_samples_leaf: args.min_leaf,
         ..ForestParams::default()
     };
-    let (model, errors) = train_filter(&dataset, &images, &detector, feature_set, &params)?;
+    let progress = bar(images.len(), "candidates");
+    let report = |event: TrainEvent| match event {
+        TrainEvent::ImageDone { .. } => progress.inc(1),
+        other => report(other),
+    };
+    let (model, errors) =
+        itertag_pipeline::train::train_filter(&dataset, &images, &detector, &options, &report)?;
+    progress.finish_and_clear();
     model.save(&args.out)?;
     let t = model.training();
     eprintln!(
@@ -316,65 +334,4 @@ pub(crate) fn run_train_filter(args: &TrainFilterArgs) -> Result<()> {
         args.out.display()
     );
     Ok(())
-}
-
-/// Trains a filter on the candidates of `images` (training labels from the
-/// dataset's labels); returns it and the number of unreadable images.
-pub(crate) fn train_filter(
-    dataset: &Dataset,
-    images: &[&itertag_core::ImageLabel],
-    detector: &CandidateDetector,
-    feature_set: FeatureSet,
-    params: &ForestParams,
-) -> Result<(FilterModel, usize)> {
-    let c = &dataset.constellation;
-    let results = detect_all(dataset, images, detector, "candidates");
-    let mut samples = Vec::new();
-    let mut groups = Vec::new();
-    let mut errors = 0;
-    for (image, (label, result)) in images.iter().zip(results).enumerate() {
-        match result {
-            Ok(candidates) => {
-                let labels = itertag_core::metrics::training_labels(c, label, &candidates);
-                for (cand, is_mark) in candidates.into_iter().zip(labels) {
-                    if let Some(is_mark) = is_mark {
-                        samples.push((cand, is_mark));
-                        groups.push(image);
-                    }
-                }
-            }
-            Err(e) => {
-                errors += 1;
-                eprintln!("error: {}, skipped", crate::render_error(&e));
-            }
-        }
-    }
-    let model =
-        FilterModel::train_grouped(&samples, &groups, feature_set, c.marker.appearance, params)?;
-    Ok((model, errors))
-}
-
-/// The dataset's `train` images; an error naming `labels.json` when none.
-pub(crate) fn train_images(dataset: &Dataset) -> Result<Vec<&itertag_core::ImageLabel>> {
-    let train: Vec<_> = dataset
-        .images
-        .iter()
-        .filter(|i| i.split == Split::Train)
-        .collect();
-    let images: Vec<_> = train.iter().copied().filter(|i| i.labelled).collect();
-    if images.is_empty() {
-        anyhow::bail!(
-            "{}: no labelled image has \"split\": \"train\" ({} train images, none labelled); label some with `itertag label`",
-            dataset.labels_path().display(),
-            train.len()
-        );
-    }
-    if images.len() < train.len() {
-        eprintln!(
-            "note: {} of {} train images are not labelled yet (\"labelled\": false) and are skipped",
-            train.len() - images.len(),
-            train.len()
-        );
-    }
-    Ok(images)
 }

@@ -5,12 +5,10 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
-use itertag_candidates::{CandidateDetector, CandidateParams};
 use itertag_core::Dataset;
-use itertag_filtering::ForestParams;
-use itertag_identification::{TrainingOptions, train};
-use itertag_pipeline::verify::VerifyParams;
-use itertag_pipeline::{DetectOptions, ModelBundle, NoObserver, Pipeline, Status};
+use itertag_identification::TrainingOptions;
+use itertag_pipeline::train::{TrainEvent, TrainOptions, train_bundle};
+use itertag_pipeline::{DetectOptions, NoObserver, Pipeline, PipelineError, Status};
 
 use crate::identify::VariantArg;
 use crate::output::{check_file, check_folder};
@@ -61,72 +59,67 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
     }
     check_folder(&args.out, "--out")?;
     let dataset = Dataset::load(&args.dataset)?;
-    let c = dataset.constellation.clone();
-    // A layout whose ids no image can reveal is refused before any work.
-    let symmetries =
-        itertag_pose::symmetry::symmetries(&c, itertag_pose::ambiguity::SYMMETRY_VIEWS, args.seed);
-    if let Some(s) = symmetries.iter().find(|s| s.admitted_fraction > 0.0) {
-        anyhow::bail!(
+    let mut options = TrainOptions::new(args.seed);
+    options.features = crate::candidates::feature_set(&args.features);
+    if let VariantArg::Paper = args.variant {
+        options.identifier = TrainingOptions {
+            seed: args.seed,
+            ..TrainingOptions::default()
+        };
+    }
+    let started = std::time::Instant::now();
+    let images = bar(0, "candidates");
+    let iterations = bar(options.identifier.max_iterations, "training identifier");
+    iterations.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    let report = |event: TrainEvent| match event {
+        TrainEvent::Unlabelled { skipped, of } => eprintln!(
+            "note: {skipped} of {of} train images are not labelled yet (\"labelled\": false) and are skipped"
+        ),
+        TrainEvent::ImageDone { total } => {
+            images.set_length(total as u64);
+            images.inc(1);
+        }
+        TrainEvent::ImageSkipped { file, error } => {
+            images.suspend(|| eprintln!("error: {}: {error}, skipped", file.display()));
+        }
+        TrainEvent::Filter {
+            images: n,
+            unreadable,
+            threshold,
+            oob_rates: (tpr, fpr),
+        } => {
+            images.finish_and_clear();
+            eprintln!(
+                "filter: {n} train images ({unreadable} unreadable), threshold {threshold:.3}, out-of-bag TPR {tpr:.4} FPR {fpr:.4}"
+            );
+            iterations.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+        }
+        TrainEvent::IdentifierIteration { done, .. } => iterations.set_position(done as u64),
+        TrainEvent::Identifier {
+            encoding,
+            validation,
+        } => {
+            iterations.finish_and_clear();
+            if let Some((rows, views)) = validation {
+                eprintln!(
+                    "identifier: {encoding} encoding, validation rows {:.2}%, validation views {:.2}%",
+                    100.0 * rows,
+                    100.0 * views
+                );
+            }
+        }
+        TrainEvent::NullRate(f) => eprintln!(
+            "verification: {f:.4} admissible poses per random hypothesis (f of the acceptance test)"
+        ),
+    };
+    let bundle = match train_bundle(&dataset, &options, &report) {
+        Err(PipelineError::Symmetric { symmetry, .. }) => anyhow::bail!(
             "{}: constellation `{}`: the ids cannot be known: {}",
             args.dataset.display(),
-            c.name,
-            crate::identify::SymmetryVerdict(s, false)
-        );
-    }
-    let params = CandidateParams::default();
-    let detector = CandidateDetector::new(&c, params);
-    let images = crate::candidates::train_images(&dataset)?;
-    let started = std::time::Instant::now();
-    let features = crate::candidates::feature_set(&args.features);
-    let forest = ForestParams {
-        seed: args.seed,
-        ..ForestParams::default()
-    };
-    let (filter, errors) =
-        crate::candidates::train_filter(&dataset, &images, &detector, features, &forest)?;
-    eprintln!(
-        "filter: {} train images ({errors} unreadable), threshold {:.3}, out-of-bag TPR {:.4} FPR {:.4}",
-        images.len(),
-        filter.threshold(),
-        filter.training().oob_true_positive_rate,
-        filter.training().oob_false_positive_rate
-    );
-    let mut options = match args.variant {
-        VariantArg::Paper => TrainingOptions::default(),
-        VariantArg::Improved => TrainingOptions::improved(),
-    };
-    options.seed = args.seed;
-    let progress = bar(options.max_iterations, "training identifier");
-    let identifier = train(&c, &options, |k, _| progress.set_position(k as u64))?;
-    progress.finish_and_clear();
-    if let Some(t) = &identifier.training {
-        eprintln!(
-            "identifier: {} encoding, validation rows {:.2}%, validation views {:.2}%",
-            options.encoding.as_str(),
-            100.0 * t.validation_row_accuracy,
-            100.0 * t.validation_view_accuracy
-        );
-    }
-    let null_rate = itertag_pipeline::verify::null_admissible_rate(
-        &c,
-        itertag_pipeline::bundle::NULL_TRIALS,
-        args.seed,
-    );
-    eprintln!(
-        "verification: {null_rate:.4} admissible poses per random hypothesis (f of the acceptance test)"
-    );
-    let bundle = ModelBundle {
-        constellation: c,
-        candidates: params,
-        filter,
-        identifier,
-        verification: {
-            let mut p = VerifyParams::default();
-            p.gates.null_admissible_rate = Some(null_rate);
-            p
-        },
-        format: itertag_pipeline::bundle::BUNDLE_FORMAT,
-        assumed: Vec::new(),
+            dataset.constellation.name,
+            crate::identify::SymmetryVerdict(&symmetry, false)
+        ),
+        other => other?,
     };
     bundle.save(&args.out, args.force)?;
     eprintln!(

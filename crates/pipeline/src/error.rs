@@ -24,6 +24,37 @@ pub enum PipelineError {
         /// What is wrong, naming the field.
         message: String,
     },
+    /// The constellation's ids cannot be known: an exact symmetry of its
+    /// layout that the working range admits (see `itertag lint`).
+    #[error(
+        "{}: constellation `{constellation}`: the ids cannot be known: a {:.0} degree rotation about ({:.2}, {:.2}, {:.2}) maps its marks onto each other (ids {} interchangeable) in {:.1}% of the working range's views; run `itertag lint` for advice",
+        path.display(),
+        symmetry.angle_deg,
+        symmetry.axis[0],
+        symmetry.axis[1],
+        symmetry.axis[2],
+        symmetry.describe_swaps(),
+        100.0 * symmetry.admitted_fraction
+    )]
+    Symmetric {
+        /// The constellation config.
+        path: PathBuf,
+        /// Its name.
+        constellation: String,
+        /// The symmetry found.
+        symmetry: Box<itertag_pose::symmetry::Symmetry>,
+    },
+    /// A dataset has no labelled train image.
+    #[error(
+        "{}: no labelled image has \"split\": \"train\" ({train} train images, none labelled); label some with `itertag label`",
+        path.display()
+    )]
+    NoTrainImages {
+        /// The dataset's `labels.json`.
+        path: PathBuf,
+        /// Its train images (none labelled).
+        train: usize,
+    },
     /// The constellation config or a dataset is invalid.
     #[error(transparent)]
     Core(#[from] itertag_core::CoreError),

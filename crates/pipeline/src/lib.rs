@@ -8,6 +8,7 @@
 //! - [`search`]: the hypothesis search (identifier, P3P search, the
 //!   uniqueness test);
 //! - [`verify`]: the verifier's steps and its explicit acceptance test;
+//! - [`train`]: a bundle trained from a labelled dataset, as one call;
 //! - [`parallel`]: an order-keeping parallel map for batches of frames.
 //!
 //! Detecting with a trained bundle (from `itertag train`), timing the
@@ -41,6 +42,7 @@ pub mod error;
 pub mod parallel;
 pub mod result;
 pub mod search;
+pub mod train;
 pub mod verify;
 
 pub use bundle::ModelBundle;

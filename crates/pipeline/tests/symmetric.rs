@@ -122,3 +122,35 @@ fn a_twelve_mark_ring_with_free_roll_is_never_identified() {
         "without the uniqueness test no frame was identified either: the test proves nothing"
     );
 }
+
+#[test]
+fn training_refuses_a_layout_whose_ids_cannot_be_known() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let config_path = write_config(tmp.path(), "square4", &square());
+    let request = DatasetRequest {
+        config_path,
+        out: tmp.path().join("ds"),
+        images: 2,
+        train: 1,
+        seed: 3,
+        scene: SceneOptions {
+            occlusion_probability: 0.0,
+            no_marks: false,
+        },
+        repeats: 1,
+        threads: 0,
+        force: false,
+    };
+    write_dataset(&request, &|| {}).expect("render");
+    let dataset = Dataset::load(tmp.path().join("ds")).expect("dataset");
+    let options = itertag_pipeline::train::TrainOptions::new(1);
+    let err = itertag_pipeline::train::train_bundle(&dataset, &options, &|_| {})
+        .expect_err("a square with free roll cannot be trained");
+    let text = err.to_string();
+    assert!(
+        matches!(err, itertag_pipeline::PipelineError::Symmetric { .. })
+            && text.contains("square4")
+            && text.contains("90 degree"),
+        "{text}"
+    );
+}
