@@ -81,9 +81,14 @@ fn train_detect_evaluate() {
             ["identified", "rejected", "not_found"].contains(&status),
             "{status}"
         );
-        for key in ["file", "markers", "candidates", "kept", "timing_ms"] {
-            assert!(r.get(key).is_some(), "result lacks {key}");
-        }
+        assert!(r["file"].is_string(), "file: {}", r["file"]);
+        assert!(r["markers"].is_array(), "markers: {}", r["markers"]);
+        assert!(r["candidates"].is_u64() && r["kept"].is_u64(), "{r}");
+        assert!(
+            r["kept"].as_u64() <= r["candidates"].as_u64(),
+            "more kept than candidates: {r}"
+        );
+        assert!(r["timing_ms"].is_object(), "timing_ms: {}", r["timing_ms"]);
         for key in [
             "decode",
             "candidates",
@@ -94,7 +99,7 @@ fn train_detect_evaluate() {
         ] {
             assert!(r["timing_ms"][key].is_number(), "timing lacks {key}");
         }
-        assert_eq!(r.get("pose").is_some(), status == "identified");
+        assert_eq!(r["pose"].is_object(), status == "identified", "{r}");
         if status == "identified" {
             assert!(r["markers"].as_array().expect("markers").len() >= 4);
             assert!(r["pose"]["rvec"].as_array().is_some_and(|v| v.len() == 3));

@@ -104,11 +104,10 @@ fn identifies_rendered_images_and_never_lies() {
         &|| {},
     );
     let r = &e.report;
+    assert_eq!(r["use_case"], "bridging_link");
+    assert!(r["dataset"].is_string() && r["images"].is_u64(), "{r}");
+    // Rates are numbers in [0, 1] (on this dataset every one is defined).
     for key in [
-        "use_case",
-        "dataset",
-        "images",
-        "test_images",
         "candidate_detection_rate",
         "false_candidate_rate",
         "filter_true_positive_rate",
@@ -117,22 +116,32 @@ fn identifies_rendered_images_and_never_lies() {
         "full_pipeline_detection_rate",
         "wrong_identification_rate",
         "rejection_rate",
-        "occlusion",
-        "pose",
-        "centre_error_px",
-        "timing_ms",
     ] {
-        assert!(r.get(key).is_some(), "report lacks {key}");
+        let v = r[key].as_f64().unwrap_or(f64::NAN);
+        assert!((0.0..=1.0).contains(&v), "{key}: {}", r[key]);
     }
+    assert!(
+        r["centre_error_px"].is_object() && r["timing_ms"].is_object(),
+        "{r}"
+    );
+    // Table III: a rate (or null, when no view is identifiable) per mark.
     for id in ["1", "2", "3", "4", "5", "6"] {
+        let cell = &r["occlusion"][id];
         assert!(
-            r["occlusion"].get(id).is_some(),
-            "occlusion lacks mark {id}"
+            cell.is_null() || cell.as_f64().is_some_and(|v| (0.0..=1.0).contains(&v)),
+            "occlusion {id}: {cell}"
         );
     }
+    assert!(
+        r["occlusion"]["1"].is_number(),
+        "mark 1 missing is identifiable on rendered bridging links: {}",
+        r["occlusion"]
+    );
+    // Accuracy over the identified frames is measured; precision needs pose
+    // groups, which this dataset has not.
     for k in ["e_t", "e_x", "e_y", "e_z", "e_R", "e_a", "e_b", "e_c"] {
-        assert!(r["pose"]["accuracy"][k].get("mean").is_some());
-        assert!(r["pose"]["precision"][k].get("max").is_some());
+        assert!(r["pose"]["accuracy"][k]["mean"].is_number(), "accuracy {k}");
+        assert!(r["pose"]["precision"][k]["max"].is_null(), "precision {k}");
     }
     assert_eq!(r["test_images"], 40);
     // No pose groups in this dataset: precision cannot be computed.

@@ -995,8 +995,12 @@ mod tests {
         let f: Fixture = serde_json::from_str(&text).expect("fixture json");
         let params = {
             let mut p = VerifyParams::default();
-            // `f` of the pipe-flange bundle.
-            p.gates.null_admissible_rate = Some(0.0324);
+            // `f` of a pipe-flange bundle, as `itertag train` measures it.
+            p.gates.null_admissible_rate = Some(crate::verify::null_admissible_rate(
+                &c,
+                crate::bundle::NULL_TRIALS,
+                1,
+            ));
             p
         };
         let scored = &f.candidates;

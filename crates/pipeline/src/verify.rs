@@ -866,6 +866,18 @@ mod tests {
         }
     }
 
+    fn scene_of<'a>(
+        constellation: &'a Constellation,
+        params: &'a VerifyParams,
+        candidates: &'a [ScoredCandidate],
+    ) -> Scene<'a> {
+        Scene {
+            constellation,
+            params,
+            candidates,
+        }
+    }
+
     /// A candidate at every mark, exactly.
     fn exact(c: &Constellation, pose: &Isometry3<f64>) -> Vec<ScoredCandidate> {
         (0..c.markers.len())
@@ -898,11 +910,7 @@ mod tests {
         let pose = truth(&c);
         let candidates = exact(&c, &pose);
         let params = VerifyParams::default();
-        let scene = Scene {
-            constellation: &c,
-            params: &params,
-            candidates: &candidates,
-        };
+        let scene = scene_of(&c, &params, &candidates);
         // 0.5 mm off: about 1.1 px, inside the first round's reach (2.25 px).
         let start = Translation3::new(0.5, 0.25, 0.0) * pose;
         let g = gather(&scene, &start).expect("gathered");
@@ -924,11 +932,7 @@ mod tests {
             s.candidate.centre_px.x += 10.0;
         }
         candidates[5].candidate.area_px *= 3;
-        let scene = Scene {
-            constellation: &c,
-            params: &params,
-            candidates: &candidates,
-        };
+        let scene = scene_of(&c, &params, &candidates);
         assert_eq!(
             gather(&scene, &pose).map(|g| g.matches.len()).unwrap_err(),
             Refusal::TooFewConfirmed(2)
@@ -944,11 +948,7 @@ mod tests {
         // Mark 0's candidate 2 px off: inside the gathering reach, outside
         // its 0.75 px confirmation radius.
         candidates[0].candidate.centre_px.x += 2.0;
-        let scene = Scene {
-            constellation: &c,
-            params: &params,
-            candidates: &candidates,
-        };
+        let scene = scene_of(&c, &params, &candidates);
         let all = matched(&scene, &pose, &(0..8).collect::<Vec<_>>());
         // The fit to all eight is dragged towards the bad one.
         let dragged = scene
@@ -986,11 +986,7 @@ mod tests {
         if let Some(b) = candidates[3].candidate.half_max_blob.as_mut() {
             b.area_px *= 0.3;
         }
-        let scene = Scene {
-            constellation: &c,
-            params: &params,
-            candidates: &candidates,
-        };
+        let scene = scene_of(&c, &params, &candidates);
         let all = matched(&scene, &pose, &(0..8).collect::<Vec<_>>());
         let kept = visibility_gate(&scene, &pose, all.clone());
         assert_eq!(markers(&kept), vec![0, 1, 2, 4, 5, 6, 7]);
@@ -1016,11 +1012,7 @@ mod tests {
         let mut candidates = exact(&c, &pose);
         // 3 px off: beyond gather_factor (3) times its 0.75 px radius.
         candidates[6].candidate.centre_px.y += 3.0;
-        let scene = Scene {
-            constellation: &c,
-            params: &params,
-            candidates: &candidates,
-        };
+        let scene = scene_of(&c, &params, &candidates);
         let all = matched(&scene, &pose, &(0..8).collect::<Vec<_>>());
         let kept = leave_one_out(&scene, &pose, all.clone());
         assert_eq!(markers(&kept), vec![0, 1, 2, 3, 4, 5, 7]);
@@ -1043,11 +1035,7 @@ mod tests {
             axis_ratio: Some(1.0),
         };
         candidates[2].candidate.cut = Some(near);
-        let scene = Scene {
-            constellation: &c,
-            params: &params,
-            candidates: &candidates,
-        };
+        let scene = scene_of(&c, &params, &candidates);
         let four = matched(&scene, &pose, &[0, 2, 4, 6]);
         assert_eq!(
             markers(&leave_one_out(&scene, &pose, four.clone())),
@@ -1079,11 +1067,7 @@ mod tests {
             s.score = 0.1;
         }
         candidates[7].candidate.centre_px.x += 1.0;
-        let scene = Scene {
-            constellation: &c,
-            params: &params,
-            candidates: &candidates,
-        };
+        let scene = scene_of(&c, &params, &candidates);
         let all = matched(&scene, &pose, &(0..8).collect::<Vec<_>>());
         let (p, kept) = anchor(&scene, pose, all.clone(), 8).expect("anchored");
         assert_eq!(markers(&kept), (0..7).collect::<Vec<_>>());
@@ -1123,11 +1107,7 @@ mod tests {
         let pose = truth(&c);
         let params = VerifyParams::default();
         let candidates = exact(&c, &pose);
-        let scene = Scene {
-            constellation: &c,
-            params: &params,
-            candidates: &candidates,
-        };
+        let scene = scene_of(&c, &params, &candidates);
         let all = matched(&scene, &pose, &(0..8).collect::<Vec<_>>());
         let (_, tight, rms) = tighten(&scene, pose, all.clone()).expect("tight");
         assert_eq!(tight.len(), 8);
@@ -1168,11 +1148,7 @@ mod tests {
         let pose = truth(&c);
         let params = VerifyParams::default();
         let candidates = exact(&c, &pose);
-        let scene = Scene {
-            constellation: &c,
-            params: &params,
-            candidates: &candidates,
-        };
+        let scene = scene_of(&c, &params, &candidates);
         let background = Background::new(&c, &candidates);
         let bound = |scene: &Scene, background: &Background, ks: &[usize]| {
             let set = matched(scene, &pose, ks);

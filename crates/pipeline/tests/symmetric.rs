@@ -52,15 +52,14 @@ fn ring() -> Vec<(f64, f64)> {
     points
 }
 
-/// Frames identified with the uniqueness test on and off.
-fn identified(name: &str, points: &[(f64, f64)]) -> (usize, usize, usize) {
-    let tmp = tempfile::tempdir().expect("tmp");
-    let config_path = write_config(tmp.path(), name, points);
+/// A dataset of `images` frames (`train` of them train) of the layout
+/// `points`, rendered into `dir/ds` (seed 3, no occlusion).
+fn render(dir: &Path, name: &str, points: &[(f64, f64)], images: usize, train: usize) -> Dataset {
     let request = DatasetRequest {
-        config_path,
-        out: tmp.path().join("ds"),
-        images: 50,
-        train: 10,
+        config_path: write_config(dir, name, points),
+        out: dir.join("ds"),
+        images,
+        train,
         seed: 3,
         scene: SceneOptions {
             occlusion_probability: 0.0,
@@ -71,7 +70,13 @@ fn identified(name: &str, points: &[(f64, f64)]) -> (usize, usize, usize) {
         force: false,
     };
     write_dataset(&request, &|| {}).expect("render");
-    let dataset = Dataset::load(tmp.path().join("ds")).expect("dataset");
+    Dataset::load(dir.join("ds")).expect("dataset")
+}
+
+/// Frames identified with the uniqueness test on and off.
+fn identified(name: &str, points: &[(f64, f64)]) -> (usize, usize, usize) {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let dataset = render(tmp.path(), name, points, 50, 10);
     common::train_bundle(&dataset)
         .save(tmp.path().join("model"), false)
         .expect("save");
@@ -126,23 +131,7 @@ fn a_twelve_mark_ring_with_free_roll_is_never_identified() {
 #[test]
 fn training_refuses_a_layout_whose_ids_cannot_be_known() {
     let tmp = tempfile::tempdir().expect("tmp");
-    let config_path = write_config(tmp.path(), "square4", &square());
-    let request = DatasetRequest {
-        config_path,
-        out: tmp.path().join("ds"),
-        images: 2,
-        train: 1,
-        seed: 3,
-        scene: SceneOptions {
-            occlusion_probability: 0.0,
-            no_marks: false,
-        },
-        repeats: 1,
-        threads: 0,
-        force: false,
-    };
-    write_dataset(&request, &|| {}).expect("render");
-    let dataset = Dataset::load(tmp.path().join("ds")).expect("dataset");
+    let dataset = render(tmp.path(), "square4", &square(), 2, 1);
     let options = itertag_pipeline::train::TrainOptions::new(1);
     let err = itertag_pipeline::train::train_bundle(&dataset, &options, &|_| {})
         .expect_err("a square with free roll cannot be trained");

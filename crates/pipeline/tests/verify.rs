@@ -54,7 +54,10 @@ use std::path::Path;
 
 use itertag_core::pose::object_to_camera_from_rvec_tvec;
 use itertag_core::{Constellation, ScoredCandidate};
-use itertag_pipeline::verify::{Background, Match, Refusal, VerifyParams, verify};
+use itertag_pipeline::bundle::NULL_TRIALS;
+use itertag_pipeline::verify::{
+    Background, Match, Refusal, VerifyParams, null_admissible_rate, verify,
+};
 use itertag_pose::{Correspondence, PoseOptions, estimate};
 use serde::Deserialize;
 
@@ -81,8 +84,14 @@ struct Fixture {
     candidates: Vec<ScoredCandidate>,
 }
 
-/// `f` of the knuckle bundle (`null_admissible_rate(&c, 20_000, 1)`).
-const KNUCKLE_F: f64 = 0.0172;
+/// `f` of a bundle of `use_case`, measured as `itertag train` measures it
+/// (not a value copied from an earlier run).
+fn bundle_f(use_case: &str) -> f64 {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let c =
+        Constellation::load(root.join(format!("../../configs/{use_case}.json"))).expect("config");
+    null_admissible_rate(&c, NULL_TRIALS, 1)
+}
 
 fn load(name: &str) -> (Constellation, Fixture) {
     load_for("knuckle", name)
@@ -107,7 +116,7 @@ impl Fixture {
 fn knuckle_params() -> VerifyParams {
     {
         let mut p = VerifyParams::default();
-        p.gates.null_admissible_rate = Some(KNUCKLE_F);
+        p.gates.null_admissible_rate = Some(bundle_f("knuckle"));
         p
     }
 }
@@ -208,7 +217,7 @@ fn a_fragment_dragging_the_fit_is_left_out() {
     // candidates, centred less precisely than the pipeline's).
     let params = {
         let mut p = VerifyParams::default();
-        p.gates.null_admissible_rate = Some(KNUCKLE_F);
+        p.gates.null_admissible_rate = Some(bundle_f("knuckle"));
         p.gates.max_false_alarms = 0.01;
         p
     };
@@ -229,7 +238,7 @@ fn a_sliver_of_a_hidden_mark_confirms_nothing() {
     // The gate, not the bound, is under test.
     let params = {
         let mut p = VerifyParams::default();
-        p.gates.null_admissible_rate = Some(0.01415);
+        p.gates.null_admissible_rate = Some(bundle_f("bridging_link"));
         p.gates.max_false_alarms = 0.01;
         p
     };
@@ -439,7 +448,12 @@ fn f_measured_on_part_sized_clutter_exceeds_whole_image_clutter() {
     // knuckle 0.0022 admissible poses per hypothesis; clutter the size of
     // the part admits several times more.
     let (c, _) = load("knuckle_000340.json");
-    let f = itertag_pipeline::verify::null_admissible_rate(&c, 20_000, 1);
-    assert!((f - KNUCKLE_F).abs() < 1e-9, "{f}");
+    let f = null_admissible_rate(&c, NULL_TRIALS, 1);
     assert!(f > 5.0 * 0.0022, "{f}");
+    // Seeded: the same seed gives the same `f`; another seed agrees within
+    // five binomial standard errors (a Monte Carlo estimate, not noise).
+    assert_eq!(f, null_admissible_rate(&c, NULL_TRIALS, 1));
+    let g = null_admissible_rate(&c, NULL_TRIALS, 2);
+    let se = (f.max(g) / NULL_TRIALS as f64).sqrt();
+    assert!((f - g).abs() < 5.0 * se, "{f} vs {g}");
 }

@@ -748,8 +748,7 @@ mod tests {
         };
         for _ in 0..200 {
             if labels(&s).iter().all(|l| l.visible && !l.difficult) {
-                let z = (s.scene.object_to_camera * s.c.markers[0].position_mm).z;
-                let r_px = s.c.camera.fx * s.c.marker.diameter_mm / 2.0 / z;
+                let r_px = 0.5 * s.c.expected_mark(&s.scene.object_to_camera, 0).diameter_px;
                 return (s, r_px);
             }
             let pose = s.c.working_range.sample_object_to_camera(&mut rng);
