@@ -10,7 +10,6 @@ use itertag_eval::evaluate::{Evaluation, EvaluationOptions, evaluate};
 use itertag_eval::occlusion::OcclusionTable;
 use itertag_eval::{paper, plot};
 use itertag_pipeline::{DetectOptions, Pipeline, Status};
-use serde_json::Value;
 
 use crate::output::{check_file, check_folder};
 use crate::progress::bar;
@@ -60,18 +59,12 @@ pub(crate) struct EvaluateArgs {
     detections: Option<PathBuf>,
 }
 
-fn pct(v: &Value) -> String {
-    v.as_f64()
-        .map_or_else(|| "n/a".into(), |v| format!("{:.1}%", 100.0 * v))
-}
-
-fn pctf(v: Option<f64>) -> String {
+fn pct(v: Option<f64>) -> String {
     v.map_or_else(|| "n/a".into(), |v| format!("{:.1}%", 100.0 * v))
 }
 
-fn num(v: &Value) -> String {
-    v.as_f64()
-        .map_or_else(|| "n/a".into(), |v| format!("{v:.2}"))
+fn num(v: Option<f64>) -> String {
+    v.map_or_else(|| "n/a".into(), |v| format!("{v:.2}"))
 }
 
 fn table3_md(use_case: &str, ours: &OcclusionTable, alone: &OcclusionTable) -> String {
@@ -84,11 +77,11 @@ fn table3_md(use_case: &str, ours: &OcclusionTable, alone: &OcclusionTable) -> S
                    b: &itertag_eval::occlusion::Cell| {
         s.push_str(&format!(
             "| {name} | {} | {} | {} | {} | {} | {} | {} of {} |\n",
-            pctf(p),
-            pctf(a.rate()),
+            pct(p),
+            pct(a.rate()),
             a.wrong,
             a.too_few,
-            pctf(b.rate()),
+            pct(b.rate()),
             b.wrong,
             a.indistinguishable,
             a.views
@@ -108,19 +101,19 @@ fn table3_md(use_case: &str, ours: &OcclusionTable, alone: &OcclusionTable) -> S
 
 fn markdown(e: &Evaluation, model: &str) -> String {
     let r = &e.report;
-    let uc = r["use_case"].as_str().unwrap_or("");
+    let uc = r.use_case.as_str();
     let p2 = paper::table2(uc);
     let pp = |i: usize| p2.map_or_else(|| "n/a".to_string(), |p| format!("{:.0}%", 100.0 * p[i]));
     let mut s = format!(
         "# itertag evaluation: {uc}\n\nModel `{model}`, dataset `{}` ({}): {} images, {} in the test split. \
          The paper's figures are from real images (synthetic for the bridging link); ours from the dataset named here.\n\n",
-        r["dataset"].as_str().unwrap_or(""),
-        r["seed"].as_u64().map_or_else(
+        r.dataset,
+        r.seed.map_or_else(
             || "no seed recorded".to_string(),
             |s| format!("rendered from seed {s}")
         ),
-        r["images"],
-        r["test_images"]
+        r.images,
+        r.test_images
     );
     s.push_str("## Table II: robustness at consecutive pipeline stages\n\n| stage | measure | paper | ours |\n|---|---|---|---|\n");
     let rows = [
@@ -128,75 +121,68 @@ fn markdown(e: &Evaluation, model: &str) -> String {
             "Candidate generation",
             "detection rate",
             0,
-            "candidate_detection_rate",
+            r.candidate_detection_rate,
         ),
-        ("", "false candidate rate", 1, "false_candidate_rate"),
+        ("", "false candidate rate", 1, r.false_candidate_rate),
         (
             "Filtering",
             "true positive rate",
             2,
-            "filter_true_positive_rate",
+            r.filter_true_positive_rate,
         ),
-        ("", "false positive rate", 3, "filter_false_positive_rate"),
+        ("", "false positive rate", 3, r.filter_false_positive_rate),
         (
             "Identification",
             "true identification rate",
             4,
-            "identification_rate",
+            r.identification_rate,
         ),
         (
             "Full pipeline",
             "detection rate",
             5,
-            "full_pipeline_detection_rate",
+            r.full_pipeline_detection_rate,
         ),
     ];
-    for (stage, what, i, key) in rows {
+    for (stage, what, i, ours) in rows {
         s.push_str(&format!(
             "| {stage} | {what} | {} | {} |\n",
             pp(i),
-            pct(&r[key])
+            pct(ours)
         ));
     }
     s.push_str(&format!(
         "| After verification | marks reported right / marks detected | not reported | {} |\n| | marks reported wrong / marks reported | not reported | {} |\n",
-        pct(&r["verified_mark_true_positive_rate"]),
-        pct(&r["verified_mark_false_positive_rate"])
+        pct(r.verified_mark_true_positive_rate),
+        pct(r.verified_mark_false_positive_rate)
     ));
     s.push_str(&format!(
         "| | wrong identification rate | not reported | {} |\n| | rejection rate (rejected or not found) | not reported | {} |\n| | detection rate over identifiable images | not reported | {} |\n\n",
-        pct(&r["wrong_identification_rate"]),
-        pct(&r["rejection_rate"]),
-        pct(&r["full_pipeline_detection_rate_identifiable"])
+        pct(r.wrong_identification_rate),
+        pct(r.rejection_rate),
+        pct(r.full_pipeline_detection_rate_identifiable)
     ));
-    let list = |v: &Value| -> Vec<String> {
-        v.as_array()
-            .map(|a| {
-                a.iter()
-                    .filter_map(|f| f.as_str().map(|f| format!("`{f}`")))
-                    .collect()
-            })
-            .unwrap_or_default()
-    };
+    let list =
+        |files: &[String]| -> Vec<String> { files.iter().map(|f| format!("`{f}`")).collect() };
     s.push_str(&format!(
         "Scoring (formats.md, Scoring): an image is identified right with at least 4 right markers and no wrong one; \
          a reported marker of a difficult mark, or of a hidden mark found where it truly is, is excused (neither counted nor penalised). \
          {} identified right, {} identified wrong, {} identified with too few right markers (in neither rate){}. \
          Reported markers: {} right, {} excused, {} wrong. {} of {} test images are identifiable (at least 4 visible, non-difficult marks).\n\n",
-        r["identified_right"],
-        r["identified_wrong"],
-        list(&r["identified_with_too_few_marks"]).len(),
+        r.identified_right,
+        r.identified_wrong,
+        r.identified_with_too_few_marks.len(),
         {
-            let l = list(&r["identified_with_too_few_marks"]);
+            let l = list(&r.identified_with_too_few_marks);
             if l.is_empty() { String::new() } else { format!(": {}", l.join(", ")) }
         },
-        r["reported_markers"]["right"],
-        r["reported_markers"]["excused"],
-        r["reported_markers"]["wrong"],
-        r["identifiable_images"],
-        r["test_images"]
+        r.reported_markers.right,
+        r.reported_markers.excused,
+        r.reported_markers.wrong,
+        r.identifiable_images,
+        r.test_images
     ));
-    let errors = list(&r["error_images"]);
+    let errors = list(&r.error_images);
     if !errors.is_empty() {
         s.push_str(&format!(
             "**{} test image(s) could not be read** (status `error`, counted in every denominator): {}.\n\n",
@@ -206,23 +192,23 @@ fn markdown(e: &Evaluation, model: &str) -> String {
     }
     s.push_str(&format!(
         "Filter: kept candidates per frame median {}, 95th percentile {}; hypotheses verified per frame median {}, 95th percentile {}.\n\n",
-        num(&r["kept_per_frame"]["median"]),
-        num(&r["kept_per_frame"]["p95"]),
-        num(&r["hypotheses_per_frame"]["median"]),
-        num(&r["hypotheses_per_frame"]["p95"])
+        num(r.kept_per_frame.median),
+        num(r.kept_per_frame.p95),
+        num(r.hypotheses_per_frame.median),
+        num(r.hypotheses_per_frame.p95)
     ));
     s.push_str(&format!(
         "Identification rate over {} test images with every mark visible, non-difficult, detected and kept. Centre error of right reported markers: mean {} px, max {} px; of the nearest candidate to each visible mark: mean {} px, max {} px.\n\n",
-        r["identification_images"],
-        num(&r["centre_error_px"]["mean"]),
-        num(&r["centre_error_px"]["max"]),
-        num(&r["candidate_centre_error_px"]["mean"]),
-        num(&r["candidate_centre_error_px"]["max"])
+        r.identification_images,
+        num(r.centre_error_px.mean),
+        num(r.centre_error_px.max),
+        num(r.candidate_centre_error_px.mean),
+        num(r.candidate_centre_error_px.max)
     ));
     s.push_str(&format!(
         "## Table III: true correspondence rate with one mark missing\n\nOver {} test images with every mark visible, non-difficult and matched by a candidate; every candidate within the match tolerance of mark k's label is removed, the rest identified and verified, and the answer judged by the image rule over the whole frame (an extra id on clutter fails). \
          A failure is indistinguishable when another assignment with a pose in the working range explains the remaining points within 1 px (computed from the geometry, for the failures only).\n\n",
-        r["occlusion_views"]
+        r.occlusion_views
     ));
     s.push_str(&table3_md(
         uc,
@@ -246,29 +232,30 @@ fn markdown(e: &Evaluation, model: &str) -> String {
         "## Tables IV and V: pose accuracy and precision\n\nAccuracy over {} right identifications with a known pose (Euler errors: absolute Euler angles of R_gt^T R_est, R = Rz(c) Ry(b) Rx(a)); precision (sample standard deviation, n - 1, of repeated estimates about their mean) over {} pose groups.\n\n\
          | error | paper acc. mean | paper acc. max | ours acc. mean | ours acc. max | paper prec. mean | paper prec. max | ours prec. mean | ours prec. max |\n|---|---|---|---|---|---|---|---|---|\n",
         e.accuracy.len(),
-        r["pose_groups"]
+        r.pose_groups
     ));
     for (k, (name, key)) in names.iter().zip(keys).enumerate() {
         let pv = |j: usize| p45.map_or_else(|| "n/a".to_string(), |p| format!("{:.2}", p[k][j]));
-        let a = &r["pose"]["accuracy"][key];
-        let pr = &r["pose"]["precision"][key];
+        let none = itertag_eval::report::MeanMax::default();
+        let a = r.pose.accuracy.get(key).unwrap_or(&none);
+        let pr = r.pose.precision.get(key).unwrap_or(&none);
         s.push_str(&format!(
             "| {name} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             pv(0),
             pv(1),
-            num(&a["mean"]),
-            num(&a["max"]),
+            num(a.mean),
+            num(a.max),
             pv(2),
             pv(3),
-            num(&pr["mean"]),
-            num(&pr["max"])
+            num(pr.mean),
+            num(pr.max)
         ));
     }
     s.push_str("\n![translation error](pose_e_t.png)\n![rotation error](pose_e_R.png)\n\n");
     s.push_str(&format!(
         "## Timing\n\nPer image, decoding included: median {} ms, 95th percentile {} ms (linear interpolation; one thread per image, {} threads).\n",
-        num(&r["timing_ms"]["median_total"]),
-        num(&r["timing_ms"]["p95_total"]),
+        num(r.timing_ms.median_total),
+        num(r.timing_ms.p95_total),
         std::thread::available_parallelism().map_or(1, |n| n.get())
     ));
     s
@@ -419,7 +406,7 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     let mut md = markdown(&e, &args.model.display().to_string());
     md.push_str(&examples);
     itertag_core::io::write_atomic(&tmp.join("report.md"), md.as_bytes())?;
-    itertag_core::io::write_json_atomic(&tmp.join("report.json"), &e.report)?;
+    itertag_core::io::write_json_atomic(&tmp.join("report.json"), &e.report.to_json())?;
     if let Some(path) = &args.detections {
         let mut text = String::new();
         for rec in &e.images {
@@ -438,19 +425,18 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     println!(
         "{}: full pipeline {} | wrong {} | rejected {} | identification {} | Table III min {} | e_t mean {} mm | median {} ms -> {}",
         c.name,
-        pct(&r["full_pipeline_detection_rate"]),
-        pct(&r["wrong_identification_rate"]),
-        pct(&r["rejection_rate"]),
-        pct(&r["identification_rate"]),
-        pctf(
-            e.occlusion_pipeline
-                .missing
-                .iter()
-                .filter_map(|(_, c)| c.rate())
-                .reduce(f64::min)
-        ),
-        num(&r["pose"]["accuracy"]["e_t"]["mean"]),
-        num(&r["timing_ms"]["median_total"]),
+        pct(r.full_pipeline_detection_rate),
+        pct(r.wrong_identification_rate),
+        pct(r.rejection_rate),
+        pct(r.identification_rate),
+        pct(e
+            .occlusion_pipeline
+            .missing
+            .iter()
+            .filter_map(|(_, c)| c.rate())
+            .reduce(f64::min)),
+        num(r.pose.accuracy.get("e_t").and_then(|m| m.mean)),
+        num(r.timing_ms.median_total),
         args.out.display()
     );
     let unreadable: Vec<&itertag_pipeline::DetectionResult> = e

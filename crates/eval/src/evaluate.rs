@@ -38,19 +38,22 @@
 use std::collections::BTreeMap;
 
 use nalgebra::{Isometry3, Point2};
-use serde_json::{Value, json};
 
 use itertag_core::metrics::{
     CandidateCounts, Judgement, MarkerTally, MarkerVerdict, detected_marks, identifiable,
     judge_identification, judge_marker, percentile, tally_markers,
 };
 use itertag_core::pose::object_to_camera_from_rvec_tvec;
-use itertag_core::{Dataset, ImageLabel, ScoredCandidate, Split};
+use itertag_core::{Constellation, Dataset, ImageLabel, ScoredCandidate, Split};
 use itertag_pose::Correspondence;
 use itertag_pose::errors::{PoseErrors, accuracy, mean_max, precision};
 
 use crate::occlusion::{
     Answer, OcclusionTable, answer_from_ids, image_rule_table, judge_case, occlusion_table,
+};
+use crate::report::{
+    CentreError, ErrorDetail, MeanMax, MedianP95, PaperFigures, PaperTable2, PoseFigures, Report,
+    ReportedMarkers, TimingFigures,
 };
 use itertag_pipeline::parallel;
 use itertag_pipeline::{DetectOptions, Keep, Pipeline};
@@ -100,7 +103,7 @@ pub struct ImageRecord {
 #[derive(Clone, Debug)]
 pub struct Evaluation {
     /// The machine-readable report (`report.json`, every key of the spec).
-    pub report: Value,
+    pub report: Report,
     /// Per test image.
     pub images: Vec<ImageRecord>,
     /// Table III with the verified pipeline.
@@ -115,39 +118,37 @@ pub struct Evaluation {
     pub precision: Vec<PoseErrors>,
 }
 
-fn ratio(num: usize, den: usize) -> Value {
-    if den == 0 {
-        Value::Null
-    } else {
-        json!(num as f64 / den as f64)
-    }
+fn ratio(num: usize, den: usize) -> Option<f64> {
+    (den != 0).then(|| num as f64 / den as f64)
 }
 
-fn stats(values: &[PoseErrors]) -> Value {
+/// Mean and max of each pose error over `values`, by error name.
+fn stats(values: &[PoseErrors]) -> BTreeMap<String, MeanMax> {
     let names = PoseErrors::default().named().map(|(n, _)| n);
-    let mut out = serde_json::Map::new();
-    for (k, name) in names.iter().enumerate() {
-        let v: Vec<f64> = values.iter().map(|e| e.named()[k].1).collect();
-        out.insert(
-            (*name).to_string(),
-            match mean_max(&v) {
-                Some(m) => json!({ "mean": m.mean, "max": m.max }),
-                None => json!({ "mean": null, "max": null }),
-            },
-        );
+    names
+        .iter()
+        .enumerate()
+        .map(|(k, name)| {
+            let v: Vec<f64> = values.iter().map(|e| e.named()[k].1).collect();
+            let m = mean_max(&v);
+            (
+                (*name).to_string(),
+                MeanMax {
+                    mean: m.map(|m| m.mean),
+                    max: m.map(|m| m.max),
+                },
+            )
+        })
+        .collect()
+}
+
+/// `{median, p95}` of `values` (linear interpolation), `None`s when empty.
+fn median_p95(values: impl IntoIterator<Item = f64>) -> MedianP95 {
+    let v = sorted(values.into_iter());
+    MedianP95 {
+        median: percentile(&v, 0.5),
+        p95: percentile(&v, 0.95),
     }
-    Value::Object(out)
-}
-
-fn opt(v: Option<f64>) -> Value {
-    v.map_or(Value::Null, |v| json!(v))
-}
-
-/// `{median, p95}` of `values` (linear interpolation), nulls when empty.
-fn median_p95(values: impl IntoIterator<Item = f64>) -> Value {
-    let mut v: Vec<f64> = values.into_iter().collect();
-    v.sort_by(f64::total_cmp);
-    json!({ "median": opt(percentile(&v, 0.5)), "p95": opt(percentile(&v, 0.95)) })
 }
 
 fn reported(result: &DetectionResult) -> Vec<(u32, Point2<f64>)> {
@@ -168,35 +169,109 @@ pub fn evaluate(
     options: &EvaluationOptions,
     progress: &(dyn Fn() + Sync),
 ) -> Evaluation {
-    let c = &pipeline.bundle().constellation;
-    let tol = options.tolerance_override_px;
     let test: Vec<(usize, &ImageLabel)> = dataset
         .images
         .iter()
         .enumerate()
         .filter(|(_, l)| l.split == Split::Test && l.labelled)
         .collect();
-    let runs: Vec<(DetectionResult, Vec<ScoredCandidate>)> =
-        parallel::map(&test, options.threads, |(_, label)| {
-            let path = dataset.image_path(label);
-            // The frames fill the cores: each detection on one thread.
-            let options = DetectOptions { threads: 1 };
-            let mut keep = Keep::default();
-            let r = pipeline.detect_file_with(&path, &label.file, &options, &mut keep);
-            progress();
-            (r, keep.scored)
-        });
+    // Step 1: the pipeline on every test image.
+    let runs = detect_all(pipeline, dataset, &test, options.threads, progress);
+    // Step 2: each frame judged by the contract; Table II's counts and the
+    // views Table III is over.
+    let mut judged = judge_frames(
+        &pipeline.bundle().constellation,
+        &test,
+        &runs,
+        options.tolerance_override_px,
+    );
+    if !options.table3 {
+        judged.views.clear();
+    }
+    // Step 3: Table III, by the image rule and with the identifier alone.
+    let (occlusion_pipeline, occlusion_identifier) =
+        table3(pipeline, &test, &runs, &judged, options, progress);
+    // Step 4: pose accuracy and precision (Tables IV and V).
+    let accuracy: Vec<PoseErrors> = judged
+        .records
+        .iter()
+        .filter_map(|r| r.pose_errors)
+        .collect();
+    let precision = pose_precision(dataset, &judged.records);
+    // Step 5: the report.
+    let report = build_report(
+        &pipeline.bundle().constellation,
+        dataset,
+        dataset_name,
+        &judged,
+        (&occlusion_pipeline, &occlusion_identifier),
+        (&accuracy, &precision),
+    );
+    Evaluation {
+        report,
+        images: judged.records,
+        occlusion_pipeline,
+        occlusion_identifier,
+        counts: judged.counts,
+        accuracy,
+        precision,
+    }
+}
 
-    let mut counts = CandidateCounts::default();
-    let mut records = Vec::with_capacity(test.len());
-    let (mut id_right, mut id_marks) = (0usize, 0usize);
-    // Right reported markers' centre errors, pixels.
-    let mut centre_errors: Vec<f64> = Vec::new();
-    let mut views: Vec<Vec<Correspondence>> = Vec::new();
-    let mut view_runs: Vec<usize> = Vec::new();
-    for (run, ((index, label), (result, scored))) in test.iter().zip(&runs).enumerate() {
+/// The pipeline on every test image (each frame on one thread, the frames
+/// on `threads`): its result and scored candidates.
+fn detect_all(
+    pipeline: &Pipeline,
+    dataset: &Dataset,
+    test: &[(usize, &ImageLabel)],
+    threads: usize,
+    progress: &(dyn Fn() + Sync),
+) -> Vec<(DetectionResult, Vec<ScoredCandidate>)> {
+    parallel::map(test, threads, |(_, label)| {
+        let path = dataset.image_path(label);
+        let options = DetectOptions { threads: 1 };
+        let mut keep = Keep::default();
+        let r = pipeline.detect_file_with(&path, &label.file, &options, &mut keep);
+        progress();
+        (r, keep.scored)
+    })
+}
+
+/// What judging the frames found.
+struct Judged {
+    counts: CandidateCounts,
+    records: Vec<ImageRecord>,
+    /// Marks given the right id, and marks, over complete images.
+    id_right: usize,
+    id_marks: usize,
+    /// Right reported markers' centre errors, pixels.
+    centre_errors: Vec<f64>,
+    /// Table III's views (every mark matched by a candidate), and the run
+    /// each comes from.
+    views: Vec<Vec<Correspondence>>,
+    view_runs: Vec<usize>,
+}
+
+/// Step 2: each frame judged by the contract's scoring, with Table II's
+/// candidate and identification counts and Table III's views.
+fn judge_frames(
+    c: &Constellation,
+    test: &[(usize, &ImageLabel)],
+    runs: &[(DetectionResult, Vec<ScoredCandidate>)],
+    tol: Option<f64>,
+) -> Judged {
+    let mut j = Judged {
+        counts: CandidateCounts::default(),
+        records: Vec::with_capacity(test.len()),
+        id_right: 0,
+        id_marks: 0,
+        centre_errors: Vec::new(),
+        views: Vec::new(),
+        view_runs: Vec::new(),
+    };
+    for (run, ((index, label), (result, scored))) in test.iter().zip(runs).enumerate() {
         // An undecodable image has no candidates: its marks count as missed.
-        counts.add_image(c, label, scored, tol);
+        j.counts.add_image(c, label, scored, tol);
         let reported = reported(result);
         let identified = result.status == Status::Identified;
         let judgement = judge_identification(c, label, identified, &reported, tol);
@@ -209,7 +284,7 @@ pub fn evaluate(
             for (id, p) in &reported {
                 if judge_marker(c, label, *id, p, tol) == MarkerVerdict::Right {
                     if let Some(truth) = label.marker(*id).and_then(|m| m.centre_px) {
-                        centre_errors.push((p - truth).norm());
+                        j.centre_errors.push((p - truth).norm());
                     }
                 }
             }
@@ -223,8 +298,7 @@ pub fn evaluate(
         };
         // Identification rate and Table III: every mark visible and not
         // difficult.
-        let all_required = label.markers.iter().all(|m| m.required());
-        if all_required && result.status != Status::Error {
+        if label.markers.iter().all(|m| m.required()) && result.status != Status::Error {
             let kept_centres: Vec<Point2<f64>> = scored
                 .iter()
                 .filter(|s| s.kept)
@@ -234,18 +308,17 @@ pub fn evaluate(
                 .iter()
                 .all(Option::is_some)
             {
-                id_marks += c.markers.len();
+                j.id_marks += c.markers.len();
                 if identified {
-                    id_right += markers.right;
+                    j.id_right += markers.right;
                 }
             }
             let centres: Vec<Point2<f64>> = scored.iter().map(|s| s.candidate.centre_px).collect();
             let det = detected_marks(c, label, &centres, tol);
             if det.iter().all(Option::is_some) {
-                let per_marker: Vec<usize> = det.iter().flatten().copied().collect();
-                views.push(
-                    per_marker
-                        .iter()
+                j.views.push(
+                    det.iter()
+                        .flatten()
                         .enumerate()
                         .map(|(m, &k)| Correspondence {
                             marker: m,
@@ -253,10 +326,10 @@ pub fn evaluate(
                         })
                         .collect(),
                 );
-                view_runs.push(run);
+                j.view_runs.push(run);
             }
         }
-        records.push(ImageRecord {
+        j.records.push(ImageRecord {
             index: *index,
             result: result.clone(),
             judgement,
@@ -264,17 +337,29 @@ pub fn evaluate(
             pose_errors,
         });
     }
+    j
+}
 
-    // Table III by the image rule, with the verified pipeline.
-    if !options.table3 {
-        views.clear();
-    }
+/// Step 3: Table III by the image rule with the verified pipeline (every
+/// candidate near mark k removed, the rest identified and verified, the
+/// frame judged), and with the bundle's identifier alone on the nearest
+/// candidate of each mark (an extra beside the contract's Table III).
+fn table3(
+    pipeline: &Pipeline,
+    test: &[(usize, &ImageLabel)],
+    runs: &[(DetectionResult, Vec<ScoredCandidate>)],
+    judged: &Judged,
+    options: &EvaluationOptions,
+    progress: &(dyn Fn() + Sync),
+) -> (OcclusionTable, OcclusionTable) {
+    let c = &pipeline.bundle().constellation;
+    let tol = options.tolerance_override_px;
     let frame_judgement = |v: usize, removed: Option<usize>| -> Judgement {
         progress();
-        let run = view_runs[v];
+        let run = judged.view_runs[v];
         let Some(k) = removed else {
             // Nothing removed: the frame's own result.
-            return records[run].judgement;
+            return judged.records[run].judgement;
         };
         let label = test[run].1;
         let scored = &runs[run].1;
@@ -286,19 +371,17 @@ pub fn evaluate(
             (result.status == Status::Identified).then(|| reported(&result))
         })
     };
-    let occlusion_pipeline = image_rule_table(
+    let with_pipeline = image_rule_table(
         c,
-        &views,
+        &judged.views,
         frame_judgement,
         options.ambiguity_tolerance_px,
         options.threads,
     );
-    // The bundle's identifier alone (no verification), on the nearest
-    // candidate of each mark: an extra beside the contract's Table III.
     let identifier = &pipeline.bundle().identifier;
-    let occlusion_identifier = occlusion_table(
+    let alone = occlusion_table(
         c,
-        &views,
+        &judged.views,
         |_, observed| -> Answer {
             let pts: Vec<Point2<f64>> = observed.iter().map(|o| o.pixel).collect();
             let id = identifier.identify(&pts).ok()?;
@@ -307,11 +390,13 @@ pub fn evaluate(
         options.ambiguity_tolerance_px,
         options.threads,
     );
+    (with_pipeline, alone)
+}
 
-    // Pose accuracy and precision.
-    let accuracy_list: Vec<PoseErrors> = records.iter().filter_map(|r| r.pose_errors).collect();
+/// Step 4: pose precision over every pose group of right identifications.
+fn pose_precision(dataset: &Dataset, records: &[ImageRecord]) -> Vec<PoseErrors> {
     let mut groups: BTreeMap<i64, Vec<Isometry3<f64>>> = BTreeMap::new();
-    for r in &records {
+    for r in records {
         let label = &dataset.images[r.index];
         if let (Judgement::Right, Some(g), Some(p)) =
             (r.judgement, label.pose_group, &r.result.pose)
@@ -322,133 +407,162 @@ pub fn evaluate(
                 .push(object_to_camera_from_rvec_tvec(p.rvec, p.tvec));
         }
     }
-    let precision_list: Vec<PoseErrors> = groups.values().filter_map(|g| precision(g)).collect();
+    groups.values().filter_map(|g| precision(g)).collect()
+}
 
-    let n_test = test.len();
+/// Step 5: the report from everything measured.
+fn build_report(
+    c: &Constellation,
+    dataset: &Dataset,
+    dataset_name: &str,
+    judged: &Judged,
+    (occlusion_pipeline, occlusion_identifier): (&OcclusionTable, &OcclusionTable),
+    (accuracy_list, precision_list): (&[PoseErrors], &[PoseErrors]),
+) -> Report {
+    let records = &judged.records;
+    let n_test = records.len();
     let count = |j: Judgement| records.iter().filter(|r| r.judgement == j).count();
-    let files_where = |pick: &dyn Fn(&ImageRecord) -> bool| -> Vec<Value> {
+    let files_where = |pick: &dyn Fn(&ImageRecord) -> bool| -> Vec<String> {
         records
             .iter()
             .filter(|r| pick(r))
-            .map(|r| json!(dataset.images[r.index].file))
+            .map(|r| dataset.images[r.index].file.clone())
             .collect()
     };
     let rejected = records
         .iter()
         .filter(|r| matches!(r.result.status, Status::Rejected | Status::NotFound))
         .count();
-    let error_details: Vec<Value> = records
+    let identifiable_images = records
         .iter()
-        .filter(|r| r.result.status == Status::Error)
-        .map(|r| {
-            json!({
-                "file": dataset.images[r.index].file,
-                "error": r.result.error.as_deref().unwrap_or("unreadable"),
-            })
-        })
-        .collect();
-    let identifiable_images = test.iter().filter(|(_, l)| identifiable(l)).count();
+        .filter(|r| identifiable(&dataset.images[r.index]))
+        .count();
     let decoded: Vec<&ImageRecord> = records
         .iter()
         .filter(|r| r.result.status != Status::Error)
         .collect();
-    let reported_right: usize = records.iter().map(|r| r.markers.right).sum();
-    let reported_wrong: usize = records.iter().map(|r| r.markers.wrong).sum();
-    let reported_excused: usize = records.iter().map(|r| r.markers.excused).sum();
-    let rates = counts.rates();
-    let mut occlusion = serde_json::Map::new();
-    for (id, cell) in &occlusion_pipeline.missing {
-        occlusion.insert(id.to_string(), opt(cell.rate()));
-    }
-    let per_mark =
-        |f: &dyn Fn(&crate::occlusion::Cell) -> Value| -> serde_json::Map<String, Value> {
-            occlusion_pipeline
-                .missing
-                .iter()
-                .map(|(id, cell)| (id.to_string(), f(cell)))
-                .collect()
-        };
-    let centre_error = mean_max(&centre_errors);
-    let mut report = json!({
-        "use_case": c.name,
-        "dataset": dataset_name,
-        "seed": dataset.seed,
-        "images": dataset.images.len(),
-        "test_images": n_test,
-        "candidate_detection_rate": opt(rates.candidate_detection_rate),
-        "false_candidate_rate": opt(rates.false_candidate_rate),
-        "filter_true_positive_rate": opt(rates.filter_true_positive_rate),
-        "filter_false_positive_rate": opt(rates.filter_false_positive_rate),
-        "identification_rate": ratio(id_right, id_marks),
-        "full_pipeline_detection_rate": ratio(count(Judgement::Right), n_test),
-        "wrong_identification_rate": ratio(count(Judgement::Wrong), n_test),
-        "rejection_rate": ratio(rejected, n_test),
-        "occlusion": Value::Object(occlusion),
-        "pose": {
-            "accuracy": stats(&accuracy_list),
-            "precision": stats(&precision_list),
+    let tally = ReportedMarkers {
+        right: records.iter().map(|r| r.markers.right).sum(),
+        excused: records.iter().map(|r| r.markers.excused).sum(),
+        wrong: records.iter().map(|r| r.markers.wrong).sum(),
+    };
+    let rates = judged.counts.rates();
+    let per_mark = |f: &dyn Fn(&crate::occlusion::Cell) -> usize| -> BTreeMap<String, usize> {
+        occlusion_pipeline
+            .missing
+            .iter()
+            .map(|(id, cell)| (id.to_string(), f(cell)))
+            .collect()
+    };
+    let rate_per_mark = |t: &OcclusionTable| -> BTreeMap<String, Option<f64>> {
+        t.missing
+            .iter()
+            .map(|(id, cell)| (id.to_string(), cell.rate()))
+            .collect()
+    };
+    let centre_error = mean_max(&judged.centre_errors);
+    let totals = sorted(records.iter().map(|r| r.result.timing_ms.total));
+    Report {
+        use_case: c.name.clone(),
+        dataset: dataset_name.to_string(),
+        seed: dataset.seed,
+        images: dataset.images.len(),
+        test_images: n_test,
+        candidate_detection_rate: rates.candidate_detection_rate,
+        false_candidate_rate: rates.false_candidate_rate,
+        filter_true_positive_rate: rates.filter_true_positive_rate,
+        filter_false_positive_rate: rates.filter_false_positive_rate,
+        identification_rate: ratio(judged.id_right, judged.id_marks),
+        full_pipeline_detection_rate: ratio(count(Judgement::Right), n_test),
+        wrong_identification_rate: ratio(count(Judgement::Wrong), n_test),
+        rejection_rate: ratio(rejected, n_test),
+        occlusion: rate_per_mark(occlusion_pipeline),
+        pose: PoseFigures {
+            accuracy: stats(accuracy_list),
+            precision: stats(precision_list),
         },
-        "centre_error_px": {
-            "mean": opt(centre_error.map(|m| m.mean)),
-            "max": opt(centre_error.map(|m| m.max)),
-            "markers": centre_errors.len(),
+        centre_error_px: CentreError {
+            mean: centre_error.map(|m| m.mean),
+            max: centre_error.map(|m| m.max),
+            markers: judged.centre_errors.len(),
         },
-        "timing_ms": {
-            "median_total": opt(percentile(&sorted(records.iter().map(|r| r.result.timing_ms.total)), 0.5)),
-            "p95_total": opt(percentile(&sorted(records.iter().map(|r| r.result.timing_ms.total)), 0.95)),
+        timing_ms: TimingFigures {
+            median_total: percentile(&totals, 0.5),
+            p95_total: percentile(&totals, 0.95),
         },
-    });
-    // Optional extras (the contract allows added fields).
-    let extras = json!({
-        "identifiable_images": identifiable_images,
-        "full_pipeline_detection_rate_identifiable": ratio(count(Judgement::Right), identifiable_images),
-        "identified_right": count(Judgement::Right),
-        "identified_wrong": count(Judgement::Wrong),
-        "identified_with_too_few_marks": files_where(&|r| r.judgement == Judgement::TooFew),
-        "rejected_images": rejected,
-        "error_images": files_where(&|r| r.result.status == Status::Error),
-        "error_details": error_details,
-        "candidate_centre_error_px": {
-            "mean": opt(rates.centre_error_mean_px),
-            "max": opt(rates.centre_error_max_px),
+        identifiable_images,
+        full_pipeline_detection_rate_identifiable: ratio(
+            count(Judgement::Right),
+            identifiable_images,
+        ),
+        identified_right: count(Judgement::Right),
+        identified_wrong: count(Judgement::Wrong),
+        identified_with_too_few_marks: files_where(&|r| r.judgement == Judgement::TooFew),
+        rejected_images: rejected,
+        error_images: files_where(&|r| r.result.status == Status::Error),
+        error_details: records
+            .iter()
+            .filter(|r| r.result.status == Status::Error)
+            .map(|r| ErrorDetail {
+                file: dataset.images[r.index].file.clone(),
+                error: r
+                    .result
+                    .error
+                    .as_deref()
+                    .unwrap_or("unreadable")
+                    .to_string(),
+            })
+            .collect(),
+        candidate_centre_error_px: MeanMax {
+            mean: rates.centre_error_mean_px,
+            max: rates.centre_error_max_px,
         },
         // After verification: reported markers right / visible marks some
         // candidate detected, and wrong / reported (excused ones included).
-        "verified_mark_true_positive_rate": ratio(reported_right, counts.detected_marks),
-        "verified_mark_false_positive_rate": ratio(reported_wrong, reported_right + reported_wrong + reported_excused),
-        "reported_markers": { "right": reported_right, "excused": reported_excused, "wrong": reported_wrong },
+        verified_mark_true_positive_rate: ratio(tally.right, judged.counts.detected_marks),
+        verified_mark_false_positive_rate: ratio(
+            tally.wrong,
+            tally.right + tally.wrong + tally.excused,
+        ),
+        reported_markers: tally,
         // The filter's selection per decoded test frame.
-        "kept_per_frame": median_p95(decoded.iter().map(|r| r.result.kept as f64)),
-        "hypotheses_per_frame": median_p95(decoded.iter().filter_map(|r| r.result.hypotheses).map(|h| h as f64)),
-        "identification_images": id_marks / c.markers.len().max(1),
-        "occlusion_views": views.len(),
-        "occlusion_all_present": opt(occlusion_pipeline.all_present.rate()),
-        "occlusion_wrong": per_mark(&|cell| json!(cell.wrong)),
-        "occlusion_too_few": per_mark(&|cell| json!(cell.too_few)),
-        "occlusion_indistinguishable": per_mark(&|cell| json!(cell.indistinguishable)),
-        "occlusion_identifier_alone": occlusion_identifier.missing.iter().map(|(id, cell)| (id.to_string(), opt(cell.rate()))).collect::<serde_json::Map<_, _>>(),
-        "pose_groups": precision_list.len(),
-        "paper": {
-            "note": "the paper's figures (real images; synthetic for the bridging link), for comparison",
-            "table2": crate::paper::table2(&c.name).map(|t| json!({
-                "candidate_detection_rate": t[0], "false_candidate_rate": t[1],
-                "filter_true_positive_rate": t[2], "filter_false_positive_rate": t[3],
-                "identification_rate": t[4], "full_pipeline_detection_rate": t[5],
-            })),
-            "occlusion": c.markers.iter().map(|m| (m.id.to_string(), crate::paper::table3(&c.name, m.id).map_or(Value::Null, |v| json!(v)))).collect::<serde_json::Map<_, _>>(),
-        },
-    });
-    if let (Some(r), Value::Object(extras)) = (report.as_object_mut(), extras) {
-        r.extend(extras);
+        kept_per_frame: median_p95(decoded.iter().map(|r| r.result.kept as f64)),
+        hypotheses_per_frame: median_p95(
+            decoded
+                .iter()
+                .filter_map(|r| r.result.hypotheses)
+                .map(|h| h as f64),
+        ),
+        identification_images: judged.id_marks / c.markers.len().max(1),
+        occlusion_views: judged.views.len(),
+        occlusion_all_present: occlusion_pipeline.all_present.rate(),
+        occlusion_wrong: per_mark(&|cell| cell.wrong),
+        occlusion_too_few: per_mark(&|cell| cell.too_few),
+        occlusion_indistinguishable: per_mark(&|cell| cell.indistinguishable),
+        occlusion_identifier_alone: rate_per_mark(occlusion_identifier),
+        pose_groups: precision_list.len(),
+        paper: paper_figures(c),
     }
-    Evaluation {
-        report,
-        images: records,
-        occlusion_pipeline,
-        occlusion_identifier,
-        counts,
-        accuracy: accuracy_list,
-        precision: precision_list,
+}
+
+/// The paper's figures for `c`'s use case.
+fn paper_figures(c: &Constellation) -> PaperFigures {
+    PaperFigures {
+        note: "the paper's figures (real images; synthetic for the bridging link), for comparison"
+            .into(),
+        table2: crate::paper::table2(&c.name).map(|t| PaperTable2 {
+            candidate_detection_rate: t[0],
+            false_candidate_rate: t[1],
+            filter_true_positive_rate: t[2],
+            filter_false_positive_rate: t[3],
+            identification_rate: t[4],
+            full_pipeline_detection_rate: t[5],
+        }),
+        occlusion: c
+            .markers
+            .iter()
+            .map(|m| (m.id.to_string(), crate::paper::table3(&c.name, m.id)))
+            .collect(),
     }
 }
 

@@ -9,10 +9,12 @@
 //!   any identification procedure;
 //! - [`paper`]: the paper's published figures, for side-by-side tables;
 //! - [`plot`]: bar charts and histograms (PNG, drawn with OpenCV);
-//! - [`annotate`]: annotated detection images (the paper's Figures 4-6).
+//! - [`annotate`]: annotated detection images (the paper's Figures 4-6);
+//! - [`report`]: the typed `report.json`.
 
 pub mod annotate;
 pub mod evaluate;
 pub mod occlusion;
 pub mod paper;
 pub mod plot;
+pub mod report;

@@ -103,7 +103,7 @@ fn identifies_rendered_images_and_never_lies() {
         &EvaluationOptions::default(),
         &|| {},
     );
-    let r = &e.report;
+    let r = &e.report.to_json();
     assert_eq!(r["use_case"], "bridging_link");
     assert!(r["dataset"].is_string() && r["images"].is_u64(), "{r}");
     // Rates are numbers in [0, 1] (on this dataset every one is defined).
