@@ -515,12 +515,15 @@ fn into_result(detection: DetectionResult) -> Result<*mut ItertagResult, Failure
         })
         .collect();
     let c_string = |s: &str| CString::new(s.replace('\0', "\\0")).ok();
-    let method = detection.method.and_then(c_string);
+    let method = detection.method.map(|m| m.as_str()).and_then(c_string);
     let reason = detection.reason.as_deref().and_then(c_string);
-    let pose = detection.pose.as_ref().map(|p| ItertagPose {
-        rvec: p.rvec,
-        tvec: p.tvec,
-        reprojection_rms_px: p.reprojection_rms_px,
+    let pose = detection.pose.as_ref().map(|p| {
+        let (rvec, tvec) = itertag_core::pose::rvec_tvec(&p.object_to_camera);
+        ItertagPose {
+            rvec,
+            tvec,
+            reprojection_rms_px: p.reprojection_rms_px,
+        }
     });
     let t = detection.timing_ms;
     let public = ItertagResult {
@@ -614,7 +617,8 @@ pub unsafe extern "C" fn itertag_result_json(
             // SAFETY: documented contract of `file`.
             detection.file = unsafe { c_str_arg(F, "file", file) }?.to_string();
         }
-        let text = serde_json::to_string(&detection).map_err(|e| Failure {
+        let wire = itertag_pipeline::wire::DetectionJson::from(&detection);
+        let text = serde_json::to_string(&wire).map_err(|e| Failure {
             code: ItertagCode::Internal,
             message: format!("{F}: {e}"),
         })?;

@@ -222,7 +222,7 @@ pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
     progress.finish_and_clear();
     let mut text = String::new();
     for r in &results {
-        text.push_str(&serde_json::to_string(r)?);
+        text.push_str(&r.to_json_line());
         text.push('\n');
     }
     match &args.out {

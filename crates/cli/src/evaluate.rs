@@ -410,7 +410,7 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     if let Some(path) = &args.detections {
         let mut text = String::new();
         for rec in &e.images {
-            text.push_str(&serde_json::to_string(&rec.result)?);
+            text.push_str(&rec.result.to_json_line());
             text.push('\n');
         }
         itertag_core::io::write_atomic(path, text.as_bytes())?;

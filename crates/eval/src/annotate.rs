@@ -9,7 +9,6 @@ use nalgebra::Point3;
 use opencv::core::{Mat, Point, Scalar, Vector};
 use opencv::{imgcodecs, imgproc};
 
-use itertag_core::pose::object_to_camera_from_rvec_tvec;
 use itertag_core::{Constellation, GrayImage};
 
 use itertag_pipeline::{DetectOptions, DetectionResult, Keep, Pipeline, Status};
@@ -71,7 +70,7 @@ pub fn write_detection(
         imgproc::circle(&mut colour, p(x, y), 6, c, 1, imgproc::LINE_AA, 0).map_err(err)?;
     }
     if let Some(pose) = &result.pose {
-        let iso = object_to_camera_from_rvec_tvec(pose.rvec, pose.tvec);
+        let iso = pose.object_to_camera;
         let blue = Scalar::new(255.0, 160.0, 0.0, 0.0);
         let mut sorted: Vec<_> = constellation.markers.iter().collect();
         sorted.sort_by_key(|m| m.id);

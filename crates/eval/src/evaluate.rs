@@ -43,7 +43,6 @@ use itertag_core::metrics::{
     CandidateCounts, Judgement, MarkerTally, MarkerVerdict, detected_marks, identifiable,
     judge_identification, judge_marker, percentile, tally_markers,
 };
-use itertag_core::pose::object_to_camera_from_rvec_tvec;
 use itertag_core::{Constellation, Dataset, ImageLabel, ScoredCandidate, Split};
 use itertag_pose::Correspondence;
 use itertag_pose::errors::{PoseErrors, accuracy, mean_max, precision};
@@ -290,10 +289,7 @@ fn judge_frames(
             }
         }
         let pose_errors = match (judgement, &label.object_to_camera, &result.pose) {
-            (Judgement::Right, Some(truth), Some(p)) => Some(accuracy(
-                truth,
-                &object_to_camera_from_rvec_tvec(p.rvec, p.tvec),
-            )),
+            (Judgement::Right, Some(truth), Some(p)) => Some(accuracy(truth, &p.object_to_camera)),
             _ => None,
         };
         // Identification rate and Table III: every mark visible and not
@@ -401,10 +397,7 @@ fn pose_precision(dataset: &Dataset, records: &[ImageRecord]) -> Vec<PoseErrors>
         if let (Judgement::Right, Some(g), Some(p)) =
             (r.judgement, label.pose_group, &r.result.pose)
         {
-            groups
-                .entry(g)
-                .or_default()
-                .push(object_to_camera_from_rvec_tvec(p.rvec, p.tvec));
+            groups.entry(g).or_default().push(p.object_to_camera);
         }
     }
     groups.values().filter_map(|g| precision(g)).collect()

@@ -177,7 +177,7 @@ fn identifies_rendered_images_and_never_lies() {
     let r = pipeline.detect_file(&junk, "junk.png");
     assert_eq!(r.status, Status::Error);
     assert!(r.error.as_deref().is_some_and(|e| e.contains("junk.png")));
-    let v = serde_json::to_value(&r).expect("json");
+    let v = serde_json::to_value(itertag_pipeline::wire::DetectionJson::from(&r)).expect("json");
     assert_eq!(v["status"], "error");
     assert!(v.get("pose").is_none() && v["markers"].as_array().is_some_and(Vec::is_empty));
     let small = itertag_core::GrayImage::new(10, 10, vec![0; 100]).expect("image");

@@ -7,7 +7,6 @@ use std::path::Path;
 use std::time::Instant;
 
 use itertag_candidates::{CandidateDetector, read_image};
-use itertag_core::pose::rvec_tvec;
 use itertag_core::{GrayImage, GrayView, ScoredCandidate};
 
 use crate::bundle::ModelBundle;
@@ -253,12 +252,10 @@ impl Pipeline {
                     })
                     .collect();
                 markers.sort_by_key(|m| m.id);
-                let (rvec, tvec) = rvec_tvec(&v.object_to_camera);
                 (
                     markers,
                     Some(PoseResult {
-                        rvec,
-                        tvec,
+                        object_to_camera: v.object_to_camera,
                         reprojection_rms_px: v.reprojection_rms_px,
                     }),
                 )
@@ -282,7 +279,7 @@ impl Pipeline {
                 .map(|v| v.nfa),
             best_false_alarm_bound: outcome.best_bound,
             runner_up_false_alarm_bound: outcome.runner_up_bound,
-            method: outcome.method.map(|m| m.as_str()).filter(|_| identified),
+            method: outcome.method.filter(|_| identified),
             pose_ambiguous: identified.then_some(outcome.pose_ambiguous),
             reason: outcome.reason.clone(),
             hypotheses: Some(outcome.hypotheses),

@@ -9,6 +9,7 @@
 //!   uniqueness test);
 //! - [`verify`]: the verifier's steps and its explicit acceptance test;
 //! - [`train`]: a bundle trained from a labelled dataset, as one call;
+//! - [`wire`]: the detection result as the data contract's JSON object;
 //! - [`parallel`]: an order-keeping parallel map for batches of frames.
 //!
 //! Detecting with a trained bundle (from `itertag train`), timing the
@@ -44,6 +45,7 @@ pub mod result;
 pub mod search;
 pub mod train;
 pub mod verify;
+pub mod wire;
 
 pub use bundle::ModelBundle;
 pub use detect::{DetectOptions, Keep, NoObserver, Observer, Pipeline, Stage};

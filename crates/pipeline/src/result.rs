@@ -1,6 +1,11 @@
-//! The detection result of one image, as the data contract's JSON object.
+//! The detection result of one image, as the library returns it: typed
+//! (the pose an `Isometry3`, the method an enum). Its JSON form, the data
+//! contract's object, is [`crate::wire`]'s.
 
+use nalgebra::Isometry3;
 use serde::Serialize;
+
+use crate::verify::Method;
 
 /// What happened to an image.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -29,7 +34,7 @@ impl Status {
 }
 
 /// One identified marker.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct IdentifiedMarker {
     /// Constellation id.
     pub id: u32,
@@ -42,12 +47,10 @@ pub struct IdentifiedMarker {
 }
 
 /// The reported pose.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct PoseResult {
-    /// Rodrigues rotation, radians (`p_cam = R(rvec) p_obj + tvec`).
-    pub rvec: [f64; 3],
-    /// Translation, mm.
-    pub tvec: [f64; 3],
+    /// Object to camera: `p_cam = object_to_camera * p_obj`, mm.
+    pub object_to_camera: Isometry3<f64>,
     /// Reprojection RMS over the identified markers, pixels.
     pub reprojection_rms_px: f64,
 }
@@ -69,21 +72,19 @@ pub struct Timing {
     pub total: f64,
 }
 
-/// The detection result of one image (the data contract's object, plus
-/// optional fields).
-#[derive(Clone, Debug, PartialEq, Serialize)]
+/// The detection result of one image (what the data contract's object
+/// says, plus its optional fields; serialised by [`crate::wire`]).
+#[derive(Clone, Debug, PartialEq)]
 pub struct DetectionResult {
     /// The image, as given.
     pub file: String,
     /// What happened.
     pub status: Status,
     /// What was wrong with the input (only with status `error`).
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
     /// Identified markers (empty unless `identified`), by id.
     pub markers: Vec<IdentifiedMarker>,
     /// The pose (only when `identified`).
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub pose: Option<PoseResult>,
     /// Candidates found.
     pub candidates: usize,
@@ -95,33 +96,26 @@ pub struct DetectionResult {
     /// when `identified`: an expected number of false identifications per
     /// frame of clutter alone, not a probability (see
     /// `itertag_pipeline::verify`).
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub false_alarm_bound: Option<f64>,
     /// Optional: the smallest false-alarm bound of any hypothesis that
     /// reached the acceptance test, accepted or not (any status but
     /// `error`, when some hypothesis got that far): what the calibration
     /// on null data records.
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub best_false_alarm_bound: Option<f64>,
     /// Optional: the bound of the strongest hypothesis that gives the best
     /// hypothesis' candidates other ids (the uniqueness test's runner-up),
     /// when one was found.
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub runner_up_false_alarm_bound: Option<f64>,
-    /// Optional: how the identification was found (`identifier` or `p3p_search`).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub method: Option<&'static str>,
+    /// Optional: how the identification was found.
+    pub method: Option<Method>,
     /// Optional: for coplanar marks, true when the second IPPE pose also
     /// verifies with the same ids (the pose, not the ids, is ambiguous).
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub pose_ambiguous: Option<bool>,
     /// Optional: why the image was rejected or not found.
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
     /// Optional: identification hypotheses verified for this image
     /// ([`crate::Outcome::hypotheses`]); absent when the image was not
     /// decoded.
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub hypotheses: Option<usize>,
 }
 
