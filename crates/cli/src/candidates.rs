@@ -40,7 +40,7 @@ pub(crate) struct CandidatesArgs {
 
 pub(crate) fn run(args: &CandidatesArgs) -> Result<()> {
     if let Some(dir) = &args.annotate {
-        crate::inputs::check_annotate_folder(dir)?;
+        crate::inputs::check_annotate_folder(dir, &args.images)?;
     }
     let inputs = crate::inputs::expand(&args.images, args.annotate.as_deref())?;
     if let Some(dir) = &args.annotate {

@@ -92,6 +92,13 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
             eprintln!(
                 "filter: {n} train images ({unreadable} unreadable), threshold {threshold:.3}, out-of-bag TPR {tpr:.4} FPR {fpr:.4}"
             );
+            if n - unreadable < crate::synth::MIN_TRAIN_ADVISED {
+                eprintln!(
+                    "warning: only {} usable train images: the filter's out-of-bag rates say little, and it may miss marks on harder frames; label or render more (at least {})",
+                    n - unreadable,
+                    crate::synth::MIN_TRAIN_ADVISED
+                );
+            }
             iterations.set_draw_target(indicatif::ProgressDrawTarget::stderr());
         }
         TrainEvent::IdentifierIteration { done, .. } => iterations.set_position(done as u64),
@@ -135,8 +142,8 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
 /// Prints (or writes with --out) one JSON object per image (JSON Lines, the
 /// data contract's detection result): status `identified` (verified
 /// identification and pose), `rejected` (marks found, nothing verified:
-/// nothing is reported as known), `not_found` (fewer than 4 candidates
-/// kept) or `error` (unreadable file, or not the model camera's size; the
+/// nothing is reported as known), `not_found` (fewer than 3 candidates
+/// kept: no pose can be formed) or `error` (unreadable file, or not the model camera's size; the
 /// batch goes on, and each such file is named on stderr). Folders are
 /// searched with their sub-folders for PNG, JPEG and TIFF files (sorted by
 /// their path in the folder; names starting with '.' are left out); a
@@ -178,7 +185,7 @@ pub(crate) fn failure_line(file: &str, error: Option<&str>) -> String {
 
 pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
     if let Some(dir) = &args.annotate {
-        crate::inputs::check_annotate_folder(dir)?;
+        crate::inputs::check_annotate_folder(dir, &args.inputs)?;
     }
     let files = crate::inputs::expand(&args.inputs, args.annotate.as_deref())?;
     let annotated: Option<Vec<PathBuf>> = args

@@ -38,9 +38,14 @@ pub(crate) struct EvaluateArgs {
     /// Dataset folder (itertag-dataset/1); its test split is evaluated.
     #[arg(long, value_name = "DIR")]
     dataset: PathBuf,
-    /// The report folder to write (replaced if it exists).
+    /// The report folder to write. An existing folder is replaced only
+    /// when it holds an earlier report (report.json) or with --force, and
+    /// never when it is (or holds) the model or the dataset.
     #[arg(long, value_name = "DIR", alias = "report")]
     out: PathBuf,
+    /// Replace an existing --out folder that holds no earlier report.
+    #[arg(long)]
+    force: bool,
     /// Override the match tolerance, pixels.
     #[arg(long, value_name = "PX")]
     tolerance: Option<f64>,
@@ -261,7 +266,40 @@ fn markdown(e: &Evaluation, model: &str) -> String {
     s
 }
 
+/// Refuses an --out that would destroy what it should not: the model or
+/// the dataset (or a folder holding either), or a folder of other files
+/// (unless --force).
+fn check_replaceable(args: &EvaluateArgs) -> Result<()> {
+    if !args.out.exists() {
+        return Ok(());
+    }
+    let canonical =
+        |p: &std::path::Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
+    let out = canonical(&args.out);
+    for (what, path) in [("--model", &args.model), ("--dataset", &args.dataset)] {
+        let p = canonical(path);
+        if p.starts_with(&out) {
+            crate::usage_error!(
+                "{}: --out is {} the {what} folder {}; it would be deleted: write the report elsewhere",
+                args.out.display(),
+                if p == out { "" } else { "a folder holding" },
+                path.display()
+            );
+        }
+    }
+    let earlier_report = args.out.join("report.json").is_file();
+    let empty = std::fs::read_dir(&args.out).is_ok_and(|mut d| d.next().is_none());
+    if !(earlier_report || empty || args.force) {
+        crate::usage_error!(
+            "{}: exists and holds no earlier report (report.json); pass --force to replace it",
+            args.out.display()
+        );
+    }
+    Ok(())
+}
+
 pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
+    check_replaceable(args)?;
     check_folder(&args.out, "--out")?;
     if let Some(path) = &args.detections {
         check_file(path, "--detections")?;

@@ -78,7 +78,9 @@ pub(crate) struct TrainIdentifierArgs {
 pub(crate) enum VariantArg {
     /// The paper: K^-1 offsets, 30 hidden units, no spurious points.
     Paper,
-    /// Ours: see `TrainingOptions::improved`.
+    /// Ours: the same network (30 hidden units), fed offsets freed of scale
+    /// and roll and ordered by angle (docs/method.md; Table III measures it
+    /// beside the paper's).
     Improved,
 }
 

@@ -134,11 +134,24 @@ pub(crate) fn check_annotated_names(inputs: &[Input], dir: &Path) -> Result<()> 
 
 /// Refuses an --annotate value that names a file (an image or an existing
 /// file) rather than a folder.
-pub(crate) fn check_annotate_folder(dir: &Path) -> Result<()> {
+pub(crate) fn check_annotate_folder(dir: &Path, inputs: &[PathBuf]) -> Result<()> {
     if dir.is_file() || (!dir.exists() && is_image(dir)) {
         usage_error!(
             "--annotate {}: a folder is expected (the annotated copies are written into it, named as their images)",
             dir.display()
+        );
+    }
+    let canonical = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
+    let annotate = canonical(dir);
+    if let Some(input) = inputs
+        .iter()
+        .filter(|i| i.is_dir())
+        .find(|i| canonical(i) == annotate)
+    {
+        usage_error!(
+            "--annotate {}: it is the input folder {}; write the annotated copies to a folder of their own (outside the inputs, or the next run reads them as images)",
+            dir.display(),
+            input.display()
         );
     }
     Ok(())

@@ -212,7 +212,11 @@ fn main() {
     };
     if let Err(e) = result {
         eprintln!("error: {}", render_error(&e));
-        let code = if e.downcast_ref::<UsageError>().is_some() {
+        let bad_value = matches!(
+            e.downcast_ref::<itertag_synth::SynthError>(),
+            Some(itertag_synth::SynthError::Option { .. })
+        );
+        let code = if bad_value || e.downcast_ref::<UsageError>().is_some() {
             EXIT_USAGE
         } else {
             EXIT_FAILURE

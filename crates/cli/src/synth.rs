@@ -56,6 +56,11 @@ pub(crate) struct SynthArgs {
     force: bool,
 }
 
+/// Train images below which a rendered dataset trains a weak filter (a
+/// filter trained on 2 images found 52% of the frames of an occluded set
+/// where one trained on 12 found 90%, in a new user's trial).
+pub(crate) const MIN_TRAIN_ADVISED: usize = 10;
+
 /// The default size of the train split: a fifth of the images, whole
 /// pose groups only.
 fn default_train(images: usize, repeats: usize) -> usize {
@@ -92,11 +97,19 @@ pub(crate) fn run(args: &SynthArgs) -> Result<()> {
     bar.finish_and_clear();
     result?;
     eprintln!(
-        "wrote {} images to {} in {:.1} s",
+        "wrote {} images ({} train, {} test) to {} in {:.1} s",
         args.images,
+        request.train,
+        args.images - request.train,
         args.out.display(),
         started.elapsed().as_secs_f64()
     );
+    if request.train < MIN_TRAIN_ADVISED && !args.no_marks {
+        eprintln!(
+            "warning: {} train images: `itertag train` needs at least 1 and does well with {MIN_TRAIN_ADVISED} or more; pass --train N (or more --images)",
+            request.train
+        );
+    }
     Ok(())
 }
 

@@ -360,3 +360,88 @@ fn candidates_annotates_every_image_into_a_folder() {
         .expect("run");
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
 }
+
+/// A tiny rendered knuckle dataset (2 images) in a fresh folder.
+fn tiny_dataset(name: &str) -> (PathBuf, Output) {
+    let root = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).expect("mkdir");
+    let ds = root.join("ds");
+    let out = run(itertag()
+        .args(["synth", "--config"])
+        .arg(repo().join("configs/knuckle.json"))
+        .arg("--out")
+        .arg(&ds)
+        .args(["--images", "2"]));
+    (ds, out)
+}
+
+#[test]
+fn evaluate_never_deletes_its_dataset_model_or_a_folder_of_other_files() {
+    let (ds, synth) = tiny_dataset("evaluate-out-safety");
+    // Two images give no train split: synth says so.
+    assert!(
+        stderr(&synth).contains("warning: 0 train images"),
+        "{}",
+        stderr(&synth)
+    );
+    let evaluate = |out: &Path, force: bool| {
+        let mut cmd = itertag();
+        cmd.args(["evaluate", "--model"])
+            .arg(ds.join("no-model"))
+            .arg("--dataset")
+            .arg(&ds)
+            .arg("--out")
+            .arg(out);
+        if force {
+            cmd.arg("--force");
+        }
+        cmd.output().expect("run")
+    };
+    // --out is the dataset, or a folder holding it: refused, even forced.
+    for (out, force) in [
+        (ds.clone(), false),
+        (ds.clone(), true),
+        (ds.join(".."), true),
+    ] {
+        let o = evaluate(&out, force);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(stderr(&o).contains("would be deleted"), "{}", stderr(&o));
+        assert!(ds.join("labels.json").is_file(), "the dataset survived");
+    }
+    // A folder of other files: refused without --force.
+    let notes = ds.join("../notes");
+    std::fs::create_dir_all(&notes).expect("mkdir");
+    std::fs::write(notes.join("mine.txt"), "keep").expect("write");
+    let o = evaluate(&notes, false);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--force"), "{}", stderr(&o));
+    assert!(notes.join("mine.txt").is_file());
+}
+
+#[test]
+fn a_bad_synth_value_exits_2_and_annotating_into_the_input_folder_is_refused() {
+    let o = itertag()
+        .args(["synth", "--config"])
+        .arg(repo().join("configs/knuckle.json"))
+        .arg("--out")
+        .arg(Path::new(env!("CARGO_TARGET_TMPDIR")).join("never-written"))
+        .args(["--images", "4", "--occlusion", "1.5"])
+        .output()
+        .expect("run");
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--occlusion"), "{}", stderr(&o));
+
+    let f = fixture();
+    let images = f.dataset.join("images");
+    let o = itertag()
+        .args(["detect", "--model"])
+        .arg(&f.model)
+        .arg(&images)
+        .arg("--annotate")
+        .arg(&images)
+        .output()
+        .expect("run");
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("input folder"), "{}", stderr(&o));
+}

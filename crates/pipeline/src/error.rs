@@ -46,7 +46,7 @@ pub enum PipelineError {
     },
     /// A dataset has no labelled train image.
     #[error(
-        "{}: no labelled image has \"split\": \"train\" ({train} train images, none labelled); label some with `itertag label`",
+        "{}: no labelled image has \"split\": \"train\" ({train} train images, none labelled); label some with `itertag label` (a rendered dataset: render it again with `itertag synth --train N`)",
         path.display()
     )]
     NoTrainImages {
