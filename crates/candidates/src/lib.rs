@@ -116,9 +116,23 @@ impl CandidateDetector {
         image: impl Into<GrayView<'a>>,
         threads: usize,
     ) -> Result<Vec<Candidate>> {
+        Ok(self.detect_until(image, threads, None)?.unwrap_or_default())
+    }
+
+    /// [`detect_threads`](Self::detect_threads) that gives up once
+    /// `deadline` has passed (checked between MSER and the description of
+    /// each nest of regions, the stage's costly part on busy frames):
+    /// `None` then. Without a deadline, always `Some`.
+    pub fn detect_until<'a>(
+        &self,
+        image: impl Into<GrayView<'a>>,
+        threads: usize,
+        deadline: Option<std::time::Instant>,
+    ) -> Result<Option<Vec<Candidate>>> {
+        let over = || deadline.is_some_and(|d| std::time::Instant::now() >= d);
         let image = image.into();
         if image.width() < 3 || image.height() < 3 {
-            return Ok(Vec::new());
+            return Ok(Some(Vec::new()));
         }
         let threads = if threads == 0 {
             std::thread::available_parallelism().map_or(1, |n| n.get())
@@ -228,6 +242,9 @@ impl CandidateDetector {
         };
         let mut out = Vec::with_capacity(nests.len());
         for nest in &nests {
+            if over() {
+                return Ok(None);
+            }
             let chosen = match self.params.nest_choice {
                 NestChoice::Smallest => nest[0],
                 NestChoice::HighestContrast => {
@@ -249,6 +266,6 @@ impl CandidateDetector {
                 self.expected.mark_area_range_px(),
             ));
         }
-        Ok(out)
+        Ok(Some(out))
     }
 }

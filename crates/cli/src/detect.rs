@@ -171,6 +171,23 @@ pub(crate) struct DetectArgs {
     /// refused before the work starts.
     #[arg(long, value_name = "DIR")]
     annotate: Option<PathBuf>,
+    /// The most a frame may take, ms (decoding excluded): a frame still
+    /// searching when it runs out ends as `rejected` with reason "time
+    /// budget" (never identified on a search cut short). Frames run in
+    /// parallel, one thread each, so a frame's time is its own. Such
+    /// results depend on the machine's speed.
+    #[arg(long, value_name = "MS", value_parser = positive_ms)]
+    budget_ms: Option<f64>,
+}
+
+/// A positive, finite number of milliseconds.
+fn positive_ms(s: &str) -> std::result::Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!(
+            "expected a positive number of milliseconds, got `{s}`"
+        )),
+    }
 }
 
 /// A failed image's message for stderr, naming the file once.
@@ -210,7 +227,12 @@ pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
         let name = path.display().to_string();
         let out = annotated.as_ref().map(|a| a[i].as_path());
         // The frames fill the cores: each detection on one thread.
-        let options = DetectOptions { threads: 1 };
+        let options = DetectOptions {
+            threads: 1,
+            budget: args
+                .budget_ms
+                .map(|ms| std::time::Duration::from_secs_f64(ms / 1000.0)),
+        };
         let r = match out {
             Some(out) => {
                 let (r, written) = itertag_eval::annotate::detect_file_annotated(

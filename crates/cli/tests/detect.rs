@@ -445,3 +445,49 @@ fn a_bad_synth_value_exits_2_and_annotating_into_the_input_folder_is_refused() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("input folder"), "{}", stderr(&o));
 }
+
+#[test]
+fn a_frame_out_of_its_time_budget_is_rejected_never_identified() {
+    let f = fixture();
+    let images = f.dataset.join("images");
+    let detect = |budget: Option<&str>| -> Vec<serde_json::Value> {
+        let mut cmd = itertag();
+        cmd.args(["detect", "--model"]).arg(&f.model).arg(&images);
+        if let Some(b) = budget {
+            cmd.args(["--budget-ms", b]);
+        }
+        let out = run(&mut cmd);
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .map(|l| serde_json::from_str(l).expect("json line"))
+            .collect()
+    };
+    let strip = |mut v: serde_json::Value| {
+        v.as_object_mut().expect("object").remove("timing_ms");
+        v
+    };
+    // A microsecond: no frame can finish; each is rejected for time.
+    let starved = detect(Some("0.001"));
+    assert!(!starved.is_empty());
+    for r in &starved {
+        assert_eq!(r["status"], "rejected", "{r}");
+        assert_eq!(r["reason"], "time budget", "{r}");
+        assert!(r["markers"].as_array().is_some_and(Vec::is_empty), "{r}");
+        assert!(r["pose"].is_null(), "{r}");
+    }
+    // A minute: the same results as without a budget.
+    let free: Vec<_> = detect(None).into_iter().map(strip).collect();
+    let ample: Vec<_> = detect(Some("60000")).into_iter().map(strip).collect();
+    assert_eq!(free, ample);
+    assert!(free.iter().any(|r| r["status"] == "identified"));
+    // A bad value is a usage error naming the flag.
+    let o = itertag()
+        .args(["detect", "--model"])
+        .arg(&f.model)
+        .arg(&images)
+        .args(["--budget-ms", "0"])
+        .output()
+        .expect("run");
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--budget-ms"), "{}", stderr(&o));
+}

@@ -228,7 +228,10 @@ fn detect_all(
 ) -> Vec<(DetectionResult, Vec<ScoredCandidate>)> {
     parallel::map(test, threads, |(_, label)| {
         let path = dataset.image_path(label);
-        let options = DetectOptions { threads: 1 };
+        let options = DetectOptions {
+            threads: 1,
+            ..DetectOptions::default()
+        };
         let mut keep = Keep::default();
         let r = pipeline.detect_file_with(&path, &label.file, &options, &mut keep);
         progress();

@@ -21,6 +21,14 @@ pub struct DetectOptions {
     /// frames already run in parallel). The result is the same for any
     /// count. Default 0.
     pub threads: usize,
+    /// The most a frame may take, decoding excluded: past it the frame
+    /// ends as `rejected` with reason `"time budget"` (checked between the
+    /// stages, between the candidate stage's nests of regions and between
+    /// the search's hypotheses; the stage running when it passes finishes
+    /// its current step, so a frame may overrun by a step, typically well
+    /// under a millisecond, MSER itself excepted). Such a result depends
+    /// on the machine's speed. Default `None`: no budget.
+    pub budget: Option<std::time::Duration>,
 }
 
 /// A stage of a detection, as an [`Observer`] sees it.
@@ -109,12 +117,25 @@ impl Pipeline {
         image: impl Into<GrayView<'a>>,
         threads: usize,
     ) -> Result<(Vec<ScoredCandidate>, f64, f64), String> {
+        Ok(self.score_until(image, threads, None)?.unwrap_or_default())
+    }
+
+    /// [`Pipeline::score`] that gives up (`None`) once `deadline` passes.
+    pub fn score_until<'a>(
+        &self,
+        image: impl Into<GrayView<'a>>,
+        threads: usize,
+        deadline: Option<Instant>,
+    ) -> Result<Option<(Vec<ScoredCandidate>, f64, f64)>, String> {
         let image = image.into();
         let t0 = Instant::now();
-        let candidates = self
+        let Some(candidates) = self
             .detector
-            .detect_threads(image, threads)
-            .map_err(|e| e.to_string())?;
+            .detect_until(image, threads, deadline)
+            .map_err(|e| e.to_string())?
+        else {
+            return Ok(None);
+        };
         let t1 = Instant::now();
         let scored = self
             .bundle
@@ -122,7 +143,7 @@ impl Pipeline {
             .score(candidates)
             .map_err(|e| format!("filter: {e}"))?;
         let t2 = Instant::now();
-        Ok((scored, ms(t1 - t0), ms(t2 - t1)))
+        Ok(Some((scored, ms(t1 - t0), ms(t2 - t1))))
     }
 
     /// Runs the whole pipeline on an image file with the default options;
@@ -200,8 +221,16 @@ impl Pipeline {
             );
             return DetectionResult::error(name, message, timing);
         }
-        let (scored, t_cand, t_filter) = match self.score(image, options.threads) {
-            Ok(s) => s,
+        let deadline = options.budget.map(|b| t0 + b);
+        let (scored, t_cand, t_filter) = match self.score_until(image, options.threads, deadline) {
+            Ok(Some(s)) => s,
+            Ok(None) => {
+                let timing = Timing {
+                    total: ms(t0.elapsed()),
+                    ..Timing::default()
+                };
+                return DetectionResult::over_budget(name, timing);
+            }
             Err(e) => {
                 let timing = Timing {
                     total: ms(t0.elapsed()),
@@ -213,7 +242,13 @@ impl Pipeline {
         observer.stage_done(Stage::Candidates, t_cand);
         observer.stage_done(Stage::Filter, t_filter);
         observer.scored(&scored);
-        let outcome = self.identify(&scored);
+        let outcome = crate::search::identify(
+            &self.bundle.constellation,
+            &self.bundle.verification,
+            &self.bundle.identifier,
+            &scored,
+            deadline,
+        );
         observer.stage_done(Stage::Identify, outcome.identify_ms);
         observer.stage_done(Stage::Pose, outcome.pose_ms);
         let mut result = self.result(name, &scored, &outcome);
@@ -294,6 +329,7 @@ impl Pipeline {
             &self.bundle.verification,
             &self.bundle.identifier,
             scored,
+            None,
         )
     }
 }

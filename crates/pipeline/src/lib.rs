@@ -27,7 +27,11 @@
 //!
 //! let pipeline = Pipeline::new(ModelBundle::load("models/knuckle")?);
 //! let mut times = Times(Vec::new());
-//! let options = DetectOptions { threads: 1 };
+//! // One thread for this frame's MSER; at most 40 ms per frame.
+//! let options = DetectOptions {
+//!     threads: 1,
+//!     budget: Some(std::time::Duration::from_millis(40)),
+//! };
 //! let result = pipeline.detect_file_with("frame.png".as_ref(), "frame.png", &options, &mut times);
 //! if result.status == Status::Identified {
 //!     for m in &result.markers {

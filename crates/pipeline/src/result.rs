@@ -119,7 +119,21 @@ pub struct DetectionResult {
     pub hypotheses: Option<usize>,
 }
 
+/// The `reason` of a frame that ran out of its time budget.
+pub const TIME_BUDGET: &str = "time budget";
+
 impl DetectionResult {
+    /// A frame that ran out of its time budget before its candidates were
+    /// scored: `rejected`, reason [`TIME_BUDGET`].
+    pub fn over_budget(file: &str, timing_ms: Timing) -> Self {
+        DetectionResult {
+            status: Status::Rejected,
+            error: None,
+            reason: Some(TIME_BUDGET.into()),
+            ..DetectionResult::error(file, String::new(), timing_ms)
+        }
+    }
+
     /// A result for an image that could not be processed.
     pub fn error(file: &str, message: String, timing_ms: Timing) -> Self {
         DetectionResult {

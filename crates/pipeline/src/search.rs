@@ -68,7 +68,7 @@ use itertag_identification::Identifier;
 use itertag_pose::native_p3p::grunert;
 use itertag_pose::{Correspondence, PoseOptions, estimate};
 
-use crate::result::Status;
+use crate::result::{Status, TIME_BUDGET};
 use crate::verify::{
     ANCHORS, Background, MIN_CONFIRMED, Method, Refusal, Verified, VerifyParams, evidence, verify,
 };
@@ -244,6 +244,8 @@ struct Findings {
     best_refusal: Option<Refusal>,
     /// Poses verified (a count for the result).
     hypotheses: usize,
+    /// The frame's time budget ran out before the search was done.
+    over_budget: bool,
 }
 
 impl Findings {
@@ -280,6 +282,8 @@ struct Search<'a> {
     /// Kept candidates, best score first (ties: candidate order).
     kept: Vec<usize>,
     background: Background,
+    /// When the frame's time budget ends.
+    deadline: Option<Instant>,
 }
 
 /// Which of the network's assignments the identifier stage tries.
@@ -292,12 +296,14 @@ enum Answers {
 }
 
 /// Identification, pose and verification on scored candidates (see the
-/// module docs).
+/// module docs). Past `deadline` the search stops and the frame is
+/// `rejected` with reason [`TIME_BUDGET`].
 pub fn identify(
     c: &Constellation,
     params: &VerifyParams,
     identifier: &Identifier,
     scored: &[ScoredCandidate],
+    deadline: Option<Instant>,
 ) -> Outcome {
     let mut outcome = Outcome::not_found();
     // Step 1: the kept candidates, best first.
@@ -317,12 +323,13 @@ pub fn identify(
         scored,
         kept,
         background: Background::new(c, scored),
+        deadline,
     };
     let mut findings = Findings::default();
     // Step 2: the identifier on subsets of the best kept candidates.
     search.identifier_stage(&mut findings, &mut outcome);
     // Step 3: the P3P search, when the identifier found nothing.
-    if findings.found.is_empty() {
+    if findings.found.is_empty() && !findings.over_budget {
         search.p3p_stage(&mut findings, &mut outcome);
     }
     // Step 4: the decision.
@@ -330,6 +337,11 @@ pub fn identify(
 }
 
 impl Search<'_> {
+    /// Whether the frame's time budget has run out.
+    fn over(&self) -> bool {
+        self.deadline.is_some_and(|d| Instant::now() >= d)
+    }
+
     /// Subsets of `N` and `N - 1` of the best `N + extra_candidates` kept
     /// candidates (at least [`MIN_CONFIRMED`]), best summed score first
     /// (ties: the larger), at most `max_subsets`.
@@ -384,6 +396,10 @@ impl Search<'_> {
     ) -> bool {
         let n = self.c.markers.len();
         for set in sets.iter().take(limit) {
+            if self.over() {
+                findings.over_budget = true;
+                return true;
+            }
             let t = Instant::now();
             let points: Vec<_> = set
                 .iter()
@@ -541,14 +557,22 @@ impl Search<'_> {
         let (c, params) = (self.c, self.params);
         let n = c.markers.len();
         let t = Instant::now();
-        let hypotheses = p3p_search(c, params, self.scored, &self.kept);
+        let hypotheses = p3p_search(c, params, self.scored, &self.kept, self.deadline);
         outcome.identify_ms += ms(t.elapsed());
+        let Some(hypotheses) = hypotheses else {
+            findings.over_budget = true;
+            return;
+        };
         let t = Instant::now();
         // `T`: the triples of the candidates the search draws from times
         // the ordered marker triples.
         let drawn = self.kept.len().min(params.search.search_candidates);
         let family = choose(drawn, 3) * falling(n, 3);
         for (pose, seeds) in hypotheses {
+            if self.over() {
+                findings.over_budget = true;
+                break;
+            }
             findings.hypotheses += 1;
             match verify(
                 c,
@@ -583,6 +607,7 @@ impl Search<'_> {
             mut found,
             best_refusal,
             hypotheses,
+            over_budget,
         } = findings;
         outcome.hypotheses = hypotheses;
         let refused_bound = match best_refusal {
@@ -594,6 +619,10 @@ impl Search<'_> {
             .map(|f| f.verified.nfa)
             .chain(refused_bound)
             .min_by(f64::total_cmp);
+        // A search cut short may have missed a competing identification.
+        if over_budget {
+            return outcome.rejected(TIME_BUDGET.into());
+        }
         if found.is_empty() {
             let reason = self.refusal_reason(best_refusal.as_ref());
             return outcome.rejected(reason);
@@ -621,11 +650,16 @@ impl Search<'_> {
                 &self.background,
                 self.scored,
                 &best.verified,
+                self.deadline,
             )
         } else {
             None
         };
         outcome.pose_ms += ms(t.elapsed());
+        if self.over() {
+            // The uniqueness test may have been cut short.
+            return outcome.rejected(TIME_BUDGET.into());
+        }
         outcome.runner_up_bound = runner_up.as_ref().map(|v| v.nfa);
         if let Some(other) = runner_up.filter(|v| !unique(params, &best.verified, v)) {
             let reason = format!(
@@ -770,7 +804,8 @@ fn p3p_search(
     params: &VerifyParams,
     scored: &[ScoredCandidate],
     kept: &[usize],
-) -> Vec<(Isometry3<f64>, [usize; 3])> {
+    deadline: Option<Instant>,
+) -> Option<Vec<(Isometry3<f64>, [usize; 3])>> {
     let cam = &c.camera;
     let n = c.markers.len();
     let pool = &kept[..kept.len().min(params.search.search_candidates)];
@@ -778,6 +813,9 @@ fn p3p_search(
     let models: Vec<Point3<f64>> = c.markers.iter().map(|m| m.position_mm).collect();
     let mut poses: Vec<SearchPose> = Vec::new();
     for t in Subsets::new(pool.len(), 3) {
+        if deadline.is_some_and(|d| Instant::now() >= d) {
+            return None;
+        }
         let seeds = [pool[t[0]], pool[t[1]], pool[t[2]]];
         // Rays through the three candidates (distortion removed once).
         let rays = seeds.map(|k| cam.ray(&scored[k].candidate.centre_px));
@@ -791,7 +829,7 @@ fn p3p_search(
             }
         }
     }
-    choose_search_poses(poses)
+    Some(choose_search_poses(poses))
 }
 
 /// The best [`SEARCH_POSES`] by kept hits, then the best by all hits (on
@@ -884,6 +922,7 @@ fn runner_up(
     background: &Background,
     scored: &[ScoredCandidate],
     best: &Verified,
+    deadline: Option<Instant>,
 ) -> Option<Verified> {
     let cam = &c.camera;
     let points: Vec<Point2<f64>> = best
@@ -897,6 +936,9 @@ fn runner_up(
     let models: Vec<Point3<f64>> = c.markers.iter().map(|m| m.position_mm).collect();
     let mut ranked: Vec<(usize, f64, Isometry3<f64>)> = Vec::new();
     for [a, b, d] in ordered_triples(c.markers.len()) {
+        if deadline.is_some_and(|t| Instant::now() >= t) {
+            break;
+        }
         for pose in grunert(&[models[a], models[b], models[d]], &rays) {
             if !c.working_range.admits(&pose) {
                 continue;
@@ -1007,7 +1049,7 @@ mod tests {
         let mut kept: Vec<usize> = (0..scored.len()).filter(|&i| scored[i].kept).collect();
         kept.sort_by(|&a, &b| scored[b].score.total_cmp(&scored[a].score).then(a.cmp(&b)));
         assert_eq!(kept.len(), 6, "the fixture keeps six candidates");
-        let hypotheses = p3p_search(&c, &params, scored, &kept);
+        let hypotheses = p3p_search(&c, &params, scored, &kept, None).expect("no deadline");
         let background = Background::new(&c, scored);
         let family = choose(kept.len().min(params.search.search_candidates), 3) * falling(8, 3);
         let verified: Vec<Option<Verified>> = hypotheses
