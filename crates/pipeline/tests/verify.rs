@@ -56,7 +56,7 @@ use itertag_core::pose::object_to_camera_from_rvec_tvec;
 use itertag_core::{Constellation, ScoredCandidate};
 use itertag_pipeline::bundle::NULL_TRIALS;
 use itertag_pipeline::verify::{
-    Background, Match, Refusal, VerifyParams, null_admissible_rate, verify,
+    Background, Match, Refusal, VerifyParams, evidence, null_admissible_rate, verify,
 };
 use itertag_pose::{Correspondence, PoseOptions, estimate};
 use serde::Deserialize;
@@ -186,15 +186,12 @@ fn clutter_at_a_hidden_mark_is_left_out_not_a_good_mark() {
     // of giving 4 points distinct ids.
     let kept = f.candidates.iter().filter(|s| s.kept).count() as f64;
     let family = kept * (kept - 1.0) * (kept - 2.0) * (kept - 3.0) / 24.0 * 5.0 * 4.0 * 3.0 * 2.0;
-    // The fixture's candidates are the smallest regions of their nests,
-    // centred less precisely than the regions the pipeline now chooses; the
-    // tie-break, not the bound, is under test here.
-    let params = {
-        let mut p = params;
-        p.gates.max_false_alarms = 0.01;
-        p
-    };
-    let v = verify(
+    // The tie-break, not the bound, is under test: every step at the
+    // shipped settings, the acceptance threshold left out (`evidence`). The
+    // fixture's candidates are the smallest regions of their nests,
+    // centred less precisely than the regions the pipeline now chooses:
+    // its bound (1.1e-3) is near the bar.
+    let v = evidence(
         &c,
         &params,
         &background,
@@ -203,51 +200,48 @@ fn clutter_at_a_hidden_mark_is_left_out_not_a_good_mark() {
         family,
         &[],
     )
-    .expect("the four marks verify");
+    .expect("the four marks pass every step");
     assert_eq!(v.matches.len(), 4, "{:?}", v.matches);
     assert_right(&c, &f, &v.matches);
-    assert!(v.nfa < params.gates.max_false_alarms, "{}", v.nfa);
+    assert!(v.nfa.is_finite() && v.nfa > 0.0, "{}", v.nfa);
 }
 
 #[test]
 fn a_fragment_dragging_the_fit_is_left_out() {
     let (c, f) = load("knuckle_000230.json");
     let pose = f.pose();
-    // The gate, not the bound, is under test (a fixture of smallest-region
-    // candidates, centred less precisely than the pipeline's).
-    let params = {
-        let mut p = VerifyParams::default();
-        p.gates.null_admissible_rate = Some(bundle_f("knuckle"));
-        p.gates.max_false_alarms = 0.01;
-        p
-    };
+    // The gate, not the bound, is under test: every step at the shipped
+    // settings, the threshold left out (`evidence`; on this fixture of
+    // smallest-region candidates, centred less precisely than the
+    // pipeline's, the bound is 1.4e-3).
+    let params = knuckle_params();
     let background = Background::new(&c, &f.candidates);
     // T as for a 5-point identifier answer among the kept candidates.
     let kept = f.candidates.iter().filter(|s| s.kept).count() as f64;
     let family = kept * (kept - 1.0) * (kept - 2.0) * (kept - 3.0) * (kept - 4.0);
-    let v = verify(&c, &params, &background, &f.candidates, &pose, family, &[])
-        .expect("the four good marks verify");
+    let v = evidence(&c, &params, &background, &f.candidates, &pose, family, &[])
+        .expect("the four good marks pass every step");
     assert!(v.matches.len() >= 4, "{:?}", v.matches);
     assert_right(&c, &f, &v.matches);
-    assert!(v.nfa < params.gates.max_false_alarms, "{}", v.nfa);
 }
 
 #[test]
 fn a_sliver_of_a_hidden_mark_confirms_nothing() {
     let (c, f) = load_for("bridging_link", "bridging_link_occluded_000234.json");
-    // The gate, not the bound, is under test.
+    // The gate, not the bound, is under test: every step at the shipped
+    // settings, the threshold left out (`evidence`; the bound is 5.1e-3 on
+    // these stale candidates).
     let params = {
         let mut p = VerifyParams::default();
         p.gates.null_admissible_rate = Some(bundle_f("bridging_link"));
-        p.gates.max_false_alarms = 0.01;
         p
     };
     let background = Background::new(&c, &f.candidates);
     let pose = f.pose();
     let kept = f.candidates.iter().filter(|s| s.kept).count() as f64;
     let family = kept * (kept - 1.0) * (kept - 2.0) * (kept - 3.0) * 6.0 * 5.0 * 4.0 * 3.0;
-    let v = verify(&c, &params, &background, &f.candidates, &pose, family, &[])
-        .expect("the four visible marks verify");
+    let v = evidence(&c, &params, &background, &f.candidates, &pose, family, &[])
+        .expect("the four visible marks pass every step");
     assert_right(&c, &f, &v.matches);
     assert_eq!(v.matches.len(), 4, "{:?}", v.matches);
     // Without the visibility gate the sliver is confirmed (the check
@@ -257,7 +251,8 @@ fn a_sliver_of_a_hidden_mark_confirms_nothing() {
         p.gates.min_visible_fraction = 0.0;
         p
     };
-    let w = verify(&c, &loose, &background, &f.candidates, &pose, family, &[]).expect("verifies");
+    let w = evidence(&c, &loose, &background, &f.candidates, &pose, family, &[])
+        .expect("passes every step");
     assert_eq!(w.matches.len(), 5, "{:?}", w.matches);
 }
 
@@ -324,14 +319,9 @@ fn another_parts_marks_do_not_verify() {
     let Refusal::Chance(nfa) = refusal else {
         panic!("refused by chance, not {refusal:?}");
     };
-    // Every other gate passes: with a lax bound the four confirm.
-    let lax = {
-        let mut p = params.clone();
-        p.gates.max_false_alarms = 0.5;
-        p
-    };
-    let v = verify(&c, &lax, &background, &f.candidates, &pose, family, &[])
-        .expect("verifies under a lax bound");
+    // Every other step passes: without the threshold the four confirm.
+    let v = evidence(&c, &params, &background, &f.candidates, &pose, family, &[])
+        .expect("passes every step but the threshold");
     assert_eq!(v.matches.len(), 4, "{:?}", v.matches);
     assert!((v.nfa - nfa).abs() < 1e-12 * nfa.max(1.0));
     assert!(nfa > params.gates.max_false_alarms, "{nfa}");
