@@ -13,7 +13,7 @@ use itertag_core::{Constellation, FeatureSet, ImageLabel, Split};
 use itertag_filtering::{FilterModel, ForestParams};
 use itertag_identification::{TrainingOptions, train};
 use itertag_pipeline::verify::{VerifyParams, null_admissible_rate};
-use itertag_pipeline::{ModelBundle, Pipeline, parallel};
+use itertag_pipeline::{DetectOptions, ModelBundle, NoObserver, Pipeline, parallel};
 use itertag_synth::{Renderer, SceneOptions};
 
 /// Training images per use case (as `scripts/reproduce`'s train splits).
@@ -107,12 +107,48 @@ fn bench(c: &mut Criterion) {
                 b.iter(|| {
                     parallel::map(&test, threads, |png| {
                         let image = decode_image(png, Path::new("bench.png")).expect("decode");
-                        pipeline.detect_image(&image, "bench").status
+                        // The frames fill the cores: each on one thread.
+                        let one = DetectOptions {
+                            threads: 1,
+                            ..DetectOptions::default()
+                        };
+                        pipeline
+                            .detect_with(&image, "bench", &one, &mut NoObserver)
+                            .status
                     })
                 })
             });
         }
     }
+    // The committed frames of the real 4-dot video (384 x 288): a bundle
+    // trained on its 8 train frames by the library's `train_bundle`, the
+    // whole pipeline on its 8 test frames against bare MSER on them.
+    let video = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/four_dots_video");
+    let dataset = itertag_core::Dataset::load(&video).expect("video fixture");
+    let options = itertag_pipeline::train::TrainOptions::new(1);
+    let bundle =
+        itertag_pipeline::train::train_bundle(&dataset, &options, &|_| {}).expect("video bundle");
+    let pipeline = Pipeline::new(bundle);
+    let frames: Vec<_> = dataset
+        .images
+        .iter()
+        .filter(|l| l.split == Split::Test)
+        .map(|l| itertag_candidates::read_image(&dataset.image_path(l)).expect("frame"))
+        .collect();
+    let mut k = 0;
+    group.bench_function("bare_default_mser/four_dots_video", |b| {
+        b.iter(|| {
+            k = (k + 1) % frames.len();
+            bare_default_mser(&frames[k]).expect("mser")
+        })
+    });
+    let mut k = 0;
+    group.bench_function("whole_pipeline/four_dots_video", |b| {
+        b.iter(|| {
+            k = (k + 1) % frames.len();
+            pipeline.detect_image(&frames[k], "bench")
+        })
+    });
     group.finish();
 }
 
