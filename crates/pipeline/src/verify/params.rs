@@ -238,122 +238,140 @@ impl AcceptanceGates {
     }
 }
 
+/// `Ok` when `ok`, else the error naming `field` and what was `expected`.
+fn need(ok: bool, field: &str, expected: &str) -> Result<(), String> {
+    if ok {
+        Ok(())
+    } else {
+        Err(format!("{field}`: expected {expected}"))
+    }
+}
+
 impl VerifyParams {
-    /// Checks every setting; the error names the bad field (as
+    /// Checks every setting (`search.extra_candidates` and
+    /// `gates.thin_max_unconfirmed` take any count); the error names the bad field (as
     /// `search.x` or `gates.x`) and what was expected.
     pub fn check(&self) -> Result<(), String> {
         let s = &self.search;
-        let g = &self.gates;
+        need(s.max_subsets >= 1, "search.max_subsets", "at least 1")?;
+        need(
+            s.assignments_per_subset >= 1,
+            "search.assignments_per_subset",
+            "at least 1",
+        )?;
+        need(
+            s.search_candidates >= 3,
+            "search.search_candidates",
+            "at least 3",
+        )?;
+        self.gates.check_matching()?;
+        self.gates.check_test()
+    }
+}
+
+impl AcceptanceGates {
+    /// Checks the settings that match candidates to marks.
+    fn check_matching(&self) -> Result<(), String> {
+        let g = self;
         let positive = |v: f64| v.is_finite() && v > 0.0;
         let at_least = |v: f64, low: f64| v.is_finite() && v >= low;
         let within = |v: f64, low: f64, high: f64| v.is_finite() && (low..=high).contains(&v);
-        let checks: [(bool, &str, &str); 22] = [
-            (s.max_subsets >= 1, "search.max_subsets", "at least 1"),
-            (
-                s.assignments_per_subset >= 1,
-                "search.assignments_per_subset",
-                "at least 1",
-            ),
-            (
-                s.search_candidates >= 3,
-                "search.search_candidates",
-                "at least 3",
-            ),
-            (
-                positive(g.min_radius_px),
-                "gates.min_radius_px",
-                "a positive number",
-            ),
-            (
-                at_least(g.radius_fraction, 0.0),
-                "gates.radius_fraction",
-                "a number >= 0",
-            ),
-            (
-                at_least(g.gather_factor, 1.0),
-                "gates.gather_factor",
-                "a number >= 1",
-            ),
-            (
-                g.area_ratio[0] >= 0.0
-                    && g.area_ratio[0] < g.area_ratio[1]
-                    && g.area_ratio[1].is_finite(),
-                "gates.area_ratio",
-                "[low, high] with 0 <= low < high",
-            ),
-            (
-                within(g.shape_tolerance, 0.0, 1.0),
-                "gates.shape_tolerance",
-                "a number in [0, 1]",
-            ),
-            (
-                at_least(g.shape_tolerance_px, 0.0),
-                "gates.shape_tolerance_px",
-                "a number >= 0",
-            ),
-            (
-                at_least(g.shape_min_diameter_px, 0.0),
-                "gates.shape_min_diameter_px",
-                "a number >= 0",
-            ),
-            (
-                g.min_visible_fraction.is_finite() && (0.0..1.0).contains(&g.min_visible_fraction),
-                "gates.min_visible_fraction",
-                "a number in [0, 1)",
-            ),
-            (
-                at_least(g.cut_margin_px, 0.0),
-                "gates.cut_margin_px",
-                "a number >= 0",
-            ),
-            (
-                positive(g.max_rms_fraction),
-                "gates.max_rms_fraction",
-                "a positive number",
-            ),
-            (
-                g.min_search_confirmations >= MIN_CONFIRMED,
-                "gates.min_search_confirmations",
-                "at least 4",
-            ),
-            (
-                positive(g.max_false_alarms) && g.max_false_alarms < 1.0,
-                "gates.max_false_alarms",
-                "a number in (0, 1)",
-            ),
-            (
-                positive(g.precision_floor_px),
-                "gates.precision_floor_px",
-                "a positive number",
-            ),
-            (
-                g.null_admissible_rate
-                    .is_none_or(|f| positive(f) && f <= MAX_P3P_POSES),
-                "gates.null_admissible_rate",
-                "a number in (0, 4]",
-            ),
-            (
-                at_least(g.shape_evidence_ratio, 0.0),
-                "gates.shape_evidence_ratio",
-                "a number >= 0",
-            ),
-            (
-                within(g.shape_evidence_angle_deg, 0.0, 90.0),
-                "gates.shape_evidence_angle_deg",
-                "degrees in [0, 90]",
-            ),
-            (
-                within(g.shape_evidence_round, 0.0, 1.0),
-                "gates.shape_evidence_round",
-                "a number in [0, 1]",
-            ),
-            (true, "search.extra_candidates", "any count"),
-            (true, "gates.thin_max_unconfirmed", "any count"),
-        ];
-        match checks.iter().find(|(ok, _, _)| !ok) {
-            Some((_, field, expected)) => Err(format!("{field}`: expected {expected}")),
-            None => Ok(()),
-        }
+        need(
+            positive(g.min_radius_px),
+            "gates.min_radius_px",
+            "a positive number",
+        )?;
+        need(
+            at_least(g.radius_fraction, 0.0),
+            "gates.radius_fraction",
+            "a number >= 0",
+        )?;
+        need(
+            at_least(g.gather_factor, 1.0),
+            "gates.gather_factor",
+            "a number >= 1",
+        )?;
+        let [low, high] = g.area_ratio;
+        need(
+            low >= 0.0 && low < high && high.is_finite(),
+            "gates.area_ratio",
+            "[low, high] with 0 <= low < high",
+        )?;
+        need(
+            within(g.shape_tolerance, 0.0, 1.0),
+            "gates.shape_tolerance",
+            "a number in [0, 1]",
+        )?;
+        need(
+            at_least(g.shape_tolerance_px, 0.0),
+            "gates.shape_tolerance_px",
+            "a number >= 0",
+        )?;
+        need(
+            at_least(g.shape_min_diameter_px, 0.0),
+            "gates.shape_min_diameter_px",
+            "a number >= 0",
+        )?;
+        need(
+            g.min_visible_fraction.is_finite() && (0.0..1.0).contains(&g.min_visible_fraction),
+            "gates.min_visible_fraction",
+            "a number in [0, 1)",
+        )?;
+        need(
+            at_least(g.cut_margin_px, 0.0),
+            "gates.cut_margin_px",
+            "a number >= 0",
+        )?;
+        need(
+            positive(g.max_rms_fraction),
+            "gates.max_rms_fraction",
+            "a positive number",
+        )?;
+        need(
+            g.min_search_confirmations >= MIN_CONFIRMED,
+            "gates.min_search_confirmations",
+            "at least 4",
+        )?;
+        Ok(())
+    }
+
+    /// Checks the settings of the acceptance test.
+    fn check_test(&self) -> Result<(), String> {
+        let g = self;
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        let at_least = |v: f64, low: f64| v.is_finite() && v >= low;
+        let within = |v: f64, low: f64, high: f64| v.is_finite() && (low..=high).contains(&v);
+        need(
+            positive(g.max_false_alarms) && g.max_false_alarms < 1.0,
+            "gates.max_false_alarms",
+            "a number in (0, 1)",
+        )?;
+        need(
+            positive(g.precision_floor_px),
+            "gates.precision_floor_px",
+            "a positive number",
+        )?;
+        need(
+            g.null_admissible_rate
+                .is_none_or(|f| positive(f) && f <= MAX_P3P_POSES),
+            "gates.null_admissible_rate",
+            "a number in (0, 4]",
+        )?;
+        need(
+            at_least(g.shape_evidence_ratio, 0.0),
+            "gates.shape_evidence_ratio",
+            "a number >= 0",
+        )?;
+        need(
+            within(g.shape_evidence_angle_deg, 0.0, 90.0),
+            "gates.shape_evidence_angle_deg",
+            "degrees in [0, 90]",
+        )?;
+        need(
+            within(g.shape_evidence_round, 0.0, 1.0),
+            "gates.shape_evidence_round",
+            "a number in [0, 1]",
+        )
     }
 }
 
