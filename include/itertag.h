@@ -35,6 +35,10 @@ typedef enum ItertagCode {
   ITERTAG_CODE_IMAGE = 4,
   // An internal error (a caught panic): a bug in itertag.
   ITERTAG_CODE_INTERNAL = 5,
+  // A model could not be trained: the dataset is missing or invalid,
+  // has no labelled train image, its layout's ids cannot be known, or
+  // the bundle could not be written.
+  ITERTAG_CODE_TRAINING = 6,
 } ItertagCode;
 
 // What happened to a frame (the data contract's `status`; input errors
@@ -159,6 +163,15 @@ const char *itertag_last_error(void);
 // `path` is NULL or a NUL-terminated UTF-8 string; `out_model` is NULL or
 // points to writable storage for a pointer.
 enum ItertagCode itertag_model_open(const char *path, struct ItertagModel **out_model);
+
+// Trains a model bundle from a labelled dataset folder (as `itertag
+// train --dataset DATASET --out OUT --seed SEED` does: the same bundle,
+// byte for byte) and writes it to the folder `out` (replaced only when
+// `force`). Blocks until done (seconds to a minute), using all cores.
+//
+// # Safety
+// `dataset` and `out` are NULL or NUL-terminated UTF-8 strings.
+enum ItertagCode itertag_train(const char *dataset, const char *out, uint64_t seed, bool force);
 
 // Frees a model from [`itertag_model_open`]; NULL is ignored.
 //

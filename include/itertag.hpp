@@ -155,6 +155,14 @@ private:
     ItertagResult* raw_;
 };
 
+/// Trains a model bundle from a labelled dataset folder into the folder
+/// `out` (as `itertag train` does; `force` replaces an existing one).
+/// Throws `itertag::Error` (code `ITERTAG_CODE_TRAINING`) on failure.
+inline void train(const std::string& dataset, const std::string& out, std::uint64_t seed = 1,
+                  bool force = false) {
+    detail::check(itertag_train(dataset.c_str(), out.c_str(), seed, force));
+}
+
 /// An open model bundle (move-only; frees itself). detect() is const and
 /// may run on many threads at once.
 class Model {

@@ -64,8 +64,10 @@ std::string detect_json(const ItertagModel* model, const uint8_t* pixels, int w,
 }  // namespace
 
 int main(int argc, char** argv) {
-    if (argc != 6) {
-        std::cerr << "usage: capi_test MODEL IMAGE NON_IMAGE_FILE THREADS ROUNDS\n";
+    if (argc != 6 && argc != 8) {
+        std::cerr << "usage: capi_test MODEL IMAGE NON_IMAGE_FILE THREADS ROUNDS [DATASET SCRATCH]\n"
+                     "  (with DATASET, the dataset MODEL was trained on by `itertag train`, and a\n"
+                     "  SCRATCH folder: training through the C ABI is checked too)\n";
         return 2;
     }
     const char* model_path = argv[1];
@@ -192,6 +194,33 @@ int main(int argc, char** argv) {
     expect(mismatches.load() == 0, std::to_string(mismatches.load()) + " of " +
                                        std::to_string(threads * rounds) +
                                        " threaded detections differ from the reference");
+
+    if (argc == 8) {
+        // Training through the C ABI gives the bundle `itertag train` made of
+        // the same dataset (seed 1): the same detection, byte for byte.
+        const char* dataset = argv[6];
+        const std::string trained = std::string(argv[7]) + "/c_trained";
+        expect(itertag_train(dataset, trained.c_str(), 1, true) == ITERTAG_CODE_OK,
+               std::string("itertag_train: ") + itertag_last_error());
+        expect(itertag_train(dataset, trained.c_str(), 1, false) == ITERTAG_CODE_TRAINING &&
+                   contains(itertag_last_error(), "exists already"),
+               "itertag_train refuses to replace a bundle without force");
+        ItertagModel* c_model = nullptr;
+        expect(itertag_model_open(trained.c_str(), &c_model) == ITERTAG_CODE_OK,
+               "the C-trained bundle opens");
+        expect(c_model != nullptr && detect_json(c_model, contiguous.data, w, h, w, image_path) == reference,
+               "the C-trained bundle detects as the CLI-trained one");
+        itertag_model_free(c_model);
+        try {
+            itertag::train("/nonexistent/dataset", trained, 1, true);
+            expect(false, "C++: training on a missing dataset throws");
+        } catch (const itertag::Error& e) {
+            expect(e.code() == ITERTAG_CODE_TRAINING && contains(e.what(), "/nonexistent/dataset"),
+                   "C++: a training failure names the dataset");
+        }
+        expect(itertag_train(nullptr, trained.c_str(), 1, true) == ITERTAG_CODE_NULL_ARGUMENT,
+               "NULL dataset");
+    }
 
     itertag_model_free(model);
     if (failures == 0) {

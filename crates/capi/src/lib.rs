@@ -59,6 +59,10 @@ pub enum ItertagCode {
     Image = 4,
     /// An internal error (a caught panic): a bug in itertag.
     Internal = 5,
+    /// A model could not be trained: the dataset is missing or invalid,
+    /// has no labelled train image, its layout's ids cannot be known, or
+    /// the bundle could not be written.
+    Training = 6,
 }
 
 /// What happened to a frame (the data contract's `status`; input errors
@@ -315,6 +319,48 @@ pub unsafe extern "C" fn itertag_model_open(
         // SAFETY: as above.
         unsafe { *out_model = Box::into_raw(model) };
         Ok(())
+    })
+}
+
+/// Trains a model bundle from a labelled dataset folder (as `itertag
+/// train --dataset DATASET --out OUT --seed SEED` does: the same bundle,
+/// byte for byte) and writes it to the folder `out` (replaced only when
+/// `force`). Blocks until done (seconds to a minute), using all cores.
+///
+/// # Safety
+/// `dataset` and `out` are NULL or NUL-terminated UTF-8 strings.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn itertag_train(
+    dataset: *const c_char,
+    out: *const c_char,
+    seed: u64,
+    force: bool,
+) -> ItertagCode {
+    guard(|| {
+        const F: &str = "itertag_train";
+        // SAFETY: documented contract of `dataset` and `out`.
+        let dataset = unsafe { c_str_arg(F, "dataset", dataset) }?;
+        // SAFETY: as above.
+        let out = unsafe { c_str_arg(F, "out", out) }?;
+        let training = |message: String| Failure {
+            code: ItertagCode::Training,
+            message,
+        };
+        let out = Path::new(out);
+        if out.exists() && !force {
+            return Err(training(format!(
+                "{F}: {}: exists already; pass force to replace it",
+                out.display()
+            )));
+        }
+        let data = itertag_core::Dataset::load(Path::new(dataset))
+            .map_err(|e| training(format!("{F}: {e}")))?;
+        let options = itertag_pipeline::train::TrainOptions::new(seed);
+        let bundle = itertag_pipeline::train::train_bundle(&data, &options, &|_| {})
+            .map_err(|e| training(format!("{F}: {e}")))?;
+        bundle
+            .save(out, force)
+            .map_err(|e| training(format!("{F}: {e}")))
     })
 }
 

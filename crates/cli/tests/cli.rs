@@ -122,7 +122,8 @@ fn unreadable_config_and_bad_numbers_fail_cleanly() {
         .arg(tmp.path().join("ds"))
         .output()
         .expect("run");
-    assert_eq!(out.status.code(), Some(1));
+    // A bad value on the command line: exit 2, as for clap's own checks.
+    assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--train"));
     let out = itertag()
         .args(["synth", "--images", "many"])
