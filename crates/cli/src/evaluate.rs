@@ -307,12 +307,28 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     let bundle = crate::bundle::load(&args.model)?;
     let dataset = Dataset::load(&args.dataset)?;
     if dataset.constellation.fingerprint() != bundle.constellation.fingerprint() {
+        let (a, b) = (&dataset.constellation, &bundle.constellation);
+        let differs: Vec<&str> = [
+            (a.markers != b.markers, "markers"),
+            (a.marker != b.marker, "marker"),
+            (a.camera != b.camera, "camera"),
+            (a.working_range != b.working_range, "working_range"),
+        ]
+        .iter()
+        .filter(|(d, _)| *d)
+        .map(|(_, f)| *f)
+        .collect();
         anyhow::bail!(
-            "{}: the dataset's constellation `{}` is not the model's (`{}` in {}); evaluate with a model trained for it",
+            "{}: the dataset's constellation `{}` is not the model's (`{}` in {}): they differ in {}; evaluate with a model trained for it",
             dataset.labels_path().display(),
-            dataset.constellation.name,
-            bundle.constellation.name,
-            args.model.display()
+            a.name,
+            b.name,
+            args.model.display(),
+            if differs.is_empty() {
+                "their geometry".to_string()
+            } else {
+                differs.join(", ")
+            }
         );
     }
     let pipeline = Pipeline::new(bundle);

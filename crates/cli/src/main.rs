@@ -194,7 +194,31 @@ pub(crate) fn render_error(e: &anyhow::Error) -> String {
     parts.join(": ")
 }
 
+/// Exit status when standard output is closed early (`itertag lint | head`):
+/// 128 + SIGPIPE, as a process killed by the signal reports.
+const EXIT_BROKEN_PIPE: i32 = 141;
+
+/// Ends the process quietly when printing fails because the reader of
+/// standard output went away (`println!` panics then); any other panic
+/// keeps the default report.
+fn quiet_on_broken_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let message = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| info.payload().downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if message.contains("failed printing to stdout") && message.contains("Broken pipe") {
+            std::process::exit(EXIT_BROKEN_PIPE);
+        }
+        default(info);
+    }));
+}
+
 fn main() {
+    quiet_on_broken_pipe();
     let matches = command().get_matches();
     let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     let result = match cli.command {
