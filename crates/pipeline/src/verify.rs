@@ -878,6 +878,20 @@ mod tests {
         }
     }
 
+    /// The flange, its test pose, the default settings and a candidate at
+    /// every mark.
+    fn setup() -> (
+        Constellation,
+        Isometry3<f64>,
+        VerifyParams,
+        Vec<ScoredCandidate>,
+    ) {
+        let c = flange();
+        let pose = truth(&c);
+        let candidates = exact(&c, &pose);
+        (c, pose, VerifyParams::default(), candidates)
+    }
+
     /// A candidate at every mark, exactly.
     fn exact(c: &Constellation, pose: &Isometry3<f64>) -> Vec<ScoredCandidate> {
         (0..c.markers.len())
@@ -922,10 +936,7 @@ mod tests {
 
     #[test]
     fn gathering_refuses_fewer_than_four_matches_and_oversized_candidates() {
-        let c = flange();
-        let pose = truth(&c);
-        let params = VerifyParams::default();
-        let mut candidates = exact(&c, &pose);
+        let (c, pose, params, mut candidates) = setup();
         // Five marks 10 px away (outside any reach), one three times the
         // predicted disc's area (the gate allows twice).
         for s in &mut candidates[..5] {
@@ -941,10 +952,7 @@ mod tests {
 
     #[test]
     fn a_match_dragging_the_pose_is_dropped_and_the_others_confirm() {
-        let c = flange();
-        let pose = truth(&c);
-        let params = VerifyParams::default();
-        let mut candidates = exact(&c, &pose);
+        let (c, pose, params, mut candidates) = setup();
         // Mark 0's candidate 2 px off: inside the gathering reach, outside
         // its 0.75 px confirmation radius.
         candidates[0].candidate.centre_px.x += 2.0;
@@ -978,10 +986,7 @@ mod tests {
 
     #[test]
     fn the_visibility_gate_drops_a_sliver_and_needs_three_blobs_to_judge() {
-        let c = flange();
-        let pose = truth(&c);
-        let params = VerifyParams::default();
-        let mut candidates = exact(&c, &pose);
+        let (c, pose, params, mut candidates) = setup();
         // Mark 3's blob covers 30% of its disc (the median share is 1).
         if let Some(b) = candidates[3].candidate.half_max_blob.as_mut() {
             b.area_px *= 0.3;
@@ -1006,10 +1011,7 @@ mod tests {
 
     #[test]
     fn leave_one_out_drops_a_mark_the_others_do_not_predict() {
-        let c = flange();
-        let pose = truth(&c);
-        let params = VerifyParams::default();
-        let mut candidates = exact(&c, &pose);
+        let (c, pose, params, mut candidates) = setup();
         // 3 px off: beyond gather_factor (3) times its 0.75 px radius.
         candidates[6].candidate.centre_px.y += 3.0;
         let scene = scene_of(&c, &params, &candidates);
@@ -1023,10 +1025,7 @@ mod tests {
 
     #[test]
     fn a_clipped_mark_must_lie_on_the_seen_side_of_its_cut() {
-        let c = flange();
-        let pose = truth(&c);
-        let params = VerifyParams::default();
-        let mut candidates = exact(&c, &pose);
+        let (c, pose, params, mut candidates) = setup();
         let centre = candidates[2].candidate.centre_px;
         // A cut 1 px from the centre (less than cut_margin_px, 1.5 px).
         let near = Cut {
@@ -1056,10 +1055,7 @@ mod tests {
 
     #[test]
     fn anchoring_rests_on_kept_candidates_and_recovers_doubted_ones_only_where_predicted() {
-        let c = flange();
-        let pose = truth(&c);
-        let params = VerifyParams::default();
-        let mut candidates = exact(&c, &pose);
+        let (c, pose, params, mut candidates) = setup();
         // Marks 4-7 doubted by the filter; mark 7's candidate 1 px off
         // (outside its radius).
         for s in &mut candidates[4..] {
@@ -1103,10 +1099,7 @@ mod tests {
 
     #[test]
     fn tightening_refuses_a_loose_fit_and_drops_one_match_that_loosens_it() {
-        let c = flange();
-        let pose = truth(&c);
-        let params = VerifyParams::default();
-        let candidates = exact(&c, &pose);
+        let (c, pose, params, candidates) = setup();
         let scene = scene_of(&c, &params, &candidates);
         let all = matched(&scene, &pose, &(0..8).collect::<Vec<_>>());
         let (_, tight, rms) = tighten(&scene, pose, all.clone()).expect("tight");
@@ -1144,10 +1137,7 @@ mod tests {
 
     #[test]
     fn the_bound_falls_with_confirmations_and_rises_with_clutter() {
-        let c = flange();
-        let pose = truth(&c);
-        let params = VerifyParams::default();
-        let candidates = exact(&c, &pose);
+        let (c, pose, params, candidates) = setup();
         let scene = scene_of(&c, &params, &candidates);
         let background = Background::new(&c, &candidates);
         let bound = |scene: &Scene, background: &Background, ks: &[usize]| {
@@ -1181,10 +1171,7 @@ mod tests {
 
     #[test]
     fn evidence_runs_every_step_and_accepts_a_clean_view() {
-        let c = flange();
-        let pose = truth(&c);
-        let params = VerifyParams::default();
-        let candidates = exact(&c, &pose);
+        let (c, pose, params, candidates) = setup();
         let background = Background::new(&c, &candidates);
         let v =
             verify(&c, &params, &background, &candidates, &pose, 1000.0, &[]).expect("verified");
