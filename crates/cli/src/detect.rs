@@ -180,12 +180,15 @@ pub(crate) struct DetectArgs {
     budget_ms: Option<f64>,
 }
 
-/// A positive, finite number of milliseconds.
+/// Longest budget accepted, ms (a day: longer is no budget at all).
+const MAX_BUDGET_MS: f64 = 86_400_000.0;
+
+/// A positive number of milliseconds, at most [`MAX_BUDGET_MS`].
 fn positive_ms(s: &str) -> std::result::Result<f64, String> {
     match s.parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Ok(v) if v.is_finite() && v > 0.0 && v <= MAX_BUDGET_MS => Ok(v),
         _ => Err(format!(
-            "expected a positive number of milliseconds, got `{s}`"
+            "expected a number of milliseconds in (0, {MAX_BUDGET_MS:.0}], got `{s}`"
         )),
     }
 }

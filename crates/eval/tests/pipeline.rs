@@ -225,6 +225,17 @@ fn bad_bundles_are_refused_naming_the_file() {
         err.contains("model.json") && err.contains("max_false_alarms"),
         "{err}"
     );
+    // A candidate setting too (its struct would quietly default it).
+    let mut missing = index.clone();
+    missing["candidates"]
+        .as_object_mut()
+        .expect("candidates")
+        .remove("nest_choice");
+    std::fs::write(&index_path, missing.to_string()).expect("write");
+    let err = ModelBundle::load(&dir)
+        .expect_err("missing candidate field")
+        .to_string();
+    assert!(err.contains("candidates.nest_choice"), "{err}");
 
     // An `itertag-model/1` bundle (flat settings) written before
     // `nest_choice` and `null_part_sized` existed, its `f` measured on
@@ -239,6 +250,7 @@ fn bad_bundles_are_refused_naming_the_file() {
         }
     }
     flat.insert("null_admissible_rate".into(), 0.0022.into());
+    flat.remove("shape_evidence");
     v1["verification"] = flat.into();
     v1["candidates"]
         .as_object_mut()
@@ -254,12 +266,17 @@ fn bad_bundles_are_refused_naming_the_file() {
     assert!(f > 0.0022);
     assert!(
         old.assumed.iter().any(|a| a.contains("nest_choice"))
-            && old.assumed.iter().any(|a| a.contains("measured again")),
+            && old.assumed.iter().any(|a| a.contains("measured again"))
+            && old.assumed.iter().any(|a| a.contains("shape_evidence")),
         "{:?}",
         old.assumed
     );
-    // The other settings carried over field for field.
-    assert_eq!(old.verification.search, bundle.verification.search);
+    // The other settings carried over field for field; what v1 lacked took
+    // v1's defaults (shape evidence off).
+    let mut expected = bundle.verification.clone();
+    expected.gates.null_admissible_rate = Some(f);
+    expected.gates.shape_evidence = false;
+    assert_eq!(old.verification, expected);
 
     // Another constellation's config in the bundle: the identifier refuses.
     let other = Constellation::load(config_path("bridging_link")).expect("config");

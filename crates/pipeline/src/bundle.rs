@@ -113,8 +113,14 @@ struct Parts {
     assumed: Vec<String>,
 }
 
+/// Whether a v1 `verification` object spells out `field`.
+fn v1_has(verification: &Value, field: &str) -> bool {
+    verification.get(field).is_some()
+}
+
 /// Reads an `itertag-model/1` index (see the module docs).
 fn read_v1(value: Value) -> std::result::Result<Parts, String> {
+    let value_verification = value.get("verification").cloned().unwrap_or(Value::Null);
     let index: IndexV1 =
         serde_json::from_value(value).map_err(|e| format!("not a model bundle index: {e}"))?;
     let mut assumed = Vec::new();
@@ -134,7 +140,7 @@ fn read_v1(value: Value) -> std::result::Result<Parts, String> {
     if remeasure_f {
         assumed.push("verification f measured again on part-sized clutter".into());
     }
-    if !v1.shape_evidence {
+    if !v1.shape_evidence && !v1_has(&value_verification, "shape_evidence") {
         assumed.push("verification.shape_evidence off".into());
     }
     Ok(Parts {
@@ -149,8 +155,23 @@ fn read_v1(value: Value) -> std::result::Result<Parts, String> {
     })
 }
 
-/// Reads an `itertag-model/2` index.
+/// Reads an `itertag-model/2` index. Every candidate setting must be
+/// there, and no other (`CandidateParams` itself fills in defaults).
 fn read_v2(value: Value) -> std::result::Result<Parts, String> {
+    let expected = serde_json::to_value(CandidateParams::default()).unwrap_or(Value::Null);
+    if let (Some(given), Some(expected)) = (
+        value.get("candidates").and_then(Value::as_object),
+        expected.as_object(),
+    ) {
+        if let Some(k) = expected.keys().find(|k| !given.contains_key(*k)) {
+            return Err(format!(
+                "field `candidates.{k}`: missing (every setting is required in {BUNDLE_FORMAT})"
+            ));
+        }
+        if let Some(k) = given.keys().find(|k| !expected.contains_key(*k)) {
+            return Err(format!("field `candidates.{k}`: unknown"));
+        }
+    }
     let index: Index =
         serde_json::from_value(value).map_err(|e| format!("not a model bundle index: {e}"))?;
     Ok(Parts {

@@ -21,13 +21,18 @@ pub struct DetectOptions {
     /// frames already run in parallel). The result is the same for any
     /// count. Default 0.
     pub threads: usize,
-    /// The most a frame may take, decoding excluded: past it the frame
-    /// ends as `rejected` with reason `"time budget"` (checked between the
-    /// stages, between the candidate stage's nests of regions and between
-    /// the search's hypotheses; the stage running when it passes finishes
-    /// its current step, so a frame may overrun by a step, typically well
-    /// under a millisecond, MSER itself excepted). Such a result depends
-    /// on the machine's speed. Default `None`: no budget.
+    /// The most a frame may take, decoding excluded: past it a frame
+    /// still working ends as `rejected` with reason `"time budget"`
+    /// (checked between the candidate stage's nests of regions, before
+    /// each identifier subset, P3P seed triple and P3P hypothesis, and in
+    /// the uniqueness test; a search or test cut short never identifies).
+    /// MSER itself and the filter run to their end, and a cut-short
+    /// uniqueness test still verifies the runner-ups it found (up to 6),
+    /// so a frame may overrun by those. A frame whose candidates all came
+    /// before the deadline but number fewer than a pose needs is
+    /// `not_found`, as without a budget. Such results depend on the
+    /// machine's speed. Default `None`: no budget (also for a budget too
+    /// long to add to the clock).
     pub budget: Option<std::time::Duration>,
 }
 
@@ -221,7 +226,8 @@ impl Pipeline {
             );
             return DetectionResult::error(name, message, timing);
         }
-        let deadline = options.budget.map(|b| t0 + b);
+        // A budget too long to add is no budget.
+        let deadline = options.budget.and_then(|b| t0.checked_add(b));
         let (scored, t_cand, t_filter) = match self.score_until(image, options.threads, deadline) {
             Ok(Some(s)) => s,
             Ok(None) => {

@@ -4,7 +4,7 @@
 //! - [`bundle`]: the model bundle (config + filter + identifier + settings);
 //! - [`detect`]: [`Pipeline`], one entry point per frame
 //!   ([`Pipeline::detect_with`], with [`DetectOptions`] and an [`Observer`]
-//!   of the stages), results as [`result`]'s contract objects;
+//!   of the stages), results as [`result`]'s typed [`DetectionResult`];
 //! - [`search`]: the hypothesis search (identifier, P3P search, the
 //!   uniqueness test);
 //! - [`verify`]: the verifier's steps and its explicit acceptance test;

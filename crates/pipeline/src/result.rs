@@ -124,7 +124,8 @@ pub const TIME_BUDGET: &str = "time budget";
 
 impl DetectionResult {
     /// A frame that ran out of its time budget before its candidates were
-    /// scored: `rejected`, reason [`TIME_BUDGET`].
+    /// scored: `rejected`, reason [`TIME_BUDGET`]; `candidates` and `kept`
+    /// are 0 (the stage did not finish), `hypotheses` absent.
     pub fn over_budget(file: &str, timing_ms: Timing) -> Self {
         DetectionResult {
             status: Status::Rejected,

@@ -109,9 +109,9 @@
 //!
 //! **The steps.** [`evidence`] runs them in order, each a function of its
 //! own returning the matches it keeps or the [`Refusal`] that ends the
-//! hypothesis: [`gather`], [`drop_dragging_match`], [`visibility_gate`],
-//! [`leave_one_out`], [`anchor`], [`tighten`], the working range, and
-//! [`acceptance_bound`].
+//! hypothesis: `gather`, `drop_dragging_match`, `visibility_gate`,
+//! `leave_one_out`, `anchor`, `tighten`, the working range, and
+//! `acceptance_bound` (private functions of this module, each unit-tested).
 
 mod background;
 mod null;
@@ -1180,10 +1180,10 @@ mod tests {
         assert!(v.nfa < params.gates.max_false_alarms);
         assert!(v.matches.iter().all(|x| x.residual_px < 1e-6));
         // Three candidates only: refused with the count.
-        let four = candidates[..3].to_vec();
-        let background = Background::new(&c, &four);
+        let three = candidates[..3].to_vec();
+        let background = Background::new(&c, &three);
         assert_eq!(
-            verify(&c, &params, &background, &four, &pose, 1000.0, &[]).unwrap_err(),
+            verify(&c, &params, &background, &three, &pose, 1000.0, &[]).unwrap_err(),
             Refusal::TooFewConfirmed(3)
         );
     }

@@ -47,3 +47,47 @@ fn identifies_real_frames_and_never_lies() {
     assert_eq!(tests, 8);
     assert!(right >= 7, "{right} of {tests} real test frames identified");
 }
+
+/// The time budget inside the search: with the deadline already passed
+/// when the search starts (the candidates scored), every frame the search
+/// would identify is rejected for time instead; without one it is
+/// identified. So no search cut short reports an identification.
+#[test]
+fn a_search_out_of_time_is_rejected_never_identified() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/four_dots_video");
+    let dataset = Dataset::load(&root).expect("the committed video frames");
+    let pipeline = Pipeline::new(common::train_bundle(&dataset));
+    let b = pipeline.bundle();
+    let mut identified = 0;
+    for label in dataset.images.iter().filter(|i| i.split == Split::Test) {
+        let image = itertag_candidates::read_image(&dataset.image_path(label)).expect("frame");
+        let (scored, _, _) = pipeline.score(&image, 1).expect("scored");
+        let free = itertag_pipeline::search::identify(
+            &b.constellation,
+            &b.verification,
+            &b.identifier,
+            &scored,
+            None,
+        );
+        let late = itertag_pipeline::search::identify(
+            &b.constellation,
+            &b.verification,
+            &b.identifier,
+            &scored,
+            Some(std::time::Instant::now()),
+        );
+        if free.status == Status::Identified {
+            identified += 1;
+            assert_eq!(late.status, Status::Rejected, "{}", label.file);
+            assert_eq!(
+                late.reason.as_deref(),
+                Some(itertag_pipeline::result::TIME_BUDGET)
+            );
+            assert!(late.verified.is_none());
+        }
+    }
+    assert!(
+        identified >= 7,
+        "{identified} frames identified without a budget"
+    );
+}

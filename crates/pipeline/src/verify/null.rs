@@ -22,7 +22,7 @@ const MIN_CLUTTER_SEPARATION_PX: f64 = 10.0;
 /// camera) and admitted by the working range. The points are drawn as
 /// clutter that looks like a part would: uniformly within a square the
 /// size of the constellation's image at mid working distance, placed
-/// uniformly on the image, at least [`MIN_CLUTTER_SEPARATION_PX`] apart (another part's marks or a
+/// uniformly on the image, at least `MIN_CLUTTER_SEPARATION_PX` (10 px) apart (another part's marks or a
 /// dotted pattern; uniform points over the whole image would rarely admit
 /// a pose, and would understate `f` tens of times). Seeded; a floor of
 /// `1 / trials` keeps it positive.
