@@ -6,6 +6,7 @@
 //! forward along the optical axis.
 
 use nalgebra::{Matrix3, Point2, Point3, Vector3};
+use serde_json::{Value, json};
 
 /// Number of fixed-point iterations when inverting the distortion model.
 /// OpenCV's `undistortPoints` uses 5; we use more and stop at convergence so
@@ -14,6 +15,21 @@ const UNDISTORT_MAX_ITERATIONS: usize = 50;
 
 /// Convergence threshold of the distortion inversion, in normalised units.
 const UNDISTORT_TOLERANCE: f64 = 1e-12;
+
+/// Largest image width or height a camera may have, pixels.
+pub const MAX_IMAGE_SIDE_PX: u32 = 1 << 15;
+
+/// A camera value that breaks the rules every [`Camera`] keeps (the rules
+/// the constellation config's `camera` is read with): which field, and
+/// what is expected there.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CameraFault {
+    /// The field as the config's `camera` names it (`width`, `fx`,
+    /// `distortion`, ...).
+    pub field: &'static str,
+    /// What the field must hold.
+    pub expected: &'static str,
+}
 
 /// Intrinsics and distortion of the camera used at detection time.
 #[derive(Debug, Clone, PartialEq)]
@@ -35,6 +51,47 @@ pub struct Camera {
 }
 
 impl Camera {
+    /// Checks the rules a camera must keep, the same the constellation
+    /// config's `camera` is read with: an image of 1 to
+    /// [`MAX_IMAGE_SIDE_PX`] pixels a side, finite focal lengths greater
+    /// than 0, a finite principal point and finite distortion. A camera
+    /// that passes can be written into a config and read back.
+    pub fn check(&self) -> Result<(), CameraFault> {
+        let side = "an image size from 1 to 32768 pixels";
+        let focal = "a finite number greater than 0";
+        let finite = "a finite number";
+        let fault = |field, expected| Err(CameraFault { field, expected });
+        if !(1..=MAX_IMAGE_SIDE_PX).contains(&self.width) {
+            return fault("width", side);
+        }
+        if !(1..=MAX_IMAGE_SIDE_PX).contains(&self.height) {
+            return fault("height", side);
+        }
+        for (field, v) in [("fx", self.fx), ("fy", self.fy)] {
+            if !(v.is_finite() && v > 0.0) {
+                return fault(field, focal);
+            }
+        }
+        for (field, v) in [("cx", self.cx), ("cy", self.cy)] {
+            if !v.is_finite() {
+                return fault(field, finite);
+            }
+        }
+        if !self.distortion.iter().all(|k| k.is_finite()) {
+            return fault("distortion", "an array of 5 finite numbers");
+        }
+        Ok(())
+    }
+
+    /// The camera as the constellation config's `camera` object.
+    pub fn to_json_value(&self) -> Value {
+        json!({
+            "width": self.width, "height": self.height,
+            "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy,
+            "distortion": self.distortion,
+        })
+    }
+
     /// The intrinsic matrix `K`.
     pub fn intrinsic_matrix(&self) -> Matrix3<f64> {
         Matrix3::new(

@@ -10,7 +10,7 @@ use std::path::Path;
 use nalgebra::{Point3, Unit, Vector3};
 use serde_json::{Value, json};
 
-use crate::camera::Camera;
+use crate::camera::{Camera, MAX_IMAGE_SIDE_PX};
 use crate::error::{CoreError, Result};
 use crate::json::{self, Node};
 
@@ -190,7 +190,7 @@ impl Constellation {
             let dim = |key: &str| {
                 c.required(key, |n| {
                     let v = n.positive_u32()?;
-                    if v > 1 << 15 {
+                    if v > MAX_IMAGE_SIDE_PX {
                         Err(n.error("an image size from 1 to 32768 pixels"))
                     } else {
                         Ok(v)
@@ -257,11 +257,7 @@ impl Constellation {
                 "position_mm": [m.position_mm.x, m.position_mm.y, m.position_mm.z],
                 "normal": [m.normal.x, m.normal.y, m.normal.z],
             })).collect::<Vec<_>>(),
-            "camera": {
-                "width": c.width, "height": c.height,
-                "fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy,
-                "distortion": c.distortion,
-            },
+            "camera": c.to_json_value(),
             "working_range": {
                 "distance_mm": w.distance_mm,
                 "max_tilt_deg": w.max_tilt_deg,

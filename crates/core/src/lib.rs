@@ -27,7 +27,7 @@ pub mod pose;
 pub mod rng;
 pub mod sampling;
 
-pub use camera::Camera;
+pub use camera::{Camera, CameraFault};
 pub use candidate::{Candidate, CandidateFeatures, Cut, FeatureSet, HalfMaxBlob, ScoredCandidate};
 pub use config::{Appearance, Constellation, Marker, MarkerStyle, WorkingRange};
 pub use dataset::{Dataset, ImageLabel, MarkerLabel, Split};

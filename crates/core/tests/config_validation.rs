@@ -241,3 +241,49 @@ fn round_trip_through_json_keeps_everything() {
     b.markers[0].position_mm.x += 0.5;
     assert_ne!(a.fingerprint(), b.fingerprint());
 }
+
+/// `Camera::check` (what camera calibration files are read with) accepts
+/// exactly the cameras a config's `camera` may hold, so a camera read from
+/// a calibration file can always be written into a config and read back.
+#[test]
+fn camera_check_agrees_with_the_config_reader() {
+    let good = Constellation::from_json_value(&knuckle_value(), Path::new("k.json"))
+        .expect("knuckle")
+        .camera;
+    let mut cameras = vec![good.clone()];
+    let mut vary = |f: &dyn Fn(&mut itertag_core::Camera)| {
+        let mut c = good.clone();
+        f(&mut c);
+        cameras.push(c);
+    };
+    vary(&|c| c.width = 0);
+    vary(&|c| c.height = 0);
+    vary(&|c| c.width = 32768);
+    vary(&|c| c.height = 32769);
+    vary(&|c| c.fx = 0.0);
+    vary(&|c| c.fy = -1.0);
+    vary(&|c| c.fx = f64::NAN);
+    vary(&|c| c.fy = f64::INFINITY);
+    vary(&|c| c.cx = f64::NAN);
+    vary(&|c| c.cy = -20.0);
+    vary(&|c| c.distortion[4] = f64::NAN);
+    vary(&|c| c.distortion = [0.3, -0.1, 0.001, 0.002, 0.05]);
+    let mut accepted = 0;
+    for camera in cameras {
+        let mut v = knuckle_value();
+        v["camera"] = camera.to_json_value();
+        let read = Constellation::from_json_value(&v, Path::new("k.json"));
+        assert_eq!(
+            camera.check().is_ok(),
+            read.is_ok(),
+            "{camera:?}: check {:?}, config {:?}",
+            camera.check(),
+            read.as_ref().err().map(ToString::to_string)
+        );
+        if let Ok(c) = read {
+            assert_eq!(c.camera, camera, "round trip");
+            accepted += 1;
+        }
+    }
+    assert_eq!(accepted, 4, "the valid variants");
+}
