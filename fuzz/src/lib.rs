@@ -131,6 +131,7 @@ pub fn fixture() -> &'static Fixture {
             verification: Default::default(),
             format: itertag_pipeline::bundle::BUNDLE_FORMAT,
             assumed: Vec::new(),
+            camera_file: None,
         };
         let bundle_dir = dir.path().join("bundle");
         bundle.save(&bundle_dir, false).expect("bundle");

@@ -85,6 +85,7 @@ fn train_bundle(dataset: &Dataset) -> ModelBundle {
         identifier,
         format: itertag_pipeline::bundle::BUNDLE_FORMAT,
         assumed: Vec::new(),
+        camera_file: None,
     }
 }
 

@@ -5,7 +5,8 @@
 //!   model.json          {"format": "itertag-model/2", "constellation": "constellation.json",
 //!                        "filter": "filter.json", "identifier": "identifier.json",
 //!                        "candidates": {...CandidateParams},
-//!                        "verification": {"search": {...SearchBudget}, "gates": {...AcceptanceGates}}}
+//!                        "verification": {"search": {...SearchBudget}, "gates": {...AcceptanceGates}},
+//!                        "camera_file": "calib/cam0.yaml"   (only when trained with --camera)}
 //!   constellation.json  the use case's config (itertag-constellation/1)
 //!   filter.json         the candidate filter (itertag-filter/1)
 //!   identifier.json     the identifier (itertag-identifier/1)
@@ -23,6 +24,11 @@
 //!   chance): `f` is measured again on part-sized clutter.
 //!
 //! [`ModelBundle::format`] tells which format a bundle was read from.
+//!
+//! `camera_file` (optional; absent unless the bundle was trained with
+//! `itertag train --camera`) records the calibration file whose camera
+//! replaced the dataset config's; the camera itself is in
+//! `constellation.json`, the only place it is read from.
 //!
 //! Loading checks every part against the others: the filter must be for
 //! the config's mark appearance and the identifier for the config's exact
@@ -74,6 +80,11 @@ pub struct ModelBundle {
     /// What the reader of an earlier format assumed for settings such a
     /// bundle lacks (empty for the current format).
     pub assumed: Vec<String>,
+    /// The camera calibration file the bundle was trained with (the path
+    /// as given to `itertag train --camera`), for the record; `None` when
+    /// the camera is the dataset config's. The camera is
+    /// `constellation.camera` either way.
+    pub camera_file: Option<String>,
 }
 
 /// `model.json` of an `itertag-model/2` bundle: every field required.
@@ -86,6 +97,10 @@ struct Index {
     identifier: String,
     candidates: CandidateParams,
     verification: VerifyParams,
+    /// Written only when set, so bundles trained without a calibration
+    /// file stay byte for byte as before.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    camera_file: Option<String>,
 }
 
 /// `model.json` of an `itertag-model/1` bundle, as that format defined it.
@@ -111,6 +126,7 @@ struct Parts {
     remeasure_f: bool,
     format: &'static str,
     assumed: Vec<String>,
+    camera_file: Option<String>,
 }
 
 /// Reads an `itertag-model/1` index (see the module docs).
@@ -146,6 +162,7 @@ fn read_v1(value: Value) -> std::result::Result<Parts, String> {
         remeasure_f,
         format: BUNDLE_FORMAT_V1,
         assumed,
+        camera_file: None,
     })
 }
 
@@ -162,6 +179,7 @@ fn read_v2(value: Value) -> std::result::Result<Parts, String> {
         remeasure_f: false,
         format: BUNDLE_FORMAT,
         assumed: Vec::new(),
+        camera_file: index.camera_file,
     })
 }
 
@@ -227,6 +245,7 @@ impl ModelBundle {
             verification,
             format: parts.format,
             assumed: parts.assumed,
+            camera_file: parts.camera_file,
         })
     }
 
@@ -260,6 +279,7 @@ impl ModelBundle {
                 identifier: "identifier.json".into(),
                 candidates: self.candidates,
                 verification: self.verification.clone(),
+                camera_file: self.camera_file.clone(),
             };
             let value = serde_json::to_value(&index).unwrap_or(Value::Null);
             itertag_core::io::write_json_atomic(&tmp.join(INDEX_FILE), &value)?;

@@ -163,6 +163,7 @@ pub fn train_bundle(
         verification,
         format: BUNDLE_FORMAT,
         assumed: Vec::new(),
+        camera_file: None,
     })
 }
 

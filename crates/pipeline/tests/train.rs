@@ -55,6 +55,19 @@ fn a_bundle_trained_by_the_library_detects_and_round_trips() {
     assert_eq!(loaded.format, itertag_pipeline::bundle::BUNDLE_FORMAT);
     assert_eq!(loaded.verification, bundle.verification);
     assert_eq!(loaded.candidates, bundle.candidates);
+    assert_eq!(loaded.camera_file, None);
+    let index = std::fs::read_to_string(tmp.path().join("model/model.json")).expect("index");
+    assert!(
+        !index.contains("camera_file"),
+        "no calibration file, no key (bundles stay as before): {index}"
+    );
+    let mut recorded = ModelBundle::load(tmp.path().join("model")).expect("load");
+    recorded.camera_file = Some("calib/cam0.yaml".into());
+    recorded
+        .save(tmp.path().join("recorded"), false)
+        .expect("save");
+    let back = ModelBundle::load(tmp.path().join("recorded")).expect("load");
+    assert_eq!(back.camera_file.as_deref(), Some("calib/cam0.yaml"));
 
     let pipeline = Pipeline::new(loaded);
     let tests: Vec<_> = dataset

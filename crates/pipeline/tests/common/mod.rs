@@ -66,5 +66,6 @@ pub fn train_bundle(dataset: &Dataset) -> ModelBundle {
         identifier,
         format: itertag_pipeline::bundle::BUNDLE_FORMAT,
         assumed: Vec::new(),
+        camera_file: None,
     }
 }
