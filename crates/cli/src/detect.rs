@@ -48,6 +48,12 @@ pub(crate) struct TrainArgs {
     /// Replace an existing bundle at --out.
     #[arg(long)]
     force: bool,
+    /// Camera calibration file (OpenCV FileStorage YAML/XML/JSON or ROS
+    /// camera_info YAML; see `itertag camera show --help`) whose camera
+    /// replaces the dataset config's: the bundle is made for it and
+    /// records the file. It must be for the train images' size.
+    #[arg(long, value_name = "FILE")]
+    camera: Option<PathBuf>,
 }
 
 pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
@@ -58,7 +64,10 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
         );
     }
     check_folder(&args.out, "--out")?;
-    let dataset = Dataset::load(&args.dataset)?;
+    let mut dataset = Dataset::load(&args.dataset)?;
+    if let Some(camera) = &args.camera {
+        crate::camera::apply_to_training(camera, &mut dataset)?;
+    }
     let mut options = TrainOptions::new(args.seed);
     options.features = crate::candidates::feature_set(&args.features);
     if let VariantArg::Paper = args.variant {
@@ -112,7 +121,7 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
             "verification: {f:.4} admissible poses per random hypothesis (f of the acceptance test)"
         ),
     };
-    let bundle = match train_bundle(&dataset, &options, &report) {
+    let mut bundle = match train_bundle(&dataset, &options, &report) {
         Err(PipelineError::Symmetric { symmetry, .. }) => anyhow::bail!(
             "{}: constellation `{}`: the ids cannot be known: {}",
             args.dataset.display(),
@@ -121,6 +130,7 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
         ),
         other => other?,
     };
+    bundle.camera_file = args.camera.as_ref().map(|p| p.display().to_string());
     bundle.save(&args.out, args.force)?;
     eprintln!(
         "wrote {} in {:.1} s",
@@ -164,6 +174,13 @@ pub(crate) struct DetectArgs {
     /// refused before the work starts.
     #[arg(long, value_name = "DIR")]
     annotate: Option<PathBuf>,
+    /// Camera calibration file to check the model against: a model is
+    /// made for one camera (its identifier, filter and f), so a file whose
+    /// camera differs from the model's in any value or in image size is
+    /// refused (exit code 1), saying what differs; for another camera,
+    /// train a model with `itertag train --camera FILE`.
+    #[arg(long, value_name = "FILE")]
+    camera: Option<PathBuf>,
 }
 
 /// A failed image's message for stderr, naming the file once.
@@ -195,6 +212,7 @@ pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
         crate::output::create_folder_for(dir, "--annotate", targets)?;
     }
     let bundle = crate::bundle::load(&args.model)?;
+    crate::camera::check_model_camera(args.camera.as_deref(), &bundle, &args.model)?;
     let pipeline = Pipeline::new(bundle);
     let progress = bar(files.len(), "detecting");
     let indices: Vec<usize> = (0..files.len()).collect();

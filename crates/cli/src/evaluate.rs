@@ -58,6 +58,11 @@ pub(crate) struct EvaluateArgs {
     /// labels.json), for scorers of one's own (scripts/score.py).
     #[arg(long, value_name = "FILE.jsonl")]
     detections: Option<PathBuf>,
+    /// Camera calibration file: must be the model's camera (as for
+    /// `itertag detect --camera`), and replaces the dataset config's camera
+    /// for scoring, as `itertag train --camera` did for the model.
+    #[arg(long, value_name = "FILE")]
+    camera: Option<PathBuf>,
 }
 
 fn pct(v: &Value) -> String {
@@ -280,7 +285,8 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
         check_file(path, "--detections")?;
     }
     let bundle = crate::bundle::load(&args.model)?;
-    let dataset = Dataset::load(&args.dataset)?;
+    let mut dataset = Dataset::load(&args.dataset)?;
+    crate::camera::apply_to_evaluation(args.camera.as_deref(), &bundle, &args.model, &mut dataset)?;
     if dataset.constellation.fingerprint() != bundle.constellation.fingerprint() {
         anyhow::bail!(
             "{}: the dataset's constellation `{}` is not the model's (`{}` in {}); evaluate with a model trained for it",

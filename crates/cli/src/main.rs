@@ -6,6 +6,7 @@
 //! arguments that name nothing to work on: see [`UsageError`]).
 
 mod bundle;
+mod camera;
 mod candidates;
 mod detect;
 mod evaluate;
@@ -26,7 +27,9 @@ const EXIT_FAILURE: i32 = 1;
 const EXIT_USAGE: i32 = 2;
 
 /// The commands of the main workflow, in the order a new part goes through them.
-const MAIN_WORKFLOW: &[&str] = &["lint", "synth", "label", "train", "detect", "evaluate"];
+const MAIN_WORKFLOW: &[&str] = &[
+    "camera", "lint", "synth", "label", "train", "detect", "evaluate",
+];
 
 /// The commands that measure one stage alone (the paper's Tables II and III).
 const PAPER_TABLES: &[&str] = &[
@@ -46,6 +49,9 @@ Every flag means the same in every command:
   --model DIR        a model bundle folder, from `itertag train`
   --filter FILE      a candidate filter, from `itertag train-filter`
   --identifier FILE  a mark identifier, from `itertag train-identifier`
+  --camera FILE      a camera calibration file (OpenCV FileStorage YAML/XML/JSON, ROS
+                     camera_info YAML): train uses its camera instead of the config's;
+                     detect and evaluate check it is the model's (`itertag camera --help`)
   --out              the command's result: DIR where it is a set of files (synth: a
                      dataset, train: a model bundle, evaluate: a report), FILE where it
                      is one file (detect, train-filter, train-identifier,
@@ -58,6 +64,7 @@ Images may be given as files or as folders (searched with their sub-folders for
 PNG, JPEG and TIFF files; names starting with '.' are left out).
 
 A new part, from the repository root:
+  itertag camera show calib/ost.yaml  # a calibration file, as the config's camera
   itertag lint --config configs/knuckle.json
   itertag synth --config configs/knuckle.json --out datasets/knuckle --images 400
   itertag train --dataset datasets/knuckle --out models/knuckle
@@ -92,6 +99,7 @@ struct Cli {
 /// The subcommands, main workflow first (see [`MAIN_WORKFLOW`]).
 #[derive(Subcommand)]
 enum Command {
+    Camera(camera::CameraArgs),
     Lint(identify::LintArgs),
     Synth(synth::SynthArgs),
     Label(label::LabelArgs),
@@ -198,6 +206,7 @@ fn main() {
     let matches = command().get_matches();
     let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     let result = match cli.command {
+        Command::Camera(args) => camera::run(&args),
         Command::Synth(args) => synth::run(&args),
         Command::Candidates(args) => candidates::run(&args),
         Command::CandidateReport(args) => candidates::run_report(&args),
