@@ -255,6 +255,15 @@ pub(crate) fn apply_to_evaluation(
     dataset: &mut Dataset,
 ) -> Result<()> {
     if let Some(cal) = check_model_camera(path, bundle, model)? {
+        let changed = differences(&cal.camera, &dataset.constellation.camera, "in the config");
+        if !changed.is_empty() {
+            eprintln!(
+                "camera: {} replaces the camera of {} for scoring ({})",
+                path.map_or_else(String::new, |p| p.display().to_string()),
+                dataset.root.join(&dataset.constellation_file).display(),
+                changed.join(", ")
+            );
+        }
         dataset.constellation.camera = cal.camera;
         return Ok(());
     }

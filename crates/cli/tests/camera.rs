@@ -499,7 +499,7 @@ fn evaluate_takes_the_camera_file_the_model_was_trained_with() {
             "--camera",
         ],
     );
-    run(itertag()
+    let out = run(itertag()
         .args(["evaluate", "--model"])
         .arg(&f.model)
         .arg("--dataset")
@@ -509,6 +509,7 @@ fn evaluate_takes_the_camera_file_the_model_was_trained_with() {
         .arg("--out")
         .arg(&report)
         .args(["--skip-table3", "--examples", "0"]));
+    assert_has(&stderr(&out), &["replaces the camera of", "for scoring"]);
     let r = read_json(&report.join("report.json"));
     let rate = r["full_pipeline_detection_rate"].as_f64().expect("rate");
     assert!(rate >= 0.5, "full pipeline {rate}");
