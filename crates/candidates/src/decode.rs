@@ -38,26 +38,33 @@ pub fn decode_image(bytes: &[u8], path: &Path) -> Result<GrayImage> {
     if mat.empty() || mat.rows() <= 0 || mat.cols() <= 0 {
         return Err(not_image("unknown format or truncated data"));
     }
+    decode_mat(mat, path).and_then(|m| mat_to_gray(&m))
+}
+
+/// A decoded `Mat` (1, 3 or 4 channels, 8 or 16 bits) as one 8-bit
+/// channel; `path` names it in errors.
+pub(crate) fn decode_mat(mat: Mat, path: &Path) -> Result<Mat> {
+    let not_image = |reason: &str| CandidateError::NotAnImage {
+        path: path.to_path_buf(),
+        reason: reason.to_string(),
+    };
     let grey = match mat.channels() {
         1 => mat,
         3 => convert(&mat, imgproc::COLOR_BGR2GRAY)?,
         4 => convert(&mat, imgproc::COLOR_BGRA2GRAY)?,
         n => return Err(not_image(&format!("{n} channels"))),
     };
-    let eight = match grey.depth() {
-        CV_8U => grey,
+    match grey.depth() {
+        CV_8U => Ok(grey),
         CV_16U => {
             let mut out = Mat::default();
             grey.convert_to(&mut out, CV_8U, 1.0 / 257.0, 0.0)?;
-            out
+            Ok(out)
         }
-        d => {
-            return Err(not_image(&format!(
-                "unsupported pixel depth (OpenCV type {d})"
-            )));
-        }
-    };
-    mat_to_gray(&eight)
+        d => Err(not_image(&format!(
+            "unsupported pixel depth (OpenCV type {d})"
+        ))),
+    }
 }
 
 fn convert(mat: &Mat, code: i32) -> Result<Mat> {

@@ -22,6 +22,15 @@ pub enum CandidateError {
         /// Why (empty file, unknown format, unsupported depth).
         reason: String,
     },
+    /// The file is not a video OpenCV's videoio can read, or a frame of it
+    /// failed to decode.
+    #[error("{}: not a readable video ({reason})", path.display())]
+    NotAVideo {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
     /// The image is not the size of the config's camera.
     #[error("{}: image is {width}x{height}, but the camera (`camera.width` x `camera.height`) is {expected_width}x{expected_height}", path.display())]
     WrongSize {

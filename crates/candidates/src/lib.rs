@@ -32,6 +32,8 @@ mod error;
 mod features;
 mod mser;
 pub mod params;
+mod roi;
+mod video;
 
 pub use annotate::write_annotated;
 pub use decode::{decode_image, encode_png, read_image};
@@ -39,6 +41,8 @@ pub use error::{CandidateError, Result};
 pub use itertag_core::Candidate;
 pub use mser::bare_default_mser;
 pub use params::{CandidateParams, ExpectedMarkSize, NestChoice};
+pub use roi::Roi;
+pub use video::{MAX_FAILED_FRAMES, VideoReader};
 
 use itertag_core::{Appearance, Constellation, GrayView};
 
@@ -81,6 +85,16 @@ impl CandidateDetector {
         (2.0 * (self.expected.max_diameter_px + 8.0))
             .ceil()
             .max(16.0) as usize
+    }
+
+    /// How far beyond a window MSER sees in
+    /// [`detect_in_windows`](Self::detect_in_windows): the nearest mark's
+    /// diameter with its halo, so that a mark region in the window and
+    /// the larger regions MSER compares it with are seen whole (half of
+    /// [`band_overlap_px`](Self::band_overlap_px): a window is placed
+    /// around a mark, where a band's cut falls anywhere).
+    pub fn window_overlap_px(&self) -> usize {
+        (0.5 * self.expected.max_diameter_px + 8.0).ceil().max(8.0) as usize
     }
 
     /// The settings in use.
@@ -129,7 +143,6 @@ impl CandidateDetector {
         threads: usize,
         deadline: Option<std::time::Instant>,
     ) -> Result<Option<Vec<Candidate>>> {
-        let over = || deadline.is_some_and(|d| std::time::Instant::now() >= d);
         let image = image.into();
         if image.width() < 3 || image.height() < 3 {
             return Ok(Some(Vec::new()));
@@ -139,7 +152,7 @@ impl CandidateDetector {
         } else {
             threads
         };
-        let mut regions = mser::regions(
+        let regions = mser::regions(
             image,
             self.expected.appearance,
             &self.params,
@@ -148,6 +161,57 @@ impl CandidateDetector {
             self.band_overlap_px(),
             threads,
         )?;
+        Ok(self.from_regions(image, regions, deadline))
+    }
+
+    /// The candidates inside `windows` only: MSER runs on each window
+    /// (merged where windows overlap or touch, clipped to the image)
+    /// widened by [`window_overlap_px`](Self::window_overlap_px) on every side
+    /// inside the image, and keeps the regions whose bounding box centres
+    /// lie in the window and that stay clear of the widened edges, as the
+    /// bands of a full frame do. The smoothing is the whole frame's (its
+    /// noise estimated over the whole frame, the blur reading pixels
+    /// across the windows' edges), and features are computed on the whole
+    /// frame (`centroid_x`/`centroid_y` normalised by its size): a mark
+    /// inside a window gets the candidate a full-frame detection gives it
+    /// (bar MSER's stability, which a region's surroundings beyond the
+    /// widened window may change). Returns the candidates and the windows
+    /// searched (disjoint), or `None` once `deadline` has passed. For
+    /// tracking, where a previous frame says where the marks will be.
+    pub fn detect_in_windows<'a>(
+        &self,
+        image: impl Into<GrayView<'a>>,
+        windows: &[Roi],
+        deadline: Option<std::time::Instant>,
+    ) -> Result<Option<(Vec<Candidate>, Vec<Roi>)>> {
+        let image = image.into();
+        let searched = Roi::merged(windows, image.width(), image.height());
+        if image.width() < 3 || image.height() < 3 || searched.is_empty() {
+            return Ok(Some((Vec::new(), searched)));
+        }
+        let regions = mser::window_regions(
+            image,
+            self.expected.appearance,
+            &self.params,
+            self.area_limits_px,
+            self.smoothing_sigma_px(image),
+            self.window_overlap_px(),
+            &searched,
+        )?;
+        Ok(self
+            .from_regions(image, regions, deadline)
+            .map(|c| (c, searched)))
+    }
+
+    /// One candidate per nest of `regions` (see below), described on
+    /// `image`; `None` once `deadline` has passed.
+    fn from_regions(
+        &self,
+        image: GrayView<'_>,
+        mut regions: Vec<mser::Region>,
+        deadline: Option<std::time::Instant>,
+    ) -> Option<Vec<Candidate>> {
+        let over = || deadline.is_some_and(|d| std::time::Instant::now() >= d);
         // Overlapping sets ("nests"): regions of one pass are nested or
         // disjoint, so visiting them by increasing area, a region either
         // touches no earlier one (it starts a nest), lies over the regions
@@ -243,7 +307,7 @@ impl CandidateDetector {
         let mut out = Vec::with_capacity(nests.len());
         for nest in &nests {
             if over() {
-                return Ok(None);
+                return None;
             }
             let chosen = match self.params.nest_choice {
                 NestChoice::Smallest => nest[0],
@@ -266,6 +330,6 @@ impl CandidateDetector {
                 self.expected.mark_area_range_px(),
             ));
         }
-        Ok(Some(out))
+        Some(out)
     }
 }

@@ -9,6 +9,7 @@ use opencv::prelude::*;
 use crate::decode::gray_to_mat;
 use crate::error::Result;
 use crate::params::CandidateParams;
+use crate::roi::Roi;
 
 /// One MSER region: its pixels `(x, y)`.
 pub(crate) type Region = Vec<(i32, i32)>;
@@ -61,6 +62,107 @@ pub(crate) fn regions(
         Some(m) => run_bands(m, &bands, params, area_limits, threads),
         None => run_bands(&mat, &bands, params, area_limits, threads),
     }
+}
+
+/// As [`regions`], but MSER runs only on each of `owned` (disjoint
+/// windows) widened by `overlap_px` on every side inside the image; a
+/// window gives the regions whose bounding-box centre lies in it and that
+/// do not reach a widened edge inside the image. The blur of each widened
+/// window reads the pixels beyond it (OpenCV filters a sub-matrix with its
+/// parent's pixels), so it equals the whole frame's blur there.
+pub(crate) fn window_regions(
+    image: GrayView<'_>,
+    appearance: Appearance,
+    params: &CandidateParams,
+    area_limits: (i32, i32),
+    smoothing_sigma_px: f64,
+    overlap_px: usize,
+    owned: &[Roi],
+) -> Result<Vec<Region>> {
+    let inverted;
+    let source = match appearance {
+        Appearance::Bright => image,
+        Appearance::Dark => {
+            let pixels = image.rows().flatten().map(|&p| 255 - p).collect();
+            inverted = GrayImage::new(image.width(), image.height(), pixels)
+                .expect("same size as the original");
+            inverted.view()
+        }
+    };
+    let mat = gray_to_mat(source)?;
+    let (width, height) = (image.width(), image.height());
+    let mut out = Vec::new();
+    for own in owned {
+        let seen = Roi {
+            x0: own.x0.saturating_sub(overlap_px),
+            y0: own.y0.saturating_sub(overlap_px),
+            x1: (own.x1 + overlap_px).min(width),
+            y1: (own.y1 + overlap_px).min(height),
+        };
+        let rect = Rect::new(
+            seen.x0 as i32,
+            seen.y0 as i32,
+            seen.width() as i32,
+            seen.height() as i32,
+        );
+        let roi = Mat::roi(&mat, rect)?;
+        let regions = if smoothing_sigma_px > 0.05 {
+            let mut smoothed = Mat::default();
+            imgproc::gaussian_blur(
+                &roi,
+                &mut smoothed,
+                Size::new(0, 0),
+                smoothing_sigma_px,
+                smoothing_sigma_px,
+                opencv::core::BORDER_REPLICATE,
+            )?;
+            mser_regions(&smoothed, params, area_limits)?
+        } else {
+            mser_regions(&roi, params, area_limits)?
+        };
+        let (ox, oy) = (seen.x0 as i32, seen.y0 as i32);
+        let m = EDGE_MARGIN_ROWS;
+        for (r, b) in regions {
+            let (left, top) = (b.x + ox, b.y + oy);
+            let (right, bottom) = (left + b.width - 1, top + b.height - 1);
+            let (cx, cy) = ((left + right) / 2, (top + bottom) / 2);
+            let owned = (own.x0 as i32..own.x1 as i32).contains(&cx)
+                && (own.y0 as i32..own.y1 as i32).contains(&cy);
+            let cut = (seen.x0 > 0 && left < ox + m)
+                || (seen.y0 > 0 && top < oy + m)
+                || (seen.x1 < width && right >= seen.x1 as i32 - m)
+                || (seen.y1 < height && bottom >= seen.y1 as i32 - m);
+            if owned && !cut {
+                out.push(r.iter().map(|p| (p.x + ox, p.y + oy)).collect());
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// OpenCV MSER (the one polarity) on `input`: each region's points and
+/// bounding box, in `input`'s coordinates.
+fn mser_regions(
+    input: &impl opencv::core::ToInputArray,
+    params: &CandidateParams,
+    area_limits: (i32, i32),
+) -> Result<Vec<(Vector<Point>, Rect)>> {
+    let mut mser = MSER::create(
+        params.mser_delta,
+        area_limits.0,
+        area_limits.1,
+        params.mser_max_variation,
+        params.mser_min_diversity,
+        200,
+        1.01,
+        0.003,
+        5,
+    )?;
+    mser.set_pass2_only(true)?;
+    let mut msers = Vector::<Vector<Point>>::new();
+    let mut boxes = Vector::<Rect>::new();
+    mser.detect_regions(input, &mut msers, &mut boxes)?;
+    Ok(msers.into_iter().zip(boxes).collect())
 }
 
 /// Runs [`band_regions`] on every band, up to `threads` at once; regions in
@@ -132,24 +234,10 @@ fn band_regions(
 ) -> Result<Vec<Region>> {
     let (y0, y1) = (band.seen.0 as i32, band.seen.1 as i32);
     let roi = Mat::roi(input, Rect::new(0, y0, input.cols(), y1 - y0))?;
-    let mut mser = MSER::create(
-        params.mser_delta,
-        area_limits.0,
-        area_limits.1,
-        params.mser_max_variation,
-        params.mser_min_diversity,
-        200,
-        1.01,
-        0.003,
-        5,
-    )?;
-    mser.set_pass2_only(true)?;
-    let mut msers = Vector::<Vector<Point>>::new();
-    let mut boxes = Vector::<Rect>::new();
-    mser.detect_regions(&roi, &mut msers, &mut boxes)?;
+    let regions = mser_regions(&roi, params, area_limits)?;
     let height = input.rows();
-    let mut out = Vec::with_capacity(msers.len());
-    for (r, b) in msers.iter().zip(boxes.iter()) {
+    let mut out = Vec::with_capacity(regions.len());
+    for (r, b) in regions {
         let (top, bottom) = (b.y + y0, b.y + y0 + b.height - 1);
         let centre = (top + bottom) / 2;
         let owned = centre >= band.own.0 as i32 && centre < band.own.1 as i32;

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use itertag_candidates::{
-    CandidateDetector, CandidateParams, NestChoice, decode_image, read_image,
+    CandidateDetector, CandidateParams, NestChoice, Roi, decode_image, read_image,
 };
 use itertag_core::{Constellation, GrayImage};
 use itertag_synth::{Renderer, SceneOptions};
@@ -439,4 +439,89 @@ fn specks_inside_one_mark_make_one_candidate_but_two_near_marks_make_two() {
             .collect();
         assert_eq!(disc.len(), 1, "disc at {x}: {near:?} of {found:?}");
     }
+}
+
+/// The committed real video frames (tests/fixtures/four_dots_video).
+fn video_frames() -> (Constellation, Vec<GrayImage>) {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/four_dots_video");
+    let c = Constellation::load(dir.join("constellation.json")).expect("config");
+    let mut names: Vec<PathBuf> = std::fs::read_dir(dir.join("frames"))
+        .expect("frames")
+        .map(|e| e.expect("entry").path())
+        .collect();
+    names.sort();
+    (
+        c,
+        names
+            .iter()
+            .map(|p| read_image(p).expect("frame"))
+            .collect(),
+    )
+}
+
+#[test]
+fn candidates_in_windows_are_the_full_frames_candidates_there() {
+    // Windows around every mark-sized candidate of the full frame (as a
+    // tracker puts them around predicted marks), some overlapping, some
+    // cut by the frame's edge: each window must give the full frame's
+    // candidates whose centres lie in it, with the same features.
+    let (video, frames) = video_frames();
+    let knuckle = config("knuckle");
+    let rendered = Renderer::new(&knuckle, 5).render(2, 2, &SceneOptions::default());
+    let mut cases: Vec<(Constellation, GrayImage)> =
+        frames.into_iter().map(|f| (video.clone(), f)).collect();
+    cases.push((
+        knuckle.clone(),
+        GrayImage::new(rendered.width, rendered.height, rendered.pixels.clone()).expect("img"),
+    ));
+    let (mut same, mut total) = (0usize, 0usize);
+    for (case, (c, image)) in cases.iter().enumerate() {
+        let detector = CandidateDetector::new(c, CandidateParams::default());
+        let full = detector.detect(image).expect("detect");
+        let half = 2.0 * detector.expected().max_diameter_px;
+        let windows: Vec<Roi> = full
+            .iter()
+            .step_by(3)
+            .map(|k| {
+                let (x, y) = (k.centre_px.x, k.centre_px.y);
+                Roi::around(
+                    x - half,
+                    y - half,
+                    x + half,
+                    y + half,
+                    image.width(),
+                    image.height(),
+                )
+            })
+            .collect();
+        let (found, searched) = detector
+            .detect_in_windows(image, &windows, None)
+            .expect("detect")
+            .expect("no deadline");
+        let inside = |k: &itertag_core::Candidate| {
+            searched
+                .iter()
+                .any(|r| r.contains(k.centre_px.x, k.centre_px.y))
+        };
+        let expected: Vec<_> = full.iter().filter(|k| inside(k)).cloned().collect();
+        assert!(
+            found.iter().all(inside),
+            "case {case}: a candidate outside the windows"
+        );
+        total += expected.len();
+        same += expected.iter().filter(|k| found.contains(k)).count();
+        assert!(
+            found.len() <= expected.len() + expected.len() / 10 + 1,
+            "case {case}: {} found in windows, {} in the full frame",
+            found.len(),
+            expected.len()
+        );
+    }
+    // MSER's stability may see a region's surroundings differently beyond
+    // the widened window: allow a few differences, not more.
+    assert!(total > 100, "{total} candidates in the windows");
+    assert!(
+        same as f64 >= 0.99 * total as f64,
+        "{same} of {total} full-frame candidates found the same in windows"
+    );
 }

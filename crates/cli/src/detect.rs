@@ -201,7 +201,7 @@ pub(crate) struct DetectArgs {
 const MAX_BUDGET_MS: f64 = 86_400_000.0;
 
 /// A positive number of milliseconds, at most [`MAX_BUDGET_MS`].
-fn positive_ms(s: &str) -> std::result::Result<f64, String> {
+pub(crate) fn positive_ms(s: &str) -> std::result::Result<f64, String> {
     match s.parse::<f64>() {
         Ok(v) if v.is_finite() && v > 0.0 && v <= MAX_BUDGET_MS => Ok(v),
         _ => Err(format!(

@@ -16,6 +16,7 @@ mod label;
 mod output;
 mod progress;
 mod synth;
+mod track;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
@@ -28,7 +29,7 @@ const EXIT_USAGE: i32 = 2;
 
 /// The commands of the main workflow, in the order a new part goes through them.
 const MAIN_WORKFLOW: &[&str] = &[
-    "camera", "lint", "synth", "label", "train", "detect", "evaluate",
+    "camera", "lint", "synth", "label", "train", "detect", "track", "evaluate",
 ];
 
 /// The commands that measure one stage alone (the paper's Tables II and III).
@@ -51,10 +52,10 @@ Every flag means the same in every command:
   --identifier FILE  a mark identifier, from `itertag train-identifier`
   --camera FILE      a camera calibration file (OpenCV FileStorage YAML/XML/JSON, ROS
                      camera_info YAML): train uses its camera instead of the config's;
-                     detect and evaluate check it is the model's (`itertag camera --help`)
+                     detect, track and evaluate check it is the model's (`itertag camera --help`)
   --out              the command's result: DIR where it is a set of files (synth: a
                      dataset, train: a model bundle, evaluate: a report), FILE where it
-                     is one file (detect, train-filter, train-identifier,
+                     is one file (detect, track, train-filter, train-identifier,
                      identification-report); checked before the work starts
                      (missing parent folders are created)
   --annotate DIR     a folder for annotated copies of the images
@@ -105,6 +106,7 @@ enum Command {
     Label(label::LabelArgs),
     Train(detect::TrainArgs),
     Detect(detect::DetectArgs),
+    Track(track::TrackArgs),
     Evaluate(evaluate::EvaluateArgs),
     Candidates(candidates::CandidatesArgs),
     CandidateReport(candidates::CandidateReportArgs),
@@ -240,6 +242,7 @@ fn main() {
         Command::Lint(args) => identify::run_lint(&args),
         Command::Train(args) => detect::run_train(&args),
         Command::Detect(args) => detect::run_detect(&args),
+        Command::Track(args) => track::run(&args),
         Command::Evaluate(args) => evaluate::run(&args),
         Command::Label(args) => label::run(&args),
     };

@@ -114,6 +114,27 @@ impl Pipeline {
         &self.bundle
     }
 
+    /// The candidate stage in use.
+    pub fn detector(&self) -> &CandidateDetector {
+        &self.detector
+    }
+
+    /// `Ok` when a frame has the size of the model's camera, else the
+    /// error message a result gives.
+    pub fn check_size(&self, image: GrayView<'_>) -> Result<(), String> {
+        let cam = &self.bundle.constellation.camera;
+        if image.width() == cam.width as usize && image.height() == cam.height as usize {
+            return Ok(());
+        }
+        Err(format!(
+            "image is {}x{} but the model's camera is {}x{}: use the camera the model was made for (no rescaling: it would change the intrinsics)",
+            image.width(),
+            image.height(),
+            cam.width,
+            cam.height
+        ))
+    }
+
     /// Candidates and filter scores of an image, with their times (ms).
     /// `threads`: as [`DetectOptions::threads`] (the result is the same for
     /// any count).
@@ -211,19 +232,11 @@ impl Pipeline {
     ) -> DetectionResult {
         let image = image.into();
         let t0 = Instant::now();
-        let cam = &self.bundle.constellation.camera;
-        if image.width() != cam.width as usize || image.height() != cam.height as usize {
+        if let Err(message) = self.check_size(image) {
             let timing = Timing {
                 total: ms(t0.elapsed()),
                 ..Timing::default()
             };
-            let message = format!(
-                "image is {}x{} but the model's camera is {}x{}: use the camera the model was made for (no rescaling: it would change the intrinsics)",
-                image.width(),
-                image.height(),
-                cam.width,
-                cam.height
-            );
             return DetectionResult::error(name, message, timing);
         }
         // A budget too long to add is no budget.
@@ -306,6 +319,7 @@ impl Pipeline {
         let identified = outcome.status == Status::Identified;
         DetectionResult {
             file: name.to_string(),
+            frame: None,
             status: outcome.status,
             error: None,
             markers,

@@ -7,6 +7,8 @@
 //!   of the stages), results as [`result`]'s typed [`DetectionResult`];
 //! - [`search`]: the hypothesis search (identifier, P3P search, the
 //!   uniqueness test);
+//! - [`track`]: [`Tracker`], a part followed through a video (the last
+//!   poses pick where to look; each frame is verified on its own);
 //! - [`verify`]: the verifier's steps and its explicit acceptance test;
 //! - [`train`]: a bundle trained from a labelled dataset, as one call;
 //! - [`wire`]: the detection result as the data contract's JSON object;
@@ -47,6 +49,7 @@ pub mod error;
 pub mod parallel;
 pub mod result;
 pub mod search;
+pub mod track;
 pub mod train;
 pub mod verify;
 pub mod wire;
@@ -56,3 +59,4 @@ pub use detect::{DetectOptions, Keep, NoObserver, Observer, Pipeline, Stage};
 pub use error::{PipelineError, Result};
 pub use result::{DetectionResult, Status};
 pub use search::Outcome;
+pub use track::{Prior, Tracker};

@@ -78,6 +78,8 @@ pub struct Timing {
 pub struct DetectionResult {
     /// The image, as given.
     pub file: String,
+    /// The frame's index in a tracked sequence (0-based), when tracked.
+    pub frame: Option<u64>,
     /// What happened.
     pub status: Status,
     /// What was wrong with the input (only with status `error`).
@@ -139,6 +141,7 @@ impl DetectionResult {
     pub fn error(file: &str, message: String, timing_ms: Timing) -> Self {
         DetectionResult {
             file: file.to_string(),
+            frame: None,
             status: Status::Error,
             error: Some(message),
             markers: Vec::new(),

@@ -63,6 +63,7 @@ use std::time::Instant;
 
 use nalgebra::{Isometry3, Point2, Point3};
 
+use itertag_candidates::Roi;
 use itertag_core::{Constellation, ScoredCandidate};
 use itertag_identification::Identifier;
 use itertag_pose::native_p3p::grunert;
@@ -305,6 +306,21 @@ pub fn identify(
     scored: &[ScoredCandidate],
     deadline: Option<Instant>,
 ) -> Outcome {
+    identify_within(c, params, identifier, scored, None, deadline)
+}
+
+/// [`identify`] on the candidates of a frame searched only in `searched`
+/// (disjoint windows: a tracked frame), when given: the acceptance test's
+/// candidate densities are then over the area searched
+/// ([`Background::within`]).
+pub fn identify_within(
+    c: &Constellation,
+    params: &VerifyParams,
+    identifier: &Identifier,
+    scored: &[ScoredCandidate],
+    searched: Option<&[Roi]>,
+    deadline: Option<Instant>,
+) -> Outcome {
     let mut outcome = Outcome::not_found();
     // Step 1: the kept candidates, best first.
     let mut kept: Vec<usize> = (0..scored.len()).filter(|&i| scored[i].kept).collect();
@@ -322,7 +338,10 @@ pub fn identify(
         identifier,
         scored,
         kept,
-        background: Background::new(c, scored),
+        background: match searched {
+            Some(rois) => Background::within(c, scored, rois),
+            None => Background::new(c, scored),
+        },
         deadline,
     };
     let mut findings = Findings::default();

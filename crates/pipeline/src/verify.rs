@@ -155,6 +155,9 @@ pub enum Method {
     Identifier,
     /// The P3P search over triples of kept candidates.
     P3pSearch,
+    /// Found by a [`crate::track::Tracker`] among the candidates of windows
+    /// around the marks its last frames predict (then verified as any).
+    Tracked,
 }
 
 impl Method {
@@ -163,6 +166,7 @@ impl Method {
         match self {
             Method::Identifier => "identifier",
             Method::P3pSearch => "p3p_search",
+            Method::Tracked => "tracked",
         }
     }
 }

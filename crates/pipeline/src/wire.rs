@@ -40,6 +40,9 @@ pub struct PoseJson {
 pub struct DetectionJson {
     /// The image, as given.
     pub file: String,
+    /// The frame's index in a tracked sequence (0-based; `itertag track`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frame: Option<u64>,
     /// What happened.
     pub status: Status,
     /// What was wrong with the input (only with status `error`).
@@ -65,7 +68,7 @@ pub struct DetectionJson {
     /// See [`DetectionResult::runner_up_false_alarm_bound`].
     #[serde(skip_serializing_if = "Option::is_none")]
     pub runner_up_false_alarm_bound: Option<f64>,
-    /// `identifier` or `p3p_search`.
+    /// `identifier`, `p3p_search` or `tracked`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub method: Option<&'static str>,
     /// See [`DetectionResult::pose_ambiguous`].
@@ -83,6 +86,7 @@ impl From<&DetectionResult> for DetectionJson {
     fn from(r: &DetectionResult) -> Self {
         DetectionJson {
             file: r.file.clone(),
+            frame: r.frame,
             status: r.status,
             error: r.error.clone(),
             markers: r

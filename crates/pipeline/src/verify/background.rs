@@ -3,6 +3,7 @@
 
 use nalgebra::{Isometry3, Point2};
 
+use itertag_candidates::Roi;
 use itertag_core::{Constellation, ScoredCandidate};
 
 use super::params::FOOTPRINT_MARGIN_DIAMETERS;
@@ -15,6 +16,9 @@ pub struct Background {
     /// Every candidate's centre and score, in candidate order.
     points: Vec<(Point2<f64>, f64)>,
     area_px: f64,
+    /// The windows the candidates were looked for in, when not the whole
+    /// image (a tracked frame).
+    searched: Option<Vec<Roi>>,
 }
 
 /// An image rectangle `[x0, x1] x [y0, y1]`, pixels.
@@ -53,6 +57,42 @@ impl Background {
                 .map(|c| (c.candidate.centre_px, c.score))
                 .collect(),
             area_px: f64::from(cam.width) * f64::from(cam.height),
+            searched: None,
+        }
+    }
+
+    /// From the scored candidates of a frame searched only in `searched`
+    /// (disjoint windows, as [`Roi::merged`] gives them): densities are
+    /// counts over the area searched, not over the image, so that a
+    /// tracked frame's test weighs chance agreement by what was seen.
+    pub fn within(
+        constellation: &Constellation,
+        candidates: &[ScoredCandidate],
+        searched: &[Roi],
+    ) -> Self {
+        let mut background = Background::new(constellation, candidates);
+        let area: usize = searched.iter().map(Roi::area).sum();
+        background.area_px = (area as f64).max(1.0);
+        background.searched = Some(searched.to_vec());
+        background
+    }
+
+    /// The part of `window` that was searched, pixels.
+    fn searched_area(&self, window: &Window) -> f64 {
+        match &self.searched {
+            None => window.area(),
+            Some(rois) => rois
+                .iter()
+                .map(|r| {
+                    let w = Window {
+                        x0: window.x0.max(r.x0 as f64 - 0.5),
+                        y0: window.y0.max(r.y0 as f64 - 0.5),
+                        x1: window.x1.min(r.x1 as f64 - 0.5),
+                        y1: window.y1.min(r.y1 as f64 - 0.5),
+                    };
+                    w.area()
+                })
+                .sum(),
         }
     }
 
@@ -68,8 +108,9 @@ impl Background {
     /// crowd around a
     /// hypothesis (another part's marks, a dotted pattern) chance agreement
     /// is that much likelier than the image-wide density says.
+    /// (On a tracked frame, over the part of `window` searched.)
     pub fn density_near(&self, score: f64, window: &Window, exclude: &[usize]) -> f64 {
-        let area = window.area();
+        let area = self.searched_area(window);
         let global = self.density(score);
         if area < 1.0 {
             return global;

@@ -1,0 +1,256 @@
+//! `itertag track`: a part followed through the frames of a video.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use anyhow::Result;
+use clap::Args;
+use itertag_candidates::{VideoReader, read_image};
+use itertag_core::GrayImage;
+use itertag_pipeline::{DetectOptions, DetectionResult, Keep, Pipeline, Status, Tracker};
+
+use crate::detect::failure_line;
+use crate::output::{check_file, create_folder_for};
+use crate::progress::bar;
+
+/// Follow a part through a video: detect, identify and estimate the pose
+/// in every frame, using the last frames' poses to know where to look.
+///
+/// INPUT is a folder of frames (PNG, JPEG, TIFF, taken in the order of
+/// their paths in the folder, sub-folders included) or a video file read
+/// with OpenCV's videoio (e.g. AVI, MP4, MKV as Debian's OpenCV reads
+/// them). Prints (or writes with --out) one JSON object per frame (JSON
+/// Lines, the data contract's detection result) with its 0-based `frame`
+/// index; a video frame's `file` is `VIDEO#INDEX`.
+///
+/// After a frame is identified, a constant-velocity model predicts where
+/// each mark will be in the next one; the candidate stage runs only in
+/// windows around those places, and the normal identification runs on
+/// what it finds there, with every verification step and the uniqueness
+/// test computed on this frame's evidence alone: `"method": "tracked"`.
+/// The prediction never vouches for an answer (a wrong one can only make
+/// the windows miss). When the windows give nothing verified, or the
+/// answer's marks are not all inside them, the frame gets a full
+/// detection (method `identifier` or `p3p_search`), which also starts a
+/// new track. A frame that cannot be decoded gets an `error` line and
+/// tracking goes on; a frame of another size than the model's camera is
+/// an `error` too. Exit code 1 when any frame had status `error`.
+#[derive(Args)]
+#[command(
+    after_help = "Example:\n  itertag track --model models/four_dots frames/ --out track.jsonl --annotate annotated\n  itertag track --model models/four_dots run.avi --out track.jsonl\n  itertag track --model models/four_dots frames/ --full --out full.jsonl   # the baseline\n\nThe model is a bundle from `itertag train`."
+)]
+pub(crate) struct TrackArgs {
+    /// Model bundle folder (from `itertag train`).
+    #[arg(long, value_name = "DIR")]
+    model: PathBuf,
+    /// A folder of frames, or a video file.
+    #[arg(value_name = "FOLDER_OR_VIDEO")]
+    input: PathBuf,
+    /// Write the JSON Lines to this file (atomically, once every frame is
+    /// done) instead of standard output.
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+    /// Write an annotated copy of every frame (PNG) into this folder:
+    /// named by the frame's path in the input folder, or
+    /// frame_NNNNNN.png for a video.
+    #[arg(long, value_name = "DIR")]
+    annotate: Option<PathBuf>,
+    /// Detect every frame from scratch (no tracking): the baseline to
+    /// compare tracking with, in the same output format.
+    #[arg(long)]
+    full: bool,
+    /// The most a frame may take, ms (decoding excluded), the tracked
+    /// attempt and any full detection after it together: a frame still
+    /// searching ends as `rejected` with reason "time budget".
+    #[arg(long, value_name = "MS", value_parser = crate::detect::positive_ms)]
+    budget_ms: Option<f64>,
+    /// Camera calibration file to check the model against (as `itertag
+    /// detect --camera`).
+    #[arg(long, value_name = "FILE")]
+    camera: Option<PathBuf>,
+}
+
+/// Where the frames come from.
+enum Frames {
+    /// Image files, in order, with the annotated copy's name of each.
+    Files(Vec<(PathBuf, PathBuf)>),
+    /// A video file.
+    Video(VideoReader),
+}
+
+impl Frames {
+    fn open(input: &Path, annotate: Option<&Path>) -> Result<Self> {
+        if input.is_dir() {
+            let files = crate::inputs::expand(&[input.to_path_buf()], annotate)?;
+            return Ok(Frames::Files(
+                files
+                    .into_iter()
+                    .map(|f| {
+                        let name = f.relative.with_extension("png");
+                        (f.path, name)
+                    })
+                    .collect(),
+            ));
+        }
+        if !input.exists() {
+            crate::usage_error!("{}: no such file or folder", input.display());
+        }
+        Ok(Frames::Video(VideoReader::open(input)?))
+    }
+
+    fn len(&self) -> Option<usize> {
+        match self {
+            Frames::Files(f) => Some(f.len()),
+            Frames::Video(v) => v.frame_count(),
+        }
+    }
+}
+
+pub(crate) fn run(args: &TrackArgs) -> Result<()> {
+    if let Some(dir) = &args.annotate {
+        crate::inputs::check_annotate_folder(dir, std::slice::from_ref(&args.input))?;
+    }
+    if let Some(out) = &args.out {
+        check_file(out, "--out")?;
+    }
+    let bundle = crate::bundle::load(&args.model)?;
+    crate::camera::check_model_camera(args.camera.as_deref(), &bundle, &args.model)?;
+    let mut frames = Frames::open(&args.input, args.annotate.as_deref())?;
+    if let Some(dir) = &args.annotate {
+        let targets: Vec<PathBuf> = match &frames {
+            Frames::Files(f) => f.iter().map(|(_, name)| dir.join(name)).collect(),
+            Frames::Video(_) => Vec::new(),
+        };
+        create_folder_for(dir, "--annotate", &targets)?;
+    }
+    let pipeline = Pipeline::new(bundle);
+    let options = DetectOptions {
+        threads: 0,
+        budget: args
+            .budget_ms
+            .map(|ms| Duration::from_secs_f64(ms / 1000.0)),
+    };
+    let mut tracker = Tracker::new(&pipeline, options);
+    let progress = bar(frames.len().unwrap_or(0), "tracking");
+    let mut results: Vec<DetectionResult> = Vec::new();
+    let mut index = 0usize;
+    loop {
+        let (name, annotated, decoded) = match &mut frames {
+            Frames::Files(files) => {
+                let Some((path, rel)) = files.get(index) else {
+                    break;
+                };
+                let t0 = std::time::Instant::now();
+                let decoded = read_image(path).map_err(|e| e.to_string());
+                (
+                    path.display().to_string(),
+                    rel.clone(),
+                    (decoded, t0.elapsed()),
+                )
+            }
+            Frames::Video(video) => {
+                let t0 = std::time::Instant::now();
+                let Some(frame) = video.next_frame() else {
+                    break;
+                };
+                (
+                    format!("{}#{index}", video.path().display()),
+                    PathBuf::from(format!("frame_{index:06}.png")),
+                    (frame.map_err(|e| e.to_string()), t0.elapsed()),
+                )
+            }
+        };
+        let annotated = args.annotate.as_ref().map(|dir| dir.join(annotated));
+        let result = track_one(
+            &mut tracker,
+            &pipeline,
+            &name,
+            decoded,
+            annotated.as_deref(),
+            args.full,
+        );
+        results.push(result);
+        progress.inc(1);
+        index += 1;
+    }
+    progress.finish_and_clear();
+    let mut text = String::new();
+    for r in &results {
+        text.push_str(&r.to_json_line());
+        text.push('\n');
+    }
+    match &args.out {
+        Some(out) => itertag_core::io::write_atomic(out, text.as_bytes())?,
+        None => std::io::stdout().write_all(text.as_bytes())?,
+    }
+    summarise(&results)
+}
+
+/// One frame: tracked (or fully detected with `full`), annotated when
+/// asked.
+fn track_one(
+    tracker: &mut Tracker<'_>,
+    pipeline: &Pipeline,
+    name: &str,
+    (decoded, decode): (std::result::Result<GrayImage, String>, Duration),
+    annotated: Option<&Path>,
+    full: bool,
+) -> DetectionResult {
+    let decode_ms = decode.as_secs_f64() * 1000.0;
+    let image = match decoded {
+        Ok(image) => image,
+        Err(e) => return tracker.skip(name, e, decode_ms),
+    };
+    if full {
+        tracker.set_prior(None);
+    }
+    let mut keep = Keep::default();
+    let mut result = tracker.track_with(image.view(), name, &mut keep);
+    result.timing_ms.decode = decode_ms;
+    result.timing_ms.total += decode_ms;
+    if let Some(out) = annotated {
+        let marks: Vec<(f64, f64, bool)> = keep
+            .scored
+            .iter()
+            .map(|s| (s.candidate.centre_px.x, s.candidate.centre_px.y, s.kept))
+            .collect();
+        let c = &pipeline.bundle().constellation;
+        if let Err(e) = itertag_eval::annotate::write_detection(out, &image, c, &result, &marks) {
+            eprintln!(
+                "warning: {}: cannot write annotated image: {e}",
+                out.display()
+            );
+        }
+    }
+    result
+}
+
+/// The counts on stderr; an error when any frame failed.
+fn summarise(results: &[DetectionResult]) -> Result<()> {
+    for r in results.iter().filter(|r| r.status == Status::Error) {
+        eprintln!("{}", failure_line(&r.file, r.error.as_deref()));
+    }
+    let count = |s: Status| results.iter().filter(|r| r.status == s).count();
+    let tracked = results
+        .iter()
+        .filter(|r| r.method.is_some_and(|m| m.as_str() == "tracked"))
+        .count();
+    eprintln!(
+        "{} frames: {} identified ({} tracked), {} rejected, {} not found, {} errors",
+        results.len(),
+        count(Status::Identified),
+        tracked,
+        count(Status::Rejected),
+        count(Status::NotFound),
+        count(Status::Error)
+    );
+    if count(Status::Error) > 0 {
+        anyhow::bail!(
+            "{} of {} frames could not be processed (status \"error\", named above)",
+            count(Status::Error),
+            results.len()
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,347 @@
+//! Tracking a part across the frames of a video: the last verified poses
+//! say where to look, never what the answer is.
+//!
+//! After a frame is identified, a constant-velocity model (the last two
+//! verified poses' relative motion applied once more, or the last pose
+//! when only one is known) predicts the part's pose in the next frame. The
+//! candidate stage then runs only in windows around the predicted marks
+//! ([`CandidateDetector::detect_in_windows`]), the filter scores those
+//! candidates, and the normal hypothesis search runs on them
+//! ([`crate::search::identify_within`]): the identifier, the P3P search,
+//! every verification step and the uniqueness test, with the acceptance
+//! test's candidate densities counted over the area searched. The
+//! prediction is never a hypothesis and never evidence: it picks pixels to
+//! look at; which mark is which, and whether to believe it, come from this
+//! frame alone. So a wrong prior can only hide marks (the frame is then
+//! not identified in the windows) or put the windows on other marks,
+//! which must verify on their own.
+//!
+//! A tracked answer is accepted only when every mark its pose expects on
+//! the image lies, with its gathering circle, inside the searched windows
+//! (so the verifier saw every place it looked for a candidate); otherwise,
+//! and whenever the windows give no identification, the frame gets a full
+//! detection ([`Pipeline::detect_with`]), which also starts a new track. A
+//! frame not identified ends the track; a frame that failed to decode
+//! leaves it (the next prediction spans the gap).
+//!
+//! Adding the prior as evidence (a pose hypothesis of its own) would need
+//! a null-data calibration showing the false-alarm bound still holds; it
+//! is not done.
+
+use std::path::Path;
+use std::time::Instant;
+
+use nalgebra::Isometry3;
+
+use itertag_candidates::{Roi, read_image};
+use itertag_core::GrayView;
+
+use crate::detect::{DetectOptions, NoObserver, Observer, Pipeline, Stage};
+use crate::result::{DetectionResult, Status, Timing};
+use crate::search::{Outcome, identify_within, ms};
+use crate::verify::Method;
+
+/// The smallest margin around a predicted mark's disc, pixels: what a
+/// constant-velocity prediction misses by on a slow sequence (on the real
+/// 4-dot video's development half, 95% of predictions of the labelled
+/// centres are within 1.0 px and 99% within 3.2 px; the rest are jumps a
+/// full detection picks up).
+pub const MIN_MARGIN_PX: f64 = 6.0;
+
+/// The margin's share of a mark's predicted motion since the last frame:
+/// a faster mark is predicted less well.
+pub const MARGIN_PER_MOTION: f64 = 1.0;
+
+/// Each window's half-size beyond the margin and the gathering radius, in
+/// the mark's projected diameters: the disc (the candidate stage sees
+/// beyond the window by about a diameter more, for MSER's comparisons and
+/// the features' surrounding ring).
+pub const WINDOW_DIAMETERS: f64 = 0.5;
+
+/// Frames of gap (failed decodes) past which a track is dropped.
+pub const MAX_GAP_FRAMES: u64 = 2;
+
+/// What a tracker knows of the part: its last verified pose and motion.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Prior {
+    /// The last verified object-to-camera pose.
+    pub pose: Isometry3<f64>,
+    /// The camera-frame motion from the frame before it to it (`pose =
+    /// velocity * previous`), when both were verified in a row.
+    pub velocity: Option<Isometry3<f64>>,
+    /// Frames since `pose` was verified (1 for the next frame).
+    pub age: u64,
+}
+
+impl Prior {
+    /// A prior of one pose, for the next frame, without motion.
+    pub fn at(pose: Isometry3<f64>) -> Self {
+        Prior {
+            pose,
+            velocity: None,
+            age: 1,
+        }
+    }
+
+    /// The predicted pose: the motion applied `age` times.
+    pub fn predicted(&self) -> Isometry3<f64> {
+        let mut pose = self.pose;
+        if let Some(v) = self.velocity {
+            for _ in 0..self.age {
+                pose = v * pose;
+            }
+        }
+        pose
+    }
+}
+
+/// Follows one part through a sequence of frames (see the module docs).
+/// Holds the model by reference; one tracker per video stream.
+#[derive(Debug)]
+pub struct Tracker<'p> {
+    pipeline: &'p Pipeline,
+    options: DetectOptions,
+    prior: Option<Prior>,
+    frame: u64,
+}
+
+impl<'p> Tracker<'p> {
+    /// A tracker of `pipeline`'s part, each frame detected with `options`
+    /// (threads, time budget: the budget covers the tracked attempt and
+    /// the full detection after it).
+    pub fn new(pipeline: &'p Pipeline, options: DetectOptions) -> Self {
+        Tracker {
+            pipeline,
+            options,
+            prior: None,
+            frame: 0,
+        }
+    }
+
+    /// What the next frame will be predicted from, if anything.
+    pub fn prior(&self) -> Option<&Prior> {
+        self.prior.as_ref()
+    }
+
+    /// Replaces what the next frame is predicted from (`None`: the next
+    /// frame gets a full detection). The prior only places the windows:
+    /// a wrong one costs time, never a wrong answer.
+    pub fn set_prior(&mut self, prior: Option<Prior>) {
+        self.prior = prior;
+    }
+
+    /// The index (0-based) the next frame will get.
+    pub fn next_frame(&self) -> u64 {
+        self.frame
+    }
+
+    /// Forgets the part and restarts the frame count (a new sequence).
+    pub fn reset(&mut self) {
+        self.prior = None;
+        self.frame = 0;
+    }
+
+    /// Reads, decodes and tracks the next frame from a file; a file that
+    /// cannot be read gives status `error` (with the frame index) and the
+    /// track goes on past it.
+    pub fn track_file(&mut self, path: &Path, name: &str) -> DetectionResult {
+        let t0 = Instant::now();
+        match read_image(path) {
+            Ok(image) => {
+                let decode = ms(t0.elapsed());
+                let mut result = self.track(image.view(), name);
+                result.timing_ms.decode = decode;
+                result.timing_ms.total += decode;
+                result
+            }
+            Err(e) => self.skip(name, e.to_string(), ms(t0.elapsed())),
+        }
+    }
+
+    /// Records a frame that could not be decoded: an `error` result with
+    /// its index; the track spans it (dropped after [`MAX_GAP_FRAMES`]).
+    pub fn skip(&mut self, name: &str, message: String, decode_ms: f64) -> DetectionResult {
+        let timing = Timing {
+            decode: decode_ms,
+            total: decode_ms,
+            ..Timing::default()
+        };
+        let mut result = DetectionResult::error(name, message, timing);
+        result.frame = Some(self.frame);
+        self.frame += 1;
+        if let Some(p) = &mut self.prior {
+            p.age += 1;
+            if p.age > MAX_GAP_FRAMES + 1 {
+                self.prior = None;
+            }
+        }
+        result
+    }
+
+    /// Tracks the next frame (see the module docs). Never fails: a frame
+    /// of the wrong size gives status `error` and ends the track.
+    pub fn track<'a>(&mut self, image: impl Into<GrayView<'a>>, name: &str) -> DetectionResult {
+        self.track_with(image, name, &mut NoObserver)
+    }
+
+    /// [`Tracker::track`] with an observer (each stage's time, the scored
+    /// candidates of the attempt that gave the result).
+    pub fn track_with<'a>(
+        &mut self,
+        image: impl Into<GrayView<'a>>,
+        name: &str,
+        observer: &mut impl Observer,
+    ) -> DetectionResult {
+        let image = image.into();
+        let t0 = Instant::now();
+        let deadline = self.options.budget.and_then(|b| t0.checked_add(b));
+        let tracked = match (&self.prior, self.pipeline.check_size(image)) {
+            (Some(prior), Ok(())) => self.attempt(image, name, prior, deadline, t0, observer),
+            _ => None,
+        };
+        let mut result = match tracked {
+            Some(r) => r,
+            None => {
+                let options = DetectOptions {
+                    threads: self.options.threads,
+                    budget: deadline.map(|d| d.saturating_duration_since(t0)),
+                };
+                let spent = ms(t0.elapsed());
+                let mut r = self.pipeline.detect_with(image, name, &options, observer);
+                r.timing_ms.total += spent;
+                r
+            }
+        };
+        result.frame = Some(self.frame);
+        self.frame += 1;
+        self.prior = match (&result.status, &result.pose) {
+            (Status::Identified, Some(p)) => {
+                let velocity = self
+                    .prior
+                    .as_ref()
+                    .filter(|q| q.age == 1)
+                    .map(|q| p.object_to_camera * q.pose.inverse());
+                Some(Prior {
+                    pose: p.object_to_camera,
+                    velocity,
+                    age: 1,
+                })
+            }
+            _ => None,
+        };
+        result
+    }
+
+    /// The windows' attempt: an identified result when the prior's
+    /// windows gave one that verified and that they contain, else `None`.
+    fn attempt(
+        &self,
+        image: GrayView<'_>,
+        name: &str,
+        prior: &Prior,
+        deadline: Option<Instant>,
+        t0: Instant,
+        observer: &mut impl Observer,
+    ) -> Option<DetectionResult> {
+        let bundle = self.pipeline.bundle();
+        let c = &bundle.constellation;
+        let windows = self.windows(image, &prior.predicted(), prior);
+        if windows.len() < crate::verify::ANCHORS {
+            return None;
+        }
+        let (candidates, searched) = self
+            .pipeline
+            .detector()
+            .detect_in_windows(image, &windows, deadline)
+            .ok()??;
+        let t1 = Instant::now();
+        let scored = bundle.filter.score(candidates).ok()?;
+        let t2 = Instant::now();
+        let outcome = identify_within(
+            c,
+            &bundle.verification,
+            &bundle.identifier,
+            &scored,
+            Some(&searched),
+            deadline,
+        );
+        if outcome.status != Status::Identified || !self.covered(&outcome, &searched) {
+            return None;
+        }
+        let (t_cand, t_filter) = (ms(t1 - t0), ms(t2 - t1));
+        observer.stage_done(Stage::Candidates, t_cand);
+        observer.stage_done(Stage::Filter, t_filter);
+        observer.scored(&scored);
+        observer.stage_done(Stage::Identify, outcome.identify_ms);
+        observer.stage_done(Stage::Pose, outcome.pose_ms);
+        let mut result = self.pipeline.result(name, &scored, &outcome);
+        result.method = Some(Method::Tracked);
+        result.timing_ms = Timing {
+            decode: 0.0,
+            candidates: t_cand,
+            filter: t_filter,
+            identify: outcome.identify_ms,
+            pose: outcome.pose_ms,
+            total: ms(t0.elapsed()),
+        };
+        Some(result)
+    }
+
+    /// A window around each mark `predicted` expects facing the camera
+    /// near the image: its disc widened by [`WINDOW_DIAMETERS`] diameters
+    /// and a margin for the prediction's error.
+    fn windows(&self, image: GrayView<'_>, predicted: &Isometry3<f64>, prior: &Prior) -> Vec<Roi> {
+        let c = &self.pipeline.bundle().constellation;
+        let gates = &self.pipeline.bundle().verification.gates;
+        let last = c.expected_marks(&prior.pose);
+        c.expected_marks(predicted)
+            .iter()
+            .zip(&last)
+            .filter_map(|(e, l)| {
+                let q = e.facing_centre()?;
+                if e.camera_mm.z <= 0.0 {
+                    return None;
+                }
+                let motion = l.centre_px.map_or(0.0, |p| (q - p).norm());
+                let half = WINDOW_DIAMETERS * e.diameter_px
+                    + gates.gathering_radius(e.diameter_px)
+                    + MIN_MARGIN_PX.max(MARGIN_PER_MOTION * motion);
+                let roi = Roi::around(
+                    q.x - half,
+                    q.y - half,
+                    q.x + half,
+                    q.y + half,
+                    image.width(),
+                    image.height(),
+                );
+                (!roi.is_empty()).then_some(roi)
+            })
+            .collect()
+    }
+
+    /// Whether every mark the outcome's pose expects on the image lies,
+    /// with its gathering circle and disc, inside the searched windows.
+    fn covered(&self, outcome: &Outcome, searched: &[Roi]) -> bool {
+        let bundle = self.pipeline.bundle();
+        let c = &bundle.constellation;
+        let Some(v) = &outcome.verified else {
+            return false;
+        };
+        c.expected_marks(&v.object_to_camera).iter().all(|e| {
+            let Some(q) = e.visible_centre(c) else {
+                return true;
+            };
+            let r = 0.5 * e.diameter_px + bundle.verification.gates.gathering_radius(e.diameter_px);
+            // The circle's box, clipped to the image (the windows are).
+            let (w, h) = (
+                f64::from(c.camera.width) - 1.0,
+                f64::from(c.camera.height) - 1.0,
+            );
+            let (x0, y0) = ((q.x - r).max(0.0), (q.y - r).max(0.0));
+            let (x1, y1) = ((q.x + r).min(w), (q.y + r).min(h));
+            searched
+                .iter()
+                .any(|s| s.contains(x0, y0) && s.contains(x1, y1))
+        })
+    }
+}
