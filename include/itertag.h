@@ -57,6 +57,11 @@ typedef enum ItertagStatus {
 // An open model bundle (opaque). Safe to share between threads.
 typedef struct ItertagModel ItertagModel;
 
+// A tracker: one part followed through the frames of one video stream
+// (opaque; see [`itertag_tracker_create`]). Not for use by two threads at
+// once.
+typedef struct ItertagTracker ItertagTracker;
+
 // What a model says about itself.
 typedef struct ItertagModelInfo {
   // Width of the camera the model was made for; frames must match.
@@ -135,8 +140,9 @@ typedef struct ItertagResult {
   // For coplanar marks: the second planar pose also verifies (the pose,
   // not the ids, is ambiguous). False unless identified.
   bool pose_ambiguous;
-  // How the identification was found (`"identifier"` or
-  // `"p3p_search"`); NULL unless identified.
+  // How the identification was found (`"identifier"`, `"p3p_search"`,
+  // or `"tracked"` from [`itertag_tracker_track`]); NULL unless
+  // identified.
   const char *method;
   // Why the frame was rejected or not found; NULL otherwise.
   const char *reason;
@@ -216,6 +222,54 @@ enum ItertagCode itertag_detect(const struct ItertagModel *model,
 enum ItertagCode itertag_detect_file(const struct ItertagModel *model,
                                      const char *path,
                                      struct ItertagResult **out_result);
+
+// Creates a tracker of `model`'s part: each frame given to
+// [`itertag_tracker_track`] is looked for first around where the last
+// verified frames predict its marks (the prior never vouches for an
+// answer: every result is verified on its own frame), else detected in
+// full. All cores serve a frame's full detection; no time budget. On
+// success `*out_tracker` holds it (free it with
+// [`itertag_tracker_free`], before the model); on failure it is NULL.
+//
+// # Safety
+// `model` is NULL or a live model that outlives the tracker;
+// `out_tracker` is NULL or writable.
+enum ItertagCode itertag_tracker_create(const struct ItertagModel *model,
+                                        struct ItertagTracker **out_tracker);
+
+// Tracks the next frame of the tracker's stream: the frame as for
+// [`itertag_detect`] (8-bit greyscale, row `y` at `pixels + y * stride`,
+// the model's camera size, read in place). The result's `method` is
+// `"tracked"` when the frame was identified in the windows the prior
+// gave. A frame of the wrong size is an error (`ITERTAG_CODE_IMAGE`)
+// and ends the track; the next frame is then detected in full. On
+// success `*out_result` holds the result (free it with
+// [`itertag_result_free`]); on failure it is NULL.
+//
+// # Safety
+// `tracker` is NULL or a live tracker (whose model is live), not in use
+// by another thread; `pixels` as for [`itertag_detect`]; `out_result` is
+// NULL or writable.
+enum ItertagCode itertag_tracker_track(struct ItertagTracker *tracker,
+                                       const uint8_t *pixels,
+                                       int32_t width,
+                                       int32_t height,
+                                       int64_t stride,
+                                       struct ItertagResult **out_result);
+
+// Forgets the tracked part (the next frame is detected in full), as at
+// the start of a new stream. NULL is ignored.
+//
+// # Safety
+// `tracker` is NULL or a live tracker not in use by another thread.
+void itertag_tracker_reset(struct ItertagTracker *tracker);
+
+// Frees a tracker (not its model). NULL is ignored.
+//
+// # Safety
+// `tracker` is NULL or a tracker from [`itertag_tracker_create`] not yet
+// freed.
+void itertag_tracker_free(struct ItertagTracker *tracker);
 
 // Frees a result; NULL is ignored.
 //

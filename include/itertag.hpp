@@ -218,6 +218,53 @@ private:
     ItertagModel* raw_ = nullptr;
 };
 
+/// Follows one part through the frames of one video stream (move-only;
+/// frees itself). The model must outlive it. track() is not for two
+/// threads at once; use one Tracker per stream. Every result is verified
+/// on its own frame: the last frames' poses only say where to look first
+/// (`method() == "tracked"` when that was enough).
+class Tracker {
+public:
+    explicit Tracker(const Model& model) {
+        detail::check(itertag_tracker_create(model.raw(), &raw_));
+    }
+    Tracker(Tracker&& other) noexcept : raw_(std::exchange(other.raw_, nullptr)) {}
+    Tracker& operator=(Tracker&& other) noexcept {
+        if (this != &other) {
+            itertag_tracker_free(raw_);
+            raw_ = std::exchange(other.raw_, nullptr);
+        }
+        return *this;
+    }
+    Tracker(const Tracker&) = delete;
+    Tracker& operator=(const Tracker&) = delete;
+    ~Tracker() { itertag_tracker_free(raw_); }
+
+    /// Tracks the next 8-bit greyscale frame, row y at pixels + y * stride.
+    Result track(const std::uint8_t* pixels, int width, int height, std::ptrdiff_t stride) {
+        ItertagResult* out = nullptr;
+        detail::check(itertag_tracker_track(raw_, pixels, width, height,
+                                            static_cast<std::int64_t>(stride), &out));
+        return Result(out);
+    }
+#ifdef ITERTAG_HPP_OPENCV
+    /// Tracks the next frame, an 8-bit single-channel Mat (ROIs read in place).
+    Result track(const cv::Mat& image) {
+        if (image.empty() || image.type() != CV_8UC1 || image.dims != 2) {
+            throw Error(ITERTAG_CODE_INVALID_ARGUMENT,
+                        "itertag::Tracker::track: expected a non-empty 2-D CV_8UC1 cv::Mat");
+        }
+        return track(image.ptr<std::uint8_t>(0), image.cols, image.rows,
+                     static_cast<std::ptrdiff_t>(image.step[0]));
+    }
+#endif
+    /// Forgets the part: the next frame is detected in full (a new stream).
+    void reset() noexcept { itertag_tracker_reset(raw_); }
+
+private:
+    ItertagTracker* raw_ = nullptr;
+};
+
 /// The library's version string.
 inline std::string version() { return itertag_version(); }
 

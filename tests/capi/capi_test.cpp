@@ -167,6 +167,53 @@ int main(int argc, char** argv) {
         expect(e.code() == ITERTAG_CODE_INVALID_ARGUMENT, "C++: colour Mat is an invalid argument");
     }
 
+    // The tracker: the first frame is detected in full, the same frame
+    // again is found in the windows its pose predicts ("tracked") with the
+    // same ids; a frame of the wrong size is an error and ends the track;
+    // reset() forgets the part.
+    {
+        itertag::Tracker tracker(cpp_model);
+        const itertag::Result first = tracker.track(contiguous);
+        expect(first.identified() && first.method() != "tracked", "tracker: first frame in full");
+        const itertag::Result again = tracker.track(contiguous);
+        expect(again.identified() && again.method() == "tracked",
+               "tracker: the same frame again is tracked (method " + again.method() + ")");
+        std::vector<int> ids_first, ids_again;
+        for (const auto& m : first.markers()) ids_first.push_back(static_cast<int>(m.id));
+        for (const auto& m : again.markers()) ids_again.push_back(static_cast<int>(m.id));
+        expect(ids_first == ids_again, "tracker: the tracked frame has the full detection's ids");
+        try {
+            tracker.track(cv::Mat(h / 2, w / 2, CV_8UC1, cv::Scalar(0)));
+            expect(false, "tracker: a frame of the wrong size throws");
+        } catch (const itertag::Error& e) {
+            expect(e.code() == ITERTAG_CODE_IMAGE, "tracker: wrong size is an image error");
+        }
+        const itertag::Result after = tracker.track(contiguous);
+        expect(after.identified() && after.method() != "tracked",
+               "tracker: after a failed frame, a full detection");
+        tracker.reset();
+        expect(tracker.track(contiguous).method() != "tracked", "tracker: reset forgets the part");
+        ItertagTracker* raw = nullptr;
+        expect(itertag_tracker_create(nullptr, &raw) == ITERTAG_CODE_NULL_ARGUMENT && raw == nullptr,
+               "tracker: NULL model");
+        expect(itertag_tracker_create(model, nullptr) == ITERTAG_CODE_NULL_ARGUMENT,
+               "tracker: NULL out_tracker");
+        expect(itertag_tracker_create(model, &raw) == ITERTAG_CODE_OK && raw != nullptr,
+               "tracker: created");
+        expect(itertag_tracker_track(raw, nullptr, w, h, w, &result) == ITERTAG_CODE_NULL_ARGUMENT &&
+                   result == nullptr,
+               "tracker: NULL pixels");
+        expect(itertag_tracker_track(nullptr, contiguous.data, w, h, w, &result) ==
+                   ITERTAG_CODE_NULL_ARGUMENT,
+               "tracker: NULL tracker");
+        expect(itertag_tracker_track(raw, contiguous.data, w, h, w, nullptr) ==
+                   ITERTAG_CODE_NULL_ARGUMENT,
+               "tracker: NULL out_result");
+        itertag_tracker_free(raw);
+        itertag_tracker_free(nullptr);
+        itertag_tracker_reset(nullptr);
+    }
+
     // Messages are per thread: another thread's failure does not touch ours.
     expect(itertag_detect(model, image.data, 0, 0, 0, &result) == ITERTAG_CODE_INVALID_ARGUMENT,
            "prime an error");

@@ -37,7 +37,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::Path;
 
 use itertag_core::GrayView;
-use itertag_pipeline::{DetectionResult, ModelBundle, Pipeline, Status};
+use itertag_pipeline::{DetectOptions, DetectionResult, ModelBundle, Pipeline, Status, Tracker};
 
 /// What a call returned. `ITERTAG_CODE_OK` (0) is success; on any other
 /// code [`itertag_last_error`] says what went wrong.
@@ -161,8 +161,9 @@ pub struct ItertagResult {
     /// For coplanar marks: the second planar pose also verifies (the pose,
     /// not the ids, is ambiguous). False unless identified.
     pub pose_ambiguous: bool,
-    /// How the identification was found (`"identifier"` or
-    /// `"p3p_search"`); NULL unless identified.
+    /// How the identification was found (`"identifier"`, `"p3p_search"`,
+    /// or `"tracked"` from [`itertag_tracker_track`]); NULL unless
+    /// identified.
     pub method: *const c_char,
     /// Why the frame was rejected or not found; NULL otherwise.
     pub reason: *const c_char,
@@ -435,45 +436,65 @@ pub unsafe extern "C" fn itertag_detect(
         const F: &str = "itertag_detect";
         // SAFETY: the documented contracts of `model` and `out_result`.
         let model = unsafe { begin_detect(F, model, out_result) }?;
-        if pixels.is_null() {
-            return fail(ItertagCode::NullArgument, format!("{F}: `pixels` is NULL"));
-        }
-        if width <= 0 || height <= 0 {
-            return fail(
-                ItertagCode::InvalidArgument,
-                format!("{F}: `width` and `height` must be at least 1, got {width} x {height}"),
-            );
-        }
-        if stride < i64::from(width) {
-            return fail(
-                ItertagCode::InvalidArgument,
-                format!("{F}: `stride` must be at least `width` ({width} bytes), got {stride}"),
-            );
-        }
-        let (w, h) = (width as usize, height as usize);
-        let Some(len) = usize::try_from(stride)
-            .ok()
-            .and_then(|s| (h - 1).checked_mul(s))
-            .and_then(|n| n.checked_add(w))
-            .filter(|&n| isize::try_from(n).is_ok())
-        else {
-            return fail(
-                ItertagCode::InvalidArgument,
-                format!(
-                    "{F}: a {width} x {height} frame with stride {stride} does not fit in memory"
-                ),
-            );
-        };
-        // SAFETY: the caller guarantees `len` readable bytes (documented).
-        let data = unsafe { std::slice::from_raw_parts(pixels, len) };
-        let view = GrayView::new(w, h, stride as usize, data).ok_or_else(|| Failure {
-            code: ItertagCode::InvalidArgument,
-            message: format!("{F}: bad frame geometry"),
-        })?;
+        // SAFETY: the documented contract of `pixels`.
+        let view = unsafe { frame_view(F, pixels, width, height, stride) }?;
         let detection = model.pipeline.detect_image(view, "");
         // SAFETY: `out_result` was checked by `begin_detect`.
         unsafe { *out_result = into_result(detection)? };
         Ok(())
+    })
+}
+
+/// Checks a frame's geometry and wraps its pixels as a view (see
+/// [`itertag_detect`]).
+///
+/// # Safety
+/// `pixels` is NULL or readable for `(height - 1) * stride + width` bytes
+/// for `'a`.
+unsafe fn frame_view<'a>(
+    func: &str,
+    pixels: *const u8,
+    width: i32,
+    height: i32,
+    stride: i64,
+) -> Result<GrayView<'a>, Failure> {
+    if pixels.is_null() {
+        return fail(
+            ItertagCode::NullArgument,
+            format!("{func}: `pixels` is NULL"),
+        );
+    }
+    if width <= 0 || height <= 0 {
+        return fail(
+            ItertagCode::InvalidArgument,
+            format!("{func}: `width` and `height` must be at least 1, got {width} x {height}"),
+        );
+    }
+    if stride < i64::from(width) {
+        return fail(
+            ItertagCode::InvalidArgument,
+            format!("{func}: `stride` must be at least `width` ({width} bytes), got {stride}"),
+        );
+    }
+    let (w, h) = (width as usize, height as usize);
+    let Some(len) = usize::try_from(stride)
+        .ok()
+        .and_then(|s| (h - 1).checked_mul(s))
+        .and_then(|n| n.checked_add(w))
+        .filter(|&n| isize::try_from(n).is_ok())
+    else {
+        return fail(
+            ItertagCode::InvalidArgument,
+            format!(
+                "{func}: a {width} x {height} frame with stride {stride} does not fit in memory"
+            ),
+        );
+    };
+    // SAFETY: the caller guarantees `len` readable bytes (documented).
+    let data = unsafe { std::slice::from_raw_parts(pixels, len) };
+    GrayView::new(w, h, stride as usize, data).ok_or_else(|| Failure {
+        code: ItertagCode::InvalidArgument,
+        message: format!("{func}: bad frame geometry"),
     })
 }
 
@@ -501,6 +522,124 @@ pub unsafe extern "C" fn itertag_detect_file(
         unsafe { *out_result = into_result(detection)? };
         Ok(())
     })
+}
+
+/// A tracker: one part followed through the frames of one video stream
+/// (opaque; see [`itertag_tracker_create`]). Not for use by two threads at
+/// once.
+pub struct ItertagTracker {
+    tracker: Tracker<'static>,
+}
+
+/// Creates a tracker of `model`'s part: each frame given to
+/// [`itertag_tracker_track`] is looked for first around where the last
+/// verified frames predict its marks (the prior never vouches for an
+/// answer: every result is verified on its own frame), else detected in
+/// full. All cores serve a frame's full detection; no time budget. On
+/// success `*out_tracker` holds it (free it with
+/// [`itertag_tracker_free`], before the model); on failure it is NULL.
+///
+/// # Safety
+/// `model` is NULL or a live model that outlives the tracker;
+/// `out_tracker` is NULL or writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn itertag_tracker_create(
+    model: *const ItertagModel,
+    out_tracker: *mut *mut ItertagTracker,
+) -> ItertagCode {
+    guard(|| {
+        const F: &str = "itertag_tracker_create";
+        if out_tracker.is_null() {
+            return fail(
+                ItertagCode::NullArgument,
+                format!("{F}: `out_tracker` is NULL"),
+            );
+        }
+        // SAFETY: checked non-NULL; writable by contract.
+        unsafe { *out_tracker = std::ptr::null_mut() };
+        if model.is_null() {
+            return fail(ItertagCode::NullArgument, format!("{F}: `model` is NULL"));
+        }
+        // SAFETY: a live model that outlives the tracker (documented): the
+        // 'static borrow is never used after `itertag_tracker_free`.
+        let pipeline: &'static Pipeline = unsafe { &(*model).pipeline };
+        let tracker = Tracker::new(pipeline, DetectOptions::default());
+        // SAFETY: checked non-NULL above.
+        unsafe { *out_tracker = Box::into_raw(Box::new(ItertagTracker { tracker })) };
+        Ok(())
+    })
+}
+
+/// Tracks the next frame of the tracker's stream: the frame as for
+/// [`itertag_detect`] (8-bit greyscale, row `y` at `pixels + y * stride`,
+/// the model's camera size, read in place). The result's `method` is
+/// `"tracked"` when the frame was identified in the windows the prior
+/// gave. A frame of the wrong size is an error (`ITERTAG_CODE_IMAGE`)
+/// and ends the track; the next frame is then detected in full. On
+/// success `*out_result` holds the result (free it with
+/// [`itertag_result_free`]); on failure it is NULL.
+///
+/// # Safety
+/// `tracker` is NULL or a live tracker (whose model is live), not in use
+/// by another thread; `pixels` as for [`itertag_detect`]; `out_result` is
+/// NULL or writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn itertag_tracker_track(
+    tracker: *mut ItertagTracker,
+    pixels: *const u8,
+    width: i32,
+    height: i32,
+    stride: i64,
+    out_result: *mut *mut ItertagResult,
+) -> ItertagCode {
+    guard(|| {
+        const F: &str = "itertag_tracker_track";
+        if out_result.is_null() {
+            return fail(
+                ItertagCode::NullArgument,
+                format!("{F}: `out_result` is NULL"),
+            );
+        }
+        // SAFETY: checked non-NULL; writable by contract.
+        unsafe { *out_result = std::ptr::null_mut() };
+        if tracker.is_null() {
+            return fail(ItertagCode::NullArgument, format!("{F}: `tracker` is NULL"));
+        }
+        // SAFETY: the documented contract of `pixels`.
+        let view = unsafe { frame_view(F, pixels, width, height, stride) }?;
+        // SAFETY: a live tracker used by this thread only (documented).
+        let tracker = unsafe { &mut (*tracker).tracker };
+        let detection = tracker.track(view, "");
+        // SAFETY: `out_result` was checked above.
+        unsafe { *out_result = into_result(detection)? };
+        Ok(())
+    })
+}
+
+/// Forgets the tracked part (the next frame is detected in full), as at
+/// the start of a new stream. NULL is ignored.
+///
+/// # Safety
+/// `tracker` is NULL or a live tracker not in use by another thread.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn itertag_tracker_reset(tracker: *mut ItertagTracker) {
+    if !tracker.is_null() {
+        // SAFETY: a live tracker (documented).
+        unsafe { (*tracker).tracker.reset() };
+    }
+}
+
+/// Frees a tracker (not its model). NULL is ignored.
+///
+/// # Safety
+/// `tracker` is NULL or a tracker from [`itertag_tracker_create`] not yet
+/// freed.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn itertag_tracker_free(tracker: *mut ItertagTracker) {
+    if !tracker.is_null() {
+        // SAFETY: from `Box::into_raw` in `itertag_tracker_create`, freed once.
+        drop(unsafe { Box::from_raw(tracker) });
+    }
 }
 
 /// The checks every detect call starts with: `out_result` is not NULL
