@@ -8,7 +8,7 @@ use anyhow::Result;
 use clap::Args;
 use itertag_candidates::{VideoReader, read_image};
 use itertag_core::GrayImage;
-use itertag_pipeline::{DetectOptions, DetectionResult, Keep, Pipeline, Status, Tracker};
+use itertag_pipeline::{DetectOptions, DetectionResult, Keep, Pipeline, Prior, Status, Tracker};
 
 use crate::detect::failure_line;
 use crate::output::{check_file, create_folder_for};
@@ -18,7 +18,9 @@ use crate::progress::bar;
 /// in every frame, using the last frames' poses to know where to look.
 ///
 /// INPUT is a folder of frames (PNG, JPEG, TIFF, taken in the order of
-/// their paths in the folder, sub-folders included) or a video file read
+/// their paths in the folder, sub-folders included), a dataset folder
+/// (itertag-dataset/1: its images in the order labels.json lists them),
+/// or a video file read
 /// with OpenCV's videoio (e.g. AVI, MP4, MKV as Debian's OpenCV reads
 /// them). Prints (or writes with --out) one JSON object per frame (JSON
 /// Lines, the data contract's detection result) with its 0-based `frame`
@@ -69,26 +71,63 @@ pub(crate) struct TrackArgs {
     /// detect --camera`).
     #[arg(long, value_name = "FILE")]
     camera: Option<PathBuf>,
+    /// Checks the tracked attempt on null data (frames without the
+    /// target, where any identification is a false one): every frame is
+    /// tried from K priors at poses drawn at random from the working range,
+    /// plus its labelled pose when INPUT is a dataset folder (so the
+    /// windows fall where the marks were, e.g. on frames with the marks
+    /// erased), and only the windows' attempt runs (no full detection, no
+    /// track carried). One line per attempt, with `"prior": "labelled"` or
+    /// `"random"`; `best_false_alarm_bound` is what scripts/calibration.py
+    /// compares with its promise.
+    #[arg(long, value_name = "K", conflicts_with_all = ["full", "annotate"])]
+    null_priors: Option<usize>,
+    /// Seed of --null-priors' random poses.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+/// One frame file: its path, its annotated copy's name, its labelled
+/// pose (a dataset's frame).
+struct FrameFile {
+    path: PathBuf,
+    annotated: PathBuf,
+    pose: Option<nalgebra::Isometry3<f64>>,
 }
 
 /// Where the frames come from.
 enum Frames {
-    /// Image files, in order, with the annotated copy's name of each.
-    Files(Vec<(PathBuf, PathBuf)>),
+    /// Image files, in order.
+    Files(Vec<FrameFile>),
     /// A video file.
     Video(VideoReader),
 }
 
 impl Frames {
     fn open(input: &Path, annotate: Option<&Path>) -> Result<Self> {
+        if input.join(itertag_core::dataset::LABELS_FILE).is_file() {
+            let dataset = itertag_core::Dataset::load(input)?;
+            return Ok(Frames::Files(
+                dataset
+                    .images
+                    .iter()
+                    .map(|l| FrameFile {
+                        path: dataset.image_path(l),
+                        annotated: Path::new(&l.file).with_extension("png"),
+                        pose: l.object_to_camera,
+                    })
+                    .collect(),
+            ));
+        }
         if input.is_dir() {
             let files = crate::inputs::expand(&[input.to_path_buf()], annotate)?;
             return Ok(Frames::Files(
                 files
                     .into_iter()
-                    .map(|f| {
-                        let name = f.relative.with_extension("png");
-                        (f.path, name)
+                    .map(|f| FrameFile {
+                        annotated: f.relative.with_extension("png"),
+                        path: f.path,
+                        pose: None,
                     })
                     .collect(),
             ));
@@ -119,7 +158,7 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
     let mut frames = Frames::open(&args.input, args.annotate.as_deref())?;
     if let Some(dir) = &args.annotate {
         let targets: Vec<PathBuf> = match &frames {
-            Frames::Files(f) => f.iter().map(|(_, name)| dir.join(name)).collect(),
+            Frames::Files(f) => f.iter().map(|f| dir.join(&f.annotated)).collect(),
             Frames::Video(_) => Vec::new(),
         };
         create_folder_for(dir, "--annotate", &targets)?;
@@ -134,18 +173,21 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
     let mut tracker = Tracker::new(&pipeline, options);
     let progress = bar(frames.len().unwrap_or(0), "tracking");
     let mut results: Vec<DetectionResult> = Vec::new();
+    let mut lines: Vec<String> = Vec::new();
     let mut index = 0usize;
     loop {
+        let mut pose = None;
         let (name, annotated, decoded) = match &mut frames {
             Frames::Files(files) => {
-                let Some((path, rel)) = files.get(index) else {
+                let Some(file) = files.get(index) else {
                     break;
                 };
+                pose = file.pose;
                 let t0 = std::time::Instant::now();
-                let decoded = read_image(path).map_err(|e| e.to_string());
+                let decoded = read_image(&file.path).map_err(|e| e.to_string());
                 (
-                    path.display().to_string(),
-                    rel.clone(),
+                    file.path.display().to_string(),
+                    file.annotated.clone(),
                     (decoded, t0.elapsed()),
                 )
             }
@@ -161,6 +203,21 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
                 )
             }
         };
+        if let Some(k) = args.null_priors {
+            let priors = null_priors(&pipeline, pose, k, args.seed, index as u64);
+            for (kind, prior) in priors {
+                let mut r = match &decoded.0 {
+                    Ok(image) => tracker.try_prior(image.view(), &name, &Prior::at(prior)),
+                    Err(e) => DetectionResult::error(&name, e.clone(), Default::default()),
+                };
+                r.frame = Some(index as u64);
+                lines.push(with_prior(&r, kind));
+                results.push(r);
+            }
+            progress.inc(1);
+            index += 1;
+            continue;
+        }
         let annotated = args.annotate.as_ref().map(|dir| dir.join(annotated));
         let result = track_one(
             &mut tracker,
@@ -170,14 +227,15 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
             annotated.as_deref(),
             args.full,
         );
+        lines.push(result.to_json_line());
         results.push(result);
         progress.inc(1);
         index += 1;
     }
     progress.finish_and_clear();
     let mut text = String::new();
-    for r in &results {
-        text.push_str(&r.to_json_line());
+    for line in &lines {
+        text.push_str(line);
         text.push('\n');
     }
     match &args.out {
@@ -185,6 +243,35 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
         None => std::io::stdout().write_all(text.as_bytes())?,
     }
     summarise(&results)
+}
+
+/// The priors of a frame under `--null-priors`: its labelled pose, when
+/// known, then `k` poses drawn from the working range (seeded by `seed`
+/// and the frame's index).
+fn null_priors(
+    pipeline: &Pipeline,
+    labelled: Option<nalgebra::Isometry3<f64>>,
+    k: usize,
+    seed: u64,
+    frame: u64,
+) -> Vec<(&'static str, nalgebra::Isometry3<f64>)> {
+    let range = &pipeline.bundle().constellation.working_range;
+    let mut rng = itertag_core::rng::Rng::for_stream(seed, frame);
+    labelled
+        .map(|p| ("labelled", p))
+        .into_iter()
+        .chain((0..k).map(|_| ("random", range.sample_object_to_camera(&mut rng))))
+        .collect()
+}
+
+/// The result's JSON line with the `prior` it was tried from.
+fn with_prior(r: &DetectionResult, kind: &str) -> String {
+    let mut value = serde_json::to_value(itertag_pipeline::wire::DetectionJson::from(r))
+        .unwrap_or_default();
+    if let Some(map) = value.as_object_mut() {
+        map.insert("prior".into(), kind.into());
+    }
+    value.to_string()
 }
 
 /// One frame: tracked (or fully detected with `full`), annotated when

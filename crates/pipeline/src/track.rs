@@ -58,6 +58,10 @@ pub const MARGIN_PER_MOTION: f64 = 1.0;
 /// the features' surrounding ring).
 pub const WINDOW_DIAMETERS: f64 = 0.5;
 
+/// The reason of a windows' identification refused because its pose
+/// expects a mark outside the windows ([`Tracker::try_prior`]).
+pub const OUTSIDE_WINDOWS: &str = "the answer expects marks outside the windows searched";
+
 /// Frames of gap (failed decodes) past which a track is dropped.
 pub const MAX_GAP_FRAMES: u64 = 2;
 
@@ -196,7 +200,10 @@ impl<'p> Tracker<'p> {
         let t0 = Instant::now();
         let deadline = self.options.budget.and_then(|b| t0.checked_add(b));
         let tracked = match (&self.prior, self.pipeline.check_size(image)) {
-            (Some(prior), Ok(())) => self.attempt(image, name, prior, deadline, t0, observer),
+            (Some(prior), Ok(())) => self
+                .attempt(image, name, prior, deadline, t0, observer)
+                .filter(|(_, accepted)| *accepted)
+                .map(|(r, _)| r),
             _ => None,
         };
         let mut result = match tracked {
@@ -232,8 +239,49 @@ impl<'p> Tracker<'p> {
         result
     }
 
-    /// The windows' attempt: an identified result when the prior's
-    /// windows gave one that verified and that they contain, else `None`.
+    /// The windows' attempt alone: what [`Tracker::track`] would make of
+    /// this frame from `prior` before any full detection (which does not
+    /// run), whatever its status; the tracker's own state is untouched.
+    /// For checking the tracked attempt's false-alarm bound on null data
+    /// (`itertag track --null-priors`): its `best_false_alarm_bound` is
+    /// the smallest bound any hypothesis in the windows reached. An
+    /// identification whose marks are not all inside the windows is
+    /// `rejected` here (`track` would detect the frame in full).
+    pub fn try_prior<'a>(
+        &self,
+        image: impl Into<GrayView<'a>>,
+        name: &str,
+        prior: &Prior,
+    ) -> DetectionResult {
+        let image = image.into();
+        let t0 = Instant::now();
+        let timing = |t0: Instant| Timing {
+            total: ms(t0.elapsed()),
+            ..Timing::default()
+        };
+        if let Err(message) = self.pipeline.check_size(image) {
+            return DetectionResult::error(name, message, timing(t0));
+        }
+        let deadline = self.options.budget.and_then(|b| t0.checked_add(b));
+        match self.attempt(image, name, prior, deadline, t0, &mut NoObserver) {
+            Some((r, _)) => r,
+            None => {
+                let mut r = DetectionResult::error(name, String::new(), timing(t0));
+                r.status = Status::NotFound;
+                r.error = None;
+                r.reason = Some(format!(
+                    "fewer than {} of the prior's marks fall on the image",
+                    crate::verify::ANCHORS
+                ));
+                r
+            }
+        }
+    }
+
+    /// The windows' attempt: its result, and whether it is accepted
+    /// (identified, its marks all inside the windows); `None` when too
+    /// few windows fall on the image, the time ran out in the candidate
+    /// stage or a stage failed (a full detection follows).
     fn attempt(
         &self,
         image: GrayView<'_>,
@@ -242,7 +290,7 @@ impl<'p> Tracker<'p> {
         deadline: Option<Instant>,
         t0: Instant,
         observer: &mut impl Observer,
-    ) -> Option<DetectionResult> {
+    ) -> Option<(DetectionResult, bool)> {
         let bundle = self.pipeline.bundle();
         let c = &bundle.constellation;
         let windows = self.windows(image, &prior.predicted(), prior);
@@ -257,7 +305,7 @@ impl<'p> Tracker<'p> {
         let t1 = Instant::now();
         let scored = bundle.filter.score(candidates).ok()?;
         let t2 = Instant::now();
-        let outcome = identify_within(
+        let mut outcome = identify_within(
             c,
             &bundle.verification,
             &bundle.identifier,
@@ -265,17 +313,24 @@ impl<'p> Tracker<'p> {
             Some(&searched),
             deadline,
         );
-        if outcome.status != Status::Identified || !self.covered(&outcome, &searched) {
-            return None;
+        let identified = outcome.status == Status::Identified;
+        let accepted = identified && self.covered(&outcome, &searched);
+        if identified && !accepted {
+            outcome.status = Status::Rejected;
+            outcome.reason = Some(OUTSIDE_WINDOWS.into());
         }
         let (t_cand, t_filter) = (ms(t1 - t0), ms(t2 - t1));
-        observer.stage_done(Stage::Candidates, t_cand);
-        observer.stage_done(Stage::Filter, t_filter);
-        observer.scored(&scored);
-        observer.stage_done(Stage::Identify, outcome.identify_ms);
-        observer.stage_done(Stage::Pose, outcome.pose_ms);
+        if accepted {
+            observer.stage_done(Stage::Candidates, t_cand);
+            observer.stage_done(Stage::Filter, t_filter);
+            observer.scored(&scored);
+            observer.stage_done(Stage::Identify, outcome.identify_ms);
+            observer.stage_done(Stage::Pose, outcome.pose_ms);
+        }
         let mut result = self.pipeline.result(name, &scored, &outcome);
-        result.method = Some(Method::Tracked);
+        if accepted {
+            result.method = Some(Method::Tracked);
+        }
         result.timing_ms = Timing {
             decode: 0.0,
             candidates: t_cand,
@@ -284,7 +339,7 @@ impl<'p> Tracker<'p> {
             pose: outcome.pose_ms,
             total: ms(t0.elapsed()),
         };
-        Some(result)
+        Some((result, accepted))
     }
 
     /// A window around each mark `predicted` expects facing the camera
