@@ -89,6 +89,49 @@ impl Occluder {
         let d = (px * px + py * py).sqrt();
         (d, side * d)
     }
+
+    /// Draws an occluder in a `w` x `h` image: from a point just outside a
+    /// random border, usually towards the part's image centre `centre_px`.
+    pub(crate) fn draw(
+        w: f64,
+        h: f64,
+        centre_px: Option<nalgebra::Point2<f64>>,
+        bright: bool,
+        rng: &mut Rng,
+    ) -> Occluder {
+        let side = rng.below(4);
+        let s = rng.uniform();
+        let a = match side {
+            0 => [s * w, -20.0],
+            1 => [w + 20.0, s * h],
+            2 => [s * w, h + 20.0],
+            _ => [-20.0, s * h],
+        };
+        let target = match centre_px {
+            Some(c) if rng.chance(0.8) => [
+                c.x + rng.range(-0.25, 0.25) * w,
+                c.y + rng.range(-0.25, 0.25) * h,
+            ],
+            _ => [rng.range(0.0, w), rng.range(0.0, h)],
+        };
+        let reach = rng.range(0.6, 1.1);
+        let b = [
+            a[0] + (target[0] - a[0]) * reach,
+            a[1] + (target[1] - a[1]) * reach,
+        ];
+        Occluder {
+            a,
+            b,
+            half_width: rng.range(0.03, 0.12) * w,
+            level: if bright {
+                rng.range(0.02, 0.2)
+            } else {
+                rng.range(0.1, 0.6)
+            } as f32,
+            stripe_at: rng.range(-0.7, 0.7),
+            stripe_level: rng.range(0.0, if bright { 0.6 } else { 0.4 }) as f32,
+        }
+    }
 }
 
 /// How the marks look in this scene.
@@ -292,39 +335,7 @@ impl Scene {
             let n = 1 + rng.below(2);
             let centre_px = cam.project(&(object_to_camera * nalgebra::Point3::origin()));
             for _ in 0..n {
-                // From the image border towards the target (usually).
-                let side = rng.below(4);
-                let s = rng.uniform();
-                let a = match side {
-                    0 => [s * w, -20.0],
-                    1 => [w + 20.0, s * h],
-                    2 => [s * w, h + 20.0],
-                    _ => [-20.0, s * h],
-                };
-                let target = match centre_px {
-                    Some(c) if rng.chance(0.8) => [
-                        c.x + rng.range(-0.25, 0.25) * w,
-                        c.y + rng.range(-0.25, 0.25) * h,
-                    ],
-                    _ => [rng.range(0.0, w), rng.range(0.0, h)],
-                };
-                let reach = rng.range(0.6, 1.1);
-                let b = [
-                    a[0] + (target[0] - a[0]) * reach,
-                    a[1] + (target[1] - a[1]) * reach,
-                ];
-                occluders.push(Occluder {
-                    a,
-                    b,
-                    half_width: rng.range(0.03, 0.12) * w,
-                    level: if bright {
-                        rng.range(0.02, 0.2)
-                    } else {
-                        rng.range(0.1, 0.6)
-                    } as f32,
-                    stripe_at: rng.range(-0.7, 0.7),
-                    stripe_level: rng.range(0.0, if bright { 0.6 } else { 0.4 }) as f32,
-                });
+                occluders.push(Occluder::draw(w, h, centre_px, bright, rng));
             }
         }
 
