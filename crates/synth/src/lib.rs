@@ -26,6 +26,10 @@
 //! a mark is `visible` when it faces the camera, its centre is in the frame
 //! and unobstructed, and more than half of its disc is seen.
 //!
+//! Sequences ([`Renderer::sequence`]): the frames of a video of one scene
+//! in which the part moves smoothly through the working range, for testing
+//! trackers; see [`Sequence`] for what moves and what stays.
+//!
 //! Determinism: every image is a pure function of (config, seed, index), so
 //! the bytes do not depend on the number of threads.
 //!
@@ -38,10 +42,15 @@ mod noise;
 mod png;
 mod render;
 mod scene;
+mod trajectory;
 mod writer;
 
 pub use error::{Result, SynthError};
-pub use writer::{DatasetRequest, write_dataset};
+pub use trajectory::{
+    CRUISE_SPEED_PX, DEFOCUS_KNOT_FRAMES, FAST_SHARE, FAST_SPEED_PX, MAX_MARK_MOTION_PX_PER_FRAME,
+    SPEED_KNOT_FRAMES,
+};
+pub use writer::{DatasetRequest, write_dataset, write_sequence};
 
 use itertag_core::{Constellation, MarkerLabel, Rng};
 use nalgebra::Isometry3;
@@ -49,6 +58,7 @@ use nalgebra::Isometry3;
 use crate::body::Body;
 use crate::render::RayMap;
 use crate::scene::Scene;
+use crate::trajectory::Frames;
 
 /// Salt separating the body's random stream from the scenes'.
 const BODY_SALT: u64 = 0x0b0d_7b0d_7b0d_7b0d;
@@ -88,6 +98,45 @@ pub struct RenderedImage {
     pub object_to_camera: Isometry3<f64>,
     /// One label per constellation marker, in config order.
     pub markers: Vec<MarkerLabel>,
+    /// Row-major, `true` where a pixel's ray hits the part's body (before
+    /// blur; occluders in front are ignored): tells part from background.
+    pub part_mask: Vec<bool>,
+}
+
+/// A video sequence of one scene: the frames a camera sees while the part
+/// (or the camera) moves smoothly through the working range.
+///
+/// What stays for the whole sequence: the part (body, holes, texture, stains,
+/// glints), the lighting, the background and its clutter. What changes per
+/// frame: the pose (keyframes drawn from the working range, joined by a
+/// B-spline that stays inside it; no mark centre moves more than
+/// [`MAX_MARK_MOTION_PX_PER_FRAME`] between frames, about 4 px on average,
+/// with fast stretches of [`FAST_SPEED_PX`]); the defocus (a slow drift in
+/// the single-image range, small jitter per frame); the sensor noise (fresh
+/// each frame); occluders (an arm that slides in from a border, follows the
+/// part, and slides out, in about the asked share of the frames).
+#[derive(Debug, Clone)]
+pub struct Sequence {
+    scene: Scene,
+    frames: Frames,
+    no_marks: bool,
+}
+
+impl Sequence {
+    /// The number of frames.
+    pub fn len(&self) -> usize {
+        self.frames.poses.len()
+    }
+
+    /// Whether the sequence has no frames.
+    pub fn is_empty(&self) -> bool {
+        self.frames.poses.is_empty()
+    }
+
+    /// The ground-truth pose of frame `index` (0-based), if there is one.
+    pub fn object_to_camera(&self, index: usize) -> Option<Isometry3<f64>> {
+        self.frames.poses.get(index).copied()
+    }
 }
 
 /// A renderer for one constellation and seed: the body and the camera's ray
@@ -152,21 +201,71 @@ impl Renderer {
             options.occlusion_probability,
             &mut scene_rng,
         );
+        self.render_scene(&scene, options.no_marks, None, index)
+    }
+
+    /// Draws a sequence of `frames` frames (see [`Sequence`]): the scene and
+    /// the motion, from the renderer's seed. Cheap next to rendering.
+    pub fn sequence(&self, frames: usize, options: &SceneOptions) -> Sequence {
+        let motion = Frames::draw(
+            &self.constellation,
+            self.seed,
+            frames,
+            options.occlusion_probability,
+        );
+        let first = motion
+            .poses
+            .first()
+            .copied()
+            .unwrap_or_else(|| self.group_pose(0));
+        let mut scene_rng = Rng::for_stream(self.seed, 0);
+        let _ = self
+            .constellation
+            .working_range
+            .sample_object_to_camera(&mut scene_rng);
+        // Occluders come from the sequence's own episodes, not the scene's.
+        let scene = Scene::draw(&self.constellation, &self.body, first, 0.0, &mut scene_rng);
+        Sequence {
+            scene,
+            frames: motion,
+            no_marks: options.no_marks,
+        }
+    }
+
+    /// Renders frame `index` (0-based) of a sequence drawn by this renderer;
+    /// `None` past its end. Each frame is rendered independently.
+    pub fn render_frame(&self, sequence: &Sequence, index: usize) -> Option<RenderedImage> {
+        let mut scene = sequence.scene.clone();
+        scene.object_to_camera = sequence.object_to_camera(index)?;
+        scene.occluders = sequence.frames.occluders[index].clone();
+        let defocus = sequence.frames.defocus_sigma_px[index];
+        Some(self.render_scene(&scene, sequence.no_marks, Some(defocus), index as u64))
+    }
+
+    fn render_scene(
+        &self,
+        scene: &Scene,
+        no_marks: bool,
+        defocus_sigma_px: Option<f32>,
+        index: u64,
+    ) -> RenderedImage {
         let mut noise_rng = Rng::for_stream(self.seed ^ NOISE_SALT, index);
-        let (pixels, markers) = render::render(
+        let rendered = render::render(
             &self.constellation,
             &self.body,
             &self.rays,
-            &scene,
-            options.no_marks,
+            scene,
+            no_marks,
+            defocus_sigma_px,
             &mut noise_rng,
         );
         RenderedImage {
             width: self.constellation.camera.width as usize,
             height: self.constellation.camera.height as usize,
-            pixels,
-            object_to_camera,
-            markers,
+            pixels: rendered.pixels,
+            object_to_camera: scene.object_to_camera,
+            markers: rendered.labels,
+            part_mask: rendered.part_mask,
         }
     }
 

@@ -31,6 +31,10 @@ const DIFFICULT_EDGE_PX: f64 = 1.5;
 /// is seen (data contract).
 const DIFFICULT_SEEN_FRACTION: f64 = 0.6;
 
+/// Range of the defocus blur (Gaussian sigma, pixels) an image is drawn
+/// with: from sharp to slightly soft.
+pub(crate) const DEFOCUS_SIGMA_PX: [f64; 2] = [0.45, 1.3];
+
 /// Resolution of the linear-to-gamma table (16 bits).
 const GAMMA_LUT_MAX: usize = 65535;
 
@@ -150,16 +154,25 @@ struct Buffers {
 
 const NO_FACE: u8 = u8::MAX;
 
+/// What [`render`] returns: the 8-bit image, the labels, and where the
+/// part's body is seen.
+pub(crate) struct Rendered {
+    pub(crate) pixels: Vec<u8>,
+    pub(crate) labels: Vec<MarkerLabel>,
+    pub(crate) part_mask: Vec<bool>,
+}
+
 /// Renders a scene; `noise_rng` supplies what differs between repeats
-/// (defocus and sensor noise). Returns the 8-bit image and the labels.
+/// (sensor noise, and the defocus unless `defocus_sigma_px` gives it).
 pub(crate) fn render(
     constellation: &Constellation,
     body: &Body,
     rays: &RayMap,
     scene: &Scene,
     no_marks: bool,
+    defocus_sigma_px: Option<f32>,
     noise_rng: &mut Rng,
-) -> (Vec<u8>, Vec<MarkerLabel>) {
+) -> Rendered {
     let (w, h) = (rays.width, rays.height);
     let mut buf = Buffers {
         radiance: FloatImage::new(w, h, 0.0),
@@ -187,8 +200,13 @@ pub(crate) fn render(
         draw_marks(constellation, rays, scene, &mut buf)
     };
     draw_occluders(scene, &mut buf.radiance);
-    let pixels = expose(buf.radiance, scene, noise_rng);
-    (pixels, labels)
+    let part_mask = buf.face.iter().map(|&f| f != NO_FACE).collect();
+    let pixels = expose(buf.radiance, scene, defocus_sigma_px, noise_rng);
+    Rendered {
+        pixels,
+        labels,
+        part_mask,
+    }
 }
 
 fn draw_background(img: &mut FloatImage, scene: &Scene) {
@@ -672,8 +690,14 @@ fn draw_occluders(scene: &Scene, img: &mut FloatImage) {
 }
 
 /// Optics and sensor: defocus, vignetting, shot and read noise, gamma, 8 bits.
-fn expose(mut img: FloatImage, scene: &Scene, rng: &mut Rng) -> Vec<u8> {
-    let blur = rng.range(0.45, 1.3) as f32;
+fn expose(
+    mut img: FloatImage,
+    scene: &Scene,
+    defocus_sigma_px: Option<f32>,
+    rng: &mut Rng,
+) -> Vec<u8> {
+    let blur = defocus_sigma_px
+        .unwrap_or_else(|| rng.range(DEFOCUS_SIGMA_PX[0], DEFOCUS_SIGMA_PX[1]) as f32);
     img.gaussian_blur(blur);
     let (w, h) = (img.width, img.height);
     let (cx, cy) = ((w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0);
@@ -758,7 +782,16 @@ mod tests {
     }
 
     fn labels(s: &Setup) -> Vec<MarkerLabel> {
-        render(&s.c, &s.body, &s.rays, &s.scene, false, &mut Rng::new(1)).1
+        render(
+            &s.c,
+            &s.body,
+            &s.rays,
+            &s.scene,
+            false,
+            None,
+            &mut Rng::new(1),
+        )
+        .labels
     }
 
     fn centre(s: &Setup) -> Point2<f64> {

@@ -9,7 +9,7 @@ use itertag_core::io::write_json_atomic;
 use itertag_core::{Constellation, ImageLabel, Split};
 
 use crate::error::{Result, SynthError};
-use crate::{Renderer, SceneOptions};
+use crate::{Renderer, SceneOptions, Sequence};
 
 /// Name of the config copy inside a rendered dataset.
 pub const CONSTELLATION_COPY: &str = "constellation.json";
@@ -37,9 +37,27 @@ pub struct DatasetRequest {
     pub force: bool,
 }
 
+/// How the images of a dataset relate to each other.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Layout {
+    /// Independent scenes, one per pose group.
+    PoseGroups,
+    /// Consecutive frames of one sequence.
+    Sequence,
+}
+
 impl DatasetRequest {
-    fn validate(&self) -> Result<()> {
+    fn validate(&self, layout: Layout) -> Result<()> {
         let bad = |option, expected: String| Err(SynthError::Option { option, expected });
+        if layout == Layout::Sequence && self.repeats != 1 {
+            return bad(
+                "--repeats",
+                format!(
+                    "1 with --trajectory (every frame of a sequence has its own pose), got {}",
+                    self.repeats
+                ),
+            );
+        }
         if self.images == 0 {
             return bad("--images", "at least 1 image".into());
         }
@@ -85,7 +103,19 @@ fn image_file(index: usize) -> String {
 /// `out` only when complete, so an interrupted run never leaves a folder
 /// that looks like a dataset. `progress` is called once per finished image.
 pub fn write_dataset(request: &DatasetRequest, progress: &(dyn Fn() + Sync)) -> Result<()> {
-    request.validate()?;
+    write(request, Layout::PoseGroups, progress)
+}
+
+/// Like [`write_dataset`], but the images are the consecutive frames of one
+/// [`Sequence`] (`images/000001.png` is the first): one scene, the part
+/// moving smoothly. Each frame is its own `pose_group` (its 0-based index);
+/// the first `train` frames form the `train` split. `repeats` must be 1.
+pub fn write_sequence(request: &DatasetRequest, progress: &(dyn Fn() + Sync)) -> Result<()> {
+    write(request, Layout::Sequence, progress)
+}
+
+fn write(request: &DatasetRequest, layout: Layout, progress: &(dyn Fn() + Sync)) -> Result<()> {
+    request.validate(layout)?;
     let constellation = Constellation::load(&request.config_path)?;
     let config_bytes = std::fs::read(&request.config_path).map_err(|source| {
         SynthError::Core(itertag_core::CoreError::Io {
@@ -102,8 +132,15 @@ pub fn write_dataset(request: &DatasetRequest, progress: &(dyn Fn() + Sync)) -> 
     if partial.exists() {
         std::fs::remove_dir_all(&partial).map_err(write_err(&partial))?;
     }
-    let result = render_into(request, &constellation, &config_bytes, &partial, progress)
-        .and_then(|()| publish(&partial, out));
+    let result = render_into(
+        request,
+        layout,
+        &constellation,
+        &config_bytes,
+        &partial,
+        progress,
+    )
+    .and_then(|()| publish(&partial, out));
     if result.is_err() {
         let _ = std::fs::remove_dir_all(&partial);
     }
@@ -130,6 +167,7 @@ fn publish(partial: &Path, out: &Path) -> Result<()> {
 
 fn render_into(
     request: &DatasetRequest,
+    layout: Layout,
     constellation: &Constellation,
     config_bytes: &[u8],
     dir: &Path,
@@ -141,6 +179,8 @@ fn render_into(
     itertag_core::io::write_atomic(&config_copy, config_bytes)?;
 
     let renderer = Renderer::new(constellation, request.seed);
+    let sequence =
+        (layout == Layout::Sequence).then(|| renderer.sequence(request.images, &request.scene));
     let labels: Mutex<Vec<Option<ImageLabel>>> = Mutex::new(vec![None; request.images]);
     let next = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
@@ -158,7 +198,7 @@ fn render_into(
                     if i >= request.images || failed.load(Ordering::Relaxed) {
                         break;
                     }
-                    match render_one(&renderer, request, dir, i) {
+                    match render_one(&renderer, sequence.as_ref(), request, dir, i) {
                         Ok(label) => {
                             if let Ok(mut l) = labels.lock() {
                                 l[i] = Some(label);
@@ -196,12 +236,27 @@ fn render_into(
 
 fn render_one(
     renderer: &Renderer,
+    sequence: Option<&Sequence>,
     request: &DatasetRequest,
     dir: &Path,
     index: usize,
 ) -> Result<ImageLabel> {
     let group = index / request.repeats;
-    let image = renderer.render(group as u64, index as u64, &request.scene);
+    let (image, pose_group) = match sequence {
+        Some(sequence) => (
+            renderer
+                .render_frame(sequence, index)
+                .ok_or_else(|| SynthError::Option {
+                    option: "--images",
+                    expected: format!("at most the sequence's {} frames", sequence.len()),
+                })?,
+            Some(index as i64),
+        ),
+        None => (
+            renderer.render(group as u64, index as u64, &request.scene),
+            (request.repeats > 1).then_some(group as i64),
+        ),
+    };
     let file = image_file(index);
     let path = dir.join(&file);
     let png = Renderer::encode_png(&image).map_err(|source| SynthError::Encode {
@@ -217,7 +272,7 @@ fn render_one(
             Split::Test
         },
         object_to_camera: Some(image.object_to_camera),
-        pose_group: (request.repeats > 1).then_some(group as i64),
+        pose_group,
         markers: image.markers,
         labelled: true,
     })
