@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use itertag_synth::{DatasetRequest, SceneOptions, write_dataset};
+use itertag_synth::{DatasetRequest, SceneOptions, write_dataset, write_sequence};
 
 /// Render a labelled synthetic dataset (itertag-dataset/1) of a constellation.
 ///
@@ -15,9 +15,12 @@ use itertag_synth::{DatasetRequest, SceneOptions, write_dataset};
 /// ground-truth pose and every marker's projected centre and visibility.
 /// The same arguments and seed always give byte-identical files, whatever
 /// the number of threads. The folder appears only when complete.
+///
+/// With --trajectory the images are instead the consecutive frames of one
+/// video sequence (see --trajectory).
 #[derive(Args)]
 #[command(
-    after_help = "Example:\n  itertag synth --config configs/knuckle.json --out datasets/knuckle --images 400\n  itertag synth --config configs/knuckle.json --out datasets/knuckle_occluded \\\n      --images 400 --seed 101 --occlusion 0.3\n\nThe dataset is what `itertag train --dataset` and `itertag evaluate --dataset` take."
+    after_help = "Example:\n  itertag synth --config configs/knuckle.json --out datasets/knuckle --images 400\n  itertag synth --config configs/knuckle.json --out datasets/knuckle_occluded \\\n      --images 400 --seed 101 --occlusion 0.3\n  itertag synth --config configs/knuckle.json --out datasets/knuckle_video \\\n      --images 300 --train 0 --trajectory\n\nThe dataset is what `itertag train --dataset` and `itertag evaluate --dataset` take."
 )]
 pub(crate) struct SynthArgs {
     /// Constellation config (itertag-constellation/1) to render.
@@ -38,6 +41,8 @@ pub(crate) struct SynthArgs {
     seed: u64,
     /// Probability per pose that 1-2 occluders (a tool, an arm) hide part of the scene.
     /// A mark whose centre or more than half of its disc is covered is labelled not visible.
+    /// With --trajectory: the expected share of frames in which an arm is in view (it slides
+    /// in from a border, follows the part for a while and slides out).
     #[arg(long, default_value_t = 0.0, value_name = "P")]
     occlusion: f64,
     /// Render each pose R times with fresh defocus and sensor noise; the R images share a
@@ -48,6 +53,17 @@ pub(crate) struct SynthArgs {
     /// images, every mark labelled not visible, for counting false identifications.
     #[arg(long)]
     no_marks: bool,
+    /// Render a video sequence: images/000001.png, 000002.png, ... are consecutive frames of
+    /// one scene (the same part, lighting, background and clutter throughout) in which the
+    /// part moves smoothly through the working range, as seen from a slowly moving
+    /// manipulator or a hand-held camera. Keyframe poses drawn from the working range are
+    /// joined by a spline that stays inside it; no mark centre moves more than 16 px between
+    /// frames, about 4-5 px on average, with occasional fast stretches of 10-16 px. Defocus
+    /// drifts slowly, sensor noise is fresh every frame. Each frame has its own pose_group;
+    /// the first --train frames are the "train" split (pass --train 0 for a pure test
+    /// sequence). Refused with --repeats above 1.
+    #[arg(long)]
+    trajectory: bool,
     /// Worker threads (0 = all cores). The output does not depend on it.
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -93,12 +109,21 @@ pub(crate) fn run(args: &SynthArgs) -> Result<()> {
     );
     bar.set_message(format!("rendering {}", args.out.display()));
     let started = std::time::Instant::now();
-    let result = write_dataset(&request, &|| bar.inc(1));
+    let result = if args.trajectory {
+        write_sequence(&request, &|| bar.inc(1))
+    } else {
+        write_dataset(&request, &|| bar.inc(1))
+    };
     bar.finish_and_clear();
     result?;
     eprintln!(
-        "wrote {} images ({} train, {} test) to {} in {:.1} s",
+        "wrote {} {} ({} train, {} test) to {} in {:.1} s",
         args.images,
+        if args.trajectory {
+            "frames of one sequence"
+        } else {
+            "images"
+        },
         request.train,
         args.images - request.train,
         args.out.display(),
@@ -116,6 +141,13 @@ pub(crate) fn run(args: &SynthArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::default_train;
+
+    #[test]
+    fn the_trajectory_help_states_the_renderers_motion_bound() {
+        // `--trajectory`'s help says "no mark centre moves more than 16 px".
+        assert_eq!(itertag_synth::MAX_MARK_MOTION_PX_PER_FRAME, 16.0);
+        assert_eq!(itertag_synth::FAST_SPEED_PX, [10.0, 16.0]);
+    }
 
     #[test]
     fn the_default_train_split_fits_any_image_count() {
