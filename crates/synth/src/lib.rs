@@ -110,11 +110,12 @@ pub struct RenderedImage {
 /// glints), the lighting, the background and its clutter. What changes per
 /// frame: the pose (keyframes drawn from the working range, joined by a
 /// B-spline that stays inside it; no mark centre moves more than
-/// [`MAX_MARK_MOTION_PX_PER_FRAME`] between frames, about 4 px on average,
+/// [`MAX_MARK_MOTION_PX_PER_FRAME`] between frames, 4-5 px on average,
 /// with fast stretches of [`FAST_SPEED_PX`]); the defocus (a slow drift in
 /// the single-image range, small jitter per frame); the sensor noise (fresh
 /// each frame); occluders (an arm that slides in from a border, follows the
 /// part, and slides out, in about the asked share of the frames).
+/// The first `k` frames of a sequence do not depend on its length.
 #[derive(Debug, Clone)]
 pub struct Sequence {
     scene: Scene,

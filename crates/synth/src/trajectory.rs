@@ -19,8 +19,9 @@
 //! knot every [`SPEED_KNOT_FRAMES`] frames, each a cruise speed
 //! ([`CRUISE_SPEED_PX`], a slowly moving manipulator or hand-held camera) or,
 //! with probability [`FAST_SHARE`], a fast one ([`FAST_SPEED_PX`]), joined by
-//! smooth steps. The mean is about 4.3 px per frame and no mark centre ever
-//! moves more than [`MAX_MARK_MOTION_PX_PER_FRAME`] between two frames.
+//! smooth steps. The mean is 4-5 px per frame (4.3 expected, 4.8 measured
+//! over 3000 frames) and no mark centre ever moves more than
+//! [`MAX_MARK_MOTION_PX_PER_FRAME`] between two frames.
 //!
 //! Defocus drifts slowly (a knot every [`DEFOCUS_KNOT_FRAMES`] frames, in the
 //! range single images are drawn from) with a small jitter per frame.
@@ -29,6 +30,9 @@
 //! from an image border, hovers over the part following its motion, and
 //! slides out again; episodes are scheduled so that the expected share of
 //! frames with an arm in view is the occlusion probability.
+//!
+//! Every random choice is drawn in frame order from its own stream, so the
+//! first `k` frames of a sequence do not depend on its length.
 
 use itertag_core::sampling::pose_roll_deg;
 use itertag_core::{Appearance, Constellation, Rng, WorkingRange};
@@ -69,6 +73,7 @@ const PATH_STREAM: u64 = 0;
 const SPEED_STREAM: u64 = 1;
 const DEFOCUS_STREAM: u64 = 2;
 const OCCLUSION_STREAM: u64 = 3;
+const DEFOCUS_JITTER_STREAM: u64 = 4;
 
 /// A pose in the working range's coordinates (see the module docs).
 #[derive(Debug, Clone, Copy)]
@@ -267,15 +272,17 @@ fn speed_profile(frames: usize, rng: &mut Rng) -> Vec<f64> {
         .collect()
 }
 
-/// The defocus blur of each frame (sigma, pixels).
-fn defocus_profile(frames: usize, rng: &mut Rng) -> Vec<f32> {
+/// The defocus blur of each frame (sigma, pixels); knots and jitter come
+/// from separate streams so that a frame's value does not depend on the
+/// sequence's length.
+fn defocus_profile(frames: usize, knots_rng: &mut Rng, jitter_rng: &mut Rng) -> Vec<f32> {
     let [lo, hi] = DEFOCUS_SIGMA_PX;
     let knots: Vec<f64> = (0..=frames / DEFOCUS_KNOT_FRAMES + 1)
-        .map(|_| rng.range(lo, hi))
+        .map(|_| knots_rng.range(lo, hi))
         .collect();
     (0..frames)
         .map(|k| {
-            let jitter = rng.range(-DEFOCUS_JITTER_PX, DEFOCUS_JITTER_PX);
+            let jitter = jitter_rng.range(-DEFOCUS_JITTER_PX, DEFOCUS_JITTER_PX);
             (smooth_knots(&knots, DEFOCUS_KNOT_FRAMES, k) + jitter).clamp(lo, hi) as f32
         })
         .collect()
@@ -309,8 +316,9 @@ fn occlusion_episodes(
         let n = 1 + rng.below(2);
         let hold = OCCLUDER_HOLD_FRAMES[0]
             + rng.below(OCCLUDER_HOLD_FRAMES[1] - OCCLUDER_HOLD_FRAMES[0] + 1);
-        let anchor_frame = (start.max(0.0) as usize + hold / 2).min(frames - 1);
-        let anchor = centre(anchor_frame);
+        // The arm aims at the part as it is when the episode starts (or at
+        // frame 0), then follows it.
+        let anchor = centre(start.max(0.0) as usize);
         let arms: Vec<(Occluder, [f64; 2])> = (0..n)
             .map(|_| {
                 let o = Occluder::draw(w, h, Some(anchor), bright, rng);
@@ -403,7 +411,11 @@ impl Frames {
             .iter()
             .map(|&l| path.at(path.parameter_at(l)).object_to_camera())
             .collect();
-        let defocus_sigma_px = defocus_profile(frames, &mut stream(DEFOCUS_STREAM));
+        let defocus_sigma_px = defocus_profile(
+            frames,
+            &mut stream(DEFOCUS_STREAM),
+            &mut stream(DEFOCUS_JITTER_STREAM),
+        );
         let occluders = occlusion_episodes(
             constellation,
             &poses,
@@ -506,6 +518,19 @@ mod tests {
             assert!(fast > 50, "{name}: {fast} fast frames");
             assert!(slowest > 0.2, "{name}: slowest {slowest} px");
         }
+    }
+
+    #[test]
+    fn a_shorter_sequence_is_the_start_of_a_longer_one() {
+        let c = config("knuckle");
+        let (short, long) = (Frames::draw(&c, 4, 70, 0.6), Frames::draw(&c, 4, 400, 0.6));
+        assert_eq!(short.poses[..], long.poses[..70]);
+        assert_eq!(short.defocus_sigma_px[..], long.defocus_sigma_px[..70]);
+        for (a, b) in short.occluders.iter().zip(&long.occluders) {
+            assert_eq!(a.len(), b.len());
+            assert!(a.iter().zip(b).all(|(x, y)| x.a == y.a && x.b == y.b));
+        }
+        assert!(long.occluders.iter().any(|o| !o.is_empty()));
     }
 
     #[test]

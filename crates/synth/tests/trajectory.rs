@@ -245,6 +245,7 @@ fn the_scene_stays_while_the_part_moves_and_noise_is_fresh() {
              independent images' median {other_p50:.2}, differing pixels {differing:.2}",
             blocks.len()
         );
+        eprintln!("{summary}");
         assert!(blocks.len() > 500, "too little background: {summary}");
         assert!(first.object_to_camera != last.object_to_camera, "{summary}");
         assert!(p50 <= SAME_SCENE_MEDIAN_GREY, "scene changed: {summary}");
