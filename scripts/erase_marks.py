@@ -4,7 +4,9 @@
 For each image, each labelled visible mark is painted over with the median
 grey of a ring around it (a disc of radius 0.75 d + 4 px, d the mark's
 projected diameter from the labelled pose, bloom included), and the copy is
-labelled with every mark hidden. What is left is the real scene, its
+labelled with every mark hidden; the pose is kept (the part is still
+there: a tracker's windows can be put where the marks were). What is
+left is the real scene, its
 clutter, camera and distractors (on the 4-dot video: the large white
 disc, the hand, the posters), without a target: any identification there
 is a false one. Deterministic.
@@ -85,7 +87,7 @@ def main():
             {
                 "file": name,
                 "split": "test",
-                "pose": None,
+                "pose": entry.get("pose"),
                 "markers": [{"id": m["id"], "x": None, "y": None, "visible": False} for m in entry["markers"]],
             }
         )

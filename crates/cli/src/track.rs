@@ -266,8 +266,8 @@ fn null_priors(
 
 /// The result's JSON line with the `prior` it was tried from.
 fn with_prior(r: &DetectionResult, kind: &str) -> String {
-    let mut value = serde_json::to_value(itertag_pipeline::wire::DetectionJson::from(r))
-        .unwrap_or_default();
+    let mut value =
+        serde_json::to_value(itertag_pipeline::wire::DetectionJson::from(r)).unwrap_or_default();
     if let Some(map) = value.as_object_mut() {
         map.insert("prior".into(), kind.into());
     }
