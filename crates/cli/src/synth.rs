@@ -129,7 +129,7 @@ pub(crate) fn run(args: &SynthArgs) -> Result<()> {
         args.out.display(),
         started.elapsed().as_secs_f64()
     );
-    if request.train < MIN_TRAIN_ADVISED && !args.no_marks {
+    if request.train < MIN_TRAIN_ADVISED && !args.no_marks && args.train != Some(0) {
         eprintln!(
             "warning: {} train images: `itertag train` needs at least 1 and does well with {MIN_TRAIN_ADVISED} or more; pass --train N (or more --images)",
             request.train

@@ -24,7 +24,9 @@ use crate::progress::bar;
 /// with OpenCV's videoio (e.g. AVI, MP4, MKV as Debian's OpenCV reads
 /// them). Prints (or writes with --out) one JSON object per frame (JSON
 /// Lines, the data contract's detection result) with its 0-based `frame`
-/// index; a video frame's `file` is `VIDEO#INDEX`.
+/// index; a video frame's `file` is `VIDEO#INDEX`, a dataset's frame its
+/// `file` in labels.json (as `itertag evaluate --detections` writes it, for
+/// scripts/score.py).
 ///
 /// After a frame is identified, a constant-velocity model predicts where
 /// each mark will be in the next one; the candidate stage runs only in
@@ -91,6 +93,9 @@ pub(crate) struct TrackArgs {
 /// pose (a dataset's frame).
 struct FrameFile {
     path: PathBuf,
+    /// What the result's `file` says: the path as given, or a dataset's
+    /// `file` (relative to its labels.json, so scorers can match it).
+    name: String,
     annotated: PathBuf,
     pose: Option<nalgebra::Isometry3<f64>>,
 }
@@ -113,6 +118,7 @@ impl Frames {
                     .iter()
                     .map(|l| FrameFile {
                         path: dataset.image_path(l),
+                        name: l.file.clone(),
                         annotated: Path::new(&l.file).with_extension("png"),
                         pose: l.object_to_camera,
                     })
@@ -125,6 +131,7 @@ impl Frames {
                 files
                     .into_iter()
                     .map(|f| FrameFile {
+                        name: f.path.display().to_string(),
                         annotated: f.relative.with_extension("png"),
                         path: f.path,
                         pose: None,
@@ -186,7 +193,7 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
                 let t0 = std::time::Instant::now();
                 let decoded = read_image(&file.path).map_err(|e| e.to_string());
                 (
-                    file.path.display().to_string(),
+                    file.name.clone(),
                     file.annotated.clone(),
                     (decoded, t0.elapsed()),
                 )

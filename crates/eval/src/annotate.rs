@@ -117,9 +117,13 @@ pub fn write_detection(
     }
     let status = match result.status {
         Status::Identified => format!(
-            "identified {} marks, rms {:.2} px",
+            "identified {} marks, rms {:.2} px{}",
             result.markers.len(),
-            result.pose.as_ref().map_or(0.0, |p| p.reprojection_rms_px)
+            result.pose.as_ref().map_or(0.0, |p| p.reprojection_rms_px),
+            match result.method {
+                Some(itertag_pipeline::verify::Method::Tracked) => ", tracked",
+                _ => "",
+            }
         ),
         other => other.as_str().to_string(),
     };

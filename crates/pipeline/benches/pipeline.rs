@@ -1,6 +1,7 @@
 //! The whole pipeline per 720 x 576 image (PNG decoding included) against
-//! bare default OpenCV MSER on the same image, and batch throughput on one
-//! thread against all cores, in one run. Compare as ratios: the pipeline
+//! bare default OpenCV MSER on the same image, a tracked frame against a
+//! full detection of it, and batch throughput on one thread against all
+//! cores, in one run. Compare as ratios: the pipeline
 //! issue's targets are "pipeline / bare MSER <= 0.7" and "batch speed-up
 //! with 2 cores > 1.8".
 
@@ -9,12 +10,15 @@ use std::path::Path;
 use criterion::{Criterion, criterion_main};
 use itertag_candidates::{CandidateDetector, CandidateParams, bare_default_mser, decode_image};
 use itertag_core::metrics::training_labels;
-use itertag_core::{Constellation, FeatureSet, ImageLabel, Split};
+use itertag_core::{Constellation, FeatureSet, GrayImage, ImageLabel, Split};
 use itertag_filtering::{FilterModel, ForestParams};
 use itertag_identification::{TrainingOptions, train};
 use itertag_pipeline::verify::{VerifyParams, null_admissible_rate};
-use itertag_pipeline::{DetectOptions, ModelBundle, NoObserver, Pipeline, parallel};
+use itertag_pipeline::{
+    DetectOptions, ModelBundle, NoObserver, Pipeline, Prior, Tracker, parallel,
+};
 use itertag_synth::{Renderer, SceneOptions};
+use nalgebra::Isometry3;
 
 /// Training images per use case (as `scripts/reproduce`'s train splits).
 const TRAIN: usize = 80;
@@ -103,6 +107,15 @@ fn bench(c: &mut Criterion) {
                 pipeline.detect_image(&image, "bench")
             })
         });
+        let decoded: Vec<GrayImage> = test
+            .iter()
+            .map(|png| decode_image(png, Path::new("bench.png")).expect("decode"))
+            .collect();
+        let poses: Vec<_> = renders[TRAIN..]
+            .iter()
+            .map(|r| r.object_to_camera)
+            .collect();
+        bench_tracking(&mut group, name, &pipeline, &decoded, &poses);
         for (label, threads) in [("batch16_1_thread", 1), ("batch16_all_cores", 0)] {
             group.bench_function(format!("{label}/{name}"), |b| {
                 b.iter(|| {
@@ -143,14 +156,66 @@ fn bench(c: &mut Criterion) {
             bare_default_mser(&frames[k]).expect("mser")
         })
     });
+    let poses: Vec<_> = dataset
+        .images
+        .iter()
+        .filter(|l| l.split == Split::Test)
+        .map(|l| l.object_to_camera.expect("labelled pose"))
+        .collect();
+    bench_tracking(&mut group, "four_dots_video", &pipeline, &frames, &poses);
+    // Every committed frame (16), one thread per frame, on one core and on
+    // all: the video's 2-core speed-up.
+    let all: Vec<GrayImage> = dataset
+        .images
+        .iter()
+        .map(|l| itertag_candidates::read_image(&dataset.image_path(l)).expect("frame"))
+        .collect();
+    for (label, threads) in [("batch16_1_thread", 1), ("batch16_all_cores", 0)] {
+        group.bench_function(format!("{label}/four_dots_video"), |b| {
+            b.iter(|| {
+                parallel::map(&all, threads, |image| {
+                    let one = DetectOptions {
+                        threads: 1,
+                        ..DetectOptions::default()
+                    };
+                    pipeline
+                        .detect_with(image, "bench", &one, &mut NoObserver)
+                        .status
+                })
+            })
+        });
+    }
+    group.finish();
+}
+
+/// `whole_pipeline/NAME`: a full detection of a decoded frame (the MSER
+/// bands on all cores), cycling through `frames`; `tracked_frame/NAME`: the
+/// same frames tracked, each from a prior at its own labelled pose (a
+/// tracker after a still frame: the windows' attempt, and a full detection
+/// after it when the windows do not give an accepted identification).
+fn bench_tracking(
+    group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    name: &str,
+    pipeline: &Pipeline,
+    frames: &[GrayImage],
+    poses: &[Isometry3<f64>],
+) {
     let mut k = 0;
-    group.bench_function("whole_pipeline/four_dots_video", |b| {
+    group.bench_function(format!("whole_pipeline/{name}"), |b| {
         b.iter(|| {
             k = (k + 1) % frames.len();
             pipeline.detect_image(&frames[k], "bench")
         })
     });
-    group.finish();
+    let mut tracker = Tracker::new(pipeline, DetectOptions::default());
+    let mut k = 0;
+    group.bench_function(format!("tracked_frame/{name}"), |b| {
+        b.iter(|| {
+            k = (k + 1) % frames.len();
+            tracker.set_prior(Some(Prior::at(poses[k])));
+            tracker.track(&frames[k], "bench")
+        })
+    });
 }
 
 #[allow(missing_docs)]
