@@ -14,8 +14,7 @@ use crate::detect::failure_line;
 use crate::output::{check_file, create_folder_for};
 use crate::progress::bar;
 
-/// Follow a part through a video: detect, identify and estimate the pose
-/// in every frame, using the last frames' poses to know where to look.
+/// Follow a part through a video, each frame searched first where the last poses put its marks.
 ///
 /// INPUT is a folder of frames (PNG, JPEG, TIFF, taken in the order of
 /// their paths in the folder, sub-folders included), a dataset folder
