@@ -216,6 +216,19 @@ def headline(root):
     lines.append("| translation error e_t, mean (mm) | " + " | ".join(
         f"{num(p)} / {num(acc(video if c == 'four_dots_video' else plain.get(c), 'e_t'))}"
         for c, p in zip(cols, [1.26, 0.82, None, None])) + " |")
+    def tracking(c):
+        scores = []
+        for mode in ("tracked", "tracked_full"):
+            path = os.path.join(root, f"{c}_{mode}_score.json")
+            if not os.path.exists(path):
+                return "n/a"
+            with open(path) as f:
+                scores.append(json.load(f))
+        t, full = scores
+        return (f"n/a / {t['identified_right']} / {full['identified_right']} of {t['test_images']} "
+                f"({t['identified_wrong']} / {full['identified_wrong']} wrong)")
+    lines.append("| video tracking: right frames, tracked / frame by frame (wrong) | " + " | ".join(
+        tracking(c) for c in cols) + " |")
     text = "\n".join(lines) + "\n"
     with open(os.path.join(root, "results.md"), "w") as f:
         f.write(text)
