@@ -213,7 +213,9 @@ pub(crate) fn positive_ms(s: &str) -> std::result::Result<f64, String> {
 /// A failed image's message for stderr, naming the file once.
 pub(crate) fn failure_line(file: &str, error: Option<&str>) -> String {
     let error = error.unwrap_or("cannot be processed");
-    if error.contains(file) {
+    // A video frame is named `VIDEO#INDEX`; its error names the video.
+    let source = file.split_once('#').map_or(file, |(video, _)| video);
+    if error.contains(source) {
         format!("error: {error}")
     } else {
         format!("error: {file}: {error}")

@@ -243,6 +243,44 @@ fn a_video_file_is_read_frame_by_frame() {
     assert!(right >= 14, "{right} of 20 video frames right");
     assert!(results.iter().any(|r| r["method"] == "tracked"));
     assert!(annotated.join("frame_000019.png").is_file());
+    // The same video cut at 60%: the frames before the cut are tracked,
+    // each missing one gets an error line naming it; exit code 1.
+    let bytes = std::fs::read(&video).expect("video");
+    let cut = f.root.join("cut.avi");
+    std::fs::write(&cut, &bytes[..bytes.len() * 3 / 5]).expect("write");
+    let cut_out = f.root.join("cut.jsonl");
+    let out = itertag()
+        .args(["track", "--model"])
+        .arg(&f.model)
+        .arg(&cut)
+        .arg("--out")
+        .arg(&cut_out)
+        .output()
+        .expect("run");
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let results = lines(&cut_out);
+    let first_error = results
+        .iter()
+        .position(|r| r["status"] == "error")
+        .expect("frames past the cut are errors");
+    assert!(first_error >= 8, "only {first_error} frames before the cut");
+    assert!(
+        results[first_error..]
+            .iter()
+            .all(|r| r["status"] == "error")
+    );
+    assert!(
+        results[first_error]["error"]
+            .as_str()
+            .is_some_and(|e| e.contains("cut.avi") && e.contains("could not be decoded")),
+        "{}",
+        results[first_error]
+    );
+    assert!(
+        results[..first_error]
+            .iter()
+            .any(|r| r["method"] == "tracked")
+    );
 }
 
 #[test]

@@ -211,7 +211,8 @@ impl<'p> Tracker<'p> {
             None => {
                 let options = DetectOptions {
                     threads: self.options.threads,
-                    budget: deadline.map(|d| d.saturating_duration_since(t0)),
+                    // What is left of the frame's budget.
+                    budget: deadline.map(|d| d.saturating_duration_since(Instant::now())),
                 };
                 let spent = ms(t0.elapsed());
                 let mut r = self.pipeline.detect_with(image, name, &options, observer);

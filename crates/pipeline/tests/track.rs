@@ -179,3 +179,24 @@ fn a_bad_frame_gets_an_error_and_the_track_goes_on() {
     assert_ne!(after.method, Some(Method::Tracked));
     assert_eq!(after.frame, Some(4));
 }
+
+#[test]
+fn a_tracked_frame_out_of_time_is_rejected_never_identified() {
+    let (dataset, pipeline) = video();
+    let options = DetectOptions {
+        threads: 1,
+        budget: Some(std::time::Duration::from_nanos(1)),
+    };
+    let mut tracker = Tracker::new(&pipeline, options);
+    for label in dataset.images.iter().filter(|l| l.split == Split::Test) {
+        let pose = label.object_to_camera.expect("labelled pose");
+        // A right prior: the windows' attempt would find the part in time.
+        tracker.set_prior(Some(Prior::at(pose)));
+        let r = tracker.track_file(&dataset.image_path(label), &label.file);
+        assert_eq!(r.status, Status::Rejected, "{}: {:?}", label.file, r.reason);
+        assert_eq!(
+            r.reason.as_deref(),
+            Some(itertag_pipeline::result::TIME_BUDGET)
+        );
+    }
+}
