@@ -51,7 +51,8 @@ pub(crate) struct TrackArgs {
     #[arg(value_name = "FOLDER_OR_VIDEO")]
     input: PathBuf,
     /// Write the JSON Lines to this file (atomically, once every frame is
-    /// done) instead of standard output.
+    /// done) instead of standard output (where each line comes as its
+    /// frame is done).
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
     /// Write an annotated copy of every frame (PNG) into this folder:
@@ -99,6 +100,20 @@ struct FrameFile {
     pose: Option<nalgebra::Isometry3<f64>>,
 }
 
+/// One frame, read.
+struct Frame {
+    /// What its result's `file` says.
+    name: String,
+    /// Its annotated copy's name in the --annotate folder.
+    annotated: PathBuf,
+    /// Its labelled pose (a dataset's frame).
+    pose: Option<nalgebra::Isometry3<f64>>,
+    /// The decoded frame, or why it could not be.
+    decoded: std::result::Result<GrayImage, String>,
+    /// Reading and decoding it.
+    decode: Duration,
+}
+
 /// Where the frames come from.
 enum Frames {
     /// Image files, in order.
@@ -144,6 +159,35 @@ impl Frames {
         Ok(Frames::Video(VideoReader::open(input)?))
     }
 
+    /// Frame `index` (the next one), read and decoded; `None` after the
+    /// last.
+    fn next(&mut self, index: u64) -> Option<Frame> {
+        let t0 = std::time::Instant::now();
+        match self {
+            Frames::Files(files) => {
+                let file = files.get(usize::try_from(index).ok()?)?;
+                let decoded = read_image(&file.path).map_err(|e| e.to_string());
+                Some(Frame {
+                    name: file.name.clone(),
+                    annotated: file.annotated.clone(),
+                    pose: file.pose,
+                    decoded,
+                    decode: t0.elapsed(),
+                })
+            }
+            Frames::Video(video) => {
+                let decoded = video.next_frame()?.map_err(|e| e.to_string());
+                Some(Frame {
+                    name: format!("{}#{index}", video.path().display()),
+                    annotated: PathBuf::from(format!("frame_{index:06}.png")),
+                    pose: None,
+                    decoded,
+                    decode: t0.elapsed(),
+                })
+            }
+        }
+    }
+
     fn len(&self) -> Option<usize> {
         match self {
             Frames::Files(f) => Some(f.len()),
@@ -178,75 +222,55 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
     };
     let mut tracker = Tracker::new(&pipeline, options);
     let progress = bar(frames.len().unwrap_or(0), "tracking");
+    // To standard output, each line as its frame is done; to a file, all
+    // at once when every frame is (atomically).
+    let mut buffered: Option<String> = args.out.as_ref().map(|_| String::new());
+    let mut emit = |line: String| -> Result<()> {
+        match &mut buffered {
+            Some(text) => {
+                text.push_str(&line);
+                text.push('\n');
+            }
+            None => {
+                let mut out = std::io::stdout().lock();
+                out.write_all(line.as_bytes())?;
+                out.write_all(b"\n")?;
+                out.flush()?;
+            }
+        }
+        Ok(())
+    };
     let mut results: Vec<DetectionResult> = Vec::new();
-    let mut lines: Vec<String> = Vec::new();
-    let mut index = 0usize;
-    loop {
-        let mut pose = None;
-        let (name, annotated, decoded) = match &mut frames {
-            Frames::Files(files) => {
-                let Some(file) = files.get(index) else {
-                    break;
-                };
-                pose = file.pose;
-                let t0 = std::time::Instant::now();
-                let decoded = read_image(&file.path).map_err(|e| e.to_string());
-                (
-                    file.name.clone(),
-                    file.annotated.clone(),
-                    (decoded, t0.elapsed()),
-                )
-            }
-            Frames::Video(video) => {
-                let t0 = std::time::Instant::now();
-                let Some(frame) = video.next_frame() else {
-                    break;
-                };
-                (
-                    format!("{}#{index}", video.path().display()),
-                    PathBuf::from(format!("frame_{index:06}.png")),
-                    (frame.map_err(|e| e.to_string()), t0.elapsed()),
-                )
-            }
-        };
+    let mut index = 0u64;
+    while let Some(frame) = frames.next(index) {
         if let Some(k) = args.null_priors {
-            let priors = null_priors(&pipeline, pose, k, args.seed, index as u64);
-            for (kind, prior) in priors {
-                let mut r = match &decoded.0 {
-                    Ok(image) => tracker.try_prior(image.view(), &name, &Prior::at(prior)),
-                    Err(e) => DetectionResult::error(&name, e.clone(), Default::default()),
+            for (kind, prior) in null_priors(&pipeline, frame.pose, k, args.seed, index) {
+                let mut r = match &frame.decoded {
+                    Ok(image) => tracker.try_prior(image.view(), &frame.name, &Prior::at(prior)),
+                    Err(e) => DetectionResult::error(&frame.name, e.clone(), Default::default()),
                 };
-                r.frame = Some(index as u64);
-                lines.push(with_prior(&r, kind));
+                r.frame = Some(index);
+                emit(with_prior(&r, kind))?;
                 results.push(r);
             }
-            progress.inc(1);
-            index += 1;
-            continue;
+        } else {
+            let annotated = args.annotate.as_ref().map(|dir| dir.join(&frame.annotated));
+            let result = track_one(
+                &mut tracker,
+                &pipeline,
+                frame,
+                annotated.as_deref(),
+                args.full,
+            );
+            emit(result.to_json_line())?;
+            results.push(result);
         }
-        let annotated = args.annotate.as_ref().map(|dir| dir.join(annotated));
-        let result = track_one(
-            &mut tracker,
-            &pipeline,
-            &name,
-            decoded,
-            annotated.as_deref(),
-            args.full,
-        );
-        lines.push(result.to_json_line());
-        results.push(result);
         progress.inc(1);
         index += 1;
     }
     progress.finish_and_clear();
-    let mut text = String::new();
-    for line in &lines {
-        text.push_str(line);
-        text.push('\n');
-    }
-    match &args.out {
-        Some(out) => itertag_core::io::write_atomic(out, text.as_bytes())?,
-        None => std::io::stdout().write_all(text.as_bytes())?,
+    if let (Some(out), Some(text)) = (&args.out, &buffered) {
+        itertag_core::io::write_atomic(out, text.as_bytes())?;
     }
     summarise(&results)
 }
@@ -285,13 +309,12 @@ fn with_prior(r: &DetectionResult, kind: &str) -> String {
 fn track_one(
     tracker: &mut Tracker<'_>,
     pipeline: &Pipeline,
-    name: &str,
-    (decoded, decode): (std::result::Result<GrayImage, String>, Duration),
+    frame: Frame,
     annotated: Option<&Path>,
     full: bool,
 ) -> DetectionResult {
-    let decode_ms = decode.as_secs_f64() * 1000.0;
-    let image = match decoded {
+    let (name, decode_ms) = (frame.name.as_str(), frame.decode.as_secs_f64() * 1000.0);
+    let image = match frame.decoded {
         Ok(image) => image,
         Err(e) => return tracker.skip(name, e, decode_ms),
     };

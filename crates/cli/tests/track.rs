@@ -174,14 +174,14 @@ fn a_rendered_sequence_is_tracked_at_least_as_well_as_detected() {
         n_tracked >= t_right / 2,
         "{n_tracked} of {t_right} right frames tracked"
     );
-    // The same from the dataset folder (its images in labels order).
-    let from_dataset = f.root.join("dataset.jsonl");
-    run(itertag()
+    // The same from the dataset folder (its images in labels order), to
+    // standard output (a line per frame as it is done).
+    let out = run(itertag()
         .args(["track", "--model"])
         .arg(&f.model)
-        .arg(&f.sequence)
-        .arg("--out")
-        .arg(&from_dataset));
+        .arg(&f.sequence));
+    let from_dataset = f.root.join("dataset.jsonl");
+    std::fs::write(&from_dataset, &out.stdout).expect("write");
     let strip = |v: &[Value]| -> Vec<Value> {
         v.iter()
             .map(|r| {
