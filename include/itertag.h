@@ -227,13 +227,13 @@ enum ItertagCode itertag_detect_file(const struct ItertagModel *model,
 // [`itertag_tracker_track`] is looked for first around where the last
 // verified frames predict its marks (the prior never vouches for an
 // answer: every result is verified on its own frame), else detected in
-// full. All cores serve a frame's full detection; no time budget. On
-// success `*out_tracker` holds it (free it with
-// [`itertag_tracker_free`], before the model); on failure it is NULL.
+// full. All cores serve a frame's full detection; no time budget. The
+// tracker holds on to the model: the model handle may be freed before
+// it. On success `*out_tracker` holds it (free it with
+// [`itertag_tracker_free`]); on failure it is NULL.
 //
 // # Safety
-// `model` is NULL or a live model that outlives the tracker;
-// `out_tracker` is NULL or writable.
+// `model` is NULL or a live model; `out_tracker` is NULL or writable.
 enum ItertagCode itertag_tracker_create(const struct ItertagModel *model,
                                         struct ItertagTracker **out_tracker);
 
@@ -247,8 +247,7 @@ enum ItertagCode itertag_tracker_create(const struct ItertagModel *model,
 // [`itertag_result_free`]); on failure it is NULL.
 //
 // # Safety
-// `tracker` is NULL or a live tracker (whose model is live), not in use
-// by another thread; `pixels` as for [`itertag_detect`]; `out_result` is
+// `tracker` is NULL or a live tracker, not in use by another thread; `pixels` as for [`itertag_detect`]; `out_result` is
 // NULL or writable.
 enum ItertagCode itertag_tracker_track(struct ItertagTracker *tracker,
                                        const uint8_t *pixels,

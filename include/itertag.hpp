@@ -219,8 +219,8 @@ private:
 };
 
 /// Follows one part through the frames of one video stream (move-only;
-/// frees itself). The model must outlive it. track() is not for two
-/// threads at once; use one Tracker per stream. Every result is verified
+/// frees itself; it holds on to the model, which may go first). track() is
+/// not for two threads at once; use one Tracker per stream. Every result is verified
 /// on its own frame: the last frames' poses only say where to look first
 /// (`method() == "tracked"` when that was enough).
 class Tracker {

@@ -210,6 +210,18 @@ int main(int argc, char** argv) {
                    ITERTAG_CODE_NULL_ARGUMENT,
                "tracker: NULL out_result");
         itertag_tracker_free(raw);
+        // A tracker holds on to its model: the model handle may go first
+        // (valgrind checks there is no use after free).
+        ItertagModel* short_lived = nullptr;
+        expect(itertag_model_open(model_path, &short_lived) == ITERTAG_CODE_OK, "model reopened");
+        expect(itertag_tracker_create(short_lived, &raw) == ITERTAG_CODE_OK, "tracker of it");
+        itertag_model_free(short_lived);
+        expect(itertag_tracker_track(raw, contiguous.data, w, h, w, &result) == ITERTAG_CODE_OK &&
+                   result != nullptr && result->status == ITERTAG_STATUS_IDENTIFIED,
+               "tracker: tracks after its model handle is freed");
+        itertag_result_free(result);
+        result = nullptr;
+        itertag_tracker_free(raw);
         itertag_tracker_free(nullptr);
         itertag_tracker_reset(nullptr);
     }

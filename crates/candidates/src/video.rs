@@ -12,8 +12,8 @@ use opencv::videoio::{self, VideoCapture};
 use crate::decode::{decode_mat, mat_to_gray};
 use crate::error::{CandidateError, Result};
 
-/// Consecutive frames that fail to decode after which a video is taken to
-/// have ended (a damaged tail).
+/// Reads tried after a failed one before the video is taken to have
+/// ended there.
 pub const MAX_FAILED_FRAMES: usize = 25;
 
 /// A video file opened for reading, one frame at a time.
@@ -24,7 +24,10 @@ pub struct VideoReader {
     count: usize,
     /// Frames read or failed so far.
     next: usize,
-    failed_in_a_row: usize,
+    /// Results read ahead (past failed frames), to give out first.
+    pending: std::collections::VecDeque<Result<GrayImage>>,
+    /// No frame came after the last failures.
+    ended: bool,
 }
 
 impl std::fmt::Debug for VideoReader {
@@ -68,7 +71,8 @@ impl VideoReader {
             path: path.to_path_buf(),
             count,
             next: 0,
-            failed_in_a_row: 0,
+            pending: std::collections::VecDeque::new(),
+            ended: false,
         })
     }
 
@@ -84,29 +88,66 @@ impl VideoReader {
 
     /// The next frame as 8-bit greyscale: `None` at the end; `Some(Err)`
     /// for a frame that failed to decode inside the video (the next call
-    /// goes on after it). The end is the container's frame count when it
-    /// gives one, else the first failure; [`MAX_FAILED_FRAMES`] failures
-    /// in a row end it too.
+    /// goes on after it). A failed read is followed by up to
+    /// [`MAX_FAILED_FRAMES`] more: when one of them succeeds, each failed
+    /// frame is an error and reading goes on; when none does, the video
+    /// has ended there. Ending more than a couple of frames (and 1%) short
+    /// of the frame count its container gives is one error (a cut or
+    /// damaged file); shorter, it is taken as the container's estimate
+    /// being off (FFmpeg estimates some containers' counts).
     pub fn next_frame(&mut self) -> Option<Result<GrayImage>> {
-        if self.failed_in_a_row >= MAX_FAILED_FRAMES || (self.count > 0 && self.next >= self.count)
-        {
+        if let Some(item) = self.pending.pop_front() {
+            return Some(item);
+        }
+        if self.ended {
             return None;
         }
         let index = self.next;
+        match self.read() {
+            Some(frame) => Some(frame),
+            None => {
+                let mut failed = vec![index];
+                for _ in 0..MAX_FAILED_FRAMES {
+                    let at = self.next;
+                    match self.read() {
+                        Some(frame) => {
+                            let errors: Vec<_> =
+                                failed.iter().map(|&k| Err(self.failed(k))).collect();
+                            self.pending.extend(errors);
+                            self.pending.push_back(frame);
+                            return self.pending.pop_front();
+                        }
+                        None => failed.push(at),
+                    }
+                }
+                self.ended = true;
+                let short = self.count.saturating_sub(index);
+                (short > 2.max(self.count / 100)).then(|| {
+                    Err(CandidateError::NotAVideo {
+                        path: self.path.clone(),
+                        reason: format!(
+                            "it ends at frame {index} (0-based), though its container lists {} frames: cut or damaged",
+                            self.count
+                        ),
+                    })
+                })
+            }
+        }
+    }
+
+    /// Reads the next frame: `None` when the read fails.
+    fn read(&mut self) -> Option<Result<GrayImage>> {
         self.next += 1;
         let mut mat = Mat::default();
         let read = self.capture.read(&mut mat).unwrap_or(false);
-        if read && !mat.empty() {
-            self.failed_in_a_row = 0;
-            return Some(decode_mat(mat, &self.path).and_then(|m| mat_to_gray(&m)));
-        }
-        if self.count == 0 {
-            return None;
-        }
-        self.failed_in_a_row += 1;
-        Some(Err(CandidateError::NotAVideo {
+        (read && !mat.empty()).then(|| decode_mat(mat, &self.path).and_then(|m| mat_to_gray(&m)))
+    }
+
+    /// The error of frame `index`, which failed to decode.
+    fn failed(&self, index: usize) -> CandidateError {
+        CandidateError::NotAVideo {
             path: self.path.clone(),
             reason: format!("frame {index} (0-based) could not be decoded"),
-        }))
+        }
     }
 }

@@ -82,7 +82,8 @@ pub enum ItertagStatus {
 
 /// An open model bundle (opaque). Safe to share between threads.
 pub struct ItertagModel {
-    pipeline: Pipeline,
+    /// Shared with the model's trackers, which keep it alive.
+    pipeline: std::sync::Arc<Pipeline>,
 }
 
 /// One identified marker.
@@ -315,7 +316,7 @@ pub unsafe extern "C" fn itertag_model_open(
             message: e.to_string(),
         })?;
         let model = Box::new(ItertagModel {
-            pipeline: Pipeline::new(bundle),
+            pipeline: std::sync::Arc::new(Pipeline::new(bundle)),
         });
         // SAFETY: as above.
         unsafe { *out_model = Box::into_raw(model) };
@@ -528,20 +529,25 @@ pub unsafe extern "C" fn itertag_detect_file(
 /// (opaque; see [`itertag_tracker_create`]). Not for use by two threads at
 /// once.
 pub struct ItertagTracker {
+    /// Borrows `model`'s pipeline; declared first, so dropped first.
     tracker: Tracker<'static>,
+    /// Keeps the pipeline alive (and in place) while the tracker lives,
+    /// whenever the model handle is freed.
+    #[allow(dead_code)] // held for its lifetime, never read
+    model: std::sync::Arc<Pipeline>,
 }
 
 /// Creates a tracker of `model`'s part: each frame given to
 /// [`itertag_tracker_track`] is looked for first around where the last
 /// verified frames predict its marks (the prior never vouches for an
 /// answer: every result is verified on its own frame), else detected in
-/// full. All cores serve a frame's full detection; no time budget. On
-/// success `*out_tracker` holds it (free it with
-/// [`itertag_tracker_free`], before the model); on failure it is NULL.
+/// full. All cores serve a frame's full detection; no time budget. The
+/// tracker holds on to the model: the model handle may be freed before
+/// it. On success `*out_tracker` holds it (free it with
+/// [`itertag_tracker_free`]); on failure it is NULL.
 ///
 /// # Safety
-/// `model` is NULL or a live model that outlives the tracker;
-/// `out_tracker` is NULL or writable.
+/// `model` is NULL or a live model; `out_tracker` is NULL or writable.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn itertag_tracker_create(
     model: *const ItertagModel,
@@ -560,12 +566,15 @@ pub unsafe extern "C" fn itertag_tracker_create(
         if model.is_null() {
             return fail(ItertagCode::NullArgument, format!("{F}: `model` is NULL"));
         }
-        // SAFETY: a live model that outlives the tracker (documented): the
-        // 'static borrow is never used after `itertag_tracker_free`.
-        let pipeline: &'static Pipeline = unsafe { &(*model).pipeline };
+        // SAFETY: `model` is a live model (documented).
+        let model = std::sync::Arc::clone(unsafe { &(*model).pipeline });
+        // SAFETY: the pipeline lives on the heap, in place, as long as the
+        // `Arc` stored beside the tracker, which drops the tracker first:
+        // the 'static borrow never outlives it.
+        let pipeline: &'static Pipeline = unsafe { &*std::sync::Arc::as_ptr(&model) };
         let tracker = Tracker::new(pipeline, DetectOptions::default());
         // SAFETY: checked non-NULL above.
-        unsafe { *out_tracker = Box::into_raw(Box::new(ItertagTracker { tracker })) };
+        unsafe { *out_tracker = Box::into_raw(Box::new(ItertagTracker { tracker, model })) };
         Ok(())
     })
 }
@@ -580,8 +589,7 @@ pub unsafe extern "C" fn itertag_tracker_create(
 /// [`itertag_result_free`]); on failure it is NULL.
 ///
 /// # Safety
-/// `tracker` is NULL or a live tracker (whose model is live), not in use
-/// by another thread; `pixels` as for [`itertag_detect`]; `out_result` is
+/// `tracker` is NULL or a live tracker, not in use by another thread; `pixels` as for [`itertag_detect`]; `out_result` is
 /// NULL or writable.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn itertag_tracker_track(

@@ -8,6 +8,7 @@ use anyhow::Result;
 use clap::Args;
 use itertag_candidates::{VideoReader, read_image};
 use itertag_core::GrayImage;
+use itertag_pipeline::verify::Method;
 use itertag_pipeline::{DetectOptions, DetectionResult, Keep, Pipeline, Prior, Status, Tracker};
 
 use crate::detect::failure_line;
@@ -31,10 +32,12 @@ use crate::progress::bar;
 /// each mark will be in the next one; the candidate stage runs only in
 /// windows around those places, and the normal identification runs on
 /// what it finds there, with every verification step and the uniqueness
-/// test computed on this frame's evidence alone: `"method": "tracked"`.
-/// The prediction never vouches for an answer (a wrong one can only make
-/// the windows miss). When the windows give nothing verified, or the
-/// answer's marks are not all inside them, the frame gets a full
+/// test computed on this frame's candidates in the windows: `"method":
+/// "tracked"`. The prediction never gives ids (a wrong one makes the
+/// windows miss, or puts them on other marks that must verify on their
+/// own). When the windows give nothing verified, or the answer's marks
+/// (or those of the alternatives it was weighed against) are not all
+/// inside them, the frame gets a full
 /// detection (method `identifier` or `p3p_search`), which also starts a
 /// new track. A frame that cannot be decoded gets an `error` line and
 /// tracking goes on; a frame of another size than the model's camera is
@@ -211,6 +214,7 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
             Frames::Files(f) => f.iter().map(|f| dir.join(&f.annotated)).collect(),
             Frames::Video(_) => Vec::new(),
         };
+        check_targets(&frames, &targets)?;
         create_folder_for(dir, "--annotate", &targets)?;
     }
     let pipeline = Pipeline::new(bundle);
@@ -240,7 +244,7 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
         }
         Ok(())
     };
-    let mut results: Vec<DetectionResult> = Vec::new();
+    let mut tally = Tally::default();
     let mut index = 0u64;
     while let Some(frame) = frames.next(index) {
         if let Some(k) = args.null_priors {
@@ -251,7 +255,7 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
                 };
                 r.frame = Some(index);
                 emit(with_prior(&r, kind))?;
-                results.push(r);
+                tally.add(&r);
             }
         } else {
             let annotated = args.annotate.as_ref().map(|dir| dir.join(&frame.annotated));
@@ -263,7 +267,7 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
                 args.full,
             );
             emit(result.to_json_line())?;
-            results.push(result);
+            tally.add(&result);
         }
         progress.inc(1);
         index += 1;
@@ -272,7 +276,39 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
     if let (Some(out), Some(text)) = (&args.out, &buffered) {
         itertag_core::io::write_atomic(out, text.as_bytes())?;
     }
-    summarise(&results)
+    tally.finish()
+}
+
+/// Refuses (exit code 2) annotated copies that would leave the --annotate
+/// folder (a dataset's `file` with `..` or an absolute path) or overwrite
+/// one another (`a.png` and `a.jpg`), before any work.
+fn check_targets(frames: &Frames, targets: &[PathBuf]) -> Result<()> {
+    let Frames::Files(files) = frames else {
+        return Ok(());
+    };
+    let mut seen = std::collections::HashMap::new();
+    for (f, target) in files.iter().zip(targets) {
+        let escapes = f.annotated.components().any(|c| {
+            !matches!(
+                c,
+                std::path::Component::Normal(_) | std::path::Component::CurDir
+            )
+        });
+        if escapes {
+            crate::usage_error!(
+                "--annotate: frame {} would be written outside the folder (its path has `..` or is absolute)",
+                f.name
+            );
+        }
+        if let Some(other) = seen.insert(target.clone(), &f.name) {
+            crate::usage_error!(
+                "--annotate: frames {other} and {} would both be written to {}",
+                f.name,
+                target.display()
+            );
+        }
+    }
+    Ok(())
 }
 
 /// The priors of a frame under `--null-priors`: its labelled pose, when
@@ -343,30 +379,53 @@ fn track_one(
 }
 
 /// The counts on stderr; an error when any frame failed.
-fn summarise(results: &[DetectionResult]) -> Result<()> {
-    for r in results.iter().filter(|r| r.status == Status::Error) {
-        eprintln!("{}", failure_line(&r.file, r.error.as_deref()));
+/// The counts of a run (the results themselves are not kept: a video
+/// may be long).
+#[derive(Default)]
+struct Tally {
+    /// Lines written (frames, or attempts with --null-priors).
+    lines: usize,
+    identified: usize,
+    tracked: usize,
+    rejected: usize,
+    not_found: usize,
+    /// The failing frames' stderr lines.
+    errors: Vec<String>,
+}
+
+impl Tally {
+    fn add(&mut self, r: &DetectionResult) {
+        self.lines += 1;
+        match r.status {
+            Status::Identified => self.identified += 1,
+            Status::Rejected => self.rejected += 1,
+            Status::NotFound => self.not_found += 1,
+            Status::Error => self.errors.push(failure_line(&r.file, r.error.as_deref())),
+        }
+        self.tracked += usize::from(r.method == Some(Method::Tracked));
     }
-    let count = |s: Status| results.iter().filter(|r| r.status == s).count();
-    let tracked = results
-        .iter()
-        .filter(|r| r.method.is_some_and(|m| m.as_str() == "tracked"))
-        .count();
-    eprintln!(
-        "{} frames: {} identified ({} tracked), {} rejected, {} not found, {} errors",
-        results.len(),
-        count(Status::Identified),
-        tracked,
-        count(Status::Rejected),
-        count(Status::NotFound),
-        count(Status::Error)
-    );
-    if count(Status::Error) > 0 {
-        anyhow::bail!(
-            "{} of {} frames could not be processed (status \"error\", named above)",
-            count(Status::Error),
-            results.len()
+
+    /// The counts on stderr; an error when any frame failed.
+    fn finish(&self) -> Result<()> {
+        for line in &self.errors {
+            eprintln!("{line}");
+        }
+        eprintln!(
+            "{} frames: {} identified ({} tracked), {} rejected, {} not found, {} errors",
+            self.lines,
+            self.identified,
+            self.tracked,
+            self.rejected,
+            self.not_found,
+            self.errors.len()
         );
+        if !self.errors.is_empty() {
+            anyhow::bail!(
+                "{} of {} frames could not be processed (status \"error\", named above)",
+                self.errors.len(),
+                self.lines
+            );
+        }
+        Ok(())
     }
-    Ok(())
 }

@@ -244,7 +244,8 @@ fn a_video_file_is_read_frame_by_frame() {
     assert!(results.iter().any(|r| r["method"] == "tracked"));
     assert!(annotated.join("frame_000019.png").is_file());
     // The same video cut at 60%: the frames before the cut are tracked,
-    // each missing one gets an error line naming it; exit code 1.
+    // then one error line says where it ends against the frame count its
+    // container gives; exit code 1.
     let bytes = std::fs::read(&video).expect("video");
     let cut = f.root.join("cut.avi");
     std::fs::write(&cut, &bytes[..bytes.len() * 3 / 5]).expect("write");
@@ -262,17 +263,13 @@ fn a_video_file_is_read_frame_by_frame() {
     let first_error = results
         .iter()
         .position(|r| r["status"] == "error")
-        .expect("frames past the cut are errors");
+        .expect("the cut is an error");
     assert!(first_error >= 8, "only {first_error} frames before the cut");
-    assert!(
-        results[first_error..]
-            .iter()
-            .all(|r| r["status"] == "error")
-    );
+    assert_eq!(results.len(), first_error + 1, "one error line for the cut");
     assert!(
         results[first_error]["error"]
             .as_str()
-            .is_some_and(|e| e.contains("cut.avi") && e.contains("could not be decoded")),
+            .is_some_and(|e| e.contains("cut.avi") && e.contains("lists 20 frames")),
         "{}",
         results[first_error]
     );

@@ -138,6 +138,12 @@ pub struct Outcome {
     /// The bound of the strongest hypothesis giving the reported (or
     /// best) candidates other ids, when one was found.
     pub runner_up_bound: Option<f64>,
+    /// The poses the decision weighed the reported identification
+    /// against: every other verified hypothesis, and the uniqueness test's
+    /// runner-up poses (each taken through the verification, whether or
+    /// not it verified). A tracker needs their marks inside its windows
+    /// too: their evidence outside them was never looked at.
+    pub weighed: Vec<Isometry3<f64>>,
 }
 
 impl Outcome {
@@ -153,6 +159,7 @@ impl Outcome {
             hypotheses: 0,
             best_bound: None,
             runner_up_bound: None,
+            weighed: Vec::new(),
         }
     }
 
@@ -648,6 +655,10 @@ impl Search<'_> {
         }
         found.sort_by(|a, b| a.verified.nfa.total_cmp(&b.verified.nfa));
         let best = found[0].clone();
+        outcome.weighed = found[1..]
+            .iter()
+            .map(|f| f.verified.object_to_camera)
+            .collect();
         if let Some(other) = found[1..]
             .iter()
             .find(|f| conflicts(&best.verified, &f.verified))
@@ -663,14 +674,16 @@ impl Search<'_> {
         // other ids (any pose inside the working range) must be far weaker.
         let t = Instant::now();
         let runner_up = if params.gates.uniqueness_test {
-            runner_up(
+            let (runner_up, poses) = runner_up(
                 self.c,
                 params,
                 &self.background,
                 self.scored,
                 &best.verified,
                 self.deadline,
-            )
+            );
+            outcome.weighed.extend(poses);
+            runner_up
         } else {
             None
         };
@@ -934,7 +947,8 @@ fn runner_up_hits(
 /// [`MIN_CONFIRMED`]), the best [`RUNNER_UP_POSES`] taken through every
 /// verification step but the acceptance threshold, with `best`'s family.
 /// A symmetric layout's twin, or any near-twin, is found this way whatever
-/// the search that found `best`.
+/// the search that found `best`. Also returns the poses taken through the
+/// verification.
 fn runner_up(
     c: &Constellation,
     params: &VerifyParams,
@@ -942,14 +956,16 @@ fn runner_up(
     scored: &[ScoredCandidate],
     best: &Verified,
     deadline: Option<Instant>,
-) -> Option<Verified> {
+) -> (Option<Verified>, Vec<Isometry3<f64>>) {
     let cam = &c.camera;
     let points: Vec<Point2<f64>> = best
         .matches
         .iter()
         .map(|x| scored[x.candidate].candidate.centre_px)
         .collect();
-    let [i0, i1, i2] = widest_triple(&points)?;
+    let Some([i0, i1, i2]) = widest_triple(&points) else {
+        return (None, Vec::new());
+    };
     let seeds = [i0, i1, i2].map(|i| best.matches[i].candidate);
     let rays = seeds.map(|k| cam.ray(&scored[k].candidate.centre_px));
     let models: Vec<Point3<f64>> = c.markers.iter().map(|m| m.position_mm).collect();
@@ -969,14 +985,18 @@ fn runner_up(
         }
     }
     ranked.sort_by(|x, y| y.0.cmp(&x.0).then(x.1.total_cmp(&y.1)));
-    ranked
+    ranked.truncate(RUNNER_UP_POSES);
+    let strongest = ranked
         .iter()
-        .take(RUNNER_UP_POSES)
         .filter_map(|(_, _, pose)| {
             evidence(c, params, background, scored, pose, best.family, &seeds).ok()
         })
         .filter(|v| conflicts(best, v))
-        .min_by(|x, y| x.nfa.total_cmp(&y.nfa))
+        .min_by(|x, y| x.nfa.total_cmp(&y.nfa));
+    (
+        strongest,
+        ranked.into_iter().map(|(_, _, pose)| pose).collect(),
+    )
 }
 
 /// The three of `points` spanning the widest triangle (indices); `None`

@@ -5,24 +5,37 @@
 //! verified poses' relative motion applied once more, or the last pose
 //! when only one is known) predicts the part's pose in the next frame. The
 //! candidate stage then runs only in windows around the predicted marks
-//! ([`CandidateDetector::detect_in_windows`]), the filter scores those
+//! ([`itertag_candidates::CandidateDetector::detect_in_windows`]), the
+//! filter scores those
 //! candidates, and the normal hypothesis search runs on them
 //! ([`crate::search::identify_within`]): the identifier, the P3P search,
 //! every verification step and the uniqueness test, with the acceptance
 //! test's candidate densities counted over the area searched. The
 //! prediction is never a hypothesis and never evidence: it picks pixels to
 //! look at; which mark is which, and whether to believe it, come from this
-//! frame alone. So a wrong prior can only hide marks (the frame is then
-//! not identified in the windows) or put the windows on other marks,
-//! which must verify on their own.
+//! frame's candidates in the windows. So a wrong prior hides marks (the
+//! frame is then not identified in the windows) or puts the windows on
+//! other marks, which must verify on their own.
 //!
 //! A tracked answer is accepted only when every mark its pose expects on
-//! the image lies, with its gathering circle, inside the searched windows
-//! (so the verifier saw every place it looked for a candidate); otherwise,
-//! and whenever the windows give no identification, the frame gets a full
-//! detection ([`Pipeline::detect_with`]), which also starts a new track. A
-//! frame not identified ends the track; a frame that failed to decode
-//! leaves it (the next prediction spans the gap).
+//! the image lies, with the verifier's gathering reach, inside the searched
+//! windows, and so do the marks of every pose the decision weighed it
+//! against (other verified hypotheses, the uniqueness test's runner-up
+//! poses: [`Outcome::weighed`]), so the verifier saw every place any of
+//! them looked for a candidate; otherwise, and whenever the windows give
+//! no identification, the frame gets a full detection
+//! ([`Pipeline::detect_with`]), which also starts a new track. A frame not
+//! identified ends the track; a frame that failed to decode leaves it (the
+//! next prediction spans the gap).
+//!
+//! What the windows cannot show: a competing identification the search
+//! never formed because its candidates lie outside them (another instance
+//! of the part, a near-twin assignment of ids that no runner-up pose
+//! reaches) is not weighed, where a full detection might have rejected
+//! the frame as ambiguous. And a frame whose windows' attempt failed is
+//! tested twice (the windows, then the full frame): its false-alarm bound
+//! is the sum of the two tests' (union bound). `itertag track
+//! --null-priors` measures the windows' attempt alone on null data.
 //!
 //! Adding the prior as evidence (a pose hypothesis of its own) would need
 //! a null-data calibration showing the false-alarm bound still holds; it
@@ -34,12 +47,12 @@ use std::time::Instant;
 use nalgebra::Isometry3;
 
 use itertag_candidates::{Roi, read_image};
-use itertag_core::GrayView;
+use itertag_core::{Constellation, GrayView};
 
 use crate::detect::{DetectOptions, NoObserver, Observer, Pipeline, Stage};
 use crate::result::{DetectionResult, Status, Timing};
 use crate::search::{Outcome, identify_within, ms};
-use crate::verify::Method;
+use crate::verify::{AcceptanceGates, Method, REGATHER_FACTOR};
 
 /// The smallest margin around a predicted mark's disc, pixels: what a
 /// constant-velocity prediction misses by on a slow sequence (on the real
@@ -87,11 +100,14 @@ impl Prior {
         }
     }
 
-    /// The predicted pose: the motion applied `age` times.
+    /// The predicted pose: the motion applied `age` times (at most
+    /// [`MAX_GAP_FRAMES`] + 1).
     pub fn predicted(&self) -> Isometry3<f64> {
         let mut pose = self.pose;
         if let Some(v) = self.velocity {
-            for _ in 0..self.age {
+            // A track is dropped past MAX_GAP_FRAMES; a larger age set by
+            // hand extrapolates no further.
+            for _ in 0..self.age.min(MAX_GAP_FRAMES + 1) {
                 pose = v * pose;
             }
         }
@@ -128,8 +144,9 @@ impl<'p> Tracker<'p> {
     }
 
     /// Replaces what the next frame is predicted from (`None`: the next
-    /// frame gets a full detection). The prior only places the windows:
-    /// a wrong one costs time, never a wrong answer.
+    /// frame gets a full detection). The prior only places the windows: it
+    /// never gives ids, and a wrong one mostly costs a full detection (see
+    /// the module docs for what windows cannot show).
     pub fn set_prior(&mut self, prior: Option<Prior>) {
         self.prior = prior;
     }
@@ -271,8 +288,8 @@ impl<'p> Tracker<'p> {
                 r.status = Status::NotFound;
                 r.error = None;
                 r.reason = Some(format!(
-                    "fewer than {} of the prior's marks fall on the image",
-                    crate::verify::ANCHORS
+                    "no windows' attempt: fewer than {} of the prior's marks fall on the image, the time ran out in the candidate stage, or the filter failed",
+                    crate::verify::MIN_CONFIRMED
                 ));
                 r
             }
@@ -295,7 +312,7 @@ impl<'p> Tracker<'p> {
         let bundle = self.pipeline.bundle();
         let c = &bundle.constellation;
         let windows = self.windows(image, &prior.predicted(), prior);
-        if windows.len() < crate::verify::ANCHORS {
+        if windows.len() < crate::verify::MIN_CONFIRMED {
             return None;
         }
         let (candidates, searched) = self
@@ -375,29 +392,128 @@ impl<'p> Tracker<'p> {
             .collect()
     }
 
-    /// Whether every mark the outcome's pose expects on the image lies,
-    /// with its gathering circle and disc, inside the searched windows.
+    /// Whether the answer and every pose the decision weighed it against
+    /// ([`Outcome::weighed`]: other verified hypotheses, the uniqueness
+    /// test's runner-up poses) expect their marks inside the searched
+    /// windows: the verifier then saw every place any of them looked for
+    /// a candidate. Otherwise the full frame must decide.
     fn covered(&self, outcome: &Outcome, searched: &[Roi]) -> bool {
         let bundle = self.pipeline.bundle();
-        let c = &bundle.constellation;
         let Some(v) = &outcome.verified else {
             return false;
         };
-        c.expected_marks(&v.object_to_camera).iter().all(|e| {
-            let Some(q) = e.visible_centre(c) else {
-                return true;
-            };
-            let r = 0.5 * e.diameter_px + bundle.verification.gates.gathering_radius(e.diameter_px);
-            // The circle's box, clipped to the image (the windows are).
-            let (w, h) = (
-                f64::from(c.camera.width) - 1.0,
-                f64::from(c.camera.height) - 1.0,
-            );
-            let (x0, y0) = ((q.x - r).max(0.0), (q.y - r).max(0.0));
-            let (x1, y1) = ((q.x + r).min(w), (q.y + r).min(h));
-            searched
-                .iter()
-                .any(|s| s.contains(x0, y0) && s.contains(x1, y1))
-        })
+        std::iter::once(&v.object_to_camera)
+            .chain(&outcome.weighed)
+            .all(|pose| {
+                marks_inside(
+                    &bundle.constellation,
+                    &bundle.verification.gates,
+                    pose,
+                    searched,
+                )
+            })
+    }
+}
+
+/// Whether every mark `pose` expects on the image lies, with the reach of
+/// the verifier's gathering around it (the widest of its rounds) and its
+/// disc, inside one of `searched` (clipped to the image, as the windows
+/// are).
+pub fn marks_inside(
+    c: &Constellation,
+    gates: &AcceptanceGates,
+    pose: &Isometry3<f64>,
+    searched: &[Roi],
+) -> bool {
+    let (w, h) = (
+        f64::from(c.camera.width) - 1.0,
+        f64::from(c.camera.height) - 1.0,
+    );
+    c.expected_marks(pose).iter().all(|e| {
+        let Some(q) = e.visible_centre(c) else {
+            return true;
+        };
+        let reach =
+            gates.gather_factor.max(REGATHER_FACTOR) * gates.confirmation_radius(e.diameter_px);
+        let r = 0.5 * e.diameter_px + reach;
+        let (x0, y0) = ((q.x - r).max(0.0), (q.y - r).max(0.0));
+        let (x1, y1) = ((q.x + r).min(w), (q.y + r).min(h));
+        searched
+            .iter()
+            .any(|s| s.contains(x0, y0) && s.contains(x1, y1))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, Vector3};
+
+    fn flange() -> Constellation {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        Constellation::load(root.join("../../configs/pipe_flange.json")).expect("config")
+    }
+
+    #[test]
+    fn the_prediction_applies_the_motion_once_per_frame_of_age() {
+        let pose = Isometry3::translation(0.0, 0.0, 600.0);
+        let step = Isometry3::translation(2.0, -1.0, 0.5);
+        let mut prior = Prior {
+            pose,
+            velocity: Some(step),
+            age: 1,
+        };
+        let close = |a: Isometry3<f64>, b: Vector3<f64>| (a.translation.vector - b).norm() < 1e-9;
+        assert!(close(prior.predicted(), Vector3::new(2.0, -1.0, 600.5)));
+        prior.age = 3;
+        assert!(close(prior.predicted(), Vector3::new(6.0, -3.0, 601.5)));
+        // An age past a dropped track's extrapolates no further.
+        prior.age = u64::MAX;
+        let most = (MAX_GAP_FRAMES + 1) as f64;
+        assert!(close(
+            prior.predicted(),
+            Vector3::new(2.0 * most, -most, 600.0 + 0.5 * most)
+        ));
+        assert_eq!(Prior::at(pose).predicted(), pose);
+    }
+
+    #[test]
+    fn marks_are_inside_only_with_their_whole_reach() {
+        let c = flange();
+        let gates = AcceptanceGates::default();
+        let pose = Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, 700.0),
+            nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
+        );
+        let marks: Vec<_> = c
+            .expected_marks(&pose)
+            .into_iter()
+            .filter_map(|e| e.visible_centre(&c).map(|q| (q, e.diameter_px)))
+            .collect();
+        assert!(marks.len() >= 4, "the flange is seen head-on");
+        let window = |q: nalgebra::Point2<f64>, half: f64| {
+            Roi::around(
+                q.x - half,
+                q.y - half,
+                q.x + half,
+                q.y + half,
+                c.camera.width as usize,
+                c.camera.height as usize,
+            )
+        };
+        let reach = |d: f64| {
+            0.5 * d + gates.gather_factor.max(REGATHER_FACTOR) * gates.confirmation_radius(d)
+        };
+        let wide: Vec<Roi> = marks
+            .iter()
+            .map(|&(q, d)| window(q, reach(d) + 1.0))
+            .collect();
+        assert!(marks_inside(&c, &gates, &pose, &wide));
+        // One window a pixel short of its mark's reach: not inside.
+        let mut short = wide.clone();
+        short[0] = window(marks[0].0, reach(marks[0].1) - 1.5);
+        assert!(!marks_inside(&c, &gates, &pose, &short));
+        // One mark without a window: not inside.
+        assert!(!marks_inside(&c, &gates, &pose, &wide[1..]));
     }
 }

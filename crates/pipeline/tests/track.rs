@@ -164,10 +164,40 @@ fn a_bad_frame_gets_an_error_and_the_track_goes_on() {
             .unwrap_or("")
             .contains("/nonexistent/frame.png")
     );
-    assert!(tracker.prior().is_some(), "a failed decode keeps the track");
+    assert_eq!(
+        tracker.prior().map(|p| p.age),
+        Some(2),
+        "a failed decode keeps the track, a frame older"
+    );
     let again = tracker.track(image.view(), "c");
     assert!(judge(label, &again, "after the gap"));
     assert_eq!(again.method, Some(Method::Tracked));
+    // After a gap the motion is not known (two poses a frame apart are
+    // needed); a frame later it is: the last two poses' relative motion.
+    assert!(
+        tracker
+            .prior()
+            .is_some_and(|p| p.velocity.is_none() && p.age == 1)
+    );
+    let next = tracker.track(image.view(), "c2");
+    let a = again.pose.as_ref().expect("pose").object_to_camera;
+    let b = next.pose.as_ref().expect("pose").object_to_camera;
+    let v = tracker
+        .prior()
+        .and_then(|p| p.velocity)
+        .expect("motion known");
+    assert!(((v * a).translation.vector - b.translation.vector).norm() < 1e-6);
+    // A frame with nothing to find ends the track.
+    let (w, h) = (image.width(), image.height());
+    let blank = itertag_core::GrayImage::new(w, h, vec![30; w * h]).expect("image");
+    let none = tracker.track(blank.view(), "blank");
+    assert_ne!(none.status, Status::Identified);
+    assert!(
+        tracker.prior().is_none(),
+        "an unidentified frame ends the track"
+    );
+    let fresh = tracker.track(image.view(), "c3");
+    assert_ne!(fresh.method, Some(Method::Tracked));
     // A frame of another size: an error naming both sizes; the track ends.
     let small = itertag_core::GrayImage::new(10, 10, vec![0; 100]).expect("image");
     let wrong = tracker.track(small.view(), "d");
@@ -177,7 +207,7 @@ fn a_bad_frame_gets_an_error_and_the_track_goes_on() {
     let after = tracker.track(image.view(), "e");
     assert!(judge(label, &after, "after the wrong size"));
     assert_ne!(after.method, Some(Method::Tracked));
-    assert_eq!(after.frame, Some(4));
+    assert_eq!(after.frame, Some(7));
 }
 
 #[test]

@@ -154,3 +154,67 @@ pub fn footprint(constellation: &Constellation, pose: &Isometry3<f64>) -> Window
         y1: (y1 + margin).min(f64::from(cam.height)),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use itertag_core::{Candidate, CandidateFeatures};
+
+    fn scored(x: f64, y: f64, score: f64) -> ScoredCandidate {
+        ScoredCandidate {
+            candidate: Candidate {
+                centre_px: Point2::new(x, y),
+                area_px: 50,
+                bbox_px: [0, 0, 1, 1],
+                features: CandidateFeatures::default(),
+                half_max_blob: None,
+                cut: None,
+            },
+            score,
+            kept: score >= 0.5,
+        }
+    }
+
+    #[test]
+    fn densities_of_a_tracked_frame_are_over_the_searched_windows() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let c = Constellation::load(root.join("../../configs/knuckle.json")).expect("config");
+        // Two 20 x 20 windows; 4 candidates in them, 2 scoring 0.9.
+        let searched = [
+            Roi {
+                x0: 100,
+                y0: 100,
+                x1: 120,
+                y1: 120,
+            },
+            Roi {
+                x0: 300,
+                y0: 100,
+                x1: 320,
+                y1: 120,
+            },
+        ];
+        let cands = [
+            scored(105.0, 105.0, 0.9),
+            scored(110.0, 110.0, 0.2),
+            scored(305.0, 105.0, 0.9),
+            scored(310.0, 110.0, 0.3),
+        ];
+        let whole = Background::new(&c, &cands);
+        let tracked = Background::within(&c, &cands, &searched);
+        let image = f64::from(c.camera.width) * f64::from(c.camera.height);
+        assert!((whole.density(0.5) - 2.0 / image).abs() < 1e-15);
+        assert!((tracked.density(0.5) - 2.0 / 800.0).abs() < 1e-15);
+        // Near a hypothesis: over the part of its window that was searched
+        // (half of the first window), not the window's whole area.
+        let window = Window {
+            x0: 99.5,
+            y0: 99.5,
+            x1: 200.0,
+            y1: 109.5,
+        };
+        let near = tracked.density_near(0.5, &window, &[]);
+        assert!((near - 1.0 / 200.0).abs() < 1e-12, "{near}");
+        assert!(whole.density_near(0.5, &window, &[]) < near);
+    }
+}
