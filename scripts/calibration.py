@@ -101,6 +101,8 @@ def main():
         print(f"| {r['threshold']:.0e} | {r['observed']} | {r['promised']:.1f} | {'yes' if r['holds'] else 'NO'} | "
               f"{r['chance_of_as_many']:.2g} |")
     smallest = f"{finite[0]:.2e}" if finite else "none"
+    print(f"\n{len(finite)} of the {n} null frames had a hypothesis reach the acceptance test "
+          "(the others count as above every threshold).")
     print(f"\nsmallest bound on any null frame: {smallest}; the promise "
           f"{'holds at every threshold' if report['holds'] else 'FAILS at some threshold'}"
           f"{'' if report['holds'] else (' (every count still has a chance of at least 1e-3 under it)' if report['consistent'] else ' (and some count is beyond chance under it)')}")

@@ -78,8 +78,9 @@ pub(crate) struct TrackArgs {
     camera: Option<PathBuf>,
     /// Checks the tracked attempt on null data (frames without the
     /// target, where any identification is a false one): every frame is
-    /// tried from K priors at poses drawn at random from the working range,
-    /// plus its labelled pose when INPUT is a dataset folder (so the
+    /// tried from K priors at poses drawn at random from the working range
+    /// (each moving up to 4 mm and 1.5 degrees a frame, so the windows
+    /// have motion-sized margins), plus its labelled pose when INPUT is a dataset folder (so the
     /// windows fall where the marks were, e.g. on frames with the marks
     /// erased), and only the windows' attempt runs (no full detection, no
     /// track carried). One line per attempt, with `"prior": "labelled"` or
@@ -250,7 +251,7 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
         if let Some(k) = args.null_priors {
             for (kind, prior) in null_priors(&pipeline, frame.pose, k, args.seed, index) {
                 let mut r = match &frame.decoded {
-                    Ok(image) => tracker.try_prior(image.view(), &frame.name, &Prior::at(prior)),
+                    Ok(image) => tracker.try_prior(image.view(), &frame.name, &prior),
                     Err(e) => DetectionResult::error(&frame.name, e.clone(), Default::default()),
                 };
                 r.frame = Some(index);
@@ -312,22 +313,33 @@ fn check_targets(frames: &Frames, targets: &[PathBuf]) -> Result<()> {
 }
 
 /// The priors of a frame under `--null-priors`: its labelled pose, when
-/// known, then `k` poses drawn from the working range (seeded by `seed`
-/// and the frame's index).
+/// known (without motion), then `k` poses drawn from the working range,
+/// each moving a little (seeded by `seed` and the frame's index).
 fn null_priors(
     pipeline: &Pipeline,
     labelled: Option<nalgebra::Isometry3<f64>>,
     k: usize,
     seed: u64,
     frame: u64,
-) -> Vec<(&'static str, nalgebra::Isometry3<f64>)> {
+) -> Vec<(&'static str, Prior)> {
     let range = &pipeline.bundle().constellation.working_range;
     let mut rng = itertag_core::rng::Rng::for_stream(seed, frame);
-    labelled
-        .map(|p| ("labelled", p))
+    let mut priors: Vec<(&'static str, Prior)> = labelled
+        .map(|p| ("labelled", Prior::at(p)))
         .into_iter()
-        .chain((0..k).map(|_| ("random", range.sample_object_to_camera(&mut rng))))
-        .collect()
+        .collect();
+    for _ in 0..k {
+        let pose = range.sample_object_to_camera(&mut rng);
+        priors.push((
+            "random",
+            Prior {
+                pose,
+                velocity: Some(itertag_pipeline::track::random_motion(&mut rng, 4.0, 1.5)),
+                age: 1,
+            },
+        ));
+    }
+    priors
 }
 
 /// The result's JSON line with the `prior` it was tried from.

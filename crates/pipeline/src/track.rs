@@ -44,10 +44,10 @@
 use std::path::Path;
 use std::time::Instant;
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 
 use itertag_candidates::{Roi, read_image};
-use itertag_core::{Constellation, GrayView};
+use itertag_core::{Constellation, GrayView, Rng};
 
 use crate::detect::{DetectOptions, NoObserver, Observer, Pipeline, Stage};
 use crate::result::{DetectionResult, Status, Timing};
@@ -113,6 +113,22 @@ impl Prior {
         }
         pose
     }
+}
+
+/// A random camera-frame motion of up to `max_mm` along each axis and
+/// `max_deg` about a random axis: a prior's velocity for checking the
+/// windows' attempt on null data (`itertag track --null-priors`, the
+/// calibration test), so that windows get motion-sized margins.
+pub fn random_motion(rng: &mut Rng, max_mm: f64, max_deg: f64) -> Isometry3<f64> {
+    let t = Vector3::new(
+        rng.range(-max_mm, max_mm),
+        rng.range(-max_mm, max_mm),
+        rng.range(-max_mm, max_mm),
+    );
+    let axis = Vector3::new(rng.normal(), rng.normal(), rng.normal());
+    let angle = rng.range(0.0, max_deg.to_radians());
+    let r = UnitQuaternion::from_scaled_axis(axis.normalize() * angle);
+    Isometry3::from_parts(t.into(), r)
 }
 
 /// Follows one part through a sequence of frames (see the module docs).
@@ -447,7 +463,7 @@ pub fn marks_inside(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Translation3, Vector3};
+    use nalgebra::Translation3;
 
     fn flange() -> Constellation {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));

@@ -24,8 +24,20 @@ const FRAMES: usize = 600;
 /// A frame of `blobs` bright ellipses (semi-axes 3-10 px, any ratio down
 /// to 0.25, any direction) on grey 40, box-blurred once (3x3).
 fn clutter(rng: &mut Rng, width: usize, height: usize) -> GrayImage {
+    clutter_with(rng, width, height, &[])
+}
+
+/// [`clutter`] with, besides, a bright disc of radius `r` at each `(x, y,
+/// r)` of `extra` (squashed to a random axis ratio down to 0.6).
+fn clutter_with(
+    rng: &mut Rng,
+    width: usize,
+    height: usize,
+    extra: &[(f64, f64, f64)],
+) -> GrayImage {
     let mut pixels = vec![40u8; width * height];
     let blobs = 60 + rng.below(100);
+    let mut ellipses = Vec::new();
     for _ in 0..blobs {
         let (cx, cy) = (
             rng.range(10.0, width as f64 - 10.0),
@@ -33,6 +45,12 @@ fn clutter(rng: &mut Rng, width: usize, height: usize) -> GrayImage {
         );
         let a = rng.range(3.0, 10.0);
         let b = a * rng.range(0.25, 1.0);
+        ellipses.push((cx, cy, a, b));
+    }
+    for &(cx, cy, r) in extra {
+        ellipses.push((cx, cy, r, r * rng.range(0.6, 1.0)));
+    }
+    for (cx, cy, a, b) in ellipses {
         let th = rng.range(0.0, std::f64::consts::PI);
         let level = 150 + rng.below(106) as u8;
         let (c, s) = (th.cos(), th.sin());
@@ -122,5 +140,76 @@ fn the_bound_keeps_its_promise_on_dense_clutter() {
     assert!(
         reached >= 5,
         "no null frame produced a hypothesis that reached the acceptance test: the check is vacuous"
+    );
+}
+
+#[test]
+fn the_tracked_attempt_keeps_its_promise_on_dense_clutter() {
+    // The windows' attempt alone (`Tracker::try_prior`), from priors at
+    // random poses of the working range moving a little, on the same kind
+    // of frames with a mark-like blob in each window: its bound must keep
+    // the same promise over the attempts.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/four_dots_video");
+    let dataset = Dataset::load(&root).expect("the committed video frames");
+    let pipeline = Pipeline::new(common::train_bundle(&dataset));
+    let tracker = itertag_pipeline::Tracker::new(&pipeline, Default::default());
+    let c = &dataset.constellation;
+    let mut rng = Rng::for_stream(12, 0x7ac);
+    let (w, h) = (c.camera.width as usize, c.camera.height as usize);
+    let (mut bounds, mut identified) = (Vec::new(), 0);
+    for _ in 0..FRAMES * 2 {
+        let prior = itertag_pipeline::Prior {
+            pose: c.working_range.sample_object_to_camera(&mut rng),
+            velocity: Some(itertag_pipeline::track::random_motion(&mut rng, 4.0, 1.5)),
+            age: 1,
+        };
+        // The worst null for a tracker: the part gone, and a mark-sized
+        // blob in every window, anywhere in it (up to the window's
+        // half-size from the predicted centre), among the usual clutter.
+        let blobs: Vec<(f64, f64, f64)> = c
+            .expected_marks(&prior.predicted())
+            .iter()
+            .filter_map(|e| {
+                let q = e.visible_centre(c)?;
+                let off = 0.5 * e.diameter_px + 10.0;
+                Some((
+                    q.x + rng.range(-off, off),
+                    q.y + rng.range(-off, off),
+                    0.5 * e.diameter_px * rng.range(0.7, 1.3),
+                ))
+            })
+            .collect();
+        let frame = clutter_with(&mut rng, w, h, &blobs);
+        let r = tracker.try_prior(&frame, "clutter", &prior);
+        identified += usize::from(r.status == Status::Identified);
+        bounds.push(r.best_false_alarm_bound.unwrap_or(f64::INFINITY));
+    }
+    let n = bounds.len();
+    let reached = bounds.iter().filter(|b| b.is_finite()).count();
+    for t in [1e-1, 3e-2, 1e-2, 3e-3] {
+        let observed = bounds.iter().filter(|&&b| b <= t).count();
+        // Counted over the attempts that reached the test (a stricter
+        // check than over all of them).
+        let promised = reached as f64 * t;
+        let limit = poisson_limit(promised);
+        assert!(
+            observed <= limit,
+            "{observed} of {reached} tracked attempts reaching the test (of {n}) have a bound <= {t:e}: the bound promises {promised:.1} on average, and more than {limit} has a chance under 1e-3"
+        );
+    }
+    let promised = reached as f64 * VerifyParams::default().gates.max_false_alarms;
+    assert!(
+        identified <= poisson_limit(promised),
+        "{identified} of {n} tracked attempts on clutter identified"
+    );
+    assert!(
+        reached >= 5,
+        "only {reached} of {n} tracked attempts reached the acceptance test: the check is too weak"
+    );
+    let mut finite: Vec<f64> = bounds.iter().copied().filter(|b| b.is_finite()).collect();
+    finite.sort_by(f64::total_cmp);
+    eprintln!(
+        "tracked attempts on dense clutter: {n}, {reached} reached the test, {identified} identified; smallest bounds {:?}",
+        &finite[..finite.len().min(5)]
     );
 }
