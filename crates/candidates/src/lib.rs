@@ -33,6 +33,8 @@ mod features;
 mod mser;
 pub mod params;
 mod roi;
+#[cfg(test)]
+mod timing;
 mod video;
 
 pub use annotate::write_annotated;
@@ -203,8 +205,8 @@ impl CandidateDetector {
             .map(|c| (c, searched)))
     }
 
-    /// One candidate per nest of `regions` (see below), described on
-    /// `image`; `None` once `deadline` has passed.
+    /// One candidate per nest of `regions` (see [`nests`](Self::nests)),
+    /// described on `image`; `None` once `deadline` has passed.
     fn from_regions(
         &self,
         image: GrayView<'_>,
@@ -212,6 +214,44 @@ impl CandidateDetector {
         deadline: Option<std::time::Instant>,
     ) -> Option<Vec<Candidate>> {
         let over = || deadline.is_some_and(|d| std::time::Instant::now() >= d);
+        let nests = self.nests(image.width(), image.height(), &mut regions);
+        let sign = match self.expected.appearance {
+            Appearance::Bright => 1.0,
+            Appearance::Dark => -1.0,
+        };
+        let mut out = Vec::with_capacity(nests.len());
+        for nest in &nests {
+            if over() {
+                return None;
+            }
+            let chosen = match self.params.nest_choice {
+                NestChoice::Smallest => nest[0],
+                NestChoice::HighestContrast => {
+                    let mut best = (f64::NEG_INFINITY, nest[0]);
+                    for &ri in nest {
+                        let c = features::quick_contrast(image, &regions[ri], sign);
+                        if c > best.0 {
+                            best = (c, ri);
+                        }
+                    }
+                    best.1
+                }
+            };
+            out.extend(features::describe(
+                image,
+                &regions[chosen],
+                self.expected.appearance,
+                self.expected.typical_area_px(),
+                self.expected.mark_area_range_px(),
+            ));
+        }
+        Some(out)
+    }
+
+    /// Groups `regions` (sorted here by increasing area) into nests of
+    /// overlapping regions: each nest's region indices, smallest first;
+    /// nests in the order their first region was visited.
+    fn nests(&self, width: usize, height: usize, regions: &mut [mser::Region]) -> Vec<Vec<usize>> {
         // Overlapping sets ("nests"): regions of one pass are nested or
         // disjoint, so visiting them by increasing area, a region either
         // touches no earlier one (it starts a nest), lies over the regions
@@ -223,9 +263,8 @@ impl CandidateDetector {
         // marks (or marks on a common halo) and is no candidate. The first
         // pixel fixes the order of equal areas.
         regions.sort_by_key(|r| (r.len(), r.first().map(|&(x, y)| (y, x))));
-        let width = image.width();
         let idx = |&(x, y): &(i32, i32)| y as usize * width + x as usize;
-        let mut owner = vec![u32::MAX; width * image.height()];
+        let mut owner = vec![u32::MAX; width * height];
         // Below half the smallest area a whole mark can show, a nest is
         // a speck.
         let speck_px = 0.5 * self.expected.mark_area_range_px().0;
@@ -300,36 +339,6 @@ impl CandidateDetector {
             });
             nests[k].push(ri);
         }
-        let sign = match self.expected.appearance {
-            Appearance::Bright => 1.0,
-            Appearance::Dark => -1.0,
-        };
-        let mut out = Vec::with_capacity(nests.len());
-        for nest in &nests {
-            if over() {
-                return None;
-            }
-            let chosen = match self.params.nest_choice {
-                NestChoice::Smallest => nest[0],
-                NestChoice::HighestContrast => {
-                    let mut best = (f64::NEG_INFINITY, nest[0]);
-                    for &ri in nest {
-                        let c = features::quick_contrast(image, &regions[ri], sign);
-                        if c > best.0 {
-                            best = (c, ri);
-                        }
-                    }
-                    best.1
-                }
-            };
-            out.extend(features::describe(
-                image,
-                &regions[chosen],
-                self.expected.appearance,
-                self.expected.typical_area_px(),
-                self.expected.mark_area_range_px(),
-            ));
-        }
-        Some(out)
+        nests
     }
 }

@@ -1,0 +1,186 @@
+//! Where the stage's time goes, step by step, against bare default MSER on
+//! the same frames (an ignored test, run by hand):
+//!
+//! ```text
+//! cargo test --release -p itertag-candidates --lib timing -- --ignored --nocapture
+//! ```
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use itertag_core::{Appearance, Constellation, GrayImage};
+use itertag_synth::{Renderer, SceneOptions};
+
+use crate::{CandidateDetector, CandidateParams, NestChoice, features, mser};
+
+/// Runs of each frame set.
+const ROUNDS: usize = 5;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn video() -> (Constellation, Vec<GrayImage>) {
+    let dir = root().join("tests/fixtures/four_dots_video");
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(dir.join("frames"))
+        .expect("frames")
+        .map(|e| e.expect("entry").path())
+        .collect();
+    paths.sort();
+    let frames = paths
+        .iter()
+        .map(|p| crate::read_image(p).expect("frame"))
+        .collect();
+    let c = Constellation::load(dir.join("constellation.json")).expect("config");
+    (c, frames)
+}
+
+fn rendered(name: &str, n: u64) -> (Constellation, Vec<GrayImage>) {
+    let c = Constellation::load(root().join(format!("configs/{name}.json"))).expect("config");
+    let renderer = Renderer::new(&c, 1);
+    let options = SceneOptions {
+        occlusion_probability: 0.3,
+        no_marks: false,
+    };
+    let frames = (0..n)
+        .map(|i| {
+            let r = renderer.render(i, i, &options);
+            GrayImage::new(r.width, r.height, r.pixels).expect("image")
+        })
+        .collect();
+    (c, frames)
+}
+
+/// Milliseconds per frame of each step, and the counts behind them.
+#[derive(Default)]
+struct Split {
+    bare: f64,
+    detect: f64,
+    noise: f64,
+    mser: f64,
+    nests: f64,
+    quick: f64,
+    describe: f64,
+    regions: usize,
+    members: usize,
+    candidates: usize,
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+fn split(constellation: &Constellation, frames: &[GrayImage]) -> Split {
+    let d = CandidateDetector::new(constellation, CandidateParams::default());
+    let sign = match d.expected.appearance {
+        Appearance::Bright => 1.0,
+        Appearance::Dark => -1.0,
+    };
+    let mut s = Split::default();
+    for _ in 0..ROUNDS {
+        for image in frames {
+            let view = image.view();
+            let t = Instant::now();
+            std::hint::black_box(crate::bare_default_mser(image).expect("mser"));
+            s.bare += ms(t);
+            let t = Instant::now();
+            let found = d.detect(image).expect("detect");
+            s.detect += ms(t);
+            let t = Instant::now();
+            let sigma = d.smoothing_sigma_px(view);
+            s.noise += ms(t);
+            let t = Instant::now();
+            let mut regions = mser::regions(
+                view,
+                d.expected.appearance,
+                &d.params,
+                d.area_limits_px,
+                sigma,
+                d.band_overlap_px(),
+                1,
+            )
+            .expect("mser");
+            s.mser += ms(t);
+            s.regions += regions.len();
+            let t = Instant::now();
+            let nests = d.nests(view.width(), view.height(), &mut regions);
+            s.nests += ms(t);
+            let t = Instant::now();
+            let mut chosen = Vec::with_capacity(nests.len());
+            for nest in &nests {
+                s.members += nest.len();
+                let mut best = (f64::NEG_INFINITY, nest[0]);
+                for &ri in nest {
+                    let c = features::quick_contrast(view, &regions[ri], sign);
+                    if c > best.0 {
+                        best = (c, ri);
+                    }
+                }
+                chosen.push(best.1);
+            }
+            s.quick += ms(t);
+            assert_eq!(d.params.nest_choice, NestChoice::HighestContrast);
+            let t = Instant::now();
+            let mut n = 0;
+            for &ri in &chosen {
+                n += features::describe(
+                    view,
+                    &regions[ri],
+                    d.expected.appearance,
+                    d.expected.typical_area_px(),
+                    d.expected.mark_area_range_px(),
+                )
+                .is_some() as usize;
+            }
+            s.describe += ms(t);
+            assert_eq!(n, found.len());
+            s.candidates += n;
+        }
+    }
+    let k = (ROUNDS * frames.len()) as f64;
+    for v in [
+        &mut s.bare,
+        &mut s.detect,
+        &mut s.noise,
+        &mut s.mser,
+        &mut s.nests,
+        &mut s.quick,
+        &mut s.describe,
+    ] {
+        *v /= k;
+    }
+    s.regions /= ROUNDS * frames.len();
+    s.members /= ROUNDS * frames.len();
+    s.candidates /= ROUNDS * frames.len();
+    s
+}
+
+#[test]
+#[ignore = "a measurement, run by hand with --nocapture"]
+fn timing_split() {
+    println!(
+        "| frames | bare MSER | detect | ratio | noise est. | MSER+blur | nests | quick_contrast | describe | regions | nest members | candidates |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for (name, (c, frames)) in [
+        ("video 384x288 (16)", video()),
+        ("knuckle 720x576 (16)", rendered("knuckle", 16)),
+        ("pipe_flange 720x576 (16)", rendered("pipe_flange", 16)),
+    ] {
+        let s = split(&c, &frames);
+        println!(
+            "| {name} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} |",
+            s.bare,
+            s.detect,
+            s.detect / s.bare,
+            s.noise,
+            s.mser,
+            s.nests,
+            s.quick,
+            s.describe,
+            s.regions,
+            s.members,
+            s.candidates
+        );
+    }
+}
