@@ -16,6 +16,7 @@
 
 use itertag_core::{Cut, GrayView};
 use nalgebra::{Matrix5, Point2, Vector5};
+use std::sync::OnceLock;
 
 /// Rays cast from the centroid.
 const RAYS: usize = 48;
@@ -59,6 +60,18 @@ struct Chord {
     count: usize,
     point: (f64, f64),
     normal: (f64, f64),
+}
+
+/// The rays' unit directions `(cos a, sin a)`, `a = 2 pi k / RAYS`,
+/// computed once.
+fn ray_directions() -> &'static [(f64, f64); RAYS] {
+    static DIRECTIONS: OnceLock<[(f64, f64); RAYS]> = OnceLock::new();
+    DIRECTIONS.get_or_init(|| {
+        std::array::from_fn(|k| {
+            let angle = std::f64::consts::TAU * k as f64 / RAYS as f64;
+            (angle.cos(), angle.sin())
+        })
+    })
 }
 
 /// Bilinear grey level at `(x, y)`; `None` outside the image.
@@ -201,9 +214,7 @@ pub(crate) fn clipped_centre(
     }
     // Outline points, relative to the centroid, one per ray.
     let mut points: Vec<(f64, f64)> = Vec::with_capacity(RAYS);
-    for k in 0..RAYS {
-        let angle = std::f64::consts::TAU * k as f64 / RAYS as f64;
-        let (dx, dy) = (angle.cos(), angle.sin());
+    for &(dx, dy) in ray_directions() {
         let mut prev = (0.0, at_centroid);
         let mut t = STEP_PX;
         while t <= reach {

@@ -3,6 +3,7 @@
 use itertag_core::geometry::{convex_hull, polygon_area};
 use itertag_core::{Appearance, Candidate, CandidateFeatures, GrayView, HalfMaxBlob};
 use nalgebra::Point2;
+use std::sync::OnceLock;
 
 use crate::mser::Region;
 
@@ -25,26 +26,57 @@ fn median(values: &mut [f64]) -> f64 {
     *values.select_nth_unstable_by(mid, f64::total_cmp).1
 }
 
-/// Grey levels in the annulus `r0..r1` around `c`, excluding region pixels.
+/// Grey levels in the annulus `r0..r1` around `c`, excluding region
+/// pixels, row by row.
+///
+/// Only the pixels that can lie in the annulus are visited: per row, the
+/// span of the outer circle widened by a pixel, less the inner circle's
+/// span narrowed by a pixel (a margin far beyond any rounding of these
+/// bounds), so every pixel skipped fails the exact distance test applied
+/// to those visited, and the values and their order are those of testing
+/// the whole square.
 fn annulus(
     image: GrayView<'_>,
     c: (f64, f64),
     r0: f64,
     r1: f64,
-    inside: &dyn Fn(i64, i64) -> bool,
+    inside: &impl Fn(i64, i64) -> bool,
 ) -> Vec<f64> {
     let reach = r1.ceil() as i64;
     let (cx, cy) = (c.0.round() as i64, c.1.round() as i64);
+    let (r0_sq, r1_sq) = (r0 * r0, r1 * r1);
+    let (last_x, last_y) = (image.width() as i64 - 1, image.height() as i64 - 1);
     let mut out = Vec::new();
-    for y in cy - reach..=cy + reach {
-        for x in cx - reach..=cx + reach {
-            let d2 = (x as f64 - c.0).powi(2) + (y as f64 - c.1).powi(2);
-            if d2 < r0 * r0 || d2 > r1 * r1 || inside(x, y) {
+    for y in (cy - reach).max(0)..=(cy + reach).min(last_y) {
+        let dy_sq = (y as f64 - c.1).powi(2);
+        if dy_sq > r1_sq {
+            continue;
+        }
+        let outer = (r1_sq - dy_sq).sqrt() + 1.0;
+        let x_lo = ((c.0 - outer).floor() as i64).max(cx - reach).max(0);
+        let x_hi = ((c.0 + outer).ceil() as i64).min(cx + reach).min(last_x);
+        let inner = if dy_sq < r0_sq {
+            (r0_sq - dy_sq).sqrt() - 1.0
+        } else {
+            0.0
+        };
+        let (hole_lo, hole_hi) = if inner > 0.0 {
+            ((c.0 - inner).ceil() as i64, (c.0 + inner).floor() as i64)
+        } else {
+            (i64::MAX, i64::MIN)
+        };
+        let row = image.row(y as usize);
+        let mut x = x_lo;
+        while x <= x_hi {
+            if (hole_lo..=hole_hi).contains(&x) {
+                x = hole_hi + 1;
                 continue;
             }
-            if let Some(v) = image.get(x, y) {
-                out.push(f64::from(v));
+            let d2 = (x as f64 - c.0).powi(2) + dy_sq;
+            if !(d2 < r0_sq || d2 > r1_sq || inside(x, y)) {
+                out.push(f64::from(row[x as usize]));
             }
+            x += 1;
         }
     }
     out
@@ -77,17 +109,31 @@ pub(crate) fn quick_contrast(image: GrayView<'_>, region: &Region, sign: f64) ->
     let (cx, cy) = (sx / n, sy / n);
     let r_eq = (n / std::f64::consts::PI).sqrt();
     let radius = RING_SCALE * r_eq + 0.5 * (RING_INNER_PX + RING_OUTER_PX);
-    let mut ring: Vec<f64> = (0..QUICK_RING_SAMPLES)
-        .filter_map(|k| {
-            let a = std::f64::consts::TAU * k as f64 / QUICK_RING_SAMPLES as f64;
-            let (x, y) = (cx + radius * a.cos(), cy + radius * a.sin());
-            image.get(x.round() as i64, y.round() as i64).map(f64::from)
-        })
-        .collect();
-    if ring.is_empty() {
+    let mut ring = [0.0; QUICK_RING_SAMPLES];
+    let mut len = 0;
+    for &(cos, sin) in quick_ring_directions() {
+        let (x, y) = (cx + radius * cos, cy + radius * sin);
+        if let Some(v) = image.get(x.round() as i64, y.round() as i64) {
+            ring[len] = f64::from(v);
+            len += 1;
+        }
+    }
+    if len == 0 {
         return f64::NEG_INFINITY;
     }
-    sign * (sum / n - median(&mut ring)) / 255.0
+    sign * (sum / n - median(&mut ring[..len])) / 255.0
+}
+
+/// The unit directions `(cos a, sin a)` of [`quick_contrast`]'s samples,
+/// `a = 2 pi k / QUICK_RING_SAMPLES`, computed once.
+fn quick_ring_directions() -> &'static [(f64, f64); QUICK_RING_SAMPLES] {
+    static DIRECTIONS: OnceLock<[(f64, f64); QUICK_RING_SAMPLES]> = OnceLock::new();
+    DIRECTIONS.get_or_init(|| {
+        std::array::from_fn(|k| {
+            let a = std::f64::consts::TAU * k as f64 / QUICK_RING_SAMPLES as f64;
+            (a.cos(), a.sin())
+        })
+    })
 }
 
 /// How far `area` lies outside `[lo, hi]`, in log units (0 inside).
@@ -134,8 +180,12 @@ pub(crate) fn describe(
     let centroid = (sx / nf, sy / nf);
     let (bw, bh) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
     let mut mask = vec![false; bw * bh];
+    // Each row's first and last column (`(i32::MAX, i32::MIN)`: none).
+    let mut rows = vec![(i32::MAX, i32::MIN); bh];
     for &(x, y) in region {
         mask[(y - y0) as usize * bw + (x - x0) as usize] = true;
+        let row = &mut rows[(y - y0) as usize];
+        *row = (row.0.min(x), row.1.max(x));
     }
     let inside = |x: i64, y: i64| {
         x >= i64::from(x0)
@@ -144,10 +194,9 @@ pub(crate) fn describe(
             && y <= i64::from(y1)
             && mask[(y - i64::from(y0)) as usize * bw + (x - i64::from(x0)) as usize]
     };
-    // Second moments, crack perimeter, hull of pixel corners, grey stats.
+    // Second moments, crack perimeter, grey stats.
     let (mut mxx, mut myy, mut mxy) = (0.0, 0.0, 0.0);
     let mut cracks = 0usize;
-    let mut corners = Vec::new();
     let (mut sum, mut sum2, mut extreme, mut saturated) = (0.0, 0.0, f64::MIN, 0usize);
     for &(x, y) in region {
         let (dx, dy) = (f64::from(x) - centroid.0, f64::from(y) - centroid.1);
@@ -155,22 +204,31 @@ pub(crate) fn describe(
         myy += dy * dy;
         mxy += dx * dy;
         let (xi, yi) = (i64::from(x), i64::from(y));
-        let mut boundary = false;
         for (nx, ny) in [(xi - 1, yi), (xi + 1, yi), (xi, yi - 1), (xi, yi + 1)] {
             if !inside(nx, ny) {
                 cracks += 1;
-                boundary = true;
             }
         }
-        if boundary {
-            corners.extend([(xi, yi), (xi + 1, yi), (xi, yi + 1), (xi + 1, yi + 1)]);
-        }
-        let v = f64::from(image.get(xi, yi).unwrap_or(0));
+        let grey = image.get(xi, yi).unwrap_or(0);
+        let v = f64::from(grey);
         sum += v;
         sum2 += v * v;
         extreme = extreme.max(sign * v);
-        if image.get(xi, yi).unwrap_or(0) >= SATURATED {
+        if grey >= SATURATED {
             saturated += 1;
+        }
+    }
+    // The hull of the pixels' corners is that of each row's first and last
+    // pixel (the hull's vertices, found exactly on integer corners, are the
+    // same for any point set with that hull).
+    let mut corners = Vec::with_capacity(8 * bh);
+    for (row, &(first, last)) in rows.iter().enumerate() {
+        if first > last {
+            continue;
+        }
+        let y = i64::from(y0) + row as i64;
+        for x in [i64::from(first), i64::from(last)] {
+            corners.extend([(x, y), (x + 1, y), (x, y + 1), (x + 1, y + 1)]);
         }
     }
     let mean = sum / nf;

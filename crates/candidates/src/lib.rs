@@ -224,19 +224,7 @@ impl CandidateDetector {
             if over() {
                 return None;
             }
-            let chosen = match self.params.nest_choice {
-                NestChoice::Smallest => nest[0],
-                NestChoice::HighestContrast => {
-                    let mut best = (f64::NEG_INFINITY, nest[0]);
-                    for &ri in nest {
-                        let c = features::quick_contrast(image, &regions[ri], sign);
-                        if c > best.0 {
-                            best = (c, ri);
-                        }
-                    }
-                    best.1
-                }
-            };
+            let chosen = self.choose(image, nest, &regions, sign);
             out.extend(features::describe(
                 image,
                 &regions[chosen],
@@ -246,6 +234,32 @@ impl CandidateDetector {
             ));
         }
         Some(out)
+    }
+
+    /// The region of `nest` (indices into `regions`) that is its
+    /// candidate, by [`CandidateParams::nest_choice`].
+    fn choose(
+        &self,
+        image: GrayView<'_>,
+        nest: &[usize],
+        regions: &[mser::Region],
+        sign: f64,
+    ) -> usize {
+        match self.params.nest_choice {
+            NestChoice::Smallest => nest[0],
+            // One region (most nests): no choice to make.
+            NestChoice::HighestContrast if nest.len() == 1 => nest[0],
+            NestChoice::HighestContrast => {
+                let mut best = (f64::NEG_INFINITY, nest[0]);
+                for &ri in nest {
+                    let c = features::quick_contrast(image, &regions[ri], sign);
+                    if c > best.0 {
+                        best = (c, ri);
+                    }
+                }
+                best.1
+            }
+        }
     }
 
     /// Groups `regions` (sorted here by increasing area) into nests of

@@ -133,7 +133,7 @@ pub(crate) fn window_regions(
                 || (seen.x1 < width && right >= seen.x1 as i32 - m)
                 || (seen.y1 < height && bottom >= seen.y1 as i32 - m);
             if owned && !cut {
-                out.push(r.iter().map(|p| (p.x + ox, p.y + oy)).collect());
+                out.push(r.as_slice().iter().map(|p| (p.x + ox, p.y + oy)).collect());
             }
         }
     }
@@ -246,7 +246,8 @@ fn band_regions(
         let cut_top = y0 > 0 && top < y0 + EDGE_MARGIN_ROWS;
         let cut_bottom = y1 < height && bottom >= y1 - EDGE_MARGIN_ROWS;
         if owned && !cut_top && !cut_bottom {
-            out.push(r.iter().map(|p| (p.x, p.y + y0)).collect());
+            // Read in place: element-wise `iter()` crosses the FFI per point.
+            out.push(r.as_slice().iter().map(|p| (p.x, p.y + y0)).collect());
         }
     }
     Ok(out)

@@ -11,7 +11,7 @@ use std::time::Instant;
 use itertag_core::{Appearance, Constellation, GrayImage};
 use itertag_synth::{Renderer, SceneOptions};
 
-use crate::{CandidateDetector, CandidateParams, NestChoice, features, mser};
+use crate::{CandidateDetector, CandidateParams, features, mser};
 
 /// Runs of each frame set.
 const ROUNDS: usize = 5;
@@ -109,17 +109,9 @@ fn split(constellation: &Constellation, frames: &[GrayImage]) -> Split {
             let mut chosen = Vec::with_capacity(nests.len());
             for nest in &nests {
                 s.members += nest.len();
-                let mut best = (f64::NEG_INFINITY, nest[0]);
-                for &ri in nest {
-                    let c = features::quick_contrast(view, &regions[ri], sign);
-                    if c > best.0 {
-                        best = (c, ri);
-                    }
-                }
-                chosen.push(best.1);
+                chosen.push(d.choose(view, nest, &regions, sign));
             }
             s.quick += ms(t);
-            assert_eq!(d.params.nest_choice, NestChoice::HighestContrast);
             let t = Instant::now();
             let mut n = 0;
             for &ri in &chosen {
@@ -159,7 +151,7 @@ fn split(constellation: &Constellation, frames: &[GrayImage]) -> Split {
 #[ignore = "a measurement, run by hand with --nocapture"]
 fn timing_split() {
     println!(
-        "| frames | bare MSER | detect | ratio | noise est. | MSER+blur | nests | quick_contrast | describe | regions | nest members | candidates |"
+        "| frames | bare MSER | detect | ratio | noise est. | MSER+blur | nests | nest choice | describe | regions | nest members | candidates |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for (name, (c, frames)) in [
@@ -182,5 +174,23 @@ fn timing_split() {
             s.members,
             s.candidates
         );
+    }
+}
+
+/// `detect` alone on the video frames, many times: a target for `perf
+/// record` (`--test-threads 1`, `ITERTAG_PROFILE_SET=knuckle` or
+/// `pipe_flange` for rendered frames).
+#[test]
+#[ignore = "a profiling target, run by hand"]
+fn detect_loop() {
+    let (c, frames) = match std::env::var("ITERTAG_PROFILE_SET").as_deref() {
+        Ok(name @ ("knuckle" | "pipe_flange")) => rendered(name, 16),
+        _ => video(),
+    };
+    let d = CandidateDetector::new(&c, CandidateParams::default());
+    for _ in 0..40 {
+        for image in &frames {
+            std::hint::black_box(d.detect(image).expect("detect"));
+        }
     }
 }
