@@ -362,38 +362,49 @@ fn profile_features(
     let (cx, cy) = (centre.x.round() as i64, centre.y.round() as i64);
     let r = reach.ceil() as i64;
     let side = (2 * r + 1) as usize;
-    // The window as a grid (None outside the image), contrasts by sign.
-    let mut grid: Vec<Option<f64>> = vec![None; side * side];
+    // The window as a grid of contrasts by sign (NaN outside the image:
+    // a contrast is finite, the background being a grey level), and its
+    // pixels inside the image in row order.
+    let mut grid: Vec<f64> = vec![f64::NAN; side * side];
     let mut values = Vec::with_capacity(side * side);
     let mut peak = 0.0f64;
-    for y in cy - r..=cy + r {
-        for x in cx - r..=cx + r {
-            let Some(v) = image.get(x, y) else { continue };
+    let peak_reach_sq = (r_eq + 1.0).powi(2);
+    let (last_x, last_y) = (image.width() as i64 - 1, image.height() as i64 - 1);
+    let (x_lo, x_hi) = ((cx - r).max(0), (cx + r).min(last_x));
+    for y in (cy - r).max(0)..=(cy + r).min(last_y) {
+        let row = image.row(y as usize);
+        let grid_row = (y - cy + r) as usize * side;
+        for x in x_lo..=x_hi {
             let (dx, dy) = (x as f64 - centre.x, y as f64 - centre.y);
-            let c = sign * (f64::from(v) - background);
-            if dx * dx + dy * dy <= (r_eq + 1.0).powi(2) {
+            let c = sign * (f64::from(row[x as usize]) - background);
+            if dx * dx + dy * dy <= peak_reach_sq {
                 peak = peak.max(c);
             }
-            grid[(y - cy + r) as usize * side + (x - cx + r) as usize] = Some(c);
+            grid[grid_row + (x - cx + r) as usize] = c;
             values.push((dx, dy, c));
         }
     }
     if peak <= 0.0 {
         return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     }
-    let count = |level: f64| values.iter().filter(|v| v.2 >= level * peak).count() as f64;
-    let (a20, a80) = (count(0.2), count(0.8));
-    let half: Vec<(f64, f64)> = values
-        .iter()
-        .filter(|v| v.2 >= 0.5 * peak)
-        .map(|v| (v.0, v.1))
-        .collect();
+    // Areas above 20 % and 80 % of the peak, and the half-maximum set (in
+    // row order), in one pass.
+    let (mut a20, mut a80) = (0usize, 0usize);
+    let mut half: Vec<(f64, f64)> = Vec::new();
+    for &(dx, dy, c) in &values {
+        a20 += usize::from(c >= 0.2 * peak);
+        a80 += usize::from(c >= 0.8 * peak);
+        if c >= 0.5 * peak {
+            half.push((dx, dy));
+        }
+    }
+    let (a20, a80) = (a20 as f64, a80 as f64);
     // The 4-connected part of the half-maximum set that holds the pixel
     // nearest the centre (or, below half-maximum, the first 8-neighbour
     // above it): a neighbouring
     // blob inside the window does not flatten it.
     let level = 0.5 * peak;
-    let at = |i: usize| grid[i].is_some_and(|c| c >= level);
+    let at = |i: usize| grid[i] >= level;
     let middle = r as usize * side + r as usize;
     let seed = std::iter::once(middle)
         .chain((0..9).map(|k| (r as usize + k / 3 - 1) * side + r as usize + k % 3 - 1))

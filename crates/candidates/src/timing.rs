@@ -13,7 +13,7 @@ use itertag_synth::{Renderer, SceneOptions};
 
 use crate::{CandidateDetector, CandidateParams, features, mser};
 
-/// Runs of each frame set.
+/// Runs of each frame set (the fastest counts).
 const ROUNDS: usize = 5;
 
 fn root() -> PathBuf {
@@ -58,12 +58,14 @@ struct Split {
     detect: f64,
     noise: f64,
     mser: f64,
-    nests: f64,
+    nesting: f64,
     quick: f64,
     describe: f64,
     regions: usize,
     members: usize,
     candidates: usize,
+    nests: usize,
+    described_px: usize,
 }
 
 fn ms(t: Instant) -> f64 {
@@ -77,18 +79,33 @@ fn split(constellation: &Constellation, frames: &[GrayImage]) -> Split {
         Appearance::Dark => -1.0,
     };
     let mut s = Split::default();
+    if let Some(image) = frames.first() {
+        let view = image.view();
+        println!(
+            "  {}x{}: band overlap {} rows, {} bands asked, smoothing sigma {:.2} px, area limits {:?}",
+            view.width(),
+            view.height(),
+            d.band_overlap_px(),
+            d.params.mser_bands,
+            d.smoothing_sigma_px(view),
+            d.area_limits_px
+        );
+    }
+    // Per frame and step, the fastest of the rounds (the VM is shared).
+    let mut best = vec![[f64::INFINITY; 7]; frames.len()];
     for _ in 0..ROUNDS {
-        for image in frames {
+        for (image, best) in frames.iter().zip(&mut best) {
+            let mut times = [0.0; 7];
             let view = image.view();
             let t = Instant::now();
             std::hint::black_box(crate::bare_default_mser(image).expect("mser"));
-            s.bare += ms(t);
+            times[0] = ms(t);
             let t = Instant::now();
             let found = d.detect(image).expect("detect");
-            s.detect += ms(t);
+            times[1] = ms(t);
             let t = Instant::now();
             let sigma = d.smoothing_sigma_px(view);
-            s.noise += ms(t);
+            times[2] = ms(t);
             let t = Instant::now();
             let mut regions = mser::regions(
                 view,
@@ -100,21 +117,23 @@ fn split(constellation: &Constellation, frames: &[GrayImage]) -> Split {
                 1,
             )
             .expect("mser");
-            s.mser += ms(t);
+            times[3] = ms(t);
             s.regions += regions.len();
             let t = Instant::now();
             let nests = d.nests(view.width(), view.height(), &mut regions);
-            s.nests += ms(t);
+            times[4] = ms(t);
+            s.nests += nests.len();
             let t = Instant::now();
             let mut chosen = Vec::with_capacity(nests.len());
             for nest in &nests {
                 s.members += nest.len();
                 chosen.push(d.choose(view, nest, &regions, sign));
             }
-            s.quick += ms(t);
+            times[5] = ms(t);
             let t = Instant::now();
             let mut n = 0;
             for &ri in &chosen {
+                s.described_px += regions[ri].len();
                 n += features::describe(
                     view,
                     &regions[ri],
@@ -124,26 +143,34 @@ fn split(constellation: &Constellation, frames: &[GrayImage]) -> Split {
                 )
                 .is_some() as usize;
             }
-            s.describe += ms(t);
+            times[6] = ms(t);
             assert_eq!(n, found.len());
             s.candidates += n;
+            for (b, t) in best.iter_mut().zip(times) {
+                *b = b.min(t);
+            }
         }
     }
-    let k = (ROUNDS * frames.len()) as f64;
-    for v in [
+    let k = frames.len() as f64;
+    for (i, v) in [
         &mut s.bare,
         &mut s.detect,
         &mut s.noise,
         &mut s.mser,
-        &mut s.nests,
+        &mut s.nesting,
         &mut s.quick,
         &mut s.describe,
-    ] {
-        *v /= k;
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        *v = best.iter().map(|b| b[i]).sum::<f64>() / k;
     }
     s.regions /= ROUNDS * frames.len();
     s.members /= ROUNDS * frames.len();
     s.candidates /= ROUNDS * frames.len();
+    s.described_px /= s.nests.max(1);
+    s.nests /= ROUNDS * frames.len();
     s
 }
 
@@ -151,9 +178,9 @@ fn split(constellation: &Constellation, frames: &[GrayImage]) -> Split {
 #[ignore = "a measurement, run by hand with --nocapture"]
 fn timing_split() {
     println!(
-        "| frames | bare MSER | detect | ratio | noise est. | MSER+blur | nests | nest choice | describe | regions | nest members | candidates |"
+        "| frames | bare MSER | detect | ratio | noise est. | MSER+blur | nests | nest choice | describe | regions | nests | nest members | mean area described | candidates |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for (name, (c, frames)) in [
         ("video 384x288 (16)", video()),
         ("knuckle 720x576 (16)", rendered("knuckle", 16)),
@@ -161,17 +188,19 @@ fn timing_split() {
     ] {
         let s = split(&c, &frames);
         println!(
-            "| {name} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} |",
+            "| {name} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {} | {} |",
             s.bare,
             s.detect,
             s.detect / s.bare,
             s.noise,
             s.mser,
-            s.nests,
+            s.nesting,
             s.quick,
             s.describe,
             s.regions,
+            s.nests,
             s.members,
+            s.described_px,
             s.candidates
         );
     }
