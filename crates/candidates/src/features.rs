@@ -26,8 +26,8 @@ fn median(values: &mut [f64]) -> f64 {
     *values.select_nth_unstable_by(mid, f64::total_cmp).1
 }
 
-/// Grey levels in the annulus `r0..r1` around `c`, excluding region
-/// pixels, row by row.
+/// Visits the grey levels in the annulus `r0..r1` around `c`, excluding
+/// region pixels, row by row.
 ///
 /// Only the pixels that can lie in the annulus are visited: per row, the
 /// span of the outer circle widened by a pixel, less the inner circle's
@@ -35,18 +35,18 @@ fn median(values: &mut [f64]) -> f64 {
 /// bounds), so every pixel skipped fails the exact distance test applied
 /// to those visited, and the values and their order are those of testing
 /// the whole square.
-fn annulus(
+fn for_annulus(
     image: GrayView<'_>,
     c: (f64, f64),
     r0: f64,
     r1: f64,
     inside: &impl Fn(i64, i64) -> bool,
-) -> Vec<f64> {
+    mut visit: impl FnMut(u8),
+) {
     let reach = r1.ceil() as i64;
     let (cx, cy) = (c.0.round() as i64, c.1.round() as i64);
     let (r0_sq, r1_sq) = (r0 * r0, r1 * r1);
     let (last_x, last_y) = (image.width() as i64 - 1, image.height() as i64 - 1);
-    let mut out = Vec::new();
     for y in (cy - reach).max(0)..=(cy + reach).min(last_y) {
         let dy_sq = (y as f64 - c.1).powi(2);
         if dy_sq > r1_sq {
@@ -74,12 +74,26 @@ fn annulus(
             }
             let d2 = (x as f64 - c.0).powi(2) + dy_sq;
             if !(d2 < r0_sq || d2 > r1_sq || inside(x, y)) {
-                out.push(f64::from(row[x as usize]));
+                visit(row[x as usize]);
             }
             x += 1;
         }
     }
-    out
+}
+
+/// The upper median of grey levels given as a histogram: what [`median`]
+/// gives for the same levels as `f64` (0 for none), without sorting.
+fn histogram_median(counts: &[u32; 256]) -> f64 {
+    let total: u64 = counts.iter().map(|&c| u64::from(c)).sum();
+    let mid = total / 2;
+    let mut seen = 0u64;
+    for (level, &count) in counts.iter().enumerate() {
+        seen += u64::from(count);
+        if seen > mid {
+            return level as f64;
+        }
+    }
+    0.0
 }
 
 /// Area of the convex hull of integer points.
@@ -244,12 +258,14 @@ pub(crate) fn describe(
     let extent = nf / (bw * bh) as f64;
 
     let r_eq = (nf / std::f64::consts::PI).sqrt();
-    let mut ring = annulus(
+    let mut ring = Vec::new();
+    for_annulus(
         image,
         centroid,
         RING_SCALE * r_eq + RING_INNER_PX,
         RING_SCALE * r_eq + RING_OUTER_PX,
         &inside,
+        |v| ring.push(f64::from(v)),
     );
     let ring_mean = ring.iter().sum::<f64>() / ring.len().max(1) as f64;
     let ring_std = (ring.iter().map(|v| (v - ring_mean).powi(2)).sum::<f64>()
@@ -260,14 +276,18 @@ pub(crate) fn describe(
     if contrast <= 0.0 {
         return None;
     }
-    let mut outer = annulus(
+    // Only the outer ring's median is needed: a histogram of its levels
+    // (large regions have rings of thousands of pixels).
+    let mut outer = [0u32; 256];
+    for_annulus(
         image,
         centroid,
         OUTER_RING.0 * r_eq + RING_OUTER_PX,
         OUTER_RING.1 * r_eq + RING_OUTER_PX + 2.0,
         &inside,
+        |v| outer[usize::from(v)] += 1,
     );
-    let outer_contrast = sign * (median(&mut outer) - background) / 255.0;
+    let outer_contrast = sign * (histogram_median(&outer) - background) / 255.0;
 
     // Sub-pixel centre: grey-weighted centroid above the local background,
     // over the region grown by two pixels.
@@ -362,49 +382,61 @@ fn profile_features(
     let (cx, cy) = (centre.x.round() as i64, centre.y.round() as i64);
     let r = reach.ceil() as i64;
     let side = (2 * r + 1) as usize;
-    // The window as a grid of contrasts by sign (NaN outside the image:
-    // a contrast is finite, the background being a grey level), and its
-    // pixels inside the image in row order.
-    let mut grid: Vec<f64> = vec![f64::NAN; side * side];
-    let mut values = Vec::with_capacity(side * side);
-    let mut peak = 0.0f64;
-    let peak_reach_sq = (r_eq + 1.0).powi(2);
+    // Every test below compares a pixel's contrast by sign, a function of
+    // its grey level alone: tabulated once, the window's areas above a
+    // level come from its histogram of grey levels.
+    let contrast: [f64; 256] = std::array::from_fn(|v| sign * (f64::from(v as u8) - background));
+    // The window clipped to the image (pixels outside count nowhere).
     let (last_x, last_y) = (image.width() as i64 - 1, image.height() as i64 - 1);
     let (x_lo, x_hi) = ((cx - r).max(0), (cx + r).min(last_x));
-    for y in (cy - r).max(0)..=(cy + r).min(last_y) {
+    let (y_lo, y_hi) = ((cy - r).max(0), (cy + r).min(last_y));
+    let mut levels = [0usize; 256];
+    let mut peak = 0.0f64;
+    let peak_reach_sq = (r_eq + 1.0).powi(2);
+    for y in y_lo..=y_hi {
         let row = image.row(y as usize);
-        let grid_row = (y - cy + r) as usize * side;
         for x in x_lo..=x_hi {
+            let v = usize::from(row[x as usize]);
+            levels[v] += 1;
             let (dx, dy) = (x as f64 - centre.x, y as f64 - centre.y);
-            let c = sign * (f64::from(row[x as usize]) - background);
             if dx * dx + dy * dy <= peak_reach_sq {
-                peak = peak.max(c);
+                peak = peak.max(contrast[v]);
             }
-            grid[grid_row + (x - cx + r) as usize] = c;
-            values.push((dx, dy, c));
         }
     }
     if peak <= 0.0 {
         return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     }
-    // Areas above 20 % and 80 % of the peak, and the half-maximum set (in
-    // row order), in one pass.
-    let (mut a20, mut a80) = (0usize, 0usize);
+    let count = |fraction: f64| {
+        let level = fraction * peak;
+        levels
+            .iter()
+            .zip(&contrast)
+            .filter(|&(_, &c)| c >= level)
+            .map(|(&n, _)| n)
+            .sum::<usize>() as f64
+    };
+    let (a20, a80) = (count(0.2), count(0.8));
+    // The half-maximum set: its offsets from the centre in row order, and
+    // as a grid over the window (false outside the image).
+    let level = 0.5 * peak;
+    let mut above = vec![false; side * side];
     let mut half: Vec<(f64, f64)> = Vec::new();
-    for &(dx, dy, c) in &values {
-        a20 += usize::from(c >= 0.2 * peak);
-        a80 += usize::from(c >= 0.8 * peak);
-        if c >= 0.5 * peak {
-            half.push((dx, dy));
+    for y in y_lo..=y_hi {
+        let row = image.row(y as usize);
+        let grid_row = (y - cy + r) as usize * side;
+        for x in x_lo..=x_hi {
+            if contrast[usize::from(row[x as usize])] >= level {
+                above[grid_row + (x - cx + r) as usize] = true;
+                half.push((x as f64 - centre.x, y as f64 - centre.y));
+            }
         }
     }
-    let (a20, a80) = (a20 as f64, a80 as f64);
     // The 4-connected part of the half-maximum set that holds the pixel
     // nearest the centre (or, below half-maximum, the first 8-neighbour
     // above it): a neighbouring
     // blob inside the window does not flatten it.
-    let level = 0.5 * peak;
-    let at = |i: usize| grid[i] >= level;
+    let at = |i: usize| above[i];
     let middle = r as usize * side + r as usize;
     let seed = std::iter::once(middle)
         .chain((0..9).map(|k| (r as usize + k / 3 - 1) * side + r as usize + k % 3 - 1))
@@ -570,6 +602,24 @@ mod tests {
             blob < 0.65 && fragment.features.half_max_axis_ratio < 0.65,
             "{fragment:?}"
         );
+    }
+
+    #[test]
+    fn histogram_median_is_the_upper_median() {
+        for levels in [
+            vec![],
+            vec![7u8],
+            vec![3, 1],
+            vec![5, 5, 2, 9],
+            vec![0, 255, 4, 4, 8],
+        ] {
+            let mut counts = [0u32; 256];
+            for &v in &levels {
+                counts[usize::from(v)] += 1;
+            }
+            let mut values: Vec<f64> = levels.iter().map(|&v| f64::from(v)).collect();
+            assert_eq!(histogram_median(&counts), median(&mut values), "{levels:?}");
+        }
     }
 
     #[test]
