@@ -52,16 +52,18 @@ fn for_annulus(
         if dy_sq > r1_sq {
             continue;
         }
+        // Truncation then a step outwards (inwards for the hole) bounds
+        // the floor (ceiling) without a libm call.
         let outer = (r1_sq - dy_sq).sqrt() + 1.0;
-        let x_lo = ((c.0 - outer).floor() as i64).max(cx - reach).max(0);
-        let x_hi = ((c.0 + outer).ceil() as i64).min(cx + reach).min(last_x);
+        let x_lo = ((c.0 - outer) as i64 - 1).max(cx - reach).max(0);
+        let x_hi = ((c.0 + outer) as i64 + 1).min(cx + reach).min(last_x);
         let inner = if dy_sq < r0_sq {
             (r0_sq - dy_sq).sqrt() - 1.0
         } else {
             0.0
         };
         let (hole_lo, hole_hi) = if inner > 0.0 {
-            ((c.0 - inner).ceil() as i64, (c.0 + inner).floor() as i64)
+            ((c.0 - inner) as i64 + 1, (c.0 + inner) as i64 - 1)
         } else {
             (i64::MAX, i64::MIN)
         };
@@ -258,15 +260,14 @@ pub(crate) fn describe(
     let extent = nf / (bw * bh) as f64;
 
     let r_eq = (nf / std::f64::consts::PI).sqrt();
-    let mut ring = Vec::new();
-    for_annulus(
-        image,
-        centroid,
+    let (r0, r1) = (
         RING_SCALE * r_eq + RING_INNER_PX,
         RING_SCALE * r_eq + RING_OUTER_PX,
-        &inside,
-        |v| ring.push(f64::from(v)),
     );
+    let mut ring = Vec::with_capacity((std::f64::consts::PI * (r1 * r1 - r0 * r0)) as usize + 16);
+    for_annulus(image, centroid, r0, r1, &inside, |v| {
+        ring.push(f64::from(v))
+    });
     let ring_mean = ring.iter().sum::<f64>() / ring.len().max(1) as f64;
     let ring_std = (ring.iter().map(|v| (v - ring_mean).powi(2)).sum::<f64>()
         / ring.len().max(1) as f64)
