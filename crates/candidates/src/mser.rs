@@ -106,7 +106,7 @@ pub(crate) fn window_regions(
             seen.height() as i32,
         );
         let roi = Mat::roi(&mat, rect)?;
-        let regions = if smoothing_sigma_px > 0.05 {
+        let (points, boxes) = if smoothing_sigma_px > 0.05 {
             let mut smoothed = Mat::default();
             imgproc::gaussian_blur(
                 &roi,
@@ -122,7 +122,7 @@ pub(crate) fn window_regions(
         };
         let (ox, oy) = (seen.x0 as i32, seen.y0 as i32);
         let m = EDGE_MARGIN_ROWS;
-        for (r, b) in regions {
+        for (i, b) in boxes.as_slice().iter().enumerate() {
             let (left, top) = (b.x + ox, b.y + oy);
             let (right, bottom) = (left + b.width - 1, top + b.height - 1);
             let (cx, cy) = ((left + right) / 2, (top + bottom) / 2);
@@ -133,6 +133,7 @@ pub(crate) fn window_regions(
                 || (seen.x1 < width && right >= seen.x1 as i32 - m)
                 || (seen.y1 < height && bottom >= seen.y1 as i32 - m);
             if owned && !cut {
+                let r = points.get(i)?;
                 out.push(r.as_slice().iter().map(|p| (p.x + ox, p.y + oy)).collect());
             }
         }
@@ -140,13 +141,15 @@ pub(crate) fn window_regions(
     Ok(out)
 }
 
-/// OpenCV MSER (the one polarity) on `input`: each region's points and
-/// bounding box, in `input`'s coordinates.
+/// OpenCV MSER (the one polarity) on `input`: the regions' points and
+/// their bounding boxes (in the same order), in `input`'s coordinates.
+/// Left as OpenCV's vectors: reading a region's points copies them, so
+/// callers read only the regions they keep.
 fn mser_regions(
     input: &impl opencv::core::ToInputArray,
     params: &CandidateParams,
     area_limits: (i32, i32),
-) -> Result<Vec<(Vector<Point>, Rect)>> {
+) -> Result<(Vector<Vector<Point>>, Vector<Rect>)> {
     let mut mser = MSER::create(
         params.mser_delta,
         area_limits.0,
@@ -162,7 +165,7 @@ fn mser_regions(
     let mut msers = Vector::<Vector<Point>>::new();
     let mut boxes = Vector::<Rect>::new();
     mser.detect_regions(input, &mut msers, &mut boxes)?;
-    Ok(msers.into_iter().zip(boxes).collect())
+    Ok((msers, boxes))
 }
 
 /// Runs [`band_regions`] on every band, up to `threads` at once; regions in
@@ -234,10 +237,10 @@ fn band_regions(
 ) -> Result<Vec<Region>> {
     let (y0, y1) = (band.seen.0 as i32, band.seen.1 as i32);
     let roi = Mat::roi(input, Rect::new(0, y0, input.cols(), y1 - y0))?;
-    let regions = mser_regions(&roi, params, area_limits)?;
+    let (points, boxes) = mser_regions(&roi, params, area_limits)?;
     let height = input.rows();
-    let mut out = Vec::with_capacity(regions.len());
-    for (r, b) in regions {
+    let mut out = Vec::with_capacity(boxes.len());
+    for (i, b) in boxes.as_slice().iter().enumerate() {
         let (top, bottom) = (b.y + y0, b.y + y0 + b.height - 1);
         let centre = (top + bottom) / 2;
         let owned = centre >= band.own.0 as i32 && centre < band.own.1 as i32;
@@ -247,6 +250,7 @@ fn band_regions(
         let cut_bottom = y1 < height && bottom >= y1 - EDGE_MARGIN_ROWS;
         if owned && !cut_top && !cut_bottom {
             // Read in place: element-wise `iter()` crosses the FFI per point.
+            let r = points.get(i)?;
             out.push(r.as_slice().iter().map(|p| (p.x, p.y + y0)).collect());
         }
     }
