@@ -238,7 +238,10 @@ pub(crate) fn clipped_centre(
         return None;
     }
     // The chord: the line through two outline points with the most
-    // points within tolerance, found among pairs a few rays apart.
+    // points within tolerance, found among pairs a few rays apart. (The
+    // points' coordinates as arrays: the count vectorises.)
+    let xs: [f64; RAYS] = std::array::from_fn(|k| points[k].0);
+    let ys: [f64; RAYS] = std::array::from_fn(|k| points[k].1);
     let mut best: Option<Chord> = None;
     for i in 0..RAYS {
         for gap in 3..=RAYS / 4 {
@@ -249,9 +252,10 @@ pub(crate) fn clipped_centre(
                 continue;
             }
             let n = (-uy / len, ux / len);
-            let count = points
+            let count = xs
                 .iter()
-                .filter(|&&s| ((s.0 - p.0) * n.0 + (s.1 - p.1) * n.1).abs() <= CHORD_TOLERANCE_PX)
+                .zip(&ys)
+                .filter(|&(&x, &y)| ((x - p.0) * n.0 + (y - p.1) * n.1).abs() <= CHORD_TOLERANCE_PX)
                 .count();
             if best.is_none_or(|b| count > b.count) {
                 best = Some(Chord {
