@@ -163,7 +163,7 @@ impl CandidateDetector {
             self.band_overlap_px(),
             threads,
         )?;
-        Ok(self.from_regions(image, regions, deadline))
+        Ok(self.candidates_of(image, regions, deadline))
     }
 
     /// The candidates inside `windows` only: MSER runs on each window
@@ -201,13 +201,13 @@ impl CandidateDetector {
             &searched,
         )?;
         Ok(self
-            .from_regions(image, regions, deadline)
+            .candidates_of(image, regions, deadline)
             .map(|c| (c, searched)))
     }
 
     /// One candidate per nest of `regions` (see [`nests`](Self::nests)),
     /// described on `image`; `None` once `deadline` has passed.
-    fn from_regions(
+    fn candidates_of(
         &self,
         image: GrayView<'_>,
         mut regions: Vec<mser::Region>,

@@ -1,7 +1,7 @@
 //! Pixel rectangles: the windows a tracked frame is searched in.
 
 /// A pixel rectangle: columns `x0..x1`, rows `y0..y1` (half-open).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Roi {
     /// First column.
     pub x0: usize,
@@ -116,17 +116,6 @@ impl Roi {
         }
         out.sort();
         out
-    }
-}
-
-impl Default for Roi {
-    fn default() -> Self {
-        Roi {
-            x0: 0,
-            y0: 0,
-            x1: 0,
-            y1: 0,
-        }
     }
 }
 
