@@ -392,16 +392,29 @@ fn profile_features(
     let (x_lo, x_hi) = ((cx - r).max(0), (cx + r).min(last_x));
     let (y_lo, y_hi) = ((cy - r).max(0), (cy + r).min(last_y));
     let mut levels = [0usize; 256];
-    let mut peak = 0.0f64;
-    let peak_reach_sq = (r_eq + 1.0).powi(2);
     for y in y_lo..=y_hi {
+        for &v in &image.row(y as usize)[x_lo as usize..=x_hi as usize] {
+            levels[usize::from(v)] += 1;
+        }
+    }
+    // The peak: the largest contrast within `r_eq + 1` of the centre,
+    // tested over that disc's bounding box widened by a pixel (every
+    // pixel beyond it fails the test by more than a pixel's width).
+    let mut peak = 0.0f64;
+    let peak_reach = r_eq + 1.0;
+    let peak_reach_sq = peak_reach.powi(2);
+    let (px_lo, px_hi) = (
+        ((centre.x - peak_reach) as i64 - 1).max(x_lo),
+        ((centre.x + peak_reach) as i64 + 1).min(x_hi),
+    );
+    for y in ((centre.y - peak_reach) as i64 - 1).max(y_lo)
+        ..=((centre.y + peak_reach) as i64 + 1).min(y_hi)
+    {
         let row = image.row(y as usize);
-        for x in x_lo..=x_hi {
-            let v = usize::from(row[x as usize]);
-            levels[v] += 1;
+        for x in px_lo..=px_hi {
             let (dx, dy) = (x as f64 - centre.x, y as f64 - centre.y);
             if dx * dx + dy * dy <= peak_reach_sq {
-                peak = peak.max(contrast[v]);
+                peak = peak.max(contrast[usize::from(row[x as usize])]);
             }
         }
     }
@@ -421,13 +434,14 @@ fn profile_features(
     // The half-maximum set: its offsets from the centre in row order, and
     // as a grid over the window (false outside the image).
     let level = 0.5 * peak;
+    let is_half: [bool; 256] = std::array::from_fn(|v| contrast[v] >= level);
     let mut above = vec![false; side * side];
     let mut half: Vec<(f64, f64)> = Vec::new();
     for y in y_lo..=y_hi {
         let row = image.row(y as usize);
         let grid_row = (y - cy + r) as usize * side;
         for x in x_lo..=x_hi {
-            if contrast[usize::from(row[x as usize])] >= level {
+            if is_half[usize::from(row[x as usize])] {
                 above[grid_row + (x - cx + r) as usize] = true;
                 half.push((x as f64 - centre.x, y as f64 - centre.y));
             }

@@ -51,6 +51,29 @@ fn rendered(name: &str, n: u64) -> (Constellation, Vec<GrayImage>) {
     (c, frames)
 }
 
+/// Busy frames (as the bench's): grey noise of 20 levels over a sine
+/// texture, thousands of MSER regions, with the knuckle's settings.
+fn busy(n: u64) -> (Constellation, Vec<GrayImage>) {
+    let c = Constellation::load(root().join("configs/knuckle.json")).expect("config");
+    let frames = (0..n)
+        .map(|seed| {
+            let mut rng = itertag_core::Rng::new(seed);
+            let (w, h) = (720usize, 576usize);
+            let pixels = (0..w * h)
+                .map(|i| {
+                    let (x, y) = ((i % w) as f64, (i / w) as f64);
+                    let noise: f64 = (0..4).map(|_| rng.uniform() - 0.5).sum::<f64>() * 34.6;
+                    (128.0 + 30.0 * (0.11 * x).sin() * (0.07 * y).cos() + noise)
+                        .round()
+                        .clamp(0.0, 255.0) as u8
+                })
+                .collect();
+            GrayImage::new(w, h, pixels).expect("image")
+        })
+        .collect();
+    (c, frames)
+}
+
 /// Milliseconds per frame of each step, and the counts behind them.
 #[derive(Default)]
 struct Split {
@@ -185,6 +208,7 @@ fn timing_split() {
         ("video 384x288 (16)", video()),
         ("knuckle 720x576 (16)", rendered("knuckle", 16)),
         ("pipe_flange 720x576 (16)", rendered("pipe_flange", 16)),
+        ("busy noise 720x576 (4)", busy(4)),
     ] {
         let s = split(&c, &frames);
         println!(
@@ -208,12 +232,13 @@ fn timing_split() {
 
 /// `detect` alone on the video frames, many times: a target for `perf
 /// record` (`--test-threads 1`, `ITERTAG_PROFILE_SET=knuckle` or
-/// `pipe_flange` for rendered frames).
+/// `pipe_flange` for rendered frames, `busy` for busy ones).
 #[test]
 #[ignore = "a profiling target, run by hand"]
 fn detect_loop() {
     let (c, frames) = match std::env::var("ITERTAG_PROFILE_SET").as_deref() {
         Ok(name @ ("knuckle" | "pipe_flange")) => rendered(name, 16),
+        Ok("busy") => busy(4),
         _ => video(),
     };
     let d = CandidateDetector::new(&c, CandidateParams::default());
