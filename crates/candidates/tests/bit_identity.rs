@@ -284,7 +284,12 @@ fn candidates_are_bit_identical_to_the_reference() {
     for (k, (name, text)) in cases().into_iter().enumerate() {
         let file = dir.join(format!("{k:03}.txt"));
         let text = format!("{name}\n{text}");
-        candidates += text.lines().count() / 2;
+        candidates += text
+            .lines()
+            .nth(1)
+            .and_then(|l| l.split(' ').next())
+            .and_then(|n| n.parse::<usize>().ok())
+            .expect("count line");
         if write {
             std::fs::write(&file, &text).expect("write reference");
         } else {
@@ -295,6 +300,6 @@ fn candidates_are_bit_identical_to_the_reference() {
         }
         compared += 1;
     }
-    println!("{compared} cases, about {candidates} candidates");
+    println!("{compared} cases, {candidates} candidates");
     assert!(differ.is_empty(), "differ from the reference: {differ:?}");
 }
