@@ -16,6 +16,7 @@
 
 use itertag_core::{Cut, GrayView};
 use nalgebra::{Matrix5, Point2, Vector5};
+use std::sync::OnceLock;
 
 /// Rays cast from the centroid.
 const RAYS: usize = 48;
@@ -59,6 +60,18 @@ struct Chord {
     count: usize,
     point: (f64, f64),
     normal: (f64, f64),
+}
+
+/// The rays' unit directions `(cos a, sin a)`, `a = 2 pi k / RAYS`,
+/// computed once.
+fn ray_directions() -> &'static [(f64, f64); RAYS] {
+    static DIRECTIONS: OnceLock<[(f64, f64); RAYS]> = OnceLock::new();
+    DIRECTIONS.get_or_init(|| {
+        std::array::from_fn(|k| {
+            let angle = std::f64::consts::TAU * k as f64 / RAYS as f64;
+            (angle.cos(), angle.sin())
+        })
+    })
 }
 
 /// Bilinear grey level at `(x, y)`; `None` outside the image.
@@ -201,9 +214,7 @@ pub(crate) fn clipped_centre(
     }
     // Outline points, relative to the centroid, one per ray.
     let mut points: Vec<(f64, f64)> = Vec::with_capacity(RAYS);
-    for k in 0..RAYS {
-        let angle = std::f64::consts::TAU * k as f64 / RAYS as f64;
-        let (dx, dy) = (angle.cos(), angle.sin());
+    for &(dx, dy) in ray_directions() {
         let mut prev = (0.0, at_centroid);
         let mut t = STEP_PX;
         while t <= reach {
@@ -227,7 +238,10 @@ pub(crate) fn clipped_centre(
         return None;
     }
     // The chord: the line through two outline points with the most
-    // points within tolerance, found among pairs a few rays apart.
+    // points within tolerance, found among pairs a few rays apart. (The
+    // points' coordinates as arrays: the count vectorises.)
+    let xs: [f64; RAYS] = std::array::from_fn(|k| points[k].0);
+    let ys: [f64; RAYS] = std::array::from_fn(|k| points[k].1);
     let mut best: Option<Chord> = None;
     for i in 0..RAYS {
         for gap in 3..=RAYS / 4 {
@@ -238,9 +252,10 @@ pub(crate) fn clipped_centre(
                 continue;
             }
             let n = (-uy / len, ux / len);
-            let count = points
+            let count = xs
                 .iter()
-                .filter(|&&s| ((s.0 - p.0) * n.0 + (s.1 - p.1) * n.1).abs() <= CHORD_TOLERANCE_PX)
+                .zip(&ys)
+                .filter(|&(&x, &y)| ((x - p.0) * n.0 + (y - p.1) * n.1).abs() <= CHORD_TOLERANCE_PX)
                 .count();
             if best.is_none_or(|b| count > b.count) {
                 best = Some(Chord {

@@ -3,6 +3,7 @@
 use itertag_core::geometry::{convex_hull, polygon_area};
 use itertag_core::{Appearance, Candidate, CandidateFeatures, GrayView, HalfMaxBlob};
 use nalgebra::Point2;
+use std::sync::OnceLock;
 
 use crate::mser::Region;
 
@@ -25,29 +26,76 @@ fn median(values: &mut [f64]) -> f64 {
     *values.select_nth_unstable_by(mid, f64::total_cmp).1
 }
 
-/// Grey levels in the annulus `r0..r1` around `c`, excluding region pixels.
-fn annulus(
+/// Visits the grey levels in the annulus `r0..r1` around `c`, excluding
+/// region pixels, row by row.
+///
+/// Only the pixels that can lie in the annulus are visited: per row, the
+/// span of the outer circle widened by a pixel, less the inner circle's
+/// span narrowed by a pixel (a margin far beyond any rounding of these
+/// bounds), so every pixel skipped fails the exact distance test applied
+/// to those visited, and the values and their order are those of testing
+/// the whole square.
+fn for_annulus(
     image: GrayView<'_>,
     c: (f64, f64),
     r0: f64,
     r1: f64,
-    inside: &dyn Fn(i64, i64) -> bool,
-) -> Vec<f64> {
+    inside: &impl Fn(i64, i64) -> bool,
+    mut visit: impl FnMut(u8),
+) {
     let reach = r1.ceil() as i64;
     let (cx, cy) = (c.0.round() as i64, c.1.round() as i64);
-    let mut out = Vec::new();
-    for y in cy - reach..=cy + reach {
-        for x in cx - reach..=cx + reach {
-            let d2 = (x as f64 - c.0).powi(2) + (y as f64 - c.1).powi(2);
-            if d2 < r0 * r0 || d2 > r1 * r1 || inside(x, y) {
+    let (r0_sq, r1_sq) = (r0 * r0, r1 * r1);
+    let (last_x, last_y) = (image.width() as i64 - 1, image.height() as i64 - 1);
+    for y in (cy - reach).max(0)..=(cy + reach).min(last_y) {
+        let dy_sq = (y as f64 - c.1).powi(2);
+        if dy_sq > r1_sq {
+            continue;
+        }
+        // Truncation then a step outwards (inwards for the hole) bounds
+        // the floor (ceiling) without a libm call.
+        let outer = (r1_sq - dy_sq).sqrt() + 1.0;
+        let x_lo = ((c.0 - outer) as i64 - 1).max(cx - reach).max(0);
+        let x_hi = ((c.0 + outer) as i64 + 1).min(cx + reach).min(last_x);
+        let inner = if dy_sq < r0_sq {
+            (r0_sq - dy_sq).sqrt() - 1.0
+        } else {
+            0.0
+        };
+        let (hole_lo, hole_hi) = if inner > 0.0 {
+            ((c.0 - inner) as i64 + 1, (c.0 + inner) as i64 - 1)
+        } else {
+            (i64::MAX, i64::MIN)
+        };
+        let row = image.row(y as usize);
+        let mut x = x_lo;
+        while x <= x_hi {
+            if (hole_lo..=hole_hi).contains(&x) {
+                x = hole_hi + 1;
                 continue;
             }
-            if let Some(v) = image.get(x, y) {
-                out.push(f64::from(v));
+            let d2 = (x as f64 - c.0).powi(2) + dy_sq;
+            if !(d2 < r0_sq || d2 > r1_sq || inside(x, y)) {
+                visit(row[x as usize]);
             }
+            x += 1;
         }
     }
-    out
+}
+
+/// The upper median of grey levels given as a histogram: what [`median`]
+/// gives for the same levels as `f64` (0 for none), without sorting.
+fn histogram_median(counts: &[u32; 256]) -> f64 {
+    let total: u64 = counts.iter().map(|&c| u64::from(c)).sum();
+    let mid = total / 2;
+    let mut seen = 0u64;
+    for (level, &count) in counts.iter().enumerate() {
+        seen += u64::from(count);
+        if seen > mid {
+            return level as f64;
+        }
+    }
+    0.0
 }
 
 /// Area of the convex hull of integer points.
@@ -77,17 +125,31 @@ pub(crate) fn quick_contrast(image: GrayView<'_>, region: &Region, sign: f64) ->
     let (cx, cy) = (sx / n, sy / n);
     let r_eq = (n / std::f64::consts::PI).sqrt();
     let radius = RING_SCALE * r_eq + 0.5 * (RING_INNER_PX + RING_OUTER_PX);
-    let mut ring: Vec<f64> = (0..QUICK_RING_SAMPLES)
-        .filter_map(|k| {
-            let a = std::f64::consts::TAU * k as f64 / QUICK_RING_SAMPLES as f64;
-            let (x, y) = (cx + radius * a.cos(), cy + radius * a.sin());
-            image.get(x.round() as i64, y.round() as i64).map(f64::from)
-        })
-        .collect();
-    if ring.is_empty() {
+    let mut ring = [0.0; QUICK_RING_SAMPLES];
+    let mut len = 0;
+    for &(cos, sin) in quick_ring_directions() {
+        let (x, y) = (cx + radius * cos, cy + radius * sin);
+        if let Some(v) = image.get(x.round() as i64, y.round() as i64) {
+            ring[len] = f64::from(v);
+            len += 1;
+        }
+    }
+    if len == 0 {
         return f64::NEG_INFINITY;
     }
-    sign * (sum / n - median(&mut ring)) / 255.0
+    sign * (sum / n - median(&mut ring[..len])) / 255.0
+}
+
+/// The unit directions `(cos a, sin a)` of [`quick_contrast`]'s samples,
+/// `a = 2 pi k / QUICK_RING_SAMPLES`, computed once.
+fn quick_ring_directions() -> &'static [(f64, f64); QUICK_RING_SAMPLES] {
+    static DIRECTIONS: OnceLock<[(f64, f64); QUICK_RING_SAMPLES]> = OnceLock::new();
+    DIRECTIONS.get_or_init(|| {
+        std::array::from_fn(|k| {
+            let a = std::f64::consts::TAU * k as f64 / QUICK_RING_SAMPLES as f64;
+            (a.cos(), a.sin())
+        })
+    })
 }
 
 /// How far `area` lies outside `[lo, hi]`, in log units (0 inside).
@@ -134,8 +196,12 @@ pub(crate) fn describe(
     let centroid = (sx / nf, sy / nf);
     let (bw, bh) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
     let mut mask = vec![false; bw * bh];
+    // Each row's first and last column (`(i32::MAX, i32::MIN)`: none).
+    let mut rows = vec![(i32::MAX, i32::MIN); bh];
     for &(x, y) in region {
         mask[(y - y0) as usize * bw + (x - x0) as usize] = true;
+        let row = &mut rows[(y - y0) as usize];
+        *row = (row.0.min(x), row.1.max(x));
     }
     let inside = |x: i64, y: i64| {
         x >= i64::from(x0)
@@ -144,10 +210,9 @@ pub(crate) fn describe(
             && y <= i64::from(y1)
             && mask[(y - i64::from(y0)) as usize * bw + (x - i64::from(x0)) as usize]
     };
-    // Second moments, crack perimeter, hull of pixel corners, grey stats.
+    // Second moments, crack perimeter, grey stats.
     let (mut mxx, mut myy, mut mxy) = (0.0, 0.0, 0.0);
     let mut cracks = 0usize;
-    let mut corners = Vec::new();
     let (mut sum, mut sum2, mut extreme, mut saturated) = (0.0, 0.0, f64::MIN, 0usize);
     for &(x, y) in region {
         let (dx, dy) = (f64::from(x) - centroid.0, f64::from(y) - centroid.1);
@@ -155,22 +220,31 @@ pub(crate) fn describe(
         myy += dy * dy;
         mxy += dx * dy;
         let (xi, yi) = (i64::from(x), i64::from(y));
-        let mut boundary = false;
         for (nx, ny) in [(xi - 1, yi), (xi + 1, yi), (xi, yi - 1), (xi, yi + 1)] {
             if !inside(nx, ny) {
                 cracks += 1;
-                boundary = true;
             }
         }
-        if boundary {
-            corners.extend([(xi, yi), (xi + 1, yi), (xi, yi + 1), (xi + 1, yi + 1)]);
-        }
-        let v = f64::from(image.get(xi, yi).unwrap_or(0));
+        let grey = image.get(xi, yi).unwrap_or(0);
+        let v = f64::from(grey);
         sum += v;
         sum2 += v * v;
         extreme = extreme.max(sign * v);
-        if image.get(xi, yi).unwrap_or(0) >= SATURATED {
+        if grey >= SATURATED {
             saturated += 1;
+        }
+    }
+    // The hull of the pixels' corners is that of each row's first and last
+    // pixel (the hull's vertices, found exactly on integer corners, are the
+    // same for any point set with that hull).
+    let mut corners = Vec::with_capacity(8 * bh);
+    for (row, &(first, last)) in rows.iter().enumerate() {
+        if first > last {
+            continue;
+        }
+        let y = i64::from(y0) + row as i64;
+        for x in [i64::from(first), i64::from(last)] {
+            corners.extend([(x, y), (x + 1, y), (x, y + 1), (x + 1, y + 1)]);
         }
     }
     let mean = sum / nf;
@@ -186,13 +260,14 @@ pub(crate) fn describe(
     let extent = nf / (bw * bh) as f64;
 
     let r_eq = (nf / std::f64::consts::PI).sqrt();
-    let mut ring = annulus(
-        image,
-        centroid,
+    let (r0, r1) = (
         RING_SCALE * r_eq + RING_INNER_PX,
         RING_SCALE * r_eq + RING_OUTER_PX,
-        &inside,
     );
+    let mut ring = Vec::with_capacity((std::f64::consts::PI * (r1 * r1 - r0 * r0)) as usize + 16);
+    for_annulus(image, centroid, r0, r1, &inside, |v| {
+        ring.push(f64::from(v))
+    });
     let ring_mean = ring.iter().sum::<f64>() / ring.len().max(1) as f64;
     let ring_std = (ring.iter().map(|v| (v - ring_mean).powi(2)).sum::<f64>()
         / ring.len().max(1) as f64)
@@ -202,14 +277,18 @@ pub(crate) fn describe(
     if contrast <= 0.0 {
         return None;
     }
-    let mut outer = annulus(
+    // Only the outer ring's median is needed: a histogram of its levels
+    // (large regions have rings of thousands of pixels).
+    let mut outer = [0u32; 256];
+    for_annulus(
         image,
         centroid,
         OUTER_RING.0 * r_eq + RING_OUTER_PX,
         OUTER_RING.1 * r_eq + RING_OUTER_PX + 2.0,
         &inside,
+        |v| outer[usize::from(v)] += 1,
     );
-    let outer_contrast = sign * (median(&mut outer) - background) / 255.0;
+    let outer_contrast = sign * (histogram_median(&outer) - background) / 255.0;
 
     // Sub-pixel centre: grey-weighted centroid above the local background,
     // over the region grown by two pixels.
@@ -304,38 +383,75 @@ fn profile_features(
     let (cx, cy) = (centre.x.round() as i64, centre.y.round() as i64);
     let r = reach.ceil() as i64;
     let side = (2 * r + 1) as usize;
-    // The window as a grid (None outside the image), contrasts by sign.
-    let mut grid: Vec<Option<f64>> = vec![None; side * side];
-    let mut values = Vec::with_capacity(side * side);
+    // Every test below compares a pixel's contrast by sign, a function of
+    // its grey level alone: tabulated once, the window's areas above a
+    // level come from its histogram of grey levels.
+    let contrast: [f64; 256] = std::array::from_fn(|v| sign * (f64::from(v as u8) - background));
+    // The window clipped to the image (pixels outside count nowhere).
+    let (last_x, last_y) = (image.width() as i64 - 1, image.height() as i64 - 1);
+    let (x_lo, x_hi) = ((cx - r).max(0), (cx + r).min(last_x));
+    let (y_lo, y_hi) = ((cy - r).max(0), (cy + r).min(last_y));
+    let mut levels = [0usize; 256];
+    for y in y_lo..=y_hi {
+        for &v in &image.row(y as usize)[x_lo as usize..=x_hi as usize] {
+            levels[usize::from(v)] += 1;
+        }
+    }
+    // The peak: the largest contrast within `r_eq + 1` of the centre,
+    // tested over that disc's bounding box widened by a pixel (every
+    // pixel beyond it fails the test by more than a pixel's width).
     let mut peak = 0.0f64;
-    for y in cy - r..=cy + r {
-        for x in cx - r..=cx + r {
-            let Some(v) = image.get(x, y) else { continue };
+    let peak_reach = r_eq + 1.0;
+    let peak_reach_sq = peak_reach.powi(2);
+    let (px_lo, px_hi) = (
+        ((centre.x - peak_reach) as i64 - 1).max(x_lo),
+        ((centre.x + peak_reach) as i64 + 1).min(x_hi),
+    );
+    for y in ((centre.y - peak_reach) as i64 - 1).max(y_lo)
+        ..=((centre.y + peak_reach) as i64 + 1).min(y_hi)
+    {
+        let row = image.row(y as usize);
+        for x in px_lo..=px_hi {
             let (dx, dy) = (x as f64 - centre.x, y as f64 - centre.y);
-            let c = sign * (f64::from(v) - background);
-            if dx * dx + dy * dy <= (r_eq + 1.0).powi(2) {
-                peak = peak.max(c);
+            if dx * dx + dy * dy <= peak_reach_sq {
+                peak = peak.max(contrast[usize::from(row[x as usize])]);
             }
-            grid[(y - cy + r) as usize * side + (x - cx + r) as usize] = Some(c);
-            values.push((dx, dy, c));
         }
     }
     if peak <= 0.0 {
         return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     }
-    let count = |level: f64| values.iter().filter(|v| v.2 >= level * peak).count() as f64;
+    let count = |fraction: f64| {
+        let level = fraction * peak;
+        levels
+            .iter()
+            .zip(&contrast)
+            .filter(|&(_, &c)| c >= level)
+            .map(|(&n, _)| n)
+            .sum::<usize>() as f64
+    };
     let (a20, a80) = (count(0.2), count(0.8));
-    let half: Vec<(f64, f64)> = values
-        .iter()
-        .filter(|v| v.2 >= 0.5 * peak)
-        .map(|v| (v.0, v.1))
-        .collect();
+    // The half-maximum set: its offsets from the centre in row order, and
+    // as a grid over the window (false outside the image).
+    let level = 0.5 * peak;
+    let is_half: [bool; 256] = std::array::from_fn(|v| contrast[v] >= level);
+    let mut above = vec![false; side * side];
+    let mut half: Vec<(f64, f64)> = Vec::new();
+    for y in y_lo..=y_hi {
+        let row = image.row(y as usize);
+        let grid_row = (y - cy + r) as usize * side;
+        for x in x_lo..=x_hi {
+            if is_half[usize::from(row[x as usize])] {
+                above[grid_row + (x - cx + r) as usize] = true;
+                half.push((x as f64 - centre.x, y as f64 - centre.y));
+            }
+        }
+    }
     // The 4-connected part of the half-maximum set that holds the pixel
     // nearest the centre (or, below half-maximum, the first 8-neighbour
     // above it): a neighbouring
     // blob inside the window does not flatten it.
-    let level = 0.5 * peak;
-    let at = |i: usize| grid[i].is_some_and(|c| c >= level);
+    let at = |i: usize| above[i];
     let middle = r as usize * side + r as usize;
     let seed = std::iter::once(middle)
         .chain((0..9).map(|k| (r as usize + k / 3 - 1) * side + r as usize + k % 3 - 1))
@@ -501,6 +617,24 @@ mod tests {
             blob < 0.65 && fragment.features.half_max_axis_ratio < 0.65,
             "{fragment:?}"
         );
+    }
+
+    #[test]
+    fn histogram_median_is_the_upper_median() {
+        for levels in [
+            vec![],
+            vec![7u8],
+            vec![3, 1],
+            vec![5, 5, 2, 9],
+            vec![0, 255, 4, 4, 8],
+        ] {
+            let mut counts = [0u32; 256];
+            for &v in &levels {
+                counts[usize::from(v)] += 1;
+            }
+            let mut values: Vec<f64> = levels.iter().map(|&v| f64::from(v)).collect();
+            assert_eq!(histogram_median(&counts), median(&mut values), "{levels:?}");
+        }
     }
 
     #[test]
