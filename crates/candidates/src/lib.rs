@@ -90,11 +90,14 @@ impl CandidateDetector {
     }
 
     /// How far beyond a window MSER sees in
-    /// [`detect_in_windows`](Self::detect_in_windows): the nearest mark's
-    /// diameter with its halo, so that a mark region in the window and
-    /// the larger regions MSER compares it with are seen whole (half of
-    /// [`band_overlap_px`](Self::band_overlap_px): a window is placed
-    /// around a mark, where a band's cut falls anywhere).
+    /// [`detect_in_windows`](Self::detect_in_windows): half the nearest
+    /// mark's diameter and 8 px, so that a mark region in the window and
+    /// the slightly larger regions MSER compares it with are seen whole
+    /// (a tracker's window is centred on a predicted mark). Wider does not
+    /// make a window's candidates those of the full frame (nests are
+    /// formed from what the window shows; measured on the real video's
+    /// tracked frames, a mark's candidate differed as often with twice
+    /// this margin, or the bands' overlap), and costs time.
     pub fn window_overlap_px(&self) -> usize {
         (0.5 * self.expected.max_diameter_px + 8.0).ceil().max(8.0) as usize
     }

@@ -79,18 +79,29 @@ pub(crate) fn window_regions(
     overlap_px: usize,
     owned: &[Roi],
 ) -> Result<Vec<Region>> {
+    let (width, height) = (image.width(), image.height());
     let inverted;
     let source = match appearance {
         Appearance::Bright => image,
         Appearance::Dark => {
-            let pixels = image.rows().flatten().map(|&p| 255 - p).collect();
-            inverted = GrayImage::new(image.width(), image.height(), pixels)
-                .expect("same size as the original");
+            // Only what the widened windows and their blur read (3 sigma
+            // of OpenCV's kernel, and a pixel) is inverted.
+            let reach = overlap_px + (3.0 * smoothing_sigma_px).ceil() as usize + 2;
+            let mut pixels = vec![0u8; width * height];
+            for own in owned {
+                let (x0, x1) = (own.x0.saturating_sub(reach), (own.x1 + reach).min(width));
+                for y in own.y0.saturating_sub(reach)..(own.y1 + reach).min(height) {
+                    let row = &image.row(y)[x0..x1];
+                    for (d, &p) in pixels[y * width + x0..y * width + x1].iter_mut().zip(row) {
+                        *d = 255 - p;
+                    }
+                }
+            }
+            inverted = GrayImage::new(width, height, pixels).expect("same size as the original");
             inverted.view()
         }
     };
     let mat = gray_to_mat(source)?;
-    let (width, height) = (image.width(), image.height());
     let mut out = Vec::new();
     for own in owned {
         let seen = Roi {
