@@ -189,10 +189,11 @@ fn bench(c: &mut Criterion) {
 }
 
 /// `whole_pipeline/NAME`: a full detection of a decoded frame (the MSER
-/// bands on all cores), cycling through `frames`; `tracked_frame/NAME`: the
-/// same frames tracked, each from a prior at its own labelled pose (a
-/// tracker after a still frame: the windows' attempt, and a full detection
-/// after it when the windows do not give an accepted identification).
+/// bands on all cores), cycling through `frames`. Then, on the frames a
+/// tracker finds in its windows from a prior at their own labelled pose (a
+/// tracker after a still frame; the others would be detected in full, and
+/// are counted on stderr): `tracked_frame/NAME`, the tracked frame, and
+/// `full_detection_of_tracked/NAME`, the full detection of the same frames.
 fn bench_tracking(
     group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
     name: &str,
@@ -208,12 +209,34 @@ fn bench_tracking(
         })
     });
     let mut tracker = Tracker::new(pipeline, DetectOptions::default());
+    let tracked: Vec<usize> = (0..frames.len())
+        .filter(|&k| {
+            let r = tracker.try_prior(&frames[k], "bench", &Prior::at(poses[k]));
+            r.method == Some(itertag_pipeline::verify::Method::Tracked)
+        })
+        .collect();
+    eprintln!(
+        "{name}: {} of {} frames found in the windows of a prior at their own pose",
+        tracked.len(),
+        frames.len()
+    );
+    if tracked.is_empty() {
+        return;
+    }
+    let mut k = 0;
+    group.bench_function(format!("full_detection_of_tracked/{name}"), |b| {
+        b.iter(|| {
+            k = (k + 1) % tracked.len();
+            pipeline.detect_image(&frames[tracked[k]], "bench")
+        })
+    });
     let mut k = 0;
     group.bench_function(format!("tracked_frame/{name}"), |b| {
         b.iter(|| {
-            k = (k + 1) % frames.len();
-            tracker.set_prior(Some(Prior::at(poses[k])));
-            tracker.track(&frames[k], "bench")
+            k = (k + 1) % tracked.len();
+            let i = tracked[k];
+            tracker.set_prior(Some(Prior::at(poses[i])));
+            tracker.track(&frames[i], "bench")
         })
     });
 }
