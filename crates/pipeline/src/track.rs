@@ -377,8 +377,9 @@ impl<'p> Tracker<'p> {
     }
 
     /// A window around each mark `predicted` expects facing the camera
-    /// near the image: its disc widened by [`WINDOW_DIAMETERS`] diameters
-    /// and a margin for the prediction's error.
+    /// near the image: half-size [`WINDOW_DIAMETERS`] projected diameters,
+    /// plus the gathering radius, plus a margin for the prediction's error
+    /// ([`MIN_MARGIN_PX`], or the mark's predicted motion when larger).
     fn windows(&self, image: GrayView<'_>, predicted: &Isometry3<f64>, prior: &Prior) -> Vec<Roi> {
         let c = &self.pipeline.bundle().constellation;
         let gates = &self.pipeline.bundle().verification.gates;
