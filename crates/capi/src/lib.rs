@@ -301,14 +301,8 @@ pub unsafe extern "C" fn itertag_model_open(
 ) -> ItertagCode {
     guard(|| {
         const F: &str = "itertag_model_open";
-        if out_model.is_null() {
-            return fail(
-                ItertagCode::NullArgument,
-                format!("{F}: `out_model` is NULL"),
-            );
-        }
-        // SAFETY: non-NULL and writable (documented).
-        unsafe { *out_model = std::ptr::null_mut() };
+        // SAFETY: `out_model` is NULL or writable (documented).
+        unsafe { clear_out(F, "out_model", out_model) }?;
         // SAFETY: documented contract of `path`.
         let path = unsafe { c_str_arg(F, "path", path) }?;
         let bundle = ModelBundle::load(Path::new(path)).map_err(|e| Failure {
@@ -555,14 +549,8 @@ pub unsafe extern "C" fn itertag_tracker_create(
 ) -> ItertagCode {
     guard(|| {
         const F: &str = "itertag_tracker_create";
-        if out_tracker.is_null() {
-            return fail(
-                ItertagCode::NullArgument,
-                format!("{F}: `out_tracker` is NULL"),
-            );
-        }
-        // SAFETY: checked non-NULL; writable by contract.
-        unsafe { *out_tracker = std::ptr::null_mut() };
+        // SAFETY: `out_tracker` is NULL or writable (documented).
+        unsafe { clear_out(F, "out_tracker", out_tracker) }?;
         if model.is_null() {
             return fail(ItertagCode::NullArgument, format!("{F}: `model` is NULL"));
         }
@@ -602,14 +590,8 @@ pub unsafe extern "C" fn itertag_tracker_track(
 ) -> ItertagCode {
     guard(|| {
         const F: &str = "itertag_tracker_track";
-        if out_result.is_null() {
-            return fail(
-                ItertagCode::NullArgument,
-                format!("{F}: `out_result` is NULL"),
-            );
-        }
-        // SAFETY: checked non-NULL; writable by contract.
-        unsafe { *out_result = std::ptr::null_mut() };
+        // SAFETY: `out_result` is NULL or writable (documented).
+        unsafe { clear_out(F, "out_result", out_result) }?;
         if tracker.is_null() {
             return fail(ItertagCode::NullArgument, format!("{F}: `tracker` is NULL"));
         }
@@ -660,14 +642,8 @@ unsafe fn begin_detect<'a>(
     model: *const ItertagModel,
     out_result: *mut *mut ItertagResult,
 ) -> Result<&'a ItertagModel, Failure> {
-    if out_result.is_null() {
-        return fail(
-            ItertagCode::NullArgument,
-            format!("{func}: `out_result` is NULL"),
-        );
-    }
-    // SAFETY: non-NULL and writable (documented).
-    unsafe { *out_result = std::ptr::null_mut() };
+    // SAFETY: `out_result` is NULL or writable (documented).
+    unsafe { clear_out(func, "out_result", out_result) }?;
     // SAFETY: NULL or live (documented).
     match unsafe { model.as_ref() } {
         Some(model) => Ok(model),
@@ -676,6 +652,23 @@ unsafe fn begin_detect<'a>(
             format!("{func}: `model` is NULL"),
         ),
     }
+}
+
+/// Checks an out-pointer and clears what it points to (NULL), so that a
+/// failing call leaves no stale value behind.
+///
+/// # Safety
+/// `out` is NULL or writable.
+unsafe fn clear_out<T>(func: &str, name: &str, out: *mut *mut T) -> Result<(), Failure> {
+    if out.is_null() {
+        return fail(
+            ItertagCode::NullArgument,
+            format!("{func}: `{name}` is NULL"),
+        );
+    }
+    // SAFETY: non-NULL and writable (the caller's contract).
+    unsafe { *out = std::ptr::null_mut() };
+    Ok(())
 }
 
 /// Turns a pipeline result into the C result (or the error it reports).
@@ -792,14 +785,8 @@ pub unsafe extern "C" fn itertag_result_json(
 ) -> ItertagCode {
     guard(|| {
         const F: &str = "itertag_result_json";
-        if out_json.is_null() {
-            return fail(
-                ItertagCode::NullArgument,
-                format!("{F}: `out_json` is NULL"),
-            );
-        }
-        // SAFETY: non-NULL and writable (documented).
-        unsafe { *out_json = std::ptr::null_mut() };
+        // SAFETY: `out_json` is NULL or writable (documented).
+        unsafe { clear_out(F, "out_json", out_json) }?;
         if result.is_null() {
             return fail(ItertagCode::NullArgument, format!("{F}: `result` is NULL"));
         }
