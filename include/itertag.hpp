@@ -171,6 +171,15 @@ public:
     explicit Model(const std::string& path) {
         detail::check(itertag_model_open(path.c_str(), &raw_));
     }
+    /// Opens the bundle at an operating point of one's own: an identification
+    /// is accepted only when its false-alarm bound is below `max_false_alarms`
+    /// (in (0, 1), e.g. 1e-6; 0 keeps the bundle's own). Throws
+    /// `itertag::Error` (`ITERTAG_CODE_INVALID_ARGUMENT`) on a value outside.
+    Model(const std::string& path, double max_false_alarms) {
+        ItertagModelOptions options = itertag_model_options_default();
+        options.max_false_alarms = max_false_alarms;
+        detail::check(itertag_model_open_with(path.c_str(), &options, &raw_));
+    }
     Model(Model&& other) noexcept : raw_(std::exchange(other.raw_, nullptr)) {}
     Model& operator=(Model&& other) noexcept {
         if (this != &other) {
@@ -188,6 +197,8 @@ public:
         detail::check(itertag_model_info(raw_, &info));
         return info;
     }
+    /// The operating point in use (the threshold on the false-alarm bound).
+    double max_false_alarms() const { return info().max_false_alarms; }
     /// Detects in an 8-bit greyscale frame, row y at pixels + y * stride.
     Result detect(const std::uint8_t* pixels, int width, int height, std::ptrdiff_t stride) const {
         ItertagResult* out = nullptr;

@@ -6,6 +6,7 @@
 //
 //   capi_test MODEL IMAGE NON_IMAGE_FILE THREADS ROUNDS
 #include <atomic>
+#include <cmath>
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
@@ -103,6 +104,34 @@ int main(int argc, char** argv) {
     expect(file_result->false_alarm_bound > 0.0 && file_result->false_alarm_bound < 1e-3,
            "false_alarm_bound below the acceptance threshold");
     expect(file_result->timing.decode > 0.0, "file decoding is timed");
+    expect(info.max_false_alarms == 1e-3, "model info gives the default operating point");
+    {
+        // The operating point: just below this frame's bound rejects it,
+        // just above keeps it; values outside (0, 1) are refused.
+        const double bound = file_result->false_alarm_bound;
+        const itertag::Model strict(model_path, bound * 0.99);
+        expect(strict.max_false_alarms() == bound * 0.99, "C++: the operating point in use");
+        expect(!strict.detect_file(image_path).identified(),
+               "a threshold below the frame's bound rejects it");
+        const itertag::Model loose(model_path, bound * 1.01);
+        expect(loose.detect_file(image_path).identified(), "a threshold above the frame's bound keeps it");
+        for (const double bad : {-1.0, 1.0, 2.0, std::nan("")}) {
+            ItertagModelOptions options = itertag_model_options_default();
+            options.max_false_alarms = bad;
+            ItertagModel* refused = reinterpret_cast<ItertagModel*>(1);
+            expect(itertag_model_open_with(model_path, &options, &refused) == ITERTAG_CODE_INVALID_ARGUMENT &&
+                       refused == nullptr,
+                   "max_false_alarms outside (0, 1) is refused");
+            expect(std::string(itertag_last_error()).find("max_false_alarms") != std::string::npos,
+                   "the message names max_false_alarms");
+        }
+        ItertagModel* own = nullptr;
+        expect(itertag_model_open_with(model_path, nullptr, &own) == ITERTAG_CODE_OK, "NULL options: the bundle's own");
+        ItertagModelInfo own_info{};
+        expect(itertag_model_info(own, &own_info) == ITERTAG_CODE_OK && own_info.max_false_alarms == 1e-3,
+               "NULL options keep 1e-3");
+        itertag_model_free(own);
+    }
     for (size_t i = 1; i < file_result->marker_count; ++i) {
         expect(file_result->markers[i - 1].id < file_result->markers[i].id, "markers by id");
     }

@@ -185,7 +185,7 @@ struct ResultBox {
 
 /// What a model says about itself.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ItertagModelInfo {
     /// Width of the camera the model was made for; frames must match.
     pub camera_width: u32,
@@ -193,6 +193,9 @@ pub struct ItertagModelInfo {
     pub camera_height: u32,
     /// Markers in the constellation.
     pub marker_count: usize,
+    /// The operating point in use: the threshold on the false-alarm bound
+    /// (see [`ItertagModelOptions::max_false_alarms`]).
+    pub max_false_alarms: f64,
 }
 
 thread_local! {
@@ -300,22 +303,99 @@ pub unsafe extern "C" fn itertag_model_open(
     out_model: *mut *mut ItertagModel,
 ) -> ItertagCode {
     guard(|| {
-        const F: &str = "itertag_model_open";
-        // SAFETY: `out_model` is NULL or writable (documented).
-        unsafe { clear_out(F, "out_model", out_model) }?;
-        // SAFETY: documented contract of `path`.
-        let path = unsafe { c_str_arg(F, "path", path) }?;
-        let bundle = ModelBundle::load(Path::new(path)).map_err(|e| Failure {
-            code: ItertagCode::Model,
-            message: e.to_string(),
-        })?;
-        let model = Box::new(ItertagModel {
-            pipeline: std::sync::Arc::new(Pipeline::new(bundle)),
-        });
-        // SAFETY: as above.
-        unsafe { *out_model = Box::into_raw(model) };
-        Ok(())
+        // SAFETY: the documented contracts of `path` and `out_model`.
+        unsafe { open_model("itertag_model_open", path, None, out_model) }
     })
+}
+
+/// Settings of a model handle that are chosen when it is opened
+/// ([`itertag_model_open_with`]); [`itertag_model_options_default`] gives
+/// the bundle's own.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ItertagModelOptions {
+    /// The operating point: an identification is accepted only when its
+    /// false-alarm bound (an expected number of false identifications per
+    /// frame of clutter) is below this, in (0, 1); e.g. 1e-6 for fewer
+    /// lies at the cost of more rejected frames. 0 keeps the bundle's own
+    /// (1e-3 unless trained otherwise). Every detection and tracker of the
+    /// handle uses it (`itertag detect --max-false-alarms`).
+    pub max_false_alarms: f64,
+}
+
+/// The options that keep every setting of the bundle
+/// (`max_false_alarms` 0).
+#[unsafe(no_mangle)]
+pub extern "C" fn itertag_model_options_default() -> ItertagModelOptions {
+    ItertagModelOptions {
+        max_false_alarms: 0.0,
+    }
+}
+
+/// As [`itertag_model_open`], with `options` (NULL: the bundle's own
+/// settings). A `max_false_alarms` outside (0, 1), other than 0, is
+/// `ITERTAG_CODE_INVALID_ARGUMENT`.
+///
+/// # Safety
+/// As [`itertag_model_open`]; `options` is NULL or readable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn itertag_model_open_with(
+    path: *const c_char,
+    options: *const ItertagModelOptions,
+    out_model: *mut *mut ItertagModel,
+) -> ItertagCode {
+    guard(|| {
+        // SAFETY: NULL or readable (documented).
+        let options = unsafe { options.as_ref() }.copied();
+        // SAFETY: the documented contracts of `path` and `out_model`.
+        unsafe { open_model("itertag_model_open_with", path, options, out_model) }
+    })
+}
+
+/// Opens `path` into `*out_model` with `options` (see
+/// [`itertag_model_open_with`]).
+///
+/// # Safety
+/// As [`itertag_model_open`].
+unsafe fn open_model(
+    func: &str,
+    path: *const c_char,
+    options: Option<ItertagModelOptions>,
+    out_model: *mut *mut ItertagModel,
+) -> Result<(), Failure> {
+    // SAFETY: `out_model` is NULL or writable (documented).
+    unsafe { clear_out(func, "out_model", out_model) }?;
+    // SAFETY: documented contract of `path`.
+    let path = unsafe { c_str_arg(func, "path", path) }?;
+    let max_false_alarms = options.map_or(0.0, |o| o.max_false_alarms);
+    let valid = |t: f64| t.is_finite() && t > 0.0 && t < 1.0;
+    if max_false_alarms != 0.0 && !valid(max_false_alarms) {
+        return fail(
+            ItertagCode::InvalidArgument,
+            format!(
+                "{func}: `options.max_false_alarms` must be in (0, 1), or 0 for the bundle's own, got {max_false_alarms}"
+            ),
+        );
+    }
+    let bundle = ModelBundle::load(Path::new(path)).map_err(|e| Failure {
+        code: ItertagCode::Model,
+        message: e.to_string(),
+    })?;
+    let mut pipeline = Pipeline::new(bundle);
+    if max_false_alarms != 0.0 {
+        pipeline = pipeline
+            .with_max_false_alarms(max_false_alarms)
+            .map_err(|message| Failure {
+                code: ItertagCode::InvalidArgument,
+                message: format!("{func}: {message}"),
+            })?;
+    }
+    let model = Box::new(ItertagModel {
+        pipeline: std::sync::Arc::new(pipeline),
+    });
+    // SAFETY: as above.
+    unsafe { *out_model = Box::into_raw(model) };
+    Ok(())
 }
 
 /// Trains a model bundle from a labelled dataset folder (as `itertag
@@ -399,6 +479,7 @@ pub unsafe extern "C" fn itertag_model_info(
             camera_width: c.camera.width,
             camera_height: c.camera.height,
             marker_count: c.markers.len(),
+            max_false_alarms: model.pipeline.max_false_alarms(),
         };
         // SAFETY: non-NULL and writable (documented).
         unsafe { *out_info = info };

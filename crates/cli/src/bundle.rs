@@ -6,7 +6,7 @@ use std::path::Path;
 use anyhow::Result;
 use itertag_filtering::FilterError;
 use itertag_identification::IdentificationError;
-use itertag_pipeline::{ModelBundle, PipelineError};
+use itertag_pipeline::{ModelBundle, Pipeline, PipelineError};
 
 /// Loads the model bundle given with `--model` (a folder from `itertag
 /// train`). Parts of a bundle that belong to different constellations are
@@ -14,6 +14,28 @@ use itertag_pipeline::{ModelBundle, PipelineError};
 /// identifier or filter file given instead of a bundle is named as such.
 pub(crate) fn load(path: &Path) -> Result<ModelBundle> {
     ModelBundle::load(path).map_err(|e| explain(path, e))
+}
+
+/// A pipeline of `bundle` at the operating point `max_false_alarms`
+/// (`--max-false-alarms`; `None`: the bundle's own).
+pub(crate) fn pipeline(bundle: ModelBundle, max_false_alarms: Option<f64>) -> Result<Pipeline> {
+    let pipeline = Pipeline::new(bundle);
+    match max_false_alarms {
+        Some(t) => pipeline
+            .with_max_false_alarms(t)
+            .map_err(|e| anyhow::anyhow!("--max-false-alarms: {e}")),
+        None => Ok(pipeline),
+    }
+}
+
+/// `--max-false-alarms`: a number in (0, 1).
+pub(crate) fn false_alarm_level(s: &str) -> std::result::Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v < 1.0 => Ok(v),
+        _ => Err(format!(
+            "expected a number in (0, 1), an expected number of false identifications per frame such as 1e-3 or 1e-6, got `{s}`"
+        )),
+    }
 }
 
 fn retrain(path: &Path) -> String {

@@ -8,7 +8,7 @@ use clap::Args;
 use itertag_core::Dataset;
 use itertag_identification::TrainingOptions;
 use itertag_pipeline::train::{TrainEvent, TrainOptions, train_bundle};
-use itertag_pipeline::{DetectOptions, NoObserver, Pipeline, PipelineError, Status};
+use itertag_pipeline::{DetectOptions, NoObserver, PipelineError, Status};
 
 use crate::identify::VariantArg;
 use crate::output::{check_file, check_folder};
@@ -188,6 +188,12 @@ pub(crate) struct DetectArgs {
     /// results depend on the machine's speed.
     #[arg(long, value_name = "MS", value_parser = positive_ms)]
     budget_ms: Option<f64>,
+    /// The operating point: accept an identification only when its false-alarm bound (an
+    /// expected number of false identifications per frame of clutter) is below T, e.g. 1e-6
+    /// for fewer lies at the cost of more rejected frames. Default: the model's own (1e-3
+    /// unless trained otherwise). A number in (0, 1).
+    #[arg(long, value_name = "T", value_parser = crate::bundle::false_alarm_level)]
+    max_false_alarms: Option<f64>,
     /// Camera calibration file to check the model against: a model is
     /// made for one camera (its identifier, filter and f), so a file whose
     /// camera differs from the model's in any value or in image size is
@@ -242,7 +248,7 @@ pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
     }
     let bundle = crate::bundle::load(&args.model)?;
     crate::camera::check_model_camera(args.camera.as_deref(), &bundle, &args.model)?;
-    let pipeline = Pipeline::new(bundle);
+    let pipeline = crate::bundle::pipeline(bundle, args.max_false_alarms)?;
     let progress = bar(files.len(), "detecting");
     let indices: Vec<usize> = (0..files.len()).collect();
     let results = parallel_map(&indices, |&i| {

@@ -9,7 +9,7 @@ use itertag_core::metrics::Judgement;
 use itertag_eval::evaluate::{Evaluation, EvaluationOptions, evaluate};
 use itertag_eval::occlusion::OcclusionTable;
 use itertag_eval::{paper, plot};
-use itertag_pipeline::{DetectOptions, Pipeline, Status};
+use itertag_pipeline::{DetectOptions, Status};
 
 use crate::output::{check_file, check_folder};
 use crate::progress::bar;
@@ -62,6 +62,11 @@ pub(crate) struct EvaluateArgs {
     /// labels.json), for scorers of one's own (scripts/score.py).
     #[arg(long, value_name = "FILE.jsonl")]
     detections: Option<PathBuf>,
+    /// The operating point (as `itertag detect --max-false-alarms`): the threshold on the
+    /// false-alarm bound every test image, and Table III, is detected with. Default: the
+    /// model's own (1e-3 unless trained otherwise). The report records the value used.
+    #[arg(long, value_name = "T", value_parser = crate::bundle::false_alarm_level)]
+    max_false_alarms: Option<f64>,
     /// Camera calibration file: must be the model's camera (as for
     /// `itertag detect --camera`), and replaces the dataset config's camera
     /// for scoring, as `itertag train --camera` did for the model.
@@ -337,7 +342,7 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
             }
         );
     }
-    let pipeline = Pipeline::new(bundle);
+    let pipeline = crate::bundle::pipeline(bundle, args.max_false_alarms)?;
     let n_test = dataset
         .images
         .iter()

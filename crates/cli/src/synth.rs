@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use itertag_synth::{DatasetRequest, SceneOptions, write_dataset, write_sequence};
+use itertag_synth::{DatasetRequest, Impostor, SceneOptions, write_dataset, write_sequence};
 
 /// Render a labelled synthetic dataset (itertag-dataset/1) of a constellation.
 ///
@@ -20,7 +20,7 @@ use itertag_synth::{DatasetRequest, SceneOptions, write_dataset, write_sequence}
 /// video sequence (see --trajectory).
 #[derive(Args)]
 #[command(
-    after_help = "Example:\n  itertag synth --config configs/knuckle.json --out datasets/knuckle --images 400\n  itertag synth --config configs/knuckle.json --out datasets/knuckle_occluded \\\n      --images 400 --seed 101 --occlusion 0.3\n  itertag synth --config configs/knuckle.json --out datasets/knuckle_video \\\n      --images 300 --train 0 --trajectory\n\nThe dataset is what `itertag train --dataset` and `itertag evaluate --dataset` take."
+    after_help = "Example:\n  itertag synth --config configs/knuckle.json --out datasets/knuckle --images 400\n  itertag synth --config configs/knuckle.json --out datasets/knuckle_occluded \\\n      --images 400 --seed 101 --occlusion 0.3\n  itertag synth --config configs/knuckle.json --out datasets/knuckle_video \\\n      --images 300 --train 0 --trajectory\n  itertag synth --config configs/knuckle.json --out datasets/knuckle_decoys \\\n      --images 1000 --train 0 --impostor decoys\n\nThe dataset is what `itertag train --dataset` and `itertag evaluate --dataset` take."
 )]
 pub(crate) struct SynthArgs {
     /// Constellation config (itertag-constellation/1) to render.
@@ -64,6 +64,19 @@ pub(crate) struct SynthArgs {
     /// sequence). Refused with --repeats above 1.
     #[arg(long)]
     trajectory: bool,
+    /// Render impostor scenes, null data where a lie could come from, instead of the part:
+    /// "decoys" (a random layout of marks of the part's size and appearance, the part's
+    /// count -1 to +2 of them, on a plane or on the part's faces, posed through the working
+    /// range; no part), "near-misses" (the part with 1 or 2 marks moved by 1-3 diameters
+    /// within their face; the moved marks are labelled not visible at their true place, so
+    /// reporting one under its id is wrong) or "spots" (a field of --spots mark-sized spots
+    /// over twice the part's extent; no part). Decoys and spots carry no pose and every
+    /// marker is labelled not visible: any identification there is a false one.
+    #[arg(long, value_name = "KIND", value_parser = ["decoys", "near-misses", "spots"])]
+    impostor: Option<String>,
+    /// Spots per image with --impostor spots.
+    #[arg(long, default_value_t = 40, value_name = "N")]
+    spots: usize,
     /// Worker threads (0 = all cores). The output does not depend on it.
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -100,6 +113,12 @@ pub(crate) fn run(args: &SynthArgs) -> Result<()> {
         repeats: args.repeats,
         threads: args.threads,
         force: args.force,
+        impostor: match args.impostor.as_deref() {
+            Some("decoys") => Some(Impostor::Decoys),
+            Some("near-misses") => Some(Impostor::NearMisses),
+            Some(_) => Some(Impostor::Spots { count: args.spots }),
+            None => None,
+        },
     };
     let bar = ProgressBar::new(args.images as u64);
     bar.set_style(

@@ -72,6 +72,12 @@ pub(crate) struct TrackArgs {
     /// searching ends as `rejected` with reason "time budget".
     #[arg(long, value_name = "MS", value_parser = crate::detect::positive_ms)]
     budget_ms: Option<f64>,
+    /// The operating point: accept an identification only when its false-alarm bound (an
+    /// expected number of false identifications per frame of clutter) is below T, e.g. 1e-6
+    /// for fewer lies at the cost of more rejected frames. Default: the model's own (1e-3
+    /// unless trained otherwise). A number in (0, 1).
+    #[arg(long, value_name = "T", value_parser = crate::bundle::false_alarm_level)]
+    max_false_alarms: Option<f64>,
     /// Camera calibration file to check the model against (as `itertag
     /// detect --camera`).
     #[arg(long, value_name = "FILE")]
@@ -218,7 +224,7 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
         check_targets(&frames, &targets)?;
         create_folder_for(dir, "--annotate", &targets)?;
     }
-    let pipeline = Pipeline::new(bundle);
+    let pipeline = crate::bundle::pipeline(bundle, args.max_false_alarms)?;
     let options = DetectOptions {
         threads: 0,
         budget: args

@@ -41,6 +41,7 @@ fn render(
         repeats: 1,
         threads: 0,
         force: false,
+        impostor: None,
     };
     write_dataset(&request, &|| {}).expect("render");
     Dataset::load(dir).expect("dataset")

@@ -30,6 +30,7 @@ fn bare_images(tmp: &Path, n: usize) -> (Dataset, PathBuf) {
             repeats: 1,
             threads: 1,
             force: false,
+            impostor: None,
         },
         &|| {},
     )

@@ -84,6 +84,7 @@ fn main() {
             repeats: 1,
             threads: 0,
             force: true,
+            impostor: None,
         };
         itertag_synth::write_dataset(&r, &|| {}).expect("render");
         itertag_core::Dataset::load(tmp.join("ds")).expect("dataset")

@@ -109,6 +109,27 @@ impl Pipeline {
         Pipeline { bundle, detector }
     }
 
+    /// The operating point: accept an identification only when its
+    /// false-alarm bound is below `max_false_alarms` (an expected number of
+    /// false identifications per frame of clutter), in place of the
+    /// bundle's `verification.gates.max_false_alarms` (1e-3 unless trained
+    /// otherwise). Every later detection, tracker and evaluation of this
+    /// pipeline uses it. Refused unless in (0, 1), naming the value.
+    pub fn with_max_false_alarms(mut self, max_false_alarms: f64) -> Result<Self, String> {
+        if !(max_false_alarms.is_finite() && max_false_alarms > 0.0 && max_false_alarms < 1.0) {
+            return Err(format!(
+                "max_false_alarms: expected a number in (0, 1) (an expected number of false identifications per frame, e.g. 1e-3 or 1e-6), got {max_false_alarms}"
+            ));
+        }
+        self.bundle.verification.gates.max_false_alarms = max_false_alarms;
+        Ok(self)
+    }
+
+    /// The operating point in use (see [`Pipeline::with_max_false_alarms`]).
+    pub fn max_false_alarms(&self) -> f64 {
+        self.bundle.verification.gates.max_false_alarms
+    }
+
     /// The bundle in use.
     pub fn bundle(&self) -> &ModelBundle {
         &self.bundle

@@ -34,7 +34,12 @@
 //! reaches) is not weighed, where a full detection might have rejected
 //! the frame as ambiguous. And a frame whose windows' attempt failed is
 //! tested twice (the windows, then the full frame): its false-alarm bound
-//! is the sum of the two tests' (union bound). `itertag track
+//! is the sum of the two tests' (union bound), and its result reports it
+//! so: `false_alarm_bound` is the full test's bound plus the windows'
+//! threshold (what that test could have spent), so it can reach twice
+//! the threshold, and `best_false_alarm_bound` is the windows' best where
+//! it was below the threshold, else the threshold plus the full test's
+//! best. `itertag track
 //! --null-priors` measures the windows' attempt alone on null data.
 //!
 //! Adding the prior as evidence (a pose hypothesis of its own) would need
@@ -232,12 +237,16 @@ impl<'p> Tracker<'p> {
         let image = image.into();
         let t0 = Instant::now();
         let deadline = self.options.budget.and_then(|b| t0.checked_add(b));
-        let tracked = match (&self.prior, self.pipeline.check_size(image)) {
-            (Some(prior), Ok(())) => self
-                .attempt(image, name, prior, deadline, t0, observer)
-                .filter(|(_, accepted)| *accepted)
-                .map(|(r, _)| r),
+        let attempt = match (&self.prior, self.pipeline.check_size(image)) {
+            (Some(prior), Ok(())) => self.attempt(image, name, prior, deadline, t0, observer),
             _ => None,
+        };
+        let (tracked, windows_best) = match attempt {
+            Some((r, true)) => (Some(r), None),
+            // The windows' test ran and did not identify: the frame is
+            // tested a second time, in full.
+            Some((r, false)) => (None, Some(r.best_false_alarm_bound)),
+            None => (None, None),
         };
         let mut result = match tracked {
             Some(r) => r,
@@ -250,6 +259,9 @@ impl<'p> Tracker<'p> {
                 let spent = ms(t0.elapsed());
                 let mut r = self.pipeline.detect_with(image, name, &options, observer);
                 r.timing_ms.total += spent;
+                if let Some(windows_best) = windows_best {
+                    tested_twice(&mut r, windows_best, self.pipeline.max_false_alarms());
+                }
                 r
             }
         };
@@ -430,6 +442,24 @@ impl<'p> Tracker<'p> {
                 )
             })
     }
+}
+
+/// The bounds of a frame tested twice: first in its windows at threshold
+/// `threshold` (not identified there; `windows_best` the smallest bound a
+/// hypothesis reached), then in full (`r`). By the union bound the frame's
+/// false alarms are those of both tests: the answer's bound is its own
+/// plus what the windows' test could have spent (`threshold`), and the
+/// best bound is the windows' own where that test would have accepted it,
+/// else `threshold` plus the full test's best. Under the null either way
+/// at most `s` frames in expectation get a bound `<= s`, for every `s`.
+fn tested_twice(r: &mut DetectionResult, windows_best: Option<f64>, threshold: f64) {
+    r.false_alarm_bound = r.false_alarm_bound.map(|b| b + threshold);
+    let full = r.best_false_alarm_bound.map(|b| b + threshold);
+    let windows = windows_best.filter(|&b| b < threshold);
+    r.best_false_alarm_bound = match (windows, full) {
+        (Some(w), Some(f)) => Some(w.min(f)),
+        (w, f) => w.or(f),
+    };
 }
 
 /// Whether every mark `pose` expects on the image lies, with the reach of

@@ -68,6 +68,7 @@ fn render(dir: &Path, name: &str, points: &[(f64, f64)], images: usize, train: u
         repeats: 1,
         threads: 0,
         force: false,
+        impostor: None,
     };
     write_dataset(&request, &|| {}).expect("render");
     Dataset::load(dir.join("ds")).expect("dataset")

@@ -59,6 +59,7 @@ fn bench(c: &mut Criterion) {
                         repeats: 1,
                         threads,
                         force: true,
+                        impostor: None,
                     };
                     write_dataset(&request, &|| {}).expect("dataset")
                 })

@@ -38,6 +38,7 @@
 mod body;
 mod error;
 mod image;
+mod impostor;
 mod noise;
 mod png;
 mod render;
@@ -46,6 +47,7 @@ mod trajectory;
 mod writer;
 
 pub use error::{Result, SynthError};
+pub use impostor::{Impostor, NEAR_MISS_MOVE_DIAMETERS};
 pub use trajectory::{
     CRUISE_SPEED_PX, DEFOCUS_KNOT_FRAMES, FAST_SHARE, FAST_SPEED_PX, MAX_MARK_MOTION_PX_PER_FRAME,
     SPEED_KNOT_FRAMES,
@@ -53,6 +55,8 @@ pub use trajectory::{
 pub use writer::{DatasetRequest, write_dataset, write_sequence};
 
 use itertag_core::{Constellation, MarkerLabel, Rng};
+use std::sync::Arc;
+
 use nalgebra::Isometry3;
 
 use crate::body::Body;
@@ -145,7 +149,7 @@ impl Sequence {
 pub struct Renderer {
     constellation: Constellation,
     body: Body,
-    rays: RayMap,
+    rays: Arc<RayMap>,
     seed: u64,
 }
 
@@ -155,7 +159,21 @@ impl Renderer {
         let mut rng = Rng::new(seed ^ BODY_SALT);
         Renderer {
             body: Body::build(constellation, &mut rng),
-            rays: RayMap::new(constellation),
+            rays: Arc::new(RayMap::new(constellation)),
+            constellation: constellation.clone(),
+            seed,
+        }
+    }
+
+    /// A renderer of another constellation seen through the same camera
+    /// (an impostor scene's marks), sharing this one's ray map; its body
+    /// is built around its own marks from `seed`.
+    pub(crate) fn sibling(&self, constellation: &Constellation, seed: u64) -> Self {
+        debug_assert_eq!(constellation.camera, self.constellation.camera);
+        let mut rng = Rng::new(seed ^ BODY_SALT);
+        Renderer {
+            body: Body::build(constellation, &mut rng),
+            rays: Arc::clone(&self.rays),
             constellation: constellation.clone(),
             seed,
         }

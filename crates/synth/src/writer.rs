@@ -6,10 +6,11 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use itertag_core::dataset::{LABELS_FILE, labels_json};
 use itertag_core::io::write_json_atomic;
-use itertag_core::{Constellation, ImageLabel, Split};
+use itertag_core::{Constellation, ImageLabel, MarkerLabel, Split};
 
 use crate::error::{Result, SynthError};
-use crate::{Renderer, SceneOptions, Sequence};
+use crate::impostor::{self, Impostor};
+use crate::{RenderedImage, Renderer, SceneOptions, Sequence};
 
 /// Name of the config copy inside a rendered dataset.
 pub const CONSTELLATION_COPY: &str = "constellation.json";
@@ -35,7 +36,13 @@ pub struct DatasetRequest {
     pub threads: usize,
     /// Replace `out` if it exists.
     pub force: bool,
+    /// Render impostor scenes of this kind instead of the part (see
+    /// [`Impostor`]); `None`, the part itself.
+    pub impostor: Option<Impostor>,
 }
+
+/// Most spots an impostor field may have.
+pub const MAX_SPOTS: usize = 2000;
 
 /// How the images of a dataset relate to each other.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -78,6 +85,25 @@ impl DatasetRequest {
                     self.images, self.train, self.repeats
                 ),
             );
+        }
+        if let Some(kind) = self.impostor {
+            if layout == Layout::Sequence {
+                return bad(
+                    "--impostor",
+                    "no --trajectory (impostor scenes are independent images)".into(),
+                );
+            }
+            if self.scene.no_marks {
+                return bad(
+                    "--impostor",
+                    "no --no-marks (an impostor scene is made of marks)".into(),
+                );
+            }
+            if let Impostor::Spots { count } = kind
+                && !(1..=MAX_SPOTS).contains(&count)
+            {
+                return bad("--spots", format!("1 to {MAX_SPOTS} spots, got {count}"));
+            }
         }
         let p = self.scene.occlusion_probability;
         if !(0.0..=1.0).contains(&p) {
@@ -234,6 +260,53 @@ fn render_into(
     Ok(())
 }
 
+/// Renders pose group `group` of an impostor set: the scene's own marks
+/// through the part's camera, labelled for the part (see [`Impostor`]).
+fn render_impostor(
+    renderer: &Renderer,
+    request: &DatasetRequest,
+    kind: Impostor,
+    group: u64,
+    index: u64,
+) -> RenderedImage {
+    let part = renderer.constellation();
+    let layout = impostor::layout(part, kind, request.seed, group);
+    let seed = itertag_core::Rng::for_stream(request.seed ^ SCENE_SEED_SALT, group).next_u64();
+    let scene = renderer.sibling(&layout.scene, seed);
+    let mut image = scene.render(group, index, &request.scene);
+    if kind.shows_part() {
+        // A moved mark is not where the part's mark is: hidden, at the
+        // projection of its true position.
+        for (label, (m, &moved)) in image
+            .markers
+            .iter_mut()
+            .zip(part.markers.iter().zip(&layout.moved))
+        {
+            if moved {
+                let p_cam = image.object_to_camera * m.position_mm;
+                label.centre_px = part.camera.project(&p_cam);
+                label.visible = false;
+                label.difficult = false;
+            }
+        }
+    } else {
+        image.markers = part
+            .markers
+            .iter()
+            .map(|m| MarkerLabel {
+                id: m.id,
+                centre_px: None,
+                visible: false,
+                difficult: false,
+            })
+            .collect();
+    }
+    image
+}
+
+/// Salt of an impostor scene's own renderer seed (its body and scene).
+const SCENE_SEED_SALT: u64 = 0x5ce7_e5ee_d5ce_7e5e;
+
 fn render_one(
     renderer: &Renderer,
     sequence: Option<&Sequence>,
@@ -252,11 +325,18 @@ fn render_one(
                 })?,
             Some(index as i64),
         ),
-        None => (
-            renderer.render(group as u64, index as u64, &request.scene),
-            (request.repeats > 1).then_some(group as i64),
-        ),
+        None => match request.impostor {
+            Some(kind) => (
+                render_impostor(renderer, request, kind, group as u64, index as u64),
+                (request.repeats > 1).then_some(group as i64),
+            ),
+            None => (
+                renderer.render(group as u64, index as u64, &request.scene),
+                (request.repeats > 1).then_some(group as i64),
+            ),
+        },
     };
+    let shows_part = request.impostor.is_none_or(Impostor::shows_part);
     let file = image_file(index);
     let path = dir.join(&file);
     let png = Renderer::encode_png(&image).map_err(|source| SynthError::Encode {
@@ -271,7 +351,7 @@ fn render_one(
         } else {
             Split::Test
         },
-        object_to_camera: Some(image.object_to_camera),
+        object_to_camera: shows_part.then_some(image.object_to_camera),
         pose_group,
         markers: image.markers,
         labelled: true,

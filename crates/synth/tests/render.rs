@@ -241,6 +241,7 @@ fn request(out: &Path, threads: usize) -> DatasetRequest {
         repeats: 2,
         threads,
         force: false,
+        impostor: None,
     }
 }
 

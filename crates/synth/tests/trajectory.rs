@@ -61,6 +61,7 @@ fn request_for(config: PathBuf, out: &Path, images: usize, threads: usize) -> Da
         repeats: 1,
         threads,
         force: false,
+        impostor: None,
     }
 }
 
