@@ -62,6 +62,19 @@ typedef struct ItertagModel ItertagModel;
 // once.
 typedef struct ItertagTracker ItertagTracker;
 
+// Settings of a model handle that are chosen when it is opened
+// ([`itertag_model_open_with`]); [`itertag_model_options_default`] gives
+// the bundle's own.
+typedef struct ItertagModelOptions {
+  // The operating point: an identification is accepted only when its
+  // false-alarm bound (an expected number of false identifications per
+  // frame of clutter) is below this, in (0, 1); e.g. 1e-6 for fewer
+  // lies at the cost of more rejected frames. 0 keeps the bundle's own
+  // (1e-3 unless trained otherwise). Every detection and tracker of the
+  // handle uses it (`itertag detect --max-false-alarms`).
+  double max_false_alarms;
+} ItertagModelOptions;
+
 // What a model says about itself.
 typedef struct ItertagModelInfo {
   // Width of the camera the model was made for; frames must match.
@@ -70,6 +83,9 @@ typedef struct ItertagModelInfo {
   uint32_t camera_height;
   // Markers in the constellation.
   size_t marker_count;
+  // The operating point in use: the threshold on the false-alarm bound
+  // (see [`ItertagModelOptions::max_false_alarms`]).
+  double max_false_alarms;
 } ItertagModelInfo;
 
 // One identified marker.
@@ -169,6 +185,20 @@ const char *itertag_last_error(void);
 // `path` is NULL or a NUL-terminated UTF-8 string; `out_model` is NULL or
 // points to writable storage for a pointer.
 enum ItertagCode itertag_model_open(const char *path, struct ItertagModel **out_model);
+
+// The options that keep every setting of the bundle
+// (`max_false_alarms` 0).
+struct ItertagModelOptions itertag_model_options_default(void);
+
+// As [`itertag_model_open`], with `options` (NULL: the bundle's own
+// settings). A `max_false_alarms` outside (0, 1), other than 0, is
+// `ITERTAG_CODE_INVALID_ARGUMENT`.
+//
+// # Safety
+// As [`itertag_model_open`]; `options` is NULL or readable.
+enum ItertagCode itertag_model_open_with(const char *path,
+                                         const struct ItertagModelOptions *options,
+                                         struct ItertagModel **out_model);
 
 // Trains a model bundle from a labelled dataset folder (as `itertag
 // train --dataset DATASET --out OUT --seed SEED` does: the same bundle,

@@ -78,6 +78,32 @@ def main(root):
                     continue
                 print(f"| {c} | {other}{variant.replace('_', ' ')} | {r['test_images']} | "
                       f"{pct(r['wrong_identification_rate'])} | {pct(r['rejection_rate'])} |")
+    kinds = [("decoys", "decoys"), ("spots20", "20-spot fields"), ("spots60", "60-spot fields"),
+             ("near_misses", "near-misses (scored)")]
+    calibration = {}
+    if os.path.exists(os.path.join(root, "calibration.json")):
+        with open(os.path.join(root, "calibration.json")) as f:
+            calibration = json.load(f).get("sets", {})
+    rows = [(c, k, name, load(root, f"{c}_impostor_{k}_evaluation")) for c in cases + ["four_dots_video"]
+            for k, name in kinds]
+    rows = [x for x in rows if x[3] is not None]
+    if rows:
+        print("\n## Impostor scenes (synth --impostor): look-alikes where a lie would come from\n")
+        print("Decoys and spot fields are null sets (any identification is wrong); near-misses hold the part "
+              "with 1-2 marks moved by 1-3 diameters (right: its unmoved marks, wrong: a moved mark under its id). "
+              "'Reached the test': frames with a hypothesis whose bound was computed (reports/calibration.md).\n")
+        print("| model | set | frames | right | wrong | rejected | reached the test | smallest bound | promise |")
+        print("|---|---|---|---|---|---|---|---|---|")
+        for c, k, name, r in rows:
+            cal = calibration.get(f"{c}_impostor_{k}") or {}
+            right = round((r["full_pipeline_detection_rate"] or 0) * r["test_images"])
+            wrong = round(r["wrong_identification_rate"] * r["test_images"])
+            smallest = cal.get("smallest_bound")
+            verdict = "n/a" if not cal else ("BROKEN" if cal.get("breaks") else
+                                             ("holds" if cal.get("power") else "holds (no power)"))
+            print(f"| {c} | {name} | {r['test_images']} | {right if k == 'near_misses' else 'n/a'} | {wrong} | "
+                  f"{pct(r['rejection_rate'])} | {cal.get('reached_test', 'n/a')} | "
+                  f"{'n/a' if smallest is None else f'{smallest:.1e}'} | {verdict} |")
     real = [(c, os.path.join(root, f"{c}_real_photos.jsonl")) for c in cases]
     real = [(c, f) for c, f in real if os.path.exists(f)]
     if real:
@@ -211,6 +237,15 @@ def headline(root):
         f"({pct(r.get('full_pipeline_detection_rate_identifiable'))})" for r in occl) + " | n/a |")
     lines.append("| wrong identifications, every set (own, target-free, other parts' marks) | " + " | ".join(
         f"n/a / {wrong_everywhere(c)}" for c in cols) + " |")
+    def impostors(c):
+        reports = [load(root, f"{c}_impostor_{k}_evaluation") for k in ("decoys", "spots20", "spots60", "near_misses")]
+        reports = [r for r in reports if r is not None]
+        if not reports:
+            return "n/a"
+        wrong = sum(round(r["wrong_identification_rate"] * r["test_images"]) for r in reports)
+        return f"{wrong} of {sum(r['test_images'] for r in reports)}"
+    lines.append("| wrong identifications, impostor scenes (decoys, spot fields, near-misses) | " + " | ".join(
+        f"n/a / {impostors(c)}" for c in cols) + " |")
     lines.append("| identified real photographs without a target | " + " | ".join(
         f"n/a / {photos(c)}" for c in cols) + " |")
     lines.append("| translation error e_t, mean (mm) | " + " | ".join(

@@ -65,7 +65,7 @@ pub(crate) struct EvaluateArgs {
     /// The operating point (as `itertag detect --max-false-alarms`): the threshold on the
     /// false-alarm bound every test image, and Table III, is detected with. Default: the
     /// model's own (1e-3 unless trained otherwise). The report records the value used.
-    #[arg(long, value_name = "T", value_parser = crate::bundle::false_alarm_level)]
+    #[arg(long, value_name = "T", allow_hyphen_values = true, value_parser = crate::bundle::false_alarm_level)]
     max_false_alarms: Option<f64>,
     /// Camera calibration file: must be the model's camera (as for
     /// `itertag detect --camera`), and replaces the dataset config's camera
@@ -120,7 +120,8 @@ fn markdown(e: &Evaluation, model: &str) -> String {
     let p2 = paper::table2(uc);
     let pp = |i: usize| p2.map_or_else(|| "n/a".to_string(), |p| format!("{:.0}%", 100.0 * p[i]));
     let mut s = format!(
-        "# itertag evaluation: {uc}\n\nModel `{model}`, dataset `{}` ({}): {} images, {} in the test split. \
+        "# itertag evaluation: {uc}\n\nModel `{model}`, dataset `{}` ({}): {} images, {} in the test split, \
+         detected at the operating point {:e} (the threshold on the false-alarm bound). \
          The paper's figures are from real images (synthetic for the bridging link); ours from the dataset named here.\n\n",
         r.dataset,
         r.seed.map_or_else(
@@ -128,7 +129,8 @@ fn markdown(e: &Evaluation, model: &str) -> String {
             |s| format!("rendered from seed {s}")
         ),
         r.images,
-        r.test_images
+        r.test_images,
+        r.max_false_alarms
     );
     s.push_str("## Table II: robustness at consecutive pipeline stages\n\n| stage | measure | paper | ours |\n|---|---|---|---|\n");
     let rows = [

@@ -76,7 +76,7 @@ pub(crate) struct TrackArgs {
     /// expected number of false identifications per frame of clutter) is below T, e.g. 1e-6
     /// for fewer lies at the cost of more rejected frames. Default: the model's own (1e-3
     /// unless trained otherwise). A number in (0, 1).
-    #[arg(long, value_name = "T", value_parser = crate::bundle::false_alarm_level)]
+    #[arg(long, value_name = "T", allow_hyphen_values = true, value_parser = crate::bundle::false_alarm_level)]
     max_false_alarms: Option<f64>,
     /// Camera calibration file to check the model against (as `itertag
     /// detect --camera`).

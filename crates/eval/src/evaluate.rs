@@ -198,7 +198,7 @@ pub fn evaluate(
         .collect();
     let precision = pose_precision(dataset, &judged.records);
     // Step 5: the report.
-    let report = build_report(
+    let mut report = build_report(
         &pipeline.bundle().constellation,
         dataset,
         dataset_name,
@@ -206,6 +206,7 @@ pub fn evaluate(
         (&occlusion_pipeline, &occlusion_identifier),
         (&accuracy, &precision),
     );
+    report.max_false_alarms = pipeline.max_false_alarms();
     Evaluation {
         report,
         images: judged.records,
@@ -462,6 +463,9 @@ fn build_report(
         use_case: c.name.clone(),
         dataset: dataset_name.to_string(),
         seed: dataset.seed,
+        max_false_alarms: itertag_pipeline::verify::VerifyParams::default()
+            .gates
+            .max_false_alarms,
         images: dataset.images.len(),
         test_images: n_test,
         candidate_detection_rate: rates.candidate_detection_rate,

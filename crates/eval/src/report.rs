@@ -115,6 +115,9 @@ pub struct Report {
     pub dataset: String,
     /// The seed a rendered dataset was drawn from.
     pub seed: Option<u64>,
+    /// The operating point the test images were detected at: the
+    /// threshold on the false-alarm bound (`--max-false-alarms`).
+    pub max_false_alarms: f64,
     /// Images in the dataset.
     pub images: usize,
     /// Labelled images of its test split.

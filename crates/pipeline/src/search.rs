@@ -131,6 +131,10 @@ pub struct Outcome {
     pub pose_ms: f64,
     /// Hypotheses verified.
     pub hypotheses: usize,
+    /// Of them, those that reached the acceptance test (every earlier step
+    /// of the verification passed, so their bound was computed): how much
+    /// a null frame tests the bound.
+    pub tested: usize,
     /// The smallest false-alarm bound of any hypothesis that reached the
     /// acceptance test, accepted or not (for calibrating the bound on
     /// null data).
@@ -157,6 +161,7 @@ impl Outcome {
             identify_ms: 0.0,
             pose_ms: 0.0,
             hypotheses: 0,
+            tested: 0,
             best_bound: None,
             runner_up_bound: None,
             weighed: Vec::new(),
@@ -252,11 +257,21 @@ struct Findings {
     best_refusal: Option<Refusal>,
     /// Poses verified (a count for the result).
     hypotheses: usize,
+    /// Of them, those that reached the acceptance test.
+    tested: usize,
     /// The frame's time budget ran out before the search was done.
     over_budget: bool,
 }
 
 impl Findings {
+    /// Counts a verification that reached the acceptance test (its bound
+    /// computed, whether or not it passed).
+    fn count_tested(&mut self, verdict: &Result<Verified, Refusal>) {
+        if matches!(verdict, Ok(_) | Err(Refusal::Chance(_))) {
+            self.tested += 1;
+        }
+    }
+
     /// Remembers a refusal: the closest call on chance wins, else the first.
     fn note(&mut self, r: Refusal) {
         if let Refusal::Chance(v) = r {
@@ -500,7 +515,9 @@ impl Search<'_> {
         let mut first: Option<Verified> = None;
         for (i, pose) in poses.iter().enumerate() {
             findings.hypotheses += 1;
-            match verify(c, params, &self.background, self.scored, pose, family, &[]) {
+            let verdict = verify(c, params, &self.background, self.scored, pose, family, &[]);
+            findings.count_tested(&verdict);
+            match verdict {
                 Ok(v) => {
                     if i == 0 {
                         first = Some(v);
@@ -600,7 +617,7 @@ impl Search<'_> {
                 break;
             }
             findings.hypotheses += 1;
-            match verify(
+            let verdict = verify(
                 c,
                 params,
                 &self.background,
@@ -608,7 +625,9 @@ impl Search<'_> {
                 &pose,
                 family,
                 &seeds,
-            ) {
+            );
+            findings.count_tested(&verdict);
+            match verdict {
                 Ok(v)
                     if v.matches.len() >= params.gates.min_search_confirmations.min(n)
                         || v.expected <= v.matches.len() + params.gates.thin_max_unconfirmed =>
@@ -633,9 +652,11 @@ impl Search<'_> {
             mut found,
             best_refusal,
             hypotheses,
+            tested,
             over_budget,
         } = findings;
         outcome.hypotheses = hypotheses;
+        outcome.tested = tested;
         let refused_bound = match best_refusal {
             Some(Refusal::Chance(v)) => Some(v),
             _ => None,

@@ -502,6 +502,37 @@ mod tests {
     }
 
     #[test]
+    fn a_frame_tested_twice_reports_the_sum_of_its_tests() {
+        let with = |bound: Option<f64>, best: Option<f64>| {
+            let mut r = DetectionResult::error("f", String::new(), Timing::default());
+            r.false_alarm_bound = bound;
+            r.best_false_alarm_bound = best;
+            r
+        };
+        let t = 1e-3;
+        // Identified in full after the windows' test: the windows' share
+        // (up to the threshold) is added to its bound.
+        let mut r = with(Some(2e-4), Some(2e-4));
+        tested_twice(&mut r, Some(5e-2), t);
+        assert_eq!(r.false_alarm_bound, Some(2e-4 + t));
+        assert_eq!(r.best_false_alarm_bound, Some(2e-4 + t));
+        // The windows held a hypothesis below the threshold (refused for
+        // another reason): the best bound is that one.
+        let mut r = with(None, Some(4e-1));
+        tested_twice(&mut r, Some(4e-4), t);
+        assert_eq!(r.false_alarm_bound, None);
+        assert_eq!(r.best_false_alarm_bound, Some(4e-4));
+        // Nothing reached either test.
+        let mut r = with(None, None);
+        tested_twice(&mut r, None, t);
+        assert_eq!(r.best_false_alarm_bound, None);
+        // Only the windows' test, above the threshold: it cannot count.
+        let mut r = with(None, None);
+        tested_twice(&mut r, Some(2e-3), t);
+        assert_eq!(r.best_false_alarm_bound, None);
+    }
+
+    #[test]
     fn the_prediction_applies_the_motion_once_per_frame_of_age() {
         let pose = Isometry3::translation(0.0, 0.0, 600.0);
         let step = Isometry3::translation(2.0, -1.0, 0.5);

@@ -12,7 +12,10 @@
 
 use std::path::Path;
 
-use itertag_core::{Dataset, GrayImage, Rng};
+use itertag_core::{
+    Candidate, CandidateFeatures, Constellation, Dataset, GrayImage, HalfMaxBlob, Rng,
+    ScoredCandidate,
+};
 use itertag_pipeline::verify::VerifyParams;
 use itertag_pipeline::{Pipeline, Status};
 
@@ -85,12 +88,14 @@ fn clutter_with(
 /// under 1e-3: the most null frames under a threshold that are still
 /// consistent with the bound's promise (an expected count).
 fn poisson_limit(mean: f64) -> usize {
-    let (mut k, mut term) = (0usize, (-mean).exp());
-    let mut cumulative = term;
+    // Terms summed from their logarithms: `exp(-mean)` underflows for
+    // means in the hundreds.
+    let (mut k, mut ln_term) = (0usize, -mean);
+    let mut cumulative = ln_term.exp();
     while 1.0 - cumulative >= 1e-3 {
         k += 1;
-        term *= mean / k as f64;
-        cumulative += term;
+        ln_term += (mean / k as f64).ln();
+        cumulative += ln_term.exp();
     }
     k
 }
@@ -102,6 +107,10 @@ fn poisson_limits_are_right() {
     assert_eq!(poisson_limit(1e-4), 0);
     assert_eq!(poisson_limit(0.6), 4);
     assert_eq!(poisson_limit(6.0), 15);
+    // A mean of 1400 (14 000 frames at 1e-1): about 3.1 standard
+    // deviations above it, not an endless loop.
+    let big = poisson_limit(1400.0);
+    assert!((1500..1530).contains(&big), "{big}");
 }
 
 #[test]
@@ -211,5 +220,107 @@ fn the_tracked_attempt_keeps_its_promise_on_dense_clutter() {
     eprintln!(
         "tracked attempts on dense clutter: {n}, {reached} reached the test, {identified} identified; smallest bounds {:?}",
         &finite[..finite.len().min(5)]
+    );
+}
+
+/// A decoy frame at the candidate level: `count` mark-like candidates
+/// (round, the size the part's marks have at a pose drawn from the working
+/// range, all kept with one score) placed uniformly over the part's
+/// footprint at that pose widened by two mark diameters: the clutter the
+/// acceptance test's null describes, crowded where a hypothesis looks.
+fn decoy_candidates(c: &Constellation, rng: &mut Rng, count: usize) -> Vec<ScoredCandidate> {
+    let pose = c.working_range.sample_object_to_camera(rng);
+    let marks = c.expected_marks(&pose);
+    let centres: Vec<_> = marks.iter().filter_map(|e| e.centre_px).collect();
+    let d = marks.iter().map(|e| e.diameter_px).fold(0.0, f64::max);
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for q in &centres {
+        (x0, y0, x1, y1) = (x0.min(q.x), y0.min(q.y), x1.max(q.x), y1.max(q.y));
+    }
+    let (w, h) = (
+        f64::from(c.camera.width) - 1.0,
+        f64::from(c.camera.height) - 1.0,
+    );
+    let (x0, y0) = ((x0 - 2.0 * d).max(0.0), (y0 - 2.0 * d).max(0.0));
+    let (x1, y1) = ((x1 + 2.0 * d).min(w), (y1 + 2.0 * d).min(h));
+    (0..count)
+        .map(|_| {
+            let (x, y) = (
+                rng.range(x0, x1.max(x0 + 1.0)),
+                rng.range(y0, y1.max(y0 + 1.0)),
+            );
+            let area = std::f64::consts::FRAC_PI_4 * (d * rng.range(0.8, 1.2)).powi(2);
+            ScoredCandidate {
+                candidate: Candidate {
+                    centre_px: nalgebra::Point2::new(x, y),
+                    area_px: area.round() as usize,
+                    bbox_px: [x as i32 - 3, y as i32 - 3, 7, 7],
+                    features: CandidateFeatures {
+                        half_max_axis_ratio: 1.0,
+                        ..CandidateFeatures::default()
+                    },
+                    half_max_blob: Some(HalfMaxBlob {
+                        axis_ratio: 1.0,
+                        area_px: area,
+                        major_axis_rad: None,
+                    }),
+                    cut: None,
+                },
+                score: 0.9,
+                kept: true,
+            }
+        })
+        .collect()
+}
+
+/// Decoy frames drawn, and candidates in each.
+const DECOY_FRAMES: usize = 14_000;
+const DECOYS: usize = 60;
+/// Hypotheses that must reach the acceptance test over the decoy frames
+/// for the check to have power.
+const MIN_TESTED: usize = 300;
+
+#[test]
+fn the_bound_keeps_its_promise_on_decoys_where_hypotheses_reach_the_test() {
+    // Null data with power: target-free scenes hardly ever form a
+    // hypothesis that passes every step before the acceptance test, so a
+    // check on them says nothing of the test itself. Here mark-like
+    // decoys crowd where the part would be, and hundreds of hypotheses
+    // reach the test (printed); its promise is checked on them.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/four_dots_video");
+    let dataset = Dataset::load(&root).expect("the committed video frames");
+    let pipeline = Pipeline::new(common::train_bundle(&dataset));
+    let c = &dataset.constellation;
+    let mut rng = Rng::for_stream(25, 0xdec0);
+    let (mut tested, mut identified) = (0, 0);
+    let mut bounds = Vec::new();
+    for _ in 0..DECOY_FRAMES {
+        let outcome = pipeline.identify(&decoy_candidates(c, &mut rng, DECOYS));
+        tested += outcome.tested;
+        identified += usize::from(outcome.status == Status::Identified);
+        bounds.push(outcome.best_bound.unwrap_or(f64::INFINITY));
+    }
+    let n = bounds.len();
+    let reached = bounds.iter().filter(|b| b.is_finite()).count();
+    eprintln!(
+        "decoy frames: {n}, {tested} hypotheses reached the acceptance test (in {reached} frames), {identified} identified"
+    );
+    assert!(
+        tested >= MIN_TESTED,
+        "only {tested} hypotheses reached the acceptance test on {n} decoy frames (at least {MIN_TESTED} needed): the check has no power"
+    );
+    for t in [1e-1, 3e-2, 1e-2, 3e-3] {
+        let observed = bounds.iter().filter(|&&b| b <= t).count();
+        let promised = n as f64 * t;
+        let limit = poisson_limit(promised);
+        assert!(
+            observed <= limit,
+            "{observed} of {n} decoy frames have a bound <= {t:e}: the bound promises {promised:.1} on average, and more than {limit} has a chance under 1e-3"
+        );
+    }
+    let promised = n as f64 * pipeline.max_false_alarms();
+    assert!(
+        identified <= poisson_limit(promised),
+        "{identified} of {n} decoy frames identified: the threshold promises {promised:.2} on average"
     );
 }

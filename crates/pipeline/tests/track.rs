@@ -83,6 +83,7 @@ fn a_wrong_prior_is_corrected_or_rejected_never_reported() {
         ("moved 60 mm sideways", |p, k| moved(&p[k], 60.0, 0.0)),
         ("another frame's pose", |p, k| p[(k + 3) % p.len()]),
     ];
+    let mut tested_twice = 0;
     for (what, prior_of) in priors {
         let (mut right, mut tracked) = (0, 0);
         for (k, label) in tests.iter().enumerate() {
@@ -92,6 +93,24 @@ fn a_wrong_prior_is_corrected_or_rejected_never_reported() {
             let r = tracker.track(image.view(), &label.file);
             right += usize::from(judge(label, &r, what));
             tracked += usize::from(r.method == Some(Method::Tracked));
+            // A frame found only by the full detection after its windows'
+            // test was tested twice: its bound is the sum of the two, the
+            // full test's own and the windows' threshold (or the full
+            // test's alone when too few windows fell on the image to try).
+            if r.status == Status::Identified && r.method != Some(Method::Tracked) {
+                let full = pipeline.detect_image(image.view(), &label.file);
+                let (b, own) = (
+                    r.false_alarm_bound.expect("bound"),
+                    full.false_alarm_bound.expect("bound"),
+                );
+                let t = pipeline.max_false_alarms();
+                let twice = (b - (own + t)).abs() <= 1e-12 * b;
+                assert!(
+                    twice || b == own,
+                    "{what}: frame {k}: bound {b:e}, its full test's {own:e}"
+                );
+                tested_twice += usize::from(twice);
+            }
         }
         // Whatever the prior, the frames come out as a full detection
         // finds them (7 of the 8 test frames, `real_video.rs`).
@@ -105,6 +124,7 @@ fn a_wrong_prior_is_corrected_or_rejected_never_reported() {
             assert!(tracked >= 6, "{what}: {tracked} tracked");
         }
     }
+    assert!(tested_twice >= 3, "{tested_twice} frames tested twice");
 }
 
 #[test]
