@@ -63,6 +63,17 @@ pub struct MarkerLabel {
 }
 
 impl MarkerLabel {
+    /// The label of marker `id` where the mark is not seen and its centre
+    /// is unknown (an image without the part, or not yet labelled).
+    pub fn unseen(id: u32) -> Self {
+        MarkerLabel {
+            id,
+            centre_px: None,
+            visible: false,
+            difficult: false,
+        }
+    }
+
     /// Whether the mark is visible and not difficult: one a detector is
     /// required to find (the data contract's `identifiable` count).
     pub fn required(&self) -> bool {

@@ -64,12 +64,7 @@ fn unlabelled(file: String, constellation: &Constellation) -> ImageLabel {
         markers: constellation
             .markers
             .iter()
-            .map(|m| MarkerLabel {
-                id: m.id,
-                centre_px: None,
-                visible: false,
-                difficult: false,
-            })
+            .map(|m| MarkerLabel::unseen(m.id))
             .collect(),
         labelled: false,
     }

@@ -293,12 +293,7 @@ fn render_impostor(
         image.markers = part
             .markers
             .iter()
-            .map(|m| MarkerLabel {
-                id: m.id,
-                centre_px: None,
-                visible: false,
-                difficult: false,
-            })
+            .map(|m| MarkerLabel::unseen(m.id))
             .collect();
     }
     image
