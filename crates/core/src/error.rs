@@ -38,6 +38,17 @@ pub enum CoreError {
         /// What the contract expects there, and what was found.
         expected: String,
     },
+    /// An output path would destroy something: an input of the same run, a
+    /// file of another kind, a folder the command did not make.
+    #[error("{}: {flag}: {rule}", path.display())]
+    Output {
+        /// The output path concerned (as given).
+        path: PathBuf,
+        /// The flag that named it (`--out`, `--annotate`, ...).
+        flag: String,
+        /// The rule it breaks, and what to do instead.
+        rule: String,
+    },
 }
 
 impl CoreError {

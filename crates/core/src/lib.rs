@@ -8,7 +8,9 @@
 //!   conventions of [`pose`] and [`camera`];
 //! - [`Rng`]: the seeded generator behind every random choice, so that all
 //!   generated data are reproducible byte for byte;
-//! - [`io::write_atomic`]: how every output file is written.
+//! - [`io::write_atomic`]: how every output file is written;
+//! - [`outputs::Plan`]: the check every command makes before any work, so
+//!   that no output replaces an input or a file of another kind.
 //!
 //! This crate does no image processing and does not link OpenCV.
 
@@ -23,6 +25,7 @@ pub mod image;
 pub mod io;
 mod json;
 pub mod metrics;
+pub mod outputs;
 pub mod pose;
 pub mod rng;
 pub mod sampling;
