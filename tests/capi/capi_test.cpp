@@ -290,9 +290,16 @@ int main(int argc, char** argv) {
         const std::string trained = std::string(argv[7]) + "/c_trained";
         expect(itertag_train(dataset, trained.c_str(), 1, true) == ITERTAG_CODE_OK,
                std::string("itertag_train: ") + itertag_last_error());
-        expect(itertag_train(dataset, trained.c_str(), 1, false) == ITERTAG_CODE_TRAINING &&
-                   contains(itertag_last_error(), "exists already"),
+        expect(itertag_train(dataset, trained.c_str(), 1, false) == ITERTAG_CODE_INVALID_ARGUMENT &&
+                   contains(itertag_last_error(), "earlier model bundle") &&
+                   contains(itertag_last_error(), "--force"),
                "itertag_train refuses to replace a bundle without force");
+        expect(itertag_train(dataset, dataset, 1, true) == ITERTAG_CODE_INVALID_ARGUMENT &&
+                   contains(itertag_last_error(), "input"),
+               std::string("itertag_train refuses to write over its dataset, even with force: ") +
+                   itertag_last_error());
+        expect(itertag_train(dataset, image_path, 1, true) == ITERTAG_CODE_INVALID_ARGUMENT,
+               "itertag_train refuses a file of the dataset as out");
         ItertagModel* c_model = nullptr;
         expect(itertag_model_open(trained.c_str(), &c_model) == ITERTAG_CODE_OK,
                "the C-trained bundle opens");

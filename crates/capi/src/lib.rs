@@ -49,7 +49,8 @@ pub enum ItertagCode {
     /// A required pointer argument was NULL.
     NullArgument = 1,
     /// An argument was out of range: a size of zero or below, a stride
-    /// smaller than the width, a path that is not UTF-8.
+    /// smaller than the width, a path that is not UTF-8, an output folder
+    /// that would replace an input or a folder of other files.
     InvalidArgument = 2,
     /// The model bundle could not be opened (missing, corrupt, or its
     /// files do not belong together).
@@ -400,8 +401,11 @@ unsafe fn open_model(
 
 /// Trains a model bundle from a labelled dataset folder (as `itertag
 /// train --dataset DATASET --out OUT --seed SEED` does: the same bundle,
-/// byte for byte) and writes it to the folder `out` (replaced only when
-/// `force`). Blocks until done (seconds to a minute), using all cores.
+/// byte for byte) and writes it to the folder `out`. As for `itertag
+/// train`, `out` may be new or empty; an earlier bundle there is replaced
+/// only when `force`; the dataset, a folder holding it, or a folder of
+/// other files is refused with `ITERTAG_CODE_INVALID_ARGUMENT` before any
+/// work. Blocks until done (seconds to a minute), using all cores.
 ///
 /// # Safety
 /// `dataset` and `out` are NULL or NUL-terminated UTF-8 strings.
@@ -423,12 +427,15 @@ pub unsafe extern "C" fn itertag_train(
             message,
         };
         let out = Path::new(out);
-        if out.exists() && !force {
-            return Err(training(format!(
-                "{F}: {}: exists already; pass force to replace it",
-                out.display()
-            )));
-        }
+        // The same check as `itertag train`: never the dataset, never a
+        // folder of other files, an earlier bundle only when `force`.
+        let mut plan = itertag_core::outputs::Plan::new();
+        plan.input(dataset)
+            .folder(out, "out", itertag_core::outputs::FolderKind::Bundle, force);
+        plan.check().map_err(|e| Failure {
+            code: ItertagCode::InvalidArgument,
+            message: format!("{F}: {e}"),
+        })?;
         let data = itertag_core::Dataset::load(Path::new(dataset))
             .map_err(|e| training(format!("{F}: {e}")))?;
         let options = itertag_pipeline::train::TrainOptions::new(seed);

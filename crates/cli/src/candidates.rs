@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 
+use crate::output::{FileKind, Plan};
 use anyhow::{Context, Result};
 use clap::Args;
 use itertag_candidates::{CandidateDetector, CandidateParams, read_image, write_annotated};
@@ -46,7 +47,12 @@ pub(crate) fn run(args: &CandidatesArgs) -> Result<()> {
     if let Some(dir) = &args.annotate {
         crate::inputs::check_annotated_names(&inputs, dir)?;
         let targets: Vec<PathBuf> = inputs.iter().map(|i| i.annotated_path(dir)).collect();
-        crate::output::create_folder_for(dir, "--annotate", &targets)?;
+        let mut plan = Plan::new();
+        plan.inputs(&args.images)
+            .input(&args.config)
+            .inputs(&args.filter)
+            .into_folder(dir, "--annotate", &targets);
+        crate::output::check(&plan)?;
     }
     let constellation = Constellation::load(&args.config)?;
     let detector = CandidateDetector::new(&constellation, CandidateParams::default());
@@ -287,7 +293,13 @@ pub(crate) fn feature_set(name: &str) -> FeatureSet {
 }
 
 pub(crate) fn run_train_filter(args: &TrainFilterArgs) -> Result<()> {
-    crate::output::check_file(&args.out, "--out")?;
+    let mut plan = Plan::new();
+    plan.input(&args.dataset).file(
+        &args.out,
+        "--out",
+        FileKind::Format(itertag_filtering::FILTER_FORMAT),
+    );
+    crate::output::check(&plan)?;
     let dataset = Dataset::load(&args.dataset)?;
     let c = &dataset.constellation;
     let detector = CandidateDetector::new(c, parse_params(&args.params)?);

@@ -11,7 +11,7 @@ use itertag_pipeline::train::{TrainEvent, TrainOptions, train_bundle};
 use itertag_pipeline::{DetectOptions, NoObserver, PipelineError, Status};
 
 use crate::identify::VariantArg;
-use crate::output::{check_file, check_folder};
+use crate::output::{FileKind, FolderKind, Plan};
 use crate::progress::{bar, parallel_map};
 
 /// Train a model bundle (filter + identifier) from a labelled dataset.
@@ -29,8 +29,9 @@ pub(crate) struct TrainArgs {
     /// Dataset folder (itertag-dataset/1) with a train split.
     #[arg(long, value_name = "DIR")]
     dataset: PathBuf,
-    /// The model bundle folder to create; refused if it exists, unless
-    /// --force.
+    /// The model bundle folder to create. An earlier bundle there is
+    /// replaced only with --force; a folder of other files (or one holding
+    /// the dataset) never.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
     /// Identifier variant: the paper's settings or ours (as in `itertag
@@ -45,7 +46,7 @@ pub(crate) struct TrainArgs {
     /// Seed of the forest and the identifier's training views.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Replace an existing bundle at --out.
+    /// Replace an earlier bundle (a folder with model.json) at --out.
     #[arg(long)]
     force: bool,
     /// Camera calibration file (OpenCV FileStorage YAML/XML/JSON or ROS
@@ -57,13 +58,10 @@ pub(crate) struct TrainArgs {
 }
 
 pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
-    if args.out.exists() && !args.force {
-        anyhow::bail!(
-            "{}: exists already; pass --force to replace it",
-            args.out.display()
-        );
-    }
-    check_folder(&args.out, "--out")?;
+    let mut plan = Plan::new();
+    plan.input(&args.dataset).inputs(&args.camera);
+    plan.folder(&args.out, "--out", FolderKind::Bundle, args.force);
+    crate::output::check(&plan)?;
     let mut dataset = Dataset::load(&args.dataset)?;
     if let Some(camera) = &args.camera {
         crate::camera::apply_to_training(camera, &mut dataset)?;
@@ -240,12 +238,17 @@ pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
     if let Some(dir) = &args.annotate {
         crate::inputs::check_annotated_names(&files, dir)?;
     }
+    let mut plan = Plan::new();
+    plan.inputs(&args.inputs)
+        .input(&args.model)
+        .inputs(&args.camera);
     if let Some(out) = &args.out {
-        check_file(out, "--out")?;
+        plan.file(out, "--out", FileKind::DetectionLines);
     }
     if let (Some(dir), Some(targets)) = (&args.annotate, &annotated) {
-        crate::output::create_folder_for(dir, "--annotate", targets)?;
+        plan.into_folder(dir, "--annotate", targets);
     }
+    crate::output::check(&plan)?;
     let bundle = crate::bundle::load(&args.model)?;
     crate::camera::check_model_camera(args.camera.as_deref(), &bundle, &args.model)?;
     let pipeline = crate::bundle::pipeline(bundle, args.max_false_alarms)?;

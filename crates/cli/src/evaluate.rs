@@ -11,7 +11,7 @@ use itertag_eval::occlusion::OcclusionTable;
 use itertag_eval::{paper, plot};
 use itertag_pipeline::{DetectOptions, Status};
 
-use crate::output::{check_file, check_folder};
+use crate::output::{FileKind, FolderKind, Plan};
 use crate::progress::bar;
 
 /// Evaluate a model bundle on a dataset's test split: the paper's Tables II-V.
@@ -38,13 +38,16 @@ pub(crate) struct EvaluateArgs {
     /// Dataset folder (itertag-dataset/1); its test split is evaluated.
     #[arg(long, value_name = "DIR")]
     dataset: PathBuf,
-    /// The report folder to write. An existing folder is replaced only
-    /// when it holds an earlier report (report.json) or with --force, and
-    /// never when it is (or holds) the model or the dataset.
+    /// The report folder to write: a new or empty folder, or an earlier
+    /// report (a folder with report.json), which is replaced. Never a
+    /// folder of other files, nor the model or the dataset (or a folder
+    /// holding them).
     #[arg(long, value_name = "DIR", alias = "report")]
     out: PathBuf,
-    /// Replace an existing --out folder that holds no earlier report.
-    #[arg(long)]
+    /// Accepted for older scripts; not needed: an earlier report is
+    /// replaced without it, and nothing else is replaced with it.
+    #[arg(long, hide = true)]
+    #[allow(dead_code, reason = "parsed so that older scripts keep working")]
     force: bool,
     /// Override the match tolerance, pixels.
     #[arg(long, value_name = "PX")]
@@ -278,44 +281,16 @@ fn markdown(e: &Evaluation, model: &str) -> String {
     s
 }
 
-/// Refuses an --out that would destroy what it should not: the model or
-/// the dataset (or a folder holding either), or a folder of other files
-/// (unless --force).
-fn check_replaceable(args: &EvaluateArgs) -> Result<()> {
-    if !args.out.exists() {
-        return Ok(());
-    }
-    let canonical =
-        |p: &std::path::Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
-    let out = canonical(&args.out);
-    for (what, path) in [("--model", &args.model), ("--dataset", &args.dataset)] {
-        let p = canonical(path);
-        if p.starts_with(&out) {
-            crate::usage_error!(
-                "{}: --out is {} the {what} folder {}; it would be deleted: write the report elsewhere",
-                args.out.display(),
-                if p == out { "" } else { "a folder holding" },
-                path.display()
-            );
-        }
-    }
-    let earlier_report = args.out.join("report.json").is_file();
-    let empty = std::fs::read_dir(&args.out).is_ok_and(|mut d| d.next().is_none());
-    if !(earlier_report || empty || args.force) {
-        crate::usage_error!(
-            "{}: exists and holds no earlier report (report.json); pass --force to replace it",
-            args.out.display()
-        );
-    }
-    Ok(())
-}
-
 pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
-    check_replaceable(args)?;
-    check_folder(&args.out, "--out")?;
+    let mut plan = Plan::new();
+    plan.input(&args.model)
+        .input(&args.dataset)
+        .inputs(&args.camera);
+    plan.folder(&args.out, "--out", FolderKind::Report, true);
     if let Some(path) = &args.detections {
-        check_file(path, "--detections")?;
+        plan.file(path, "--detections", FileKind::DetectionLines);
     }
+    crate::output::check(&plan)?;
     let bundle = crate::bundle::load(&args.model)?;
     let mut dataset = Dataset::load(&args.dataset)?;
     crate::camera::apply_to_evaluation(args.camera.as_deref(), &bundle, &args.model, &mut dataset)?;
@@ -482,12 +457,7 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
         }
         itertag_core::io::write_atomic(path, text.as_bytes())?;
     }
-    if args.out.exists() {
-        std::fs::remove_dir_all(&args.out)
-            .with_context(|| format!("{}: cannot replace", args.out.display()))?;
-    }
-    std::fs::rename(&tmp, &args.out)
-        .with_context(|| format!("{}: cannot move into place", args.out.display()))?;
+    itertag_core::outputs::publish_folder(&tmp, &args.out, FolderKind::Report, true)?;
     let r = &e.report;
     println!(
         "{}: full pipeline {} | wrong {} | rejected {} | identification {} | Table III min {} | e_t mean {} mm | median {} ms -> {}",

@@ -111,7 +111,13 @@ impl TrainIdentifierArgs {
 }
 
 pub(crate) fn run_train(args: &TrainIdentifierArgs) -> Result<()> {
-    crate::output::check_file(&args.out, "--out")?;
+    let mut plan = crate::output::Plan::new();
+    plan.input(&args.config).file(
+        &args.out,
+        "--out",
+        crate::output::FileKind::Format(itertag_identification::MODEL_FORMAT),
+    );
+    crate::output::check(&plan)?;
     let constellation = Constellation::load(&args.config)?;
     let options = args.options();
     let progress = bar(options.max_iterations, "training identifier");
@@ -195,12 +201,26 @@ pub(crate) struct IdentificationReportArgs {
     seed: u64,
 }
 
+/// The key by which an earlier identification report's JSON is known (an
+/// existing --out without it is not replaced).
+const REPORT_KEY: &str = "ambiguity_tolerance_px";
+
 pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
     use itertag_eval::occlusion::occlusion_table;
     use itertag_pose::Correspondence;
 
     if let Some(out) = &args.out {
-        crate::output::check_file(out, "--out")?;
+        let mut plan = crate::output::Plan::new();
+        plan.inputs(&args.dataset)
+            .inputs(&args.config)
+            .inputs(&args.identifiers)
+            .inputs(&args.models)
+            .file(
+                out,
+                "--out",
+                crate::output::FileKind::JsonWithKey(REPORT_KEY),
+            );
+        crate::output::check(&plan)?;
     }
 
     let (constellation, views, source) = match (&args.dataset, &args.config) {
@@ -305,7 +325,7 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
             "use_case": constellation.name,
             "source": source,
             "views": views.len(),
-            "ambiguity_tolerance_px": args.ambiguity_tolerance,
+            REPORT_KEY: args.ambiguity_tolerance,
             "models": tables.iter().map(|(l, t)| serde_json::json!({"model": l, "table": t})).collect::<Vec<_>>(),
         });
         itertag_core::io::write_json_atomic(out, &value)?;

@@ -68,6 +68,9 @@ pub(crate) fn run(args: &LabelArgs) -> Result<()> {
         (LabelError::Bundle(e), Some(model)) => crate::bundle::explain(model, e),
         (e, _) => e.into(),
     })?;
+    for line in server.cleaned() {
+        eprintln!("note: {line}");
+    }
     if server.added() > 0 {
         eprintln!(
             "added {} new images to {}",

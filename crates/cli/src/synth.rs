@@ -26,7 +26,9 @@ pub(crate) struct SynthArgs {
     /// Constellation config (itertag-constellation/1) to render.
     #[arg(long, value_name = "FILE")]
     config: PathBuf,
-    /// Dataset folder to create; refused if it exists, unless --force.
+    /// Dataset folder to create: new or empty; an earlier dataset (a folder
+    /// with labels.json) is replaced only with --force, a folder of other
+    /// files never.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
     /// Total number of images to render.
@@ -80,7 +82,8 @@ pub(crate) struct SynthArgs {
     /// Worker threads (0 = all cores). The output does not depend on it.
     #[arg(long, default_value_t = 0)]
     threads: usize,
-    /// Replace the output folder if it exists (only once the new one is complete).
+    /// Replace an earlier dataset at --out (only once the new one is
+    /// complete).
     #[arg(long)]
     force: bool,
 }
@@ -98,6 +101,14 @@ fn default_train(images: usize, repeats: usize) -> usize {
 }
 
 pub(crate) fn run(args: &SynthArgs) -> Result<()> {
+    let mut plan = crate::output::Plan::new();
+    plan.input(&args.config).folder(
+        &args.out,
+        "--out",
+        crate::output::FolderKind::Dataset,
+        args.force,
+    );
+    crate::output::check(&plan)?;
     let request = DatasetRequest {
         config_path: args.config.clone(),
         out: args.out.clone(),

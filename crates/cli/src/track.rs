@@ -12,7 +12,7 @@ use itertag_pipeline::verify::Method;
 use itertag_pipeline::{DetectOptions, DetectionResult, Keep, Pipeline, Prior, Status, Tracker};
 
 use crate::detect::failure_line;
-use crate::output::{check_file, create_folder_for};
+use crate::output::{FileKind, Plan};
 use crate::progress::bar;
 
 /// Follow a part through a video, each frame searched first where the last poses put its marks.
@@ -210,20 +210,27 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
     if let Some(dir) = &args.annotate {
         crate::inputs::check_annotate_folder(dir, std::slice::from_ref(&args.input))?;
     }
-    if let Some(out) = &args.out {
-        check_file(out, "--out")?;
-    }
-    let bundle = crate::bundle::load(&args.model)?;
-    crate::camera::check_model_camera(args.camera.as_deref(), &bundle, &args.model)?;
     let mut frames = Frames::open(&args.input, args.annotate.as_deref())?;
+    let mut plan = Plan::new();
+    plan.input(&args.input)
+        .input(&args.model)
+        .inputs(&args.camera);
+    if let Some(out) = &args.out {
+        plan.file(out, "--out", FileKind::DetectionLines);
+    }
     if let Some(dir) = &args.annotate {
+        // A video's frames get names only as they are read: the folder
+        // must then be new, empty or an earlier annotation folder.
         let targets: Vec<PathBuf> = match &frames {
             Frames::Files(f) => f.iter().map(|f| dir.join(&f.annotated)).collect(),
             Frames::Video(_) => Vec::new(),
         };
         check_targets(&frames, &targets)?;
-        create_folder_for(dir, "--annotate", &targets)?;
+        plan.into_folder(dir, "--annotate", &targets);
     }
+    crate::output::check(&plan)?;
+    let bundle = crate::bundle::load(&args.model)?;
+    crate::camera::check_model_camera(args.camera.as_deref(), &bundle, &args.model)?;
     let pipeline = crate::bundle::pipeline(bundle, args.max_false_alarms)?;
     let options = DetectOptions {
         threads: 0,

@@ -406,17 +406,23 @@ fn evaluate_never_deletes_its_dataset_model_or_a_folder_of_other_files() {
     ] {
         let o = evaluate(&out, force);
         assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-        assert!(stderr(&o).contains("would be deleted"), "{}", stderr(&o));
+        let e = stderr(&o);
+        assert!(
+            e.contains("is an input of this run") || e.contains("would be deleted"),
+            "{e}"
+        );
         assert!(ds.join("labels.json").is_file(), "the dataset survived");
     }
-    // A folder of other files: refused without --force.
+    // A folder of other files: refused, even with --force.
     let notes = ds.join("../notes");
     std::fs::create_dir_all(&notes).expect("mkdir");
     std::fs::write(notes.join("mine.txt"), "keep").expect("write");
-    let o = evaluate(&notes, false);
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    assert!(stderr(&o).contains("--force"), "{}", stderr(&o));
-    assert!(notes.join("mine.txt").is_file());
+    for force in [false, true] {
+        let o = evaluate(&notes, force);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(stderr(&o).contains("never replaced"), "{}", stderr(&o));
+        assert!(notes.join("mine.txt").is_file());
+    }
 }
 
 #[test]

@@ -219,7 +219,9 @@ impl Plan {
     /// Records a folder that the run writes `files` into (paths inside
     /// `dir`), such as the annotated copies of `--annotate`. Existing files
     /// there are replaced only in a folder an earlier such run made (it holds
-    /// [`ANNOTATIONS_STAMP`]).
+    /// [`ANNOTATIONS_STAMP`]). No `files` means the names are not known
+    /// before the run (a video's frames): the folder must then be new,
+    /// empty or such an earlier folder.
     pub fn into_folder(
         &mut self,
         dir: impl AsRef<Path>,
@@ -422,6 +424,15 @@ fn check_existing(out: &Output) -> Result<()> {
                 return Err(refuse(out, "is a file; a folder is expected here".into()));
             }
             if path.is_dir() && !path.join(ANNOTATIONS_STAMP).is_file() {
+                if files.is_empty() && !is_empty_dir(path) {
+                    return Err(refuse(
+                        out,
+                        format!(
+                            "is a folder of other files that no earlier {} run made (no {ANNOTATIONS_STAMP}), and the names written are known only while running: choose a new or empty folder",
+                            out.flag
+                        ),
+                    ));
+                }
                 if let Some(f) = files.iter().find(|f| f.exists()) {
                     return Err(refuse_path(
                         f,

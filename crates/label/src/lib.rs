@@ -117,6 +117,7 @@ fn lock_registry() -> std::sync::MutexGuard<'static, std::collections::HashSet<P
 pub struct LabelServer {
     address: SocketAddr,
     added: usize,
+    cleaned: Vec<String>,
     images: usize,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
@@ -125,7 +126,8 @@ pub struct LabelServer {
 impl LabelServer {
     /// Prepares the dataset and starts serving in a background thread.
     pub fn start(options: &LabelOptions) -> Result<Self> {
-        let (dataset, added) = setup::prepare(&options.dataset, options.config.as_deref())?;
+        let (dataset, added, cleaned) =
+            setup::prepare(&options.dataset, options.config.as_deref())?;
         let prelabels = match (&options.model, &options.filter) {
             (Some(_), Some(_)) => {
                 return Err(LabelError::Usage(
@@ -180,6 +182,7 @@ impl LabelServer {
         Ok(LabelServer {
             address,
             added,
+            cleaned,
             images,
             stop,
             thread: Some(thread),
@@ -204,6 +207,12 @@ impl LabelServer {
     /// Images found in the folder and added to `labels.json` at start.
     pub fn added(&self) -> usize {
         self.added
+    }
+
+    /// Leftovers of an interrupted earlier server (half-written labels)
+    /// that were cleaned up at start, one sentence each.
+    pub fn cleaned(&self) -> &[String] {
+        &self.cleaned
     }
 
     /// Blocks until the server stops (it stops only with the process).

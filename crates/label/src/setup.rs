@@ -73,8 +73,10 @@ fn unlabelled(file: String, constellation: &Constellation) -> ImageLabel {
 /// Opens the dataset at `root`, creating `labels.json` from the images in
 /// the folder when it is missing (then `config` is required and copied to
 /// `constellation.json`), and appending images not yet listed. With an
-/// existing dataset, `config` must be the same constellation.
-pub fn prepare(root: &Path, config: Option<&Path>) -> Result<(Dataset, usize)> {
+/// existing dataset, `config` must be the same constellation. Returns the
+/// dataset, the number of images added, and what was cleaned up of an
+/// interrupted earlier server (see [`itertag_core::outputs::Checked`]).
+pub fn prepare(root: &Path, config: Option<&Path>) -> Result<(Dataset, usize, Vec<String>)> {
     if !root.is_dir() {
         return Err(LabelError::Usage(format!(
             "{}: not a folder; --dataset takes a folder of images (with or without labels.json)",
@@ -82,6 +84,24 @@ pub fn prepare(root: &Path, config: Option<&Path>) -> Result<(Dataset, usize)> {
         )));
     }
     let labels = root.join(LABELS_FILE);
+    // The check every command makes: the labels (written on every save)
+    // never replace the config or a file of another kind, and what a
+    // killed server left half-written is cleaned up.
+    let mut plan = itertag_core::outputs::Plan::new();
+    plan.inputs(config).file(
+        &labels,
+        "--dataset",
+        itertag_core::outputs::FileKind::JsonWithKey("images"),
+    );
+    let copy = root.join(CONSTELLATION_COPY);
+    if !copy.exists() {
+        plan.file(
+            &copy,
+            "--dataset",
+            itertag_core::outputs::FileKind::JsonWithKey("markers"),
+        );
+    }
+    let cleaned = plan.check()?.cleaned;
     let given = config.map(Constellation::load).transpose()?;
     if !labels.exists() {
         let (Some(constellation), Some(config)) = (given, config) else {
@@ -100,7 +120,6 @@ pub fn prepare(root: &Path, config: Option<&Path>) -> Result<(Dataset, usize)> {
                 root.display()
             )));
         }
-        let copy = root.join(CONSTELLATION_COPY);
         if copy.exists() {
             let existing = Constellation::load(&copy)?;
             if existing.fingerprint() != constellation.fingerprint() {
@@ -143,5 +162,5 @@ pub fn prepare(root: &Path, config: Option<&Path>) -> Result<(Dataset, usize)> {
         dataset.images.extend(added);
         dataset.save()?;
     }
-    Ok((dataset, count))
+    Ok((dataset, count, cleaned))
 }

@@ -66,7 +66,7 @@ fn a_bare_folder_becomes_a_dataset_and_saves_land_at_once() {
     let err = setup::prepare(&bare, None).expect_err("needs --config");
     assert!(err.to_string().contains("--config"), "{err}");
 
-    let (dataset, added) = setup::prepare(&bare, Some(&config())).expect("prepare");
+    let (dataset, added, _) = setup::prepare(&bare, Some(&config())).expect("prepare");
     assert_eq!(added, 0, "all images went into the new labels.json");
     assert_eq!(dataset.images.len(), 3);
     assert!(
@@ -217,7 +217,7 @@ fn a_bare_folder_becomes_a_dataset_and_saves_land_at_once() {
         bare.join("images/extra.png"),
     )
     .expect("copy");
-    let (again, added) = setup::prepare(&bare, None).expect("prepare again");
+    let (again, added, _) = setup::prepare(&bare, None).expect("prepare again");
     assert_eq!(added, 1);
     assert_eq!(again.images.len(), 4);
     assert!(again.images[0].labelled, "labels kept");
@@ -227,7 +227,7 @@ fn a_bare_folder_becomes_a_dataset_and_saves_land_at_once() {
 fn bad_requests_get_4xx_and_nothing_outside_the_folder_is_served() {
     let tmp = tempfile::tempdir().expect("tmp");
     let (_, bare) = bare_images(tmp.path(), 2);
-    let (mut dataset, _) = setup::prepare(&bare, Some(&config())).expect("prepare");
+    let (mut dataset, _, _) = setup::prepare(&bare, Some(&config())).expect("prepare");
     // An entry pointing outside the dataset folder (a hand-edited file).
     std::fs::write(tmp.path().join("secret.png"), b"secret").expect("write");
     let mut outside = dataset.images[1].clone();
@@ -287,7 +287,7 @@ fn bad_requests_get_4xx_and_nothing_outside_the_folder_is_served() {
 fn concurrent_saves_on_many_images_all_land_and_the_file_stays_whole() {
     let tmp = tempfile::tempdir().expect("tmp");
     let (_, bare) = bare_images(tmp.path(), 4);
-    let (dataset, _) = setup::prepare(&bare, Some(&config())).expect("prepare");
+    let (dataset, _, _) = setup::prepare(&bare, Some(&config())).expect("prepare");
     let state = State::new(dataset, Prelabels::None);
     std::thread::scope(|s| {
         for index in 0..4 {

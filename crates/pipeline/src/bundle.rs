@@ -270,16 +270,29 @@ impl ModelBundle {
         })
     }
 
-    /// Writes the bundle as a folder at `dir` (replacing an existing bundle
-    /// there only when `force`), atomically: all files go into a hidden
-    /// sibling folder that is renamed into place at the end.
+    /// Writes the bundle as a folder at `dir`, atomically: all files go
+    /// into a hidden sibling folder that is moved into place at the end.
+    /// An empty folder or none is taken; an earlier bundle (a folder with
+    /// model.json) is replaced only when `force`; a folder of other files
+    /// never, even one that appeared while the bundle was written (see
+    /// [`itertag_core::outputs::publish_folder`]).
     pub fn save(&self, dir: impl AsRef<Path>, force: bool) -> Result<()> {
+        use itertag_core::outputs::FolderKind;
         let dir = dir.as_ref();
-        if dir.exists() && !force {
-            return Err(PipelineError::BadBundle {
-                path: dir.to_path_buf(),
-                message: "exists already; pass --force to replace it".into(),
-            });
+        if dir.is_dir() && std::fs::read_dir(dir).is_ok_and(|mut d| d.next().is_some()) {
+            let rule = if !FolderKind::Bundle.holds(dir) {
+                "is a folder of other files (no model.json), not an earlier bundle; it is never replaced: choose a new or empty folder"
+            } else if !force {
+                "holds an earlier bundle; pass --force to replace it"
+            } else {
+                ""
+            };
+            if !rule.is_empty() {
+                return Err(PipelineError::BadBundle {
+                    path: dir.to_path_buf(),
+                    message: rule.into(),
+                });
+            }
         }
         let tmp = itertag_core::io::temporary_sibling(dir);
         if tmp.exists() {
@@ -310,10 +323,7 @@ impl ModelBundle {
             let _ = std::fs::remove_dir_all(&tmp);
             return Err(e);
         }
-        if dir.exists() {
-            std::fs::remove_dir_all(dir).map_err(io(dir, "cannot replace"))?;
-        }
-        std::fs::rename(&tmp, dir).map_err(io(dir, "cannot move into place"))?;
+        itertag_core::outputs::publish_folder(&tmp, dir, FolderKind::Bundle, force)?;
         Ok(())
     }
 }

@@ -16,12 +16,6 @@ pub enum SynthError {
         /// What it must be.
         expected: String,
     },
-    /// The output folder exists and replacing it was not asked for.
-    #[error("{}: already exists (pass --force to replace it)", path.display())]
-    OutputExists {
-        /// The folder.
-        path: PathBuf,
-    },
     /// A file or folder could not be written.
     #[error("{}: cannot write: {source}", path.display())]
     Write {

@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use itertag_core::dataset::{LABELS_FILE, labels_json};
 use itertag_core::io::write_json_atomic;
+use itertag_core::outputs::FolderKind;
 use itertag_core::{Constellation, ImageLabel, MarkerLabel, Split};
 
 use crate::error::{Result, SynthError};
@@ -34,7 +35,8 @@ pub struct DatasetRequest {
     pub repeats: usize,
     /// Worker threads; 0 means all cores.
     pub threads: usize,
-    /// Replace `out` if it exists.
+    /// Replace an earlier dataset (a folder with labels.json) at `out`; a
+    /// folder of other files is never replaced.
     pub force: bool,
     /// Render impostor scenes of this kind instead of the part (see
     /// [`Impostor`]); `None`, the part itself.
@@ -151,9 +153,10 @@ fn write(request: &DatasetRequest, layout: Layout, progress: &(dyn Fn() + Sync))
         })
     })?;
     let out = &request.out;
-    if out.exists() && !request.force {
-        return Err(SynthError::OutputExists { path: out.clone() });
-    }
+    let mut plan = itertag_core::outputs::Plan::new();
+    plan.input(&request.config_path)
+        .folder(out, "--out", FolderKind::Dataset, request.force);
+    plan.check()?;
     let partial = itertag_core::io::temporary_sibling(out);
     if partial.exists() {
         std::fs::remove_dir_all(&partial).map_err(write_err(&partial))?;
@@ -166,29 +169,14 @@ fn write(request: &DatasetRequest, layout: Layout, progress: &(dyn Fn() + Sync))
         &partial,
         progress,
     )
-    .and_then(|()| publish(&partial, out));
+    .and_then(|()| {
+        itertag_core::outputs::publish_folder(&partial, out, FolderKind::Dataset, request.force)
+            .map_err(SynthError::from)
+    });
     if result.is_err() {
         let _ = std::fs::remove_dir_all(&partial);
     }
     result
-}
-
-fn publish(partial: &Path, out: &Path) -> Result<()> {
-    if out.exists() {
-        let old = out.with_file_name(format!(
-            ".{}.old-{}",
-            out.file_name()
-                .map(|n| n.to_string_lossy())
-                .unwrap_or_default(),
-            std::process::id()
-        ));
-        std::fs::rename(out, &old).map_err(write_err(out))?;
-        std::fs::rename(partial, out).map_err(write_err(out))?;
-        std::fs::remove_dir_all(&old).map_err(write_err(&old))?;
-    } else {
-        std::fs::rename(partial, out).map_err(write_err(out))?;
-    }
-    Ok(())
 }
 
 fn render_into(

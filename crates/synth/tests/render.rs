@@ -332,18 +332,27 @@ fn bad_requests_fail_without_leaving_output() {
             "left output"
         );
     }
-    // An existing folder is not replaced without force, and is with it.
+    // A folder of other files is never replaced, not even with force.
     std::fs::create_dir(&out).expect("mkdir");
     std::fs::write(out.join("keep"), b"x").expect("write");
+    for force in [false, true] {
+        let mut r = request(&out, 1);
+        r.force = force;
+        let err = write_dataset(&r, &|| {}).unwrap_err().to_string();
+        assert!(err.contains("never replaced"), "{err}");
+        assert!(out.join("keep").exists());
+    }
+    // An earlier dataset is replaced only with force.
+    std::fs::remove_dir_all(&out).expect("rm");
+    write_dataset(&request(&out, 1), &|| {}).expect("new");
     let err = write_dataset(&request(&out, 1), &|| {})
         .unwrap_err()
         .to_string();
-    assert!(err.contains("already exists"), "{err}");
-    assert!(out.join("keep").exists());
+    assert!(err.contains("--force"), "{err}");
     let mut r = request(&out, 1);
     r.force = true;
     write_dataset(&r, &|| {}).expect("forced");
-    assert!(!out.join("keep").exists() && out.join("labels.json").exists());
+    assert!(out.join("labels.json").exists());
     assert_eq!(
         std::fs::read_dir(tmp.path()).expect("ls").count(),
         1,
