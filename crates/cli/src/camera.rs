@@ -22,7 +22,7 @@ use itertag_pipeline::ModelBundle;
 /// Read camera calibration files (OpenCV FileStorage, ROS camera_info).
 #[derive(Args)]
 #[command(
-    after_help = "Example:\n  itertag camera show calib/ost.yaml\n\nThe file can also be given as --camera to `itertag train`, `itertag detect`\nand `itertag evaluate`."
+    after_help = "Example, with a calibration file written first by hand (a ROS camera_info file of a\n720 x 576 camera without distortion, as camera_calibration writes one as ost.yaml):\n  printf '%s\\n' 'image_width: 720' 'image_height: 576' \\\n      'camera_matrix: {rows: 3, cols: 3, data: [1150, 0, 359.5, 0, 1150, 287.5, 0, 0, 1]}' \\\n      'distortion_model: plumb_bob' \\\n      'distortion_coefficients: {rows: 1, cols: 5, data: [0, 0, 0, 0, 0]}' > ost.yaml\n  itertag camera show ost.yaml\n\nThe file can also be given as --camera to `itertag train`, `itertag detect`\nand `itertag evaluate`."
 )]
 pub(crate) struct CameraArgs {
     #[command(subcommand)]
@@ -56,7 +56,7 @@ enum CameraCommand {
 /// takes frames of exactly that size (K is not rescaled).
 #[derive(Args)]
 #[command(
-    after_help = "Example:\n  itertag camera show calib/ost.yaml > camera.json\n\nThe printed object is the \"camera\" of a constellation config (formats.md)."
+    after_help = "Example, with a calibration file written first by hand (a ROS camera_info file of a\n720 x 576 camera without distortion, as camera_calibration writes one as ost.yaml):\n  printf '%s\\n' 'image_width: 720' 'image_height: 576' \\\n      'camera_matrix: {rows: 3, cols: 3, data: [1150, 0, 359.5, 0, 1150, 287.5, 0, 0, 1]}' \\\n      'distortion_model: plumb_bob' \\\n      'distortion_coefficients: {rows: 1, cols: 5, data: [0, 0, 0, 0, 0]}' > ost.yaml\n  itertag camera show ost.yaml > camera.json\n\nThe printed object is the \"camera\" of a constellation config (docs/formats.md)."
 )]
 struct ShowArgs {
     /// The calibration file.

@@ -20,7 +20,7 @@ use crate::progress::{bar, parallel_map};
 /// Folders are searched as by `itertag detect`.
 #[derive(Args)]
 #[command(
-    after_help = "Example:\n  itertag candidates --config configs/knuckle.json datasets/knuckle/images/000001.png \\\n      --annotate annotated_candidates\n\nThe images come from `itertag synth --config configs/knuckle.json --out datasets/knuckle`."
+    after_help = "Example:\n  itertag candidates --config tests/fixtures/four_dots_video/constellation.json \\\n      tests/fixtures/four_dots_video/frames/image.0001.png --annotate annotated_candidates\n\nThe image is a committed frame of a real 4-dot video; `itertag synth` renders others."
 )]
 pub(crate) struct CandidatesArgs {
     /// Constellation config: sets polarity (bright/dark) and expected mark size.
@@ -131,7 +131,7 @@ fn score_all(
 /// sub-pixel centre error of the detected marks.
 #[derive(Args)]
 #[command(
-    after_help = "Example:\n  itertag candidate-report --dataset datasets/knuckle \\\n      --filter reports/knuckle_filter.json\n\nThe filter comes from `itertag train-filter` (without --filter: the candidate rows only)."
+    after_help = "Example setup: train a filter first, from the repository root, with\n`itertag train-filter --dataset tests/fixtures/four_dots_video\n--out reports/four_dots_filter.json`.\n\nExample:\n  itertag candidate-report --dataset tests/fixtures/four_dots_video \\\n      --filter reports/four_dots_filter.json\n\nThe filter comes from `itertag train-filter` (without --filter: the candidate rows only)."
 )]
 pub(crate) struct CandidateReportArgs {
     /// Dataset folder (itertag-dataset/1).
@@ -243,7 +243,7 @@ pub(crate) fn run_report(args: &CandidateReportArgs) -> Result<()> {
 /// scores to keep 99.8% of the training marks.
 #[derive(Args)]
 #[command(
-    after_help = "Example:\n  itertag train-filter --dataset datasets/knuckle --out reports/knuckle_filter.json\n\n`itertag train` trains a filter too, inside the model bundle; this one is for\nthe Table II rows (`itertag candidate-report --filter`) and `itertag label --filter`."
+    after_help = "Example:\n  itertag train-filter --dataset tests/fixtures/four_dots_video \\\n      --out reports/four_dots_filter.json\n\n`itertag train` trains a filter too, inside the model bundle; this one is for\nthe Table II rows (`itertag candidate-report --filter`) and `itertag label --filter`."
 )]
 pub(crate) struct TrainFilterArgs {
     /// Dataset folder (itertag-dataset/1) with a train split.

@@ -23,7 +23,7 @@ use crate::progress::{bar, parallel_map};
 /// identifier.json (written to a hidden folder, renamed when complete).
 #[derive(Args)]
 #[command(
-    after_help = "Example:\n  itertag train --dataset datasets/knuckle --out models/knuckle\n\nThe dataset comes from `itertag synth` or `itertag label`; the bundle is what\n`itertag detect --model` and `itertag evaluate --model` take."
+    after_help = "Example:\n  itertag train --dataset tests/fixtures/four_dots_video --out models/four_dots\n\nThat dataset is committed (16 labelled frames of a real 4-dot video); any from\n`itertag synth` or `itertag label` will do. The bundle is what `itertag detect --model`,\n`itertag track --model` and `itertag evaluate --model` take."
 )]
 pub(crate) struct TrainArgs {
     /// Dataset folder (itertag-dataset/1) with a train split.
@@ -162,7 +162,7 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
 /// image had status `error`.
 #[derive(Args)]
 #[command(
-    after_help = "Example:\n  itertag detect --model models/knuckle datasets/knuckle/images --out results.jsonl \\\n      --annotate annotated\n\nThe model is a bundle from `itertag train`."
+    after_help = "Example setup: make the model first, from the repository root, with\n`itertag train --dataset tests/fixtures/four_dots_video --out models/four_dots`\n(16 labelled frames of a real 4-dot video, committed).\n\nExample:\n  itertag detect --model models/four_dots tests/fixtures/four_dots_video/frames \\\n      --out results.jsonl --annotate annotated\n\nThe model is a bundle from `itertag train`."
 )]
 pub(crate) struct DetectArgs {
     /// Model bundle folder (from `itertag train`).

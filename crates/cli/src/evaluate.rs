@@ -29,7 +29,7 @@ use crate::progress::bar;
 /// is written.
 #[derive(Args)]
 #[command(
-    after_help = "Example:\n  itertag evaluate --model models/knuckle --dataset datasets/knuckle --out reports/knuckle\n\nThe model is a bundle from `itertag train`; the dataset is labelled (from\n`itertag synth` or `itertag label`)."
+    after_help = "Example setup: make the model first, from the repository root, with\n`itertag train --dataset tests/fixtures/four_dots_video --out models/four_dots`\n(16 labelled frames of a real 4-dot video, committed).\n\nExample:\n  itertag evaluate --model models/four_dots --dataset tests/fixtures/four_dots_video \\\n      --out reports/four_dots\n\nThe model is a bundle from `itertag train`; the dataset is labelled (from\n`itertag synth` or `itertag label`), and its test split is scored."
 )]
 pub(crate) struct EvaluateArgs {
     /// Model bundle folder (from `itertag train`).

@@ -160,7 +160,7 @@ pub(crate) fn run_train(args: &TrainIdentifierArgs) -> Result<()> {
 #[derive(Args)]
 #[command(
     group(clap::ArgGroup::new("compared").args(["identifiers", "models"]).required(true).multiple(true)),
-    after_help = "Example:\n  itertag identification-report --dataset datasets/knuckle \\\n      --identifier reports/knuckle_identifier_paper.json \\\n      --identifier reports/knuckle_identifier_improved.json\n\nThe identifiers come from `itertag train-identifier`; `--model models/knuckle`\nadds the one inside a bundle from `itertag train`."
+    after_help = "Example setup: train the two identifiers first, from the repository root, with\n`itertag train-identifier --config configs/knuckle.json --variant paper\n--out reports/knuckle_identifier_paper.json` and\n`itertag train-identifier --config configs/knuckle.json --variant improved\n--out reports/knuckle_identifier_improved.json`.\n\nExample:\n  itertag identification-report --config configs/knuckle.json \\\n      --identifier reports/knuckle_identifier_paper.json \\\n      --identifier reports/knuckle_identifier_improved.json\n\nThat compares them on views drawn from the config; `--dataset DIR` instead runs\nthe test images of a dataset (from `itertag synth` or `itertag label`), and\n`--model DIR` adds the identifier inside a bundle from `itertag train`."
 )]
 pub(crate) struct IdentificationReportArgs {
     /// Dataset folder: its test images are run through candidate detection.

@@ -26,7 +26,7 @@ use itertag_label::{LabelError, LabelOptions, LabelServer};
 /// Stop with Ctrl-C.
 #[derive(Args)]
 #[command(
-    after_help = "Example:\n  itertag label --dataset datasets/knuckle\n\nThat opens a dataset rendered by `itertag synth`; a folder of your own images\nneeds the config the first time: `itertag label --dataset my_images --config my_part.json`."
+    after_help = "Example setup: render a dataset first, from the repository root, with\n`itertag synth --config configs/knuckle.json --out datasets/knuckle --images 400`.\n\nExample:\n  itertag label --dataset datasets/knuckle\n\nA folder of your own images needs its config the first time:\n`itertag label --dataset DIR --config FILE` (labels.json is then made in DIR)."
 )]
 pub(crate) struct LabelArgs {
     /// Dataset folder: images (PNG, JPEG, TIFF; sub-folders too), with or

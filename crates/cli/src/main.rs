@@ -65,14 +65,14 @@ Images may be given as files or as folders (searched with their sub-folders for
 PNG, JPEG and TIFF files; names starting with '.' are left out).
 
 A new part, from the repository root:
-  itertag camera show calib/ost.yaml  # a calibration file, as the config's camera
   itertag lint --config configs/knuckle.json
   itertag synth --config configs/knuckle.json --out datasets/knuckle --images 400
   itertag train --dataset datasets/knuckle --out models/knuckle
   itertag detect --model models/knuckle datasets/knuckle/images --out results.jsonl
   itertag evaluate --model models/knuckle --dataset datasets/knuckle --out reports/knuckle
+Your camera's calibration file gives a config its camera (`itertag camera --help`).
 For real images, label a folder of them in the browser first
-(`itertag label --dataset my_images --config my_part.json`), then train on it.
+(`itertag label --dataset DIR --config FILE`), then train on it.
 `itertag <command> --help` explains a command and gives an example.
 
 Exit codes: 0 success; 1 the work failed (bad config or dataset, unwritable

@@ -44,7 +44,7 @@ use crate::progress::bar;
 /// an `error` too. Exit code 1 when any frame had status `error`.
 #[derive(Args)]
 #[command(
-    after_help = "Example:\n  itertag track --model models/four_dots frames/ --out track.jsonl --annotate annotated\n  itertag track --model models/four_dots run.avi --out track.jsonl\n  itertag track --model models/four_dots frames/ --full --out full.jsonl   # the baseline\n\nThe model is a bundle from `itertag train`."
+    after_help = "Example setup: make the model first, from the repository root, with\n`itertag train --dataset tests/fixtures/four_dots_video --out models/four_dots`\n(16 labelled frames of a real 4-dot video, committed).\n\nExample:\n  itertag track --model models/four_dots tests/fixtures/four_dots_video/frames \\\n      --out track.jsonl --annotate annotated\n  itertag track --model models/four_dots tests/fixtures/four_dots_video/frames \\\n      --full --out full.jsonl   # the baseline\n\nThose frames are sampled from the video; `itertag synth --trajectory` renders a\nwhole sequence. A video file is given the same way, as any file OpenCV's videoio\nopens: `itertag track --model models/four_dots VIDEO --out track.jsonl`.\nThe model is a bundle from `itertag train`."
 )]
 pub(crate) struct TrackArgs {
     /// Model bundle folder (from `itertag train`).
