@@ -585,3 +585,69 @@ fn the_quick_examples_run_top_to_bottom_in_a_copy_of_the_repository() {
     }
     assert!(problems.is_empty(), "{}", problems.join("\n"));
 }
+
+/// The fenced blocks of a Markdown text in language `lang`.
+fn fenced(text: &str, lang: &str) -> Vec<String> {
+    let open = format!("```{lang}\n");
+    text.split(&open)
+        .skip(1)
+        .filter_map(|rest| rest.split_once("\n```").map(|(block, _)| block.to_string()))
+        .collect()
+}
+
+/// A JSON example with its cuts (`...` lines, `[ ... ]`) taken out and the
+/// commas they leave behind removed.
+fn uncut(block: &str) -> String {
+    let kept: Vec<&str> = block.lines().filter(|l| l.trim() != "...").collect();
+    let mut text = kept.join("\n").replace("[ ... ]", "[]");
+    for close in ["]", "}"] {
+        loop {
+            let before = text.clone();
+            for indent in 0..16 {
+                let pad = " ".repeat(indent);
+                text = text.replace(&format!(",\n{pad}{close}"), &format!("\n{pad}{close}"));
+            }
+            if text == before {
+                break;
+            }
+        }
+    }
+    text
+}
+
+#[test]
+fn every_json_example_of_the_formats_page_is_valid_json() {
+    let root = repo();
+    let page = std::fs::read_to_string(root.join("docs/formats.md")).expect("docs/formats.md");
+    let blocks = fenced(&page, "json");
+    assert!(blocks.len() >= 12, "only {} JSON examples", blocks.len());
+    for block in &blocks {
+        let text = uncut(block);
+        let whole = serde_json::from_str::<serde_json::Value>(&text);
+        if whole.is_err() {
+            // JSON Lines: one object per line.
+            for line in text.lines() {
+                if let Err(e) = serde_json::from_str::<serde_json::Value>(line) {
+                    panic!("docs/formats.md: an example is not JSON ({e}):\n{block}");
+                }
+            }
+        }
+    }
+    // The config example is the committed file, byte for byte.
+    let knuckle = std::fs::read_to_string(root.join("configs/knuckle.json")).expect("config");
+    assert!(
+        blocks.iter().any(|b| b.trim_end() == knuckle.trim_end()),
+        "docs/formats.md: the config example is not configs/knuckle.json as committed"
+    );
+    // Every status of the contract is shown in a detection line.
+    for status in ["identified", "rejected", "not_found", "error"] {
+        let shown = blocks
+            .iter()
+            .flat_map(|b| b.lines())
+            .any(|l| l.starts_with("{\"file\"") && l.contains(&format!("\"status\":\"{status}\"")));
+        assert!(
+            shown,
+            "docs/formats.md: no detection line with status {status}"
+        );
+    }
+}
