@@ -2,7 +2,7 @@
 //! the constellation config implies.
 
 use itertag_core::{Appearance, Constellation};
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize};
 
 /// Default MSER delta, grey levels: small, because engravings are low-contrast.
 pub const DEFAULT_MSER_DELTA: i32 = 2;
@@ -30,9 +30,19 @@ pub const DEFAULT_MIN_AREA_PX: i32 = 4;
 /// [`CandidateParams::mser_bands`]).
 pub const DEFAULT_MSER_BANDS: usize = 2;
 
+/// Largest MSER delta, grey levels: the whole 8-bit range.
+pub const MAX_MSER_DELTA: i32 = 255;
+/// Most MSER bands (see [`CandidateParams::mser_bands`]); more are cut
+/// down to what the image's height allows anyway.
+pub const MAX_MSER_BANDS: usize = 256;
+
 /// Algorithm knobs of the candidate stage (physical sizes come from the config).
+///
+/// Read from JSON (a bundle's `model.json`, `--params`), every setting is
+/// checked ([`CandidateParams::check`]): a value out of its range is an
+/// error naming the field and the range, never a silent clamp.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(try_from = "RawCandidateParams")]
 pub struct CandidateParams {
     /// MSER delta, grey levels. Default [`DEFAULT_MSER_DELTA`].
     pub mser_delta: i32,
@@ -66,6 +76,181 @@ pub struct CandidateParams {
     /// Which region of each set of overlapping (nested) regions becomes
     /// the candidate. Default [`NestChoice::HighestContrast`].
     pub nest_choice: NestChoice,
+}
+
+/// [`CandidateParams`] as read, before [`CandidateParams::check`]; missing
+/// fields take the defaults.
+#[derive(Deserialize)]
+#[serde(default)]
+struct RawCandidateParams {
+    mser_delta: i32,
+    mser_max_variation: f64,
+    mser_min_diversity: f64,
+    min_area_fraction: f64,
+    max_area_factor: f64,
+    min_area_px: i32,
+    noise_to_delta: f64,
+    max_smoothing_fraction: f64,
+    mser_bands: usize,
+    nest_choice: NestChoice,
+}
+
+impl Default for RawCandidateParams {
+    fn default() -> Self {
+        let d = CandidateParams::default();
+        RawCandidateParams {
+            mser_delta: d.mser_delta,
+            mser_max_variation: d.mser_max_variation,
+            mser_min_diversity: d.mser_min_diversity,
+            min_area_fraction: d.min_area_fraction,
+            max_area_factor: d.max_area_factor,
+            min_area_px: d.min_area_px,
+            noise_to_delta: d.noise_to_delta,
+            max_smoothing_fraction: d.max_smoothing_fraction,
+            mser_bands: d.mser_bands,
+            nest_choice: d.nest_choice,
+        }
+    }
+}
+
+impl RawCandidateParams {
+    /// The settings as read, not checked.
+    fn unchecked(self) -> CandidateParams {
+        let r = self;
+        CandidateParams {
+            mser_delta: r.mser_delta,
+            mser_max_variation: r.mser_max_variation,
+            mser_min_diversity: r.mser_min_diversity,
+            min_area_fraction: r.min_area_fraction,
+            max_area_factor: r.max_area_factor,
+            min_area_px: r.min_area_px,
+            noise_to_delta: r.noise_to_delta,
+            max_smoothing_fraction: r.max_smoothing_fraction,
+            mser_bands: r.mser_bands,
+            nest_choice: r.nest_choice,
+        }
+    }
+}
+
+impl TryFrom<RawCandidateParams> for CandidateParams {
+    type Error = ParamFault;
+
+    fn try_from(raw: RawCandidateParams) -> Result<Self, ParamFault> {
+        let params = raw.unchecked();
+        params.check()?;
+        Ok(params)
+    }
+}
+
+/// A candidate setting out of its range: which, what it must be, and what
+/// it is.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ParamFault {
+    /// The field, as [`CandidateParams`] and its JSON name it (`mser_delta`).
+    pub field: &'static str,
+    /// What it must hold, with the range.
+    pub expected: &'static str,
+    /// The value found.
+    pub found: String,
+}
+
+impl std::fmt::Display for ParamFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "field `{}`: expected {}, found {}",
+            self.field, self.expected, self.found
+        )
+    }
+}
+
+impl std::error::Error for ParamFault {}
+
+impl CandidateParams {
+    /// Checks every setting against its range (`nest_choice` is any of its
+    /// values): the first one out of range is named with its range.
+    pub fn check(&self) -> Result<(), ParamFault> {
+        fn need(
+            ok: bool,
+            field: &'static str,
+            expected: &'static str,
+            found: String,
+        ) -> Result<(), ParamFault> {
+            if ok {
+                Ok(())
+            } else {
+                Err(ParamFault {
+                    field,
+                    expected,
+                    found,
+                })
+            }
+        }
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        let non_negative = |v: f64| v.is_finite() && v >= 0.0;
+        need(
+            (1..=MAX_MSER_DELTA).contains(&self.mser_delta),
+            "mser_delta",
+            "a whole number of grey levels from 1 to 255",
+            self.mser_delta.to_string(),
+        )?;
+        need(
+            positive(self.mser_max_variation),
+            "mser_max_variation",
+            "a number greater than 0",
+            self.mser_max_variation.to_string(),
+        )?;
+        need(
+            self.mser_min_diversity.is_finite() && (0.0..1.0).contains(&self.mser_min_diversity),
+            "mser_min_diversity",
+            "a number in [0, 1)",
+            self.mser_min_diversity.to_string(),
+        )?;
+        need(
+            non_negative(self.min_area_fraction),
+            "min_area_fraction",
+            "a number >= 0 (a fraction of the smallest mark's area)",
+            self.min_area_fraction.to_string(),
+        )?;
+        need(
+            positive(self.max_area_factor),
+            "max_area_factor",
+            "a number greater than 0 (a multiple of the largest mark's area)",
+            self.max_area_factor.to_string(),
+        )?;
+        need(
+            self.min_area_px >= 1,
+            "min_area_px",
+            "a whole number of pixels, at least 1",
+            self.min_area_px.to_string(),
+        )?;
+        need(
+            positive(self.noise_to_delta),
+            "noise_to_delta",
+            "a number greater than 0 (a fraction of mser_delta)",
+            self.noise_to_delta.to_string(),
+        )?;
+        need(
+            non_negative(self.max_smoothing_fraction),
+            "max_smoothing_fraction",
+            "a number >= 0 (0 = no smoothing)",
+            self.max_smoothing_fraction.to_string(),
+        )?;
+        need(
+            (1..=MAX_MSER_BANDS).contains(&self.mser_bands),
+            "mser_bands",
+            "a whole number of bands from 1 to 256",
+            self.mser_bands.to_string(),
+        )
+    }
+
+    /// Reads the settings (missing ones take the defaults) without
+    /// checking them, for a reader that reports a [`ParamFault`] in its
+    /// own terms (a bundle names the field `candidates.mser_delta`); call
+    /// [`CandidateParams::check`] next. Plain deserialization checks.
+    pub fn deserialize_unchecked<'de, D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        RawCandidateParams::deserialize(d).map(RawCandidateParams::unchecked)
+    }
 }
 
 /// Which region of a nest of overlapping MSER regions is the candidate.
@@ -209,4 +394,79 @@ pub fn smoothing_for(noise: f64, target: f64) -> f64 {
         return 0.0;
     }
     noise / (2.0 * std::f64::consts::PI.sqrt() * target)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde::de::value::{Error as DeError, MapDeserializer};
+
+    /// `CandidateParams` read from a one-field object.
+    fn read<V: serde::de::IntoDeserializer<'static, DeError>>(
+        field: &'static str,
+        value: V,
+    ) -> Result<CandidateParams, String> {
+        let d: MapDeserializer<'_, _, DeError> =
+            MapDeserializer::new(std::iter::once((field, value)));
+        CandidateParams::deserialize(d).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn the_defaults_pass_their_own_check() {
+        assert_eq!(CandidateParams::default().check(), Ok(()));
+        assert_eq!(read("mser_delta", 2i32), Ok(CandidateParams::default()));
+    }
+
+    #[test]
+    fn every_setting_out_of_range_is_refused_by_name_with_its_range() {
+        for (field, value, range) in [
+            ("mser_delta", -2.0, "from 1 to 255"),
+            ("mser_delta", 0.0, "from 1 to 255"),
+            ("mser_delta", 256.0, "from 1 to 255"),
+            ("mser_bands", 0.0, "from 1 to 256"),
+            ("max_area_factor", -1.0, "greater than 0"),
+            ("max_area_factor", 0.0, "greater than 0"),
+            ("mser_max_variation", 0.0, "greater than 0"),
+            ("mser_min_diversity", 1.0, "[0, 1)"),
+            ("mser_min_diversity", -0.1, "[0, 1)"),
+            ("min_area_fraction", -0.5, ">= 0"),
+            ("min_area_px", 0.0, "at least 1"),
+            ("noise_to_delta", 0.0, "greater than 0"),
+            ("max_smoothing_fraction", -1.0, ">= 0 (0 = no smoothing)"),
+        ] {
+            let e = if ["mser_delta", "min_area_px"].contains(&field) {
+                read(field, value as i32)
+            } else if field == "mser_bands" {
+                read(field, value as u64)
+            } else {
+                read(field, value)
+            }
+            .expect_err(field);
+            assert!(e.starts_with(&format!("field `{field}`: expected")), "{e}");
+            assert!(e.contains(range), "{field}: {e}");
+            assert!(e.contains(&format!("found {}", value)), "{field}: {e}");
+        }
+        let nan = CandidateParams {
+            max_area_factor: f64::NAN,
+            ..CandidateParams::default()
+        };
+        assert_eq!(nan.check().map_err(|f| f.field), Err("max_area_factor"));
+        let infinite = CandidateParams {
+            mser_max_variation: f64::INFINITY,
+            ..CandidateParams::default()
+        };
+        assert_eq!(
+            infinite.check().map_err(|f| f.field),
+            Err("mser_max_variation")
+        );
+    }
+
+    #[test]
+    fn unchecked_reading_leaves_the_check_to_the_caller() {
+        let d: MapDeserializer<'_, _, DeError> =
+            MapDeserializer::new(std::iter::once(("mser_bands", 0u64)));
+        let p = CandidateParams::deserialize_unchecked(d).expect("read");
+        assert_eq!(p.mser_bands, 0);
+        assert_eq!(p.check().map_err(|f| f.field), Err("mser_bands"));
+    }
 }

@@ -33,7 +33,8 @@ pub(crate) struct SynthArgs {
     #[arg(long, default_value_t = 400, value_name = "N")]
     images: usize,
     /// How many of the images (the first ones) go to the "train" split; the rest are "test".
-    /// Default: a fifth of --images, rounded down to a multiple of --repeats (80 of 400).
+    /// Default: a fifth of --images, but at least 20 (at most half) in a set of 20 images or
+    /// more, rounded down to a multiple of --repeats (80 of 400, 20 of 40, 10 of 20, 2 of 10).
     #[arg(long, value_name = "N")]
     train: Option<usize>,
     /// Seed of every random choice (poses, part, scenes, noise).
@@ -90,11 +91,24 @@ pub(crate) struct SynthArgs {
 /// where one trained on 12 found 90%, in a new user's trial).
 pub(crate) const MIN_TRAIN_ADVISED: usize = 10;
 
-/// The default size of the train split: a fifth of the images, whole
-/// pose groups only.
+/// Train images the default split gives a set of 40 images or more: a
+/// fifth of a small set trains a weak model (a new user's 40-image set:
+/// 36 of 40 frames identified with 8 train images, 40 of 40 with 20).
+const DEFAULT_MIN_TRAIN: usize = 20;
+
+/// The default size of the train split: a fifth of the images, but at
+/// least [`DEFAULT_MIN_TRAIN`] (at most half) when half the images reach
+/// [`MIN_TRAIN_ADVISED`]; whole pose groups only. A set too small for
+/// that keeps a fifth, and synth's few-train-images warning says why.
 fn default_train(images: usize, repeats: usize) -> usize {
     let repeats = repeats.max(1);
-    images / 5 / repeats * repeats
+    let half = images / 2;
+    let train = if half >= MIN_TRAIN_ADVISED {
+        (images / 5).max(DEFAULT_MIN_TRAIN.min(half))
+    } else {
+        images / 5
+    };
+    train / repeats * repeats
 }
 
 pub(crate) fn run(args: &SynthArgs) -> Result<()> {
@@ -172,8 +186,21 @@ mod tests {
     fn the_default_train_split_fits_any_image_count() {
         assert_eq!(default_train(400, 1), 80);
         assert_eq!(default_train(400, 5), 80);
+        assert_eq!(default_train(100, 1), 20);
+        assert_eq!(default_train(40, 1), 20);
+        assert_eq!(default_train(41, 1), 20);
+        assert_eq!(default_train(30, 1), 15);
+        assert_eq!(default_train(20, 1), 10);
+        assert_eq!(default_train(19, 1), 3);
         assert_eq!(default_train(2, 1), 0);
-        assert_eq!(default_train(30, 4), 4);
+        assert_eq!(default_train(30, 4), 12);
         assert_eq!(default_train(10, 0), 2);
+    }
+
+    #[test]
+    fn the_default_train_split_of_40_images_gives_no_few_train_warning() {
+        // The set a new user tried: the default must train on enough images.
+        assert!(default_train(40, 1) >= super::MIN_TRAIN_ADVISED);
+        assert!(default_train(40, 1) >= super::DEFAULT_MIN_TRAIN);
     }
 }

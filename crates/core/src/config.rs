@@ -670,8 +670,9 @@ fn check_visible(
             ));
         }
     }
-    let focal_max = camera.fx.max(camera.fy);
-    let mark_px = d * focal_max / near;
+    // A mark must be seen both ways; the part must fit both ways.
+    let (focal_min, focal_max) = (camera.fx.min(camera.fy), camera.fx.max(camera.fy));
+    let mark_px = d * focal_min / near;
     let big_enough = mark_px >= MIN_MARK_PX;
     if !big_enough {
         return Err(CoreError::invalid(
@@ -681,7 +682,7 @@ fn check_visible(
                 "a mark at least {MIN_MARK_PX} px across at the nearest working distance ({} mm, \
                  camera focal length {} px), found {} mm: {} px",
                 short(near),
-                short(focal_max),
+                short(focal_min),
                 short(d),
                 short(mark_px)
             ),
@@ -803,7 +804,6 @@ mod tests {
         assert!(e.contains("at least 0.5 px") && e.contains("1e9 mm"), "{e}");
         let mut v = knuckle();
         v["camera"]["fx"] = json!(1e-6);
-        v["camera"]["fy"] = json!(1e-6);
         error_at(&v, "marker.diameter_mm");
         let mut v = knuckle();
         v["camera"]["fx"] = json!(1e300);

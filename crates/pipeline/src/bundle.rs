@@ -134,6 +134,20 @@ fn v1_has(verification: &Value, field: &str) -> bool {
     verification.get(field).is_some()
 }
 
+/// Reads the `candidates` of an index and checks every setting's range
+/// (`field `candidates.mser_delta`: expected ...`).
+fn checked_candidates(value: Value) -> std::result::Result<CandidateParams, String> {
+    let params = CandidateParams::deserialize_unchecked(value)
+        .map_err(|e| format!("field `candidates`: {e}"))?;
+    params.check().map_err(|f| {
+        format!(
+            "field `candidates.{}`: expected {}, found {}",
+            f.field, f.expected, f.found
+        )
+    })?;
+    Ok(params)
+}
+
 /// Reads an `itertag-model/1` index (see the module docs).
 fn read_v1(value: Value) -> std::result::Result<Parts, String> {
     let value_verification = value.get("verification").cloned().unwrap_or(Value::Null);
@@ -149,8 +163,7 @@ fn read_v1(value: Value) -> std::result::Result<Parts, String> {
         candidates.insert("nest_choice".into(), Value::from("smallest"));
         assumed.push("candidates.nest_choice = \"smallest\"".into());
     }
-    let candidates: CandidateParams = serde_json::from_value(Value::Object(candidates))
-        .map_err(|e| format!("field `candidates`: {e}"))?;
+    let candidates = checked_candidates(Value::Object(candidates))?;
     let v1 = index.verification.unwrap_or_default();
     let remeasure_f = v1.null_admissible_rate.is_some() && !v1.null_part_sized;
     if remeasure_f {
@@ -188,6 +201,9 @@ fn read_v2(value: Value) -> std::result::Result<Parts, String> {
         if let Some(k) = given.keys().find(|k| !expected.contains_key(*k)) {
             return Err(format!("field `candidates.{k}`: unknown"));
         }
+    }
+    if let Some(candidates) = value.get("candidates") {
+        checked_candidates(candidates.clone())?;
     }
     let index: Index =
         serde_json::from_value(value).map_err(|e| format!("not a model bundle index: {e}"))?;
@@ -315,5 +331,66 @@ impl ModelBundle {
         }
         std::fs::rename(&tmp, dir).map_err(io(dir, "cannot move into place"))?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An index whose candidate settings are the defaults with `field` set to `value`.
+    fn index_with(format: &str, field: &str, value: Value) -> Value {
+        let mut candidates = serde_json::to_value(CandidateParams::default()).expect("json");
+        candidates[field] = value;
+        serde_json::json!({
+            "format": format,
+            "constellation": "constellation.json",
+            "filter": "filter.json",
+            "identifier": "identifier.json",
+            "candidates": candidates,
+        })
+    }
+
+    #[test]
+    fn candidate_settings_out_of_range_are_refused_naming_the_field_and_range() {
+        for (field, value, expected) in [
+            (
+                "mser_delta",
+                serde_json::json!(-2),
+                "field `candidates.mser_delta`: expected a whole number of grey levels from 1 to 255, found -2",
+            ),
+            (
+                "mser_bands",
+                serde_json::json!(0),
+                "field `candidates.mser_bands`: expected a whole number of bands from 1 to 256, found 0",
+            ),
+            (
+                "max_area_factor",
+                serde_json::json!(-1.0),
+                "field `candidates.max_area_factor`: expected a number greater than 0 (a multiple of the largest mark's area), found -1",
+            ),
+        ] {
+            for (format, read) in [
+                (
+                    BUNDLE_FORMAT,
+                    read_v2 as fn(Value) -> std::result::Result<Parts, String>,
+                ),
+                (BUNDLE_FORMAT_V1, read_v1),
+            ] {
+                let e = read(index_with(format, field, value.clone()))
+                    .err()
+                    .unwrap_or_else(|| panic!("{format}: {field} accepted"));
+                assert_eq!(e, expected, "{format}");
+            }
+        }
+        // A setting of the wrong type is still named.
+        let e = read_v1(index_with(
+            BUNDLE_FORMAT_V1,
+            "mser_bands",
+            serde_json::json!("two"),
+        ))
+        .err()
+        .expect("refused");
+        assert!(e.starts_with("field `candidates`: "), "{e}");
     }
 }

@@ -18,6 +18,12 @@ use crate::noise::fractal_noise;
 const SAME_PLANE_ANGLE_DEG: f64 = 3.0;
 /// ... and their planes' offsets by less than this, mm.
 const SAME_PLANE_OFFSET_MM: f64 = 1.5;
+/// Most texels of all the body's textures together (128 MB of `f32`):
+/// a part far larger than its marks gets coarser texels instead of an
+/// allocation without bound. The shipped parts use about 3 million.
+const MAX_BODY_TEXELS: usize = 1 << 25;
+/// Most texels along one side of a face's texture.
+const MAX_TEXTURE_SIDE: f64 = 8192.0;
 
 /// A hole drilled into a face (bolt hole, pin hole), in face coordinates.
 #[derive(Debug, Clone)]
@@ -144,10 +150,13 @@ fn face_axes(normal: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     (u, normal.cross(&u))
 }
 
-/// Brushed-metal reflectance around `albedo` with dataset-fixed scratches.
+/// Brushed-metal reflectance around `albedo` with dataset-fixed scratches,
+/// at `mm_per_texel` or coarser, so that it has at most `max_texels`
+/// texels and [`MAX_TEXTURE_SIDE`] a side.
 fn metal_texture(
     outline: &[[f64; 2]],
     mm_per_texel: f64,
+    max_texels: usize,
     albedo: f32,
     rng: &mut Rng,
     appearance: Appearance,
@@ -164,8 +173,17 @@ fn metal_texture(
         .map(|p| p[1])
         .fold(f64::NEG_INFINITY, f64::max)
         + 2.0;
-    let width = ((max_u - min_u) / mm_per_texel).ceil() as usize + 1;
-    let height = ((max_v - min_v) / mm_per_texel).ceil() as usize + 1;
+    let (span_u, span_v) = (max_u - min_u, max_v - min_v);
+    // The random draws below do not depend on the texel size, so a coarser
+    // one changes nothing else.
+    let mm_per_texel = mm_per_texel
+        .max((span_u * span_v / max_texels as f64).sqrt())
+        .max(span_u.max(span_v) / MAX_TEXTURE_SIDE);
+    // `as` saturates (and gives 0 for NaN); the sides are at most
+    // MAX_TEXTURE_SIDE + 2 for any finite outline, 1 for a broken one.
+    let side =
+        |span: f64| ((span / mm_per_texel).ceil() as usize).min(MAX_TEXTURE_SIDE as usize) + 1;
+    let (width, height) = (side(span_u), side(span_v));
     let seed = rng.next_u64() as u32;
     let brush_angle = rng.range(0.0, std::f64::consts::PI) as f32;
     let (ca, sa) = (brush_angle.cos(), brush_angle.sin());
@@ -300,6 +318,8 @@ impl Body {
                 None => groups.push((n, offset, vec![i])),
             }
         }
+        // The faces and the base plate share the texel budget.
+        let max_texels = MAX_BODY_TEXELS / (groups.len() + 1);
         let base_albedo = rng.range(0.45, 0.75) as f32;
         let mut faces = Vec::new();
         let margin = (3.0 * d).max(12.0);
@@ -323,7 +343,8 @@ impl Body {
             }
             let outline = grown_outline(&pts, margin, 8);
             let albedo = (f64::from(base_albedo) * rng.range(0.8, 1.2)) as f32;
-            let texture = metal_texture(&outline, mm_per_texel, albedo, rng, appearance);
+            let texture =
+                metal_texture(&outline, mm_per_texel, max_texels, albedo, rng, appearance);
             faces.push(Face {
                 origin,
                 u,
@@ -349,7 +370,14 @@ impl Body {
             .map(|m| [m.position_mm.x, m.position_mm.y])
             .collect();
         let outline = grown_outline(&pts, (6.0 * d).max(25.0) * rng.range(1.0, 1.6), 16);
-        let texture = metal_texture(&outline, mm_per_texel, base_albedo * 0.9, rng, appearance);
+        let texture = metal_texture(
+            &outline,
+            mm_per_texel,
+            max_texels,
+            base_albedo * 0.9,
+            rng,
+            appearance,
+        );
         faces.push(Face {
             origin,
             u,

@@ -16,6 +16,22 @@ pub enum SynthError {
         /// What it must be.
         expected: String,
     },
+    /// The config's camera has more pixels than the renderer draws
+    /// ([`crate::MAX_RENDER_PIXELS`]).
+    #[error(
+        "{}: field `camera.width` x `camera.height`: expected an image of at most {max_pixels} pixels to render (4096 x 4096), found {width} x {height}",
+        path.display()
+    )]
+    ImageTooLarge {
+        /// The config file.
+        path: PathBuf,
+        /// The camera's width, pixels.
+        width: u32,
+        /// The camera's height, pixels.
+        height: u32,
+        /// The limit, pixels.
+        max_pixels: u64,
+    },
     /// The output folder exists and replacing it was not asked for.
     #[error("{}: already exists (pass --force to replace it)", path.display())]
     OutputExists {

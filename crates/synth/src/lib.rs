@@ -64,6 +64,29 @@ use crate::render::RayMap;
 use crate::scene::Scene;
 use crate::trajectory::Frames;
 
+/// Most pixels of an image the renderer draws (4096 x 4096): a render
+/// holds about 30 bytes per pixel (rays, radiance, depth, blur, output), so
+/// a camera of the contract's largest size (32768 a side) would need 30 GB
+/// per image. See [`check_renderable`].
+pub const MAX_RENDER_PIXELS: u64 = 1 << 24;
+
+/// Checks that the renderer can draw images of the config's camera (at
+/// most [`MAX_RENDER_PIXELS`]); `path` names the config in the error.
+/// [`write_dataset`] and [`write_sequence`] check it before any work;
+/// [`Renderer::new`] assumes it.
+pub fn check_renderable(constellation: &Constellation, path: &std::path::Path) -> Result<()> {
+    let cam = &constellation.camera;
+    if u64::from(cam.width) * u64::from(cam.height) > MAX_RENDER_PIXELS {
+        return Err(SynthError::ImageTooLarge {
+            path: path.to_path_buf(),
+            width: cam.width,
+            height: cam.height,
+            max_pixels: MAX_RENDER_PIXELS,
+        });
+    }
+    Ok(())
+}
+
 /// Salt separating the body's random stream from the scenes'.
 const BODY_SALT: u64 = 0x0b0d_7b0d_7b0d_7b0d;
 /// Salt separating per-image noise from per-pose-group scenes.
@@ -155,6 +178,8 @@ pub struct Renderer {
 
 impl Renderer {
     /// Builds the renderer (the target body is a function of the seed).
+    /// The camera must pass [`check_renderable`] (a larger one may not fit
+    /// in memory).
     pub fn new(constellation: &Constellation, seed: u64) -> Self {
         let mut rng = Rng::new(seed ^ BODY_SALT);
         Renderer {

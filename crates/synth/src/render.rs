@@ -512,8 +512,20 @@ fn draw_marks(
             MarkLook::Dark { softness, .. } => 1.0 + softness,
         };
         let reach = r_px * halo_reach * 1.2 + 3.0;
-        let (bx0, bx1) = ((c.x - reach).floor() as i64, (c.x + reach).ceil() as i64);
-        let (by0, by1) = ((c.y - reach).floor() as i64, (c.y + reach).ceil() as i64);
+        // The disc's samples are counted beyond the image too (a mark half
+        // out of the frame is not visible), but only up to an image's size
+        // beyond it: the work stays bounded by the image however near and
+        // large a mark is, and a disc reaching further has over half of it
+        // out of the frame either way (`as` saturates).
+        let (w_i, h_i) = (w as i64, h as i64);
+        let (bx0, bx1) = (
+            ((c.x - reach).floor() as i64).max(-w_i),
+            ((c.x + reach).ceil() as i64).min(2 * w_i),
+        );
+        let (by0, by1) = (
+            ((c.y - reach).floor() as i64).max(-h_i),
+            ((c.y + reach).ceil() as i64).min(2 * h_i),
+        );
         // Size of a pixel on the mark's plane (worst case for foreshortening).
         let cos_view = expected.view_cosine().max(0.05);
         let footprint_mm = p.z / cam.fx.min(cam.fy) / cos_view;

@@ -61,6 +61,15 @@ const DEFOCUS_JITTER_PX: f64 = 0.03;
 /// hundred pixels of motion, so a sample is under a pixel and the
 /// piecewise-linear arc length is exact to far below the motion bound.
 const SAMPLES_PER_SEGMENT: usize = 512;
+/// Keyframes a path starts with (a cubic B-spline segment needs four); it
+/// gets at most one more per frame, far more than any working range needs
+/// (a segment spans some hundred pixels of motion, a frame at most 16).
+const MIN_KEYS: usize = 4;
+/// Occlusion episodes drawn beyond one per frame at most: an episode
+/// lasts 12 frames or more, so the schedule passes the last frame long
+/// before (the bound only guards against a tiny occlusion probability's
+/// huge gaps being lost to float rounding).
+const SPARE_EPISODES: usize = 100;
 /// Peak speed of an arm sliding in or out of view, pixels per frame.
 const OCCLUDER_SLIDE_PX_PER_FRAME: f64 = 20.0;
 /// Frames an arm stays fully in view, drawn uniformly in this range.
@@ -166,7 +175,7 @@ impl<'a> Path<'a> {
             arc_px: vec![0.0],
             last_centres: Vec::new(),
         };
-        for _ in 0..4 {
+        for _ in 0..MIN_KEYS {
             path.add_key(rng);
         }
         path.last_centres = path.centres(0.0);
@@ -229,9 +238,12 @@ impl<'a> Path<'a> {
         }
     }
 
-    /// Grows the path until it is at least `length_px` long.
-    fn extend_to(&mut self, length_px: f64, rng: &mut Rng) {
-        while self.arc_px.last().copied().unwrap_or(0.0) < length_px {
+    /// Grows the path until it is at least `length_px` long, or has
+    /// `max_keys` keyframes: a working range of one pose (or one whose
+    /// marks are never in front of the camera) moves no mark, and the
+    /// sequence then stands still where the path ends.
+    fn extend_to(&mut self, length_px: f64, max_keys: usize, rng: &mut Rng) {
+        while self.arc_px.last().copied().unwrap_or(0.0) < length_px && self.keys.len() < max_keys {
             self.add_key(rng);
             self.measure_last_segment();
         }
@@ -312,7 +324,9 @@ fn occlusion_episodes(
     // phase (possibly before frame 0, so an arm may be in view from the start).
     let gap_per_episode_frame = (1.0 - probability) / probability;
     let mut start = -(rng.range(0.0, 1.0) * 120.0 * (1.0 + gap_per_episode_frame));
-    while start < frames as f64 {
+    let mut episodes = 0;
+    while start < frames as f64 && episodes < frames + SPARE_EPISODES {
+        episodes += 1;
         let n = 1 + rng.below(2);
         let hold = OCCLUDER_HOLD_FRAMES[0]
             + rng.below(OCCLUDER_HOLD_FRAMES[1] - OCCLUDER_HOLD_FRAMES[0] + 1);
@@ -406,7 +420,11 @@ impl Frames {
             lengths.push(travelled);
             travelled += speeds.get(k).copied().unwrap_or(0.0);
         }
-        path.extend_to(lengths.last().copied().unwrap_or(0.0), &mut path_rng);
+        path.extend_to(
+            lengths.last().copied().unwrap_or(0.0),
+            MIN_KEYS + frames,
+            &mut path_rng,
+        );
         let poses: Vec<Isometry3<f64>> = lengths
             .iter()
             .map(|&l| path.at(path.parameter_at(l)).object_to_camera())

@@ -143,6 +143,7 @@ pub fn write_sequence(request: &DatasetRequest, progress: &(dyn Fn() + Sync)) ->
 fn write(request: &DatasetRequest, layout: Layout, progress: &(dyn Fn() + Sync)) -> Result<()> {
     request.validate(layout)?;
     let constellation = Constellation::load(&request.config_path)?;
+    crate::check_renderable(&constellation, &request.config_path)?;
     let config_bytes = std::fs::read(&request.config_path).map_err(|source| {
         SynthError::Core(itertag_core::CoreError::Io {
             path: request.config_path.clone(),
