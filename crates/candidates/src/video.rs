@@ -16,6 +16,65 @@ use crate::error::{CandidateError, Result};
 /// ended there.
 pub const MAX_FAILED_FRAMES: usize = 25;
 
+/// Bytes read from a video's start to tell what it is.
+const HEAD_BYTES: usize = 512;
+
+/// Why a file that starts with `head` is not a video, when it is plainly
+/// something else: empty, an image, or text.
+fn not_a_container(head: &[u8]) -> Option<String> {
+    if head.is_empty() {
+        return Some("empty file".into());
+    }
+    if let Some(format) = crate::decode::header::sniff(head) {
+        return Some(format!(
+            "it is a {} image; give a folder of frames instead",
+            format.name()
+        ));
+    }
+    // A character cut by the end of `head` still counts as text.
+    let text = match std::str::from_utf8(head) {
+        Ok(t) => Some(t),
+        Err(e) if e.error_len().is_none() => std::str::from_utf8(&head[..e.valid_up_to()]).ok(),
+        Err(_) => None,
+    };
+    let text = text.is_some_and(|t| {
+        t.chars()
+            .all(|c| !c.is_control() || c.is_ascii_whitespace())
+    });
+    text.then(|| "it is a text file, not a video such as AVI, MP4 or MKV".into())
+}
+
+/// Opens `name` with FFmpeg, or with OpenCV's MJPEG reader for an AVI
+/// (`riff`); GStreamer only when this OpenCV has no FFmpeg. `None` when no
+/// backend opens it.
+fn open_capture(name: &str, riff: bool) -> opencv::Result<Option<VideoCapture>> {
+    let ffmpeg = videoio::has_backend(videoio::VideoCaptureAPIs::CAP_FFMPEG).unwrap_or(false);
+    let mut backends = Vec::new();
+    if ffmpeg {
+        backends.push(videoio::CAP_FFMPEG);
+    }
+    if riff {
+        backends.push(videoio::CAP_OPENCV_MJPEG);
+    }
+    if !ffmpeg {
+        backends.push(videoio::CAP_ANY);
+    }
+    for backend in backends {
+        let capture = VideoCapture::from_file(name, backend)?;
+        if capture.is_opened().unwrap_or(false) {
+            return Ok(Some(capture));
+        }
+    }
+    Ok(None)
+}
+
+/// What an OpenCV error opening a video means, without its source
+/// locations.
+fn opencv_reason(e: &opencv::Error) -> String {
+    let text = e.message.rsplit(") ").next().unwrap_or(&e.message).trim();
+    format!("OpenCV cannot open it: {text}")
+}
+
 /// A video file opened for reading, one frame at a time.
 pub struct VideoReader {
     capture: VideoCapture,
@@ -41,26 +100,52 @@ impl std::fmt::Debug for VideoReader {
 }
 
 impl VideoReader {
-    /// Opens a video file; an error naming the file when it is missing or
-    /// no backend can read it.
+    /// Opens a video file; an error naming the file when it is missing,
+    /// is an image or text rather than a video, or no backend can read it.
+    /// The file is opened with FFmpeg (and OpenCV's own MJPEG reader for
+    /// AVI), never GStreamer, whose probing of a non-video prints warnings
+    /// no caller can catch; OpenCV's log is silenced as for images.
     pub fn open(path: &Path) -> Result<Self> {
         let not_video = |reason: String| CandidateError::NotAVideo {
             path: path.to_path_buf(),
             reason,
         };
         if !path.is_file() {
-            return Err(not_video("no such file".into()));
+            let reason = match std::fs::symlink_metadata(path) {
+                Ok(m) if m.is_dir() => "it is a folder".to_string(),
+                Ok(_) => crate::decode::explain_missing(
+                    path,
+                    std::io::Error::from(std::io::ErrorKind::NotFound),
+                )
+                .to_string(),
+                Err(_) => "no such file".to_string(),
+            };
+            return Err(not_video(reason));
+        }
+        let mut head = Vec::with_capacity(HEAD_BYTES);
+        std::fs::File::open(path)
+            .and_then(|f| {
+                use std::io::Read;
+                f.take(HEAD_BYTES as u64).read_to_end(&mut head)
+            })
+            .map_err(|source| CandidateError::Read {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        if let Some(reason) = not_a_container(&head) {
+            return Err(not_video(reason));
         }
         let name = path
             .to_str()
             .ok_or_else(|| not_video("the path is not valid UTF-8".into()))?;
-        let capture = VideoCapture::from_file(name, videoio::CAP_ANY)
-            .map_err(|e| not_video(e.message.clone()))?;
-        if !capture.is_opened().unwrap_or(false) {
+        crate::decode::quiet_opencv_log();
+        let capture = open_capture(name, head.starts_with(b"RIFF"))
+            .map_err(|e| not_video(opencv_reason(&e)))?;
+        let Some(capture) = capture else {
             return Err(not_video(
-                "no video backend can open it (unknown container or codec)".into(),
+                "no video backend can open it (unknown container or codec, or a cut file)".into(),
             ));
-        }
+        };
         let count = capture
             .get(videoio::CAP_PROP_FRAME_COUNT)
             .ok()
@@ -149,5 +234,44 @@ impl VideoReader {
             path: self.path.clone(),
             reason: format!("frame {index} (0-based) could not be decoded"),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn images_text_and_empty_files_are_not_videos() {
+        assert_eq!(not_a_container(b"").as_deref(), Some("empty file"));
+        let png = not_a_container(b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR").expect("an image");
+        assert!(
+            png.contains("PNG image") && png.contains("folder of frames"),
+            "{png}"
+        );
+        let text = not_a_container("notes, caf\u{e9}\n\tend".as_bytes()).expect("text");
+        assert!(text.contains("text file"), "{text}");
+        // A character cut by the end of the head is still text.
+        assert!(not_a_container(&"\u{e9}".as_bytes()[..1]).is_some());
+        // Containers pass to the backends.
+        assert!(not_a_container(b"RIFF\x10\0\0\0AVI LIST").is_none());
+        assert!(not_a_container(b"\0\0\0\x18ftypmp42").is_none());
+        assert!(not_a_container(&[0x1A, 0x45, 0xDF, 0xA3, 0x01]).is_none());
+    }
+
+    #[test]
+    fn a_text_file_is_refused_before_any_backend() {
+        let tmp = tempfile::tempdir().expect("tmp");
+        let notes = tmp.path().join("notes.avi");
+        std::fs::write(&notes, "plain text\n").expect("write");
+        let text = VideoReader::open(&notes).expect_err("text").to_string();
+        assert!(
+            text.contains("notes.avi: not a readable video (it is a text file"),
+            "{text}"
+        );
+        let missing = VideoReader::open(&tmp.path().join("missing.avi"))
+            .expect_err("missing")
+            .to_string();
+        assert!(missing.contains("no such file"), "{missing}");
     }
 }

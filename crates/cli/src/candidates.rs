@@ -140,8 +140,8 @@ pub(crate) struct CandidateReportArgs {
     /// Which split to measure.
     #[arg(long, default_value = "test", value_parser = ["train", "test", "all"])]
     split: String,
-    /// Override the match tolerance, pixels.
-    #[arg(long, value_name = "PX")]
+    /// Override the match tolerance, pixels (finite, greater than 0).
+    #[arg(long, value_name = "PX", allow_hyphen_values = true, value_parser = crate::numeric::positive_px)]
     tolerance: Option<f64>,
     /// Candidate settings as JSON (fields of CandidateParams; missing ones take defaults).
     #[arg(long, value_name = "JSON")]
@@ -240,7 +240,9 @@ pub(crate) fn run_report(args: &CandidateReportArgs) -> Result<()> {
 /// each visible labelled mark, the nearest candidate within the data
 /// contract's match tolerance is a marker; candidates matching no visible
 /// mark are non-markers; further candidates beside a mark are left out. The threshold is chosen on out-of-bag
-/// scores to keep 99.8% of the training marks.
+/// scores to keep 99.8% of the training marks. A train image that cannot
+/// be read is skipped with a warning naming it (exit code 0 when the filter
+/// is written; the summary counts them).
 #[derive(Args)]
 #[command(
     after_help = "Example:\n  itertag train-filter --dataset datasets/knuckle --out reports/knuckle_filter.json\n\n`itertag train` trains a filter too, inside the model bundle; this one is for\nthe Table II rows (`itertag candidate-report --filter`) and `itertag label --filter`."
@@ -296,7 +298,7 @@ pub(crate) fn run_train_filter(args: &TrainFilterArgs) -> Result<()> {
             "note: {skipped} of {of} train images are not labelled yet (\"labelled\": false) and are skipped"
         ),
         TrainEvent::ImageSkipped { file, error } => {
-            eprintln!("error: {}: {error}, skipped", file.display());
+            eprintln!("{}", crate::detect::skipped_line(&file, &error));
         }
         _ => {}
     };

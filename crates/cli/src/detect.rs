@@ -21,6 +21,9 @@ use crate::progress::{bar, parallel_map};
 /// constellation config alone (random views of its working range). Writes
 /// a bundle folder: model.json, constellation.json, filter.json,
 /// identifier.json (written to a hidden folder, renamed when complete).
+/// A train image that cannot be read is skipped with a warning naming it,
+/// and the filter is trained on the others: the exit code is then still 0
+/// (the bundle is complete), and the last line counts the skipped images.
 #[derive(Args)]
 #[command(
     after_help = "Example:\n  itertag train --dataset datasets/knuckle --out models/knuckle\n\nThe dataset comes from `itertag synth` or `itertag label`; the bundle is what\n`itertag detect --model` and `itertag evaluate --model` take."
@@ -78,6 +81,7 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
     }
     let started = std::time::Instant::now();
     let images = bar(0, "candidates");
+    let skipped = std::sync::atomic::AtomicUsize::new(0);
     let iterations = bar(options.identifier.max_iterations, "training identifier");
     iterations.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     let report = |event: TrainEvent| match event {
@@ -89,7 +93,7 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
             images.inc(1);
         }
         TrainEvent::ImageSkipped { file, error } => {
-            images.suspend(|| eprintln!("error: {}: {error}, skipped", file.display()));
+            images.suspend(|| eprintln!("{}", skipped_line(&file, &error)));
         }
         TrainEvent::Filter {
             images: n,
@@ -98,6 +102,7 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
             oob_rates: (tpr, fpr),
         } => {
             images.finish_and_clear();
+            skipped.store(unreadable, std::sync::atomic::Ordering::Relaxed);
             eprintln!(
                 "filter: {n} train images ({unreadable} unreadable), threshold {threshold:.3}, out-of-bag TPR {tpr:.4} FPR {fpr:.4}"
             );
@@ -140,9 +145,10 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
     bundle.camera_file = args.camera.as_ref().map(|p| p.display().to_string());
     bundle.save(&args.out, args.force)?;
     eprintln!(
-        "wrote {} in {:.1} s",
+        "wrote {} in {:.1} s{}",
         args.out.display(),
-        started.elapsed().as_secs_f64()
+        started.elapsed().as_secs_f64(),
+        skipped_note(skipped.into_inner())
     );
     Ok(())
 }
@@ -186,7 +192,7 @@ pub(crate) struct DetectArgs {
     /// budget" (never identified on a search cut short). Frames run in
     /// parallel, one thread each, so a frame's time is its own. Such
     /// results depend on the machine's speed.
-    #[arg(long, value_name = "MS", value_parser = positive_ms)]
+    #[arg(long, value_name = "MS", allow_hyphen_values = true, value_parser = positive_ms)]
     budget_ms: Option<f64>,
     /// The operating point: accept an identification only when its false-alarm bound (an
     /// expected number of false identifications per frame of clutter) is below T, e.g. 1e-6
@@ -216,15 +222,40 @@ pub(crate) fn positive_ms(s: &str) -> std::result::Result<f64, String> {
     }
 }
 
-/// A failed image's message for stderr, naming the file once.
-pub(crate) fn failure_line(file: &str, error: Option<&str>) -> String {
-    let error = error.unwrap_or("cannot be processed");
+/// `file: error`, or `error` alone when it names the file already.
+fn naming_once(file: &str, error: &str) -> String {
     // A video frame is named `VIDEO#INDEX`; its error names the video.
     let source = file.split_once('#').map_or(file, |(video, _)| video);
     if error.contains(source) {
-        format!("error: {error}")
+        error.to_string()
     } else {
-        format!("error: {file}: {error}")
+        format!("{file}: {error}")
+    }
+}
+
+/// A failed image's message for stderr, naming the file once.
+pub(crate) fn failure_line(file: &str, error: Option<&str>) -> String {
+    format!(
+        "error: {}",
+        naming_once(file, error.unwrap_or("cannot be processed"))
+    )
+}
+
+/// A skipped train image's message for stderr, naming the file once: a
+/// warning, since training goes on without it.
+pub(crate) fn skipped_line(file: &std::path::Path, error: &str) -> String {
+    format!(
+        "warning: {}; skipped",
+        naming_once(&file.display().to_string(), error)
+    )
+}
+
+/// The end of a training summary: how many train images were skipped.
+pub(crate) fn skipped_note(skipped: usize) -> String {
+    match skipped {
+        0 => String::new(),
+        1 => "; 1 unreadable train image skipped (named above)".into(),
+        n => format!("; {n} unreadable train images skipped (named above)"),
     }
 }
 
@@ -307,4 +338,29 @@ pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_file_is_named_once_in_failure_and_skip_lines() {
+        let path = std::path::Path::new("ds/images/000001.png");
+        let error = "ds/images/000001.png: cannot read: No such file or directory";
+        assert_eq!(
+            skipped_line(path, error),
+            format!("warning: {error}; skipped")
+        );
+        assert_eq!(
+            skipped_line(path, "no candidates"),
+            "warning: ds/images/000001.png: no candidates; skipped"
+        );
+        assert_eq!(
+            failure_line("run.avi#3", Some("run.avi: not a readable video (frame 3)")),
+            "error: run.avi: not a readable video (frame 3)"
+        );
+        assert_eq!(skipped_note(0), "");
+        assert!(skipped_note(2).contains("2 unreadable train images skipped"));
+    }
 }

@@ -46,8 +46,8 @@ pub(crate) struct EvaluateArgs {
     /// Replace an existing --out folder that holds no earlier report.
     #[arg(long)]
     force: bool,
-    /// Override the match tolerance, pixels.
-    #[arg(long, value_name = "PX")]
+    /// Override the match tolerance, pixels (finite, greater than 0).
+    #[arg(long, value_name = "PX", allow_hyphen_values = true, value_parser = crate::numeric::positive_px)]
     tolerance: Option<f64>,
     /// Annotated examples per kind (identified, rejected, wrong).
     #[arg(long, default_value_t = 3)]

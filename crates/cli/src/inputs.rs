@@ -40,25 +40,48 @@ fn is_hidden(path: &Path) -> bool {
 }
 
 /// Expands folders into their image files (with sub-folders; names
-/// starting with '.' and the folder `skip`, such as the --annotate folder,
-/// left out), sorted by their path relative to the folder; files are kept
-/// as given (one that cannot be read is the pipeline's to report). A
-/// folder without any image is a usage error naming it.
+/// starting with '.' and the --annotate folder `skip` left out), sorted by
+/// their path relative to the folder; files are kept as given (one that
+/// cannot be read is the pipeline's to report, as is a symbolic link to
+/// nothing found in a folder: an unreadable image, named on stderr). A
+/// folder without any image is a usage error naming it, and naming the
+/// --annotate folder when that is where its images are.
 pub(crate) fn expand(inputs: &[PathBuf], skip: Option<&Path>) -> Result<Vec<Input>> {
-    let skip = skip.and_then(|s| s.canonicalize().ok());
+    let skip = skip.and_then(|s| Some((s, s.canonicalize().ok()?)));
     let mut out = Vec::new();
     for input in inputs {
         if input.is_dir() {
-            let mut found = Vec::new();
-            let mut visited = HashSet::new();
-            walk(
-                input,
-                Path::new(""),
-                skip.as_deref(),
-                &mut visited,
-                &mut found,
-            )?;
+            let mut walk = Walk {
+                root: input,
+                skip: skip.as_ref().map(|(_, real)| real.as_path()),
+                skipped: false,
+                visited: HashSet::new(),
+                found: Vec::new(),
+            };
+            walk.folder(Path::new(""))?;
+            let Walk {
+                mut found, skipped, ..
+            } = walk;
             if found.is_empty() {
+                if let (true, Some((dir, _))) = (skipped, &skip) {
+                    let mut inside = Walk {
+                        root: dir,
+                        skip: None,
+                        skipped: false,
+                        visited: HashSet::new(),
+                        found: Vec::new(),
+                    };
+                    inside.folder(Path::new(""))?;
+                    usage_error!(
+                        "{}: no images (PNG, JPEG or TIFF) outside the --annotate folder {}, which holds {} and is left out (it is where the annotated copies go); give the images' folder itself, or write the annotated copies to a folder outside the inputs",
+                        input.display(),
+                        dir.display(),
+                        match inside.found.len() {
+                            1 => "1 image".to_string(),
+                            n => format!("{n} images"),
+                        }
+                    );
+                }
                 usage_error!(
                     "{}: no images (PNG, JPEG or TIFF) in this folder or its sub-folders",
                     input.display()
@@ -81,36 +104,58 @@ pub(crate) fn expand(inputs: &[PathBuf], skip: Option<&Path>) -> Result<Vec<Inpu
     Ok(out)
 }
 
-/// Collects the images under `root.join(relative)` as paths relative to
-/// `root`; each real folder is entered once (symbolic links cannot loop).
-fn walk(
-    root: &Path,
-    relative: &Path,
-    skip: Option<&Path>,
-    visited: &mut HashSet<PathBuf>,
-    found: &mut Vec<PathBuf>,
-) -> Result<()> {
-    let dir = root.join(relative);
-    let real = dir.canonicalize().unwrap_or_else(|_| dir.clone());
-    if Some(real.as_path()) == skip || !visited.insert(real) {
-        return Ok(());
-    }
-    let entries = std::fs::read_dir(&dir)
-        .with_context(|| format!("{}: cannot list folder", dir.display()))?;
-    for entry in entries {
-        let entry = entry.with_context(|| format!("{}: cannot list folder", dir.display()))?;
-        let path = entry.path();
-        if is_hidden(&path) {
-            continue;
+/// A search of one folder argument for images.
+struct Walk<'a> {
+    root: &'a Path,
+    /// The real path of the folder left out.
+    skip: Option<&'a Path>,
+    /// Whether the folder left out was met.
+    skipped: bool,
+    /// The real folders entered (symbolic links cannot loop).
+    visited: HashSet<PathBuf>,
+    /// The images, relative to `root`.
+    found: Vec<PathBuf>,
+}
+
+impl Walk<'_> {
+    /// Collects the images under `root.join(relative)`; each real folder
+    /// is entered once. A symbolic link to nothing with an image's name is
+    /// kept, so that it is reported as unreadable rather than left out
+    /// without a word.
+    fn folder(&mut self, relative: &Path) -> Result<()> {
+        let dir = self.root.join(relative);
+        let real = dir.canonicalize().unwrap_or_else(|_| dir.clone());
+        if Some(real.as_path()) == self.skip {
+            self.skipped = true;
+            return Ok(());
         }
-        let rel = relative.join(entry.file_name());
-        if path.is_dir() {
-            walk(root, &rel, skip, visited, found)?;
-        } else if path.is_file() && is_image(&path) {
-            found.push(rel);
+        if !self.visited.insert(real) {
+            return Ok(());
         }
+        let entries = std::fs::read_dir(&dir)
+            .with_context(|| format!("{}: cannot list folder", dir.display()))?;
+        for entry in entries {
+            let entry = entry.with_context(|| format!("{}: cannot list folder", dir.display()))?;
+            let path = entry.path();
+            if is_hidden(&path) {
+                continue;
+            }
+            let rel = relative.join(entry.file_name());
+            if path.is_dir() {
+                self.folder(&rel)?;
+            } else if is_image(&path) && (path.is_file() || is_dangling_link(&path)) {
+                self.found.push(rel);
+            }
+        }
+        Ok(())
     }
-    Ok(())
+}
+
+/// A symbolic link whose target does not exist.
+fn is_dangling_link(path: &Path) -> bool {
+    path.symlink_metadata()
+        .is_ok_and(|m| m.file_type().is_symlink())
+        && !path.exists()
 }
 
 /// Refuses inputs whose annotated copies in `dir` would overwrite each
@@ -192,6 +237,48 @@ mod tests {
         let e = expand(&[tmp.path().to_path_buf()], None).expect_err("refused");
         assert!(e.downcast_ref::<crate::UsageError>().is_some());
         assert!(e.to_string().contains(&tmp.path().display().to_string()));
+    }
+
+    #[test]
+    fn images_only_in_the_annotate_folder_are_named_as_the_cause() {
+        let tmp = tempfile::tempdir().expect("tmp");
+        let root = tmp.path().join("ds");
+        for f in ["images/a.png", "images/b.png", "labels.json"] {
+            touch(&root.join(f));
+        }
+        let annotate = root.join("images");
+        let e = expand(std::slice::from_ref(&root), Some(&annotate)).expect_err("refused");
+        assert!(e.downcast_ref::<crate::UsageError>().is_some());
+        let text = e.to_string();
+        assert!(
+            text.contains(&format!(
+                "outside the --annotate folder {}, which holds 2 images",
+                annotate.display()
+            )),
+            "{text}"
+        );
+        // Another, empty folder is named as empty, not blamed on --annotate.
+        let e = expand(
+            std::slice::from_ref(&root),
+            Some(&tmp.path().join("elsewhere")),
+        )
+        .map(|found| found.len());
+        assert_eq!(e.expect("found in images/"), 2);
+    }
+
+    #[test]
+    fn a_dangling_link_with_an_image_name_is_kept_to_be_reported() {
+        let tmp = tempfile::tempdir().expect("tmp");
+        let root = tmp.path().join("in");
+        touch(&root.join("a.png"));
+        std::os::unix::fs::symlink(root.join("gone.png"), root.join("b.png")).expect("link");
+        std::os::unix::fs::symlink(root.join("gone.txt"), root.join("c.txt")).expect("link");
+        let found = expand(std::slice::from_ref(&root), None).expect("expand");
+        let names: Vec<String> = found
+            .iter()
+            .map(|i| i.relative.display().to_string())
+            .collect();
+        assert_eq!(names, ["a.png", "b.png"]);
     }
 
     #[test]

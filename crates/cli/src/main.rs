@@ -1,9 +1,15 @@
 //! `itertag`: the command-line front end of the itertag framework.
 //!
 //! Exit codes: 0 success; 1 the work failed (bad config, bad dataset,
-//! unwritable output, unreadable images: the message names the file and
-//! the field); 2 the command line itself is wrong (clap's usage errors, and
-//! arguments that name nothing to work on: see [`UsageError`]).
+//! unwritable output, an input file or folder that is missing or cannot
+//! be read, unreadable images: the message names the file and the field);
+//! 2 the command line itself is wrong (clap's usage errors, a bad flag
+//! value, and arguments that name nothing to work on: see [`UsageError`]).
+//! A missing input is a failure of the work (1) in every command, as a
+//! missing config is: `detect missing.png` and `track missing.avi` alike.
+//! `train` and `train-filter` skip an unreadable train image with a
+//! warning naming it, and exit 0 when the model is written (the summary
+//! counts the skipped images).
 
 mod bundle;
 mod camera;
@@ -13,6 +19,7 @@ mod evaluate;
 mod identify;
 mod inputs;
 mod label;
+mod numeric;
 mod output;
 mod progress;
 mod synth;
@@ -76,9 +83,10 @@ For real images, label a folder of them in the browser first
 `itertag <command> --help` explains a command and gives an example.
 
 Exit codes: 0 success; 1 the work failed (bad config or dataset, unwritable
-output, unreadable images: the message names the file); 2 the command line is
-wrong (unknown flags, bad values, a folder without images, annotated copies
-that would overwrite each other).";
+output, a missing or unreadable input: the message names the file; train only
+warns of unreadable train images, and counts them); 2 the command line is
+wrong (unknown flags, bad values such as `--views -5`, a folder without images,
+annotated copies that would overwrite each other).";
 
 #[derive(Parser)]
 #[command(
@@ -139,7 +147,7 @@ pub(crate) use usage_error;
 /// The top-level command: clap's, with the subcommands listed in two
 /// groups (main workflow, paper tables) instead of one flat list.
 fn command() -> clap::Command {
-    let cmd = Cli::command();
+    let cmd = numeric::numeric_flags(Cli::command());
     let groups = command_groups(&cmd);
     cmd.help_template(format!(
         "{{before-help}}{{about-with-newline}}\n{{usage-heading}} {{usage}}\n\n{groups}\nOptions:\n{{options}}{{after-help}}"
@@ -227,7 +235,28 @@ fn quiet_on_broken_pipe() {
     }));
 }
 
+/// FFmpeg's log level as OpenCV reads it (`OPENCV_FFMPEG_LOGLEVEL`, at
+/// its first use of FFmpeg): AV_LOG_QUIET. FFmpeg otherwise prints its
+/// errors on a damaged or non-video file to stderr, before our own error
+/// naming the file.
+const FFMPEG_QUIET: &str = "-8";
+
+/// Keeps FFmpeg (inside OpenCV's videoio) from printing on stderr, unless
+/// the environment says otherwise. OpenCV's own log is silenced by the
+/// candidates crate (`OPENCV_LOG_LEVEL` set by the user wins there too).
+#[allow(unsafe_code)]
+fn quiet_ffmpeg() {
+    if std::env::var_os("OPENCV_FFMPEG_LOGLEVEL").is_none() {
+        // SAFETY: called first thing in `main`, before any other thread
+        // exists, so nothing reads the environment concurrently.
+        unsafe {
+            std::env::set_var("OPENCV_FFMPEG_LOGLEVEL", FFMPEG_QUIET);
+        }
+    }
+}
+
 fn main() {
+    quiet_ffmpeg();
     quiet_on_broken_pipe();
     let matches = command().get_matches();
     let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());

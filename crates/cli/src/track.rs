@@ -41,7 +41,8 @@ use crate::progress::bar;
 /// detection (method `identifier` or `p3p_search`), which also starts a
 /// new track. A frame that cannot be decoded gets an `error` line and
 /// tracking goes on; a frame of another size than the model's camera is
-/// an `error` too. Exit code 1 when any frame had status `error`.
+/// an `error` too. Exit code 1 when any frame had status `error`, or when
+/// INPUT does not exist (as a missing image in `itertag detect`).
 #[derive(Args)]
 #[command(
     after_help = "Example:\n  itertag track --model models/four_dots frames/ --out track.jsonl --annotate annotated\n  itertag track --model models/four_dots run.avi --out track.jsonl\n  itertag track --model models/four_dots frames/ --full --out full.jsonl   # the baseline\n\nThe model is a bundle from `itertag train`."
@@ -70,7 +71,7 @@ pub(crate) struct TrackArgs {
     /// The most a frame may take, ms (decoding excluded), the tracked
     /// attempt and any full detection after it together: a frame still
     /// searching ends as `rejected` with reason "time budget".
-    #[arg(long, value_name = "MS", value_parser = crate::detect::positive_ms)]
+    #[arg(long, value_name = "MS", allow_hyphen_values = true, value_parser = crate::detect::positive_ms)]
     budget_ms: Option<f64>,
     /// The operating point: accept an identification only when its false-alarm bound (an
     /// expected number of false identifications per frame of clutter) is below T, e.g. 1e-6
@@ -164,7 +165,18 @@ impl Frames {
             ));
         }
         if !input.exists() {
-            crate::usage_error!("{}: no such file or folder", input.display());
+            // A missing input fails the work (exit code 1), as a missing
+            // image does in `detect`.
+            let link = std::fs::read_link(input).map_or_else(
+                |_| String::new(),
+                |target| {
+                    format!(
+                        " (a symbolic link to {}, which does not exist)",
+                        target.display()
+                    )
+                },
+            );
+            anyhow::bail!("{}: no such file or folder{link}", input.display());
         }
         Ok(Frames::Video(VideoReader::open(input)?))
     }

@@ -340,7 +340,8 @@ fn bad_inputs_are_clear_errors() {
         .arg(f.root.join("missing"))
         .output()
         .expect("run");
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    // A missing input fails the work, as a missing image in `detect`.
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
     assert!(stderr(&out).contains("missing"));
 }
 
