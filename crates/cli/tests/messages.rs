@@ -57,6 +57,20 @@ fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
     out
 }
 
+/// Copies a folder and its sub-folders.
+fn copy_folder(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).expect("mkdir");
+    for entry in std::fs::read_dir(from).expect("list") {
+        let path = entry.expect("entry").path();
+        let target = to.join(path.file_name().expect("name"));
+        if path.is_dir() {
+            copy_folder(&path, &target);
+        } else {
+            std::fs::copy(&path, &target).expect("copy");
+        }
+    }
+}
+
 /// No line of OpenCV's, GStreamer's, FFmpeg's, libpng's or libjpeg's own.
 fn assert_no_library_noise(err: &str) {
     for noise in [
@@ -367,16 +381,7 @@ fn a_skipped_train_image_is_a_warning_naming_it_once() {
     let f = fixture();
     let dir = scratch("skip_train");
     let dataset = dir.join("ds");
-    std::fs::create_dir_all(dataset.join("images")).expect("mkdir");
-    for entry in std::fs::read_dir(f.dataset.join("images")).expect("list") {
-        let path = entry.expect("entry").path();
-        std::fs::copy(
-            &path,
-            dataset.join("images").join(path.file_name().expect("name")),
-        )
-        .expect("copy");
-    }
-    std::fs::copy(f.dataset.join("labels.json"), dataset.join("labels.json")).expect("copy");
+    copy_folder(&f.dataset, &dataset);
     // The first train image, cut short.
     let labels: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dataset.join("labels.json")).expect("read"))
