@@ -44,21 +44,17 @@ fn not_a_container(head: &[u8]) -> Option<String> {
     text.then(|| "it is a text file, not a video such as AVI, MP4 or MKV".into())
 }
 
-/// Opens `name` with FFmpeg, or with OpenCV's MJPEG reader for an AVI
-/// (`riff`); GStreamer only when this OpenCV has no FFmpeg. `None` when no
-/// backend opens it.
+/// Opens `name` with FFmpeg; only when this OpenCV has no FFmpeg, with
+/// OpenCV's MJPEG reader for an AVI (`riff`, which prints its parsing
+/// complaints on stderr), then any backend (GStreamer's probing prints
+/// warnings). `None` when no backend opens it.
 fn open_capture(name: &str, riff: bool) -> opencv::Result<Option<VideoCapture>> {
     let ffmpeg = videoio::has_backend(videoio::VideoCaptureAPIs::CAP_FFMPEG).unwrap_or(false);
-    let mut backends = Vec::new();
-    if ffmpeg {
-        backends.push(videoio::CAP_FFMPEG);
-    }
-    if riff {
-        backends.push(videoio::CAP_OPENCV_MJPEG);
-    }
-    if !ffmpeg {
-        backends.push(videoio::CAP_ANY);
-    }
+    let backends = match (ffmpeg, riff) {
+        (true, _) => vec![videoio::CAP_FFMPEG],
+        (false, true) => vec![videoio::CAP_OPENCV_MJPEG, videoio::CAP_ANY],
+        (false, false) => vec![videoio::CAP_ANY],
+    };
     for backend in backends {
         let capture = VideoCapture::from_file(name, backend)?;
         if capture.is_opened().unwrap_or(false) {
@@ -102,9 +98,9 @@ impl std::fmt::Debug for VideoReader {
 impl VideoReader {
     /// Opens a video file; an error naming the file when it is missing,
     /// is an image or text rather than a video, or no backend can read it.
-    /// The file is opened with FFmpeg (and OpenCV's own MJPEG reader for
-    /// AVI), never GStreamer, whose probing of a non-video prints warnings
-    /// no caller can catch; OpenCV's log is silenced as for images.
+    /// The file is opened with FFmpeg when OpenCV has it (Debian's has),
+    /// never GStreamer, whose probing of a non-video prints warnings no
+    /// caller can catch; OpenCV's log is silenced as for images.
     pub fn open(path: &Path) -> Result<Self> {
         let not_video = |reason: String| CandidateError::NotAVideo {
             path: path.to_path_buf(),

@@ -87,6 +87,7 @@ fn assert_no_library_noise(err: &str) {
         "Premature end",
         "Corrupt JPEG",
         "@ 0x",
+        "Unexpected element",
     ] {
         assert!(
             !err.contains(noise),
@@ -313,6 +314,75 @@ fn a_text_file_given_to_track_is_one_clear_error() {
     );
     assert_no_library_noise(&err);
     std::fs::remove_file(&frame).expect("rm");
+    assert_eq!(snapshot(&dir), before);
+}
+
+#[test]
+fn a_damaged_or_cut_video_gives_our_lines_only() {
+    use opencv::core::Size;
+    use opencv::imgcodecs;
+    use opencv::prelude::*;
+    use opencv::videoio;
+    let dir = scratch("video_noise");
+    let video = dir.join("run.avi");
+    let frames: Vec<Mat> = (1..=6)
+        .map(|n| {
+            imgcodecs::imread(
+                image(n).to_str().expect("utf-8"),
+                imgcodecs::IMREAD_GRAYSCALE,
+            )
+            .expect("frame")
+        })
+        .collect();
+    let size = Size::new(frames[0].cols(), frames[0].rows());
+    let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').expect("fourcc");
+    let mut writer =
+        videoio::VideoWriter::new(video.to_str().expect("utf-8"), fourcc, 25.0, size, false)
+            .expect("writer");
+    for frame in &frames {
+        writer.write(frame).expect("write");
+    }
+    writer.release().expect("release");
+    let bytes = std::fs::read(&video).expect("read");
+    // Bits flipped inside the frames' JPEG data (FFmpeg's decoder printed
+    // `[mjpeg @ 0x...] error dc` lines), and a copy cut inside its header.
+    let mut damaged = bytes.clone();
+    for k in 0..200 {
+        let at = bytes.len() / 4 + k * (bytes.len() / 2 / 200);
+        damaged[at] ^= 0x5A;
+    }
+    std::fs::write(dir.join("damaged.avi"), &damaged).expect("write");
+    std::fs::write(dir.join("cut.avi"), &bytes[..3000]).expect("write");
+    let before = snapshot(&dir);
+    let out = itertag()
+        .args(["track", "--model"])
+        .arg(&fixture().model)
+        .arg(dir.join("damaged.avi"))
+        .output()
+        .expect("run");
+    let err = stderr(&out);
+    assert!(matches!(out.status.code(), Some(0 | 1)), "{err}");
+    assert!(
+        err.lines()
+            .all(|l| l.starts_with("error: ") || l.contains(" frames: ")),
+        "{err}"
+    );
+    assert_no_library_noise(&err);
+    let cut = dir.join("cut.avi");
+    let out = itertag()
+        .args(["track", "--model"])
+        .arg(&fixture().model)
+        .arg(&cut)
+        .output()
+        .expect("run");
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.starts_with(&format!("error: {}: not a readable video", cut.display())),
+        "{err}"
+    );
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert_no_library_noise(&err);
     assert_eq!(snapshot(&dir), before);
 }
 
