@@ -145,11 +145,13 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
     bundle.camera_file = args.camera.as_ref().map(|p| p.display().to_string());
     bundle.save(&args.out, args.force)?;
     eprintln!(
-        "wrote {} in {:.1} s{}",
+        "wrote {} in {:.1} s",
         args.out.display(),
-        started.elapsed().as_secs_f64(),
-        skipped_note(skipped.into_inner())
+        started.elapsed().as_secs_f64()
     );
+    if let Some(note) = skipped_note(skipped.into_inner()) {
+        eprintln!("{note}");
+    }
     Ok(())
 }
 
@@ -250,13 +252,17 @@ pub(crate) fn skipped_line(file: &std::path::Path, error: &str) -> String {
     )
 }
 
-/// The end of a training summary: how many train images were skipped.
-pub(crate) fn skipped_note(skipped: usize) -> String {
-    match skipped {
-        0 => String::new(),
-        1 => "; 1 unreadable train image skipped (named above)".into(),
-        n => format!("; {n} unreadable train images skipped (named above)"),
-    }
+/// The last line of a training run that skipped train images: how many
+/// (the run still succeeds).
+pub(crate) fn skipped_note(skipped: usize) -> Option<String> {
+    let images = match skipped {
+        0 => return None,
+        1 => "1 unreadable train image".to_string(),
+        n => format!("{n} unreadable train images"),
+    };
+    Some(format!(
+        "warning: {images} skipped (named above); the model is trained without them"
+    ))
 }
 
 pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
@@ -360,7 +366,7 @@ mod tests {
             failure_line("run.avi#3", Some("run.avi: not a readable video (frame 3)")),
             "error: run.avi: not a readable video (frame 3)"
         );
-        assert_eq!(skipped_note(0), "");
-        assert!(skipped_note(2).contains("2 unreadable train images skipped"));
+        assert_eq!(skipped_note(0), None);
+        assert!(skipped_note(2).is_some_and(|n| n.contains("2 unreadable train images skipped")));
     }
 }
