@@ -49,8 +49,8 @@ pub(crate) struct EvaluateArgs {
     #[arg(long, hide = true)]
     #[allow(dead_code, reason = "parsed so that older scripts keep working")]
     force: bool,
-    /// Override the match tolerance, pixels.
-    #[arg(long, value_name = "PX")]
+    /// Override the match tolerance, pixels (finite, greater than 0).
+    #[arg(long, value_name = "PX", allow_hyphen_values = true, value_parser = crate::numeric::positive_px)]
     tolerance: Option<f64>,
     /// Annotated examples per kind (identified, rejected, wrong).
     #[arg(long, default_value_t = 3)]
