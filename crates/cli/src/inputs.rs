@@ -40,7 +40,9 @@ fn is_hidden(path: &Path) -> bool {
 }
 
 /// Expands folders into their image files (with sub-folders; names
-/// starting with '.' and the --annotate folder `skip` left out), sorted by
+/// starting with '.', the --annotate folder `skip` and folders an earlier
+/// --annotate made (they hold [`itertag_core::outputs::ANNOTATIONS_STAMP`],
+/// noted on stderr) left out), sorted by
 /// their path relative to the folder; files are kept as given (one that
 /// cannot be read is the pipeline's to report, as is a symbolic link to
 /// nothing found in a folder: an unreadable image, named on stderr). A
@@ -57,11 +59,22 @@ pub(crate) fn expand(inputs: &[PathBuf], skip: Option<&Path>) -> Result<Vec<Inpu
                 skipped: false,
                 visited: HashSet::new(),
                 found: Vec::new(),
+                annotations: Vec::new(),
             };
             walk.folder(Path::new(""))?;
             let Walk {
-                mut found, skipped, ..
+                mut found,
+                skipped,
+                annotations,
+                ..
             } = walk;
+            for dir in annotations {
+                eprintln!(
+                    "note: {}: left out, annotated copies of an earlier run (it holds {})",
+                    dir.display(),
+                    itertag_core::outputs::ANNOTATIONS_STAMP
+                );
+            }
             if found.is_empty() {
                 if let (true, Some((dir, _))) = (skipped, &skip) {
                     let mut inside = Walk {
@@ -70,6 +83,7 @@ pub(crate) fn expand(inputs: &[PathBuf], skip: Option<&Path>) -> Result<Vec<Inpu
                         skipped: false,
                         visited: HashSet::new(),
                         found: Vec::new(),
+                        annotations: Vec::new(),
                     };
                     inside.folder(Path::new(""))?;
                     usage_error!(
@@ -115,6 +129,8 @@ struct Walk<'a> {
     visited: HashSet<PathBuf>,
     /// The images, relative to `root`.
     found: Vec<PathBuf>,
+    /// Sub-folders left out because an earlier `--annotate` made them.
+    annotations: Vec<PathBuf>,
 }
 
 impl Walk<'_> {
@@ -130,6 +146,13 @@ impl Walk<'_> {
             return Ok(());
         }
         if !self.visited.insert(real) {
+            return Ok(());
+        }
+        if !relative.as_os_str().is_empty()
+            && dir.join(itertag_core::outputs::ANNOTATIONS_STAMP).is_file()
+        {
+            // Annotated copies of an earlier run are not input images.
+            self.annotations.push(dir);
             return Ok(());
         }
         let entries = std::fs::read_dir(&dir)
@@ -228,6 +251,29 @@ mod tests {
             .collect();
         assert_eq!(names, ["a/z.JPG", "b.png", "c.tif"]);
         assert_eq!(found[1].path, root.join("b.png"));
+    }
+
+    #[test]
+    fn folders_an_earlier_annotate_made_are_left_out() {
+        let tmp = tempfile::tempdir().expect("tmp");
+        let root = tmp.path().join("in");
+        for f in ["a.png", "ann/a.png", "other/b.png"] {
+            touch(&root.join(f));
+        }
+        touch(
+            &root
+                .join("ann")
+                .join(itertag_core::outputs::ANNOTATIONS_STAMP),
+        );
+        let found = expand(std::slice::from_ref(&root), None).expect("expand");
+        let names: Vec<String> = found
+            .iter()
+            .map(|i| i.relative.display().to_string())
+            .collect();
+        assert_eq!(names, ["a.png", "other/b.png"]);
+        // Given itself, such a folder is searched.
+        let found = expand(&[root.join("ann")], None).expect("expand");
+        assert_eq!(found.len(), 1);
     }
 
     #[test]
