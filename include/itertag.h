@@ -25,7 +25,8 @@ typedef enum ItertagCode {
   // A required pointer argument was NULL.
   ITERTAG_CODE_NULL_ARGUMENT = 1,
   // An argument was out of range: a size of zero or below, a stride
-  // smaller than the width, a path that is not UTF-8.
+  // smaller than the width, a path that is not UTF-8, an output folder
+  // that would replace an input or a folder of other files.
   ITERTAG_CODE_INVALID_ARGUMENT = 2,
   // The model bundle could not be opened (missing, corrupt, or its
   // files do not belong together).
@@ -202,8 +203,11 @@ enum ItertagCode itertag_model_open_with(const char *path,
 
 // Trains a model bundle from a labelled dataset folder (as `itertag
 // train --dataset DATASET --out OUT --seed SEED` does: the same bundle,
-// byte for byte) and writes it to the folder `out` (replaced only when
-// `force`). Blocks until done (seconds to a minute), using all cores.
+// byte for byte) and writes it to the folder `out`. As for `itertag
+// train`, `out` may be new or empty; an earlier bundle there is replaced
+// only when `force`; the dataset, a folder holding it, or a folder of
+// other files is refused with `ITERTAG_CODE_INVALID_ARGUMENT` before any
+// work. Blocks until done (seconds to a minute), using all cores.
 //
 // # Safety
 // `dataset` and `out` are NULL or NUL-terminated UTF-8 strings.

@@ -156,9 +156,11 @@ private:
 };
 
 /// Trains a model bundle from a labelled dataset folder into the folder
-/// `out` (as `itertag train` does; `force` replaces an existing one).
-/// Throws `itertag::Error` on failure (code `ITERTAG_CODE_TRAINING`; a
-/// string that is not UTF-8: `ITERTAG_CODE_INVALID_ARGUMENT`).
+/// `out` (as `itertag train` does; `force` replaces an earlier bundle,
+/// never the dataset or a folder of other files). Throws `itertag::Error`
+/// on failure (code `ITERTAG_CODE_TRAINING`; a string that is not UTF-8 or
+/// an `out` that would replace what it must not, checked before any work:
+/// `ITERTAG_CODE_INVALID_ARGUMENT`).
 inline void train(const std::string& dataset, const std::string& out, std::uint64_t seed = 1,
                   bool force = false) {
     detail::check(itertag_train(dataset.c_str(), out.c_str(), seed, force));
