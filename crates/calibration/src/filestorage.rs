@@ -132,6 +132,7 @@ fn convert(node: &FileNode, depth: usize) -> Result<Value, String> {
     if cv(node.is_map())? {
         let keys = cv(node.keys())?.to_vec();
         if keys.iter().any(|k| k == "dt") {
+            check_matrix_node(node)?;
             return matrix(&cv(node.mat())?);
         }
         let mut entries = Vec::with_capacity(keys.len());
@@ -142,6 +143,55 @@ fn convert(node: &FileNode, depth: usize) -> Result<Value, String> {
         return Ok(Value::Map(entries));
     }
     Ok(Value::Missing)
+}
+
+/// Largest matrix read from a calibration file, elements (a camera file's
+/// matrices have at most a few dozen).
+const MAX_MATRIX_ELEMENTS: i64 = 1 << 20;
+
+/// Checks an `!!opencv-matrix` node's `rows`, `cols` and `data` against
+/// each other before OpenCV reads it (OpenCV's own check is an assertion
+/// text such as `nelems == m.total()*m.channels()`).
+fn check_matrix_node(node: &FileNode) -> Result<(), String> {
+    let whole = |key: &str| -> Result<Option<i64>, String> {
+        let n = cv(node.get(key))?;
+        Ok(if cv(n.is_int())? {
+            Some(cv(n.real())? as i64)
+        } else {
+            None
+        })
+    };
+    let (Some(rows), Some(cols)) = (whole("rows")?, whole("cols")?) else {
+        return Err("a matrix with whole numbers `rows` and `cols`".into());
+    };
+    if rows < 0 || cols < 0 || rows.saturating_mul(cols) > MAX_MATRIX_ELEMENTS {
+        return Err(format!(
+            "a matrix of at most {MAX_MATRIX_ELEMENTS} elements with `rows` and `cols` 0 or more, found {rows}x{cols}"
+        ));
+    }
+    let dt = cv(node.get("dt"))?;
+    let dt = if cv(dt.is_string())? {
+        cv(dt.string())?
+    } else {
+        String::new()
+    };
+    let digits: String = dt.chars().take_while(char::is_ascii_digit).collect();
+    let channels: i64 = digits.parse().unwrap_or(1).max(1);
+    let data = cv(node.get("data"))?;
+    let found = if cv(data.is_seq())? {
+        i64::try_from(cv(data.size())?).unwrap_or(i64::MAX)
+    } else if cv(data.is_none())? {
+        0
+    } else {
+        1
+    };
+    let expected = rows * cols * channels;
+    if found != expected {
+        return Err(format!(
+            "a {rows}x{cols} matrix whose `data` holds {expected} numbers, found {found}"
+        ));
+    }
+    Ok(())
 }
 
 /// A single-channel matrix as `f64`, row by row.

@@ -428,8 +428,22 @@ fn wrong_kinds_of_values_are_refused() {
                 "720",
             ),
         ),
-        &["`camera_matrix`"],
+        &[
+            "`camera_matrix`",
+            "3x3 matrix whose `data` holds 9 numbers, found 2",
+        ],
     );
+    let e = err(
+        &dir.text(
+            "khuge.yml",
+            &yaml(
+                "!!opencv-matrix\n   rows: 300000\n   cols: 300000\n   dt: d\n   data: [ 1. ]",
+                "720",
+            ),
+        ),
+        &["`camera_matrix`", "300000x300000"],
+    );
+    assert!(!e.to_string().contains("nelems"), "{e}");
 }
 
 #[test]
