@@ -37,7 +37,7 @@ use serde::Serialize;
 use itertag_core::dataset::expected_visible_markers;
 use itertag_core::{Constellation, Rng};
 
-use crate::native_p3p::grunert_seeds;
+use crate::native_p3p::grunert;
 use crate::solve::{Correspondence, PoseOptions, refine};
 use crate::{PoseError, Result};
 
@@ -49,9 +49,10 @@ const REFINE_FACTOR: f64 = 8.0;
 /// those seeing every mark are kept).
 const DRAWS_PER_VIEW: usize = 50;
 
-/// The most P3P solves [`LintPlan::new`] accepts: about a minute of lint
-/// on one core of the development machine (release build). Twenty marks
-/// over the default 100 views need about 7 million.
+/// The most P3P solves [`LintPlan::new`] accepts: about 4 us each with
+/// their poses' projections (release build, development machine), so
+/// about four CPU minutes. Twenty marks over the default 100 views need
+/// about 7 million (about 28 s on one core).
 pub const MAX_LINT_SOLVES: u64 = 60_000_000;
 
 /// The most marks [`LintPlan::new`] accepts: a search costs
@@ -203,7 +204,7 @@ impl<'a> Search<'a> {
                     }
                     let marks = [a, b, m3];
                     let models = [self.models[a], self.models[b], self.models[m3]];
-                    for pose in grunert_seeds(&models, &rays) {
+                    for pose in grunert(&models, &rays) {
                         if !physical(c, &pose, &marks) {
                             continue;
                         }
@@ -859,11 +860,11 @@ mod tests {
 
     /// Alternatives closer than this many tolerances decide lint's verdicts
     /// (ambiguous below 1, near-symmetric below 3): the fast search must
-    /// find every one the reference finds. Farther ones are found from
-    /// P3P poses of triples with no exact solution near them, which the two
-    /// P3P solvers approximate differently (OpenCV's AP3P keeps the real
-    /// parts of complex roots; [`grunert_seeds`] its own), so each finds a
-    /// few the other misses there.
+    /// find every one the reference finds, as close. Some farther ones the
+    /// reference finds only from poses that are no P3P solution: OpenCV's
+    /// AP3P takes the real parts of complex roots of its quartic as roots,
+    /// and the approximate poses they give sometimes land within the
+    /// refinement window of an alternative that fits no triple exactly.
     const VERDICT_TOLERANCES: f64 = 3.0;
 
     fn layout(

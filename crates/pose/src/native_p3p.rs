@@ -211,181 +211,70 @@ fn absolute_orientation(
     Some(Isometry3::from_parts(Translation3::from(t), rotation))
 }
 
-/// Grunert's quartic in `v = s3 / s1` and the quantities the distances
-/// follow from, for one model triangle and three rays.
-struct Quartic {
-    coefficients: [f64; 5],
-    sides2: [f64; 3],
-    cos: [f64; 3],
-}
-
-impl Quartic {
-    fn new(model: &[Point3<f64>; 3], bearing: &[Vector3<f64>; 3]) -> Option<Quartic> {
-        let a2 = (model[1] - model[2]).norm_squared();
-        let b2 = (model[0] - model[2]).norm_squared();
-        let c2 = (model[0] - model[1]).norm_squared();
-        if a2 < 1e-18 || b2 < 1e-18 || c2 < 1e-18 {
-            return None;
-        }
-        let cos_alpha = bearing[1].dot(&bearing[2]);
-        let cos_beta = bearing[0].dot(&bearing[2]);
-        let cos_gamma = bearing[0].dot(&bearing[1]);
-        let (ca, cb, cg) = (cos_alpha, cos_beta, cos_gamma);
-        let amc = (a2 - c2) / b2;
-        let apc = (a2 + c2) / b2;
-        let bmc = (b2 - c2) / b2;
-        let bma = (b2 - a2) / b2;
-        let a4 = (amc - 1.0).powi(2) - 4.0 * c2 / b2 * ca * ca;
-        let a3 =
-            4.0 * (amc * (1.0 - amc) * cb - (1.0 - apc) * ca * cg + 2.0 * c2 / b2 * ca * ca * cb);
-        let a2c = 2.0
-            * (amc * amc - 1.0 + 2.0 * amc * amc * cb * cb + 2.0 * bmc * ca * ca
-                - 4.0 * apc * ca * cb * cg
-                + 2.0 * bma * cg * cg);
-        let a1 =
-            4.0 * (-amc * (1.0 + amc) * cb + 2.0 * a2 / b2 * cg * cg * cb - (1.0 - apc) * ca * cg);
-        let a0 = (1.0 + amc).powi(2) - 4.0 * a2 / b2 * cg * cg;
-        Some(Quartic {
-            coefficients: [a4, a3, a2c, a1, a0],
-            sides2: [a2, b2, c2],
-            cos: [ca, cb, cg],
-        })
-    }
-
-    /// The pose for the root `v`: exact (polished, the sides checked) or,
-    /// for the real part of a complex pair, approximate (as it comes).
-    fn pose(
-        &self,
-        v: f64,
-        exact: bool,
-        model: &[Point3<f64>; 3],
-        bearing: &[Vector3<f64>; 3],
-    ) -> Option<Isometry3<f64>> {
-        let [a2, b2, c2] = self.sides2;
-        let [ca, cb, cg] = self.cos;
-        let amc = (a2 - c2) / b2;
-        if v <= 0.0 {
-            return None;
-        }
-        let den = 2.0 * (cg - v * ca);
-        if den.abs() < 1e-12 {
-            return None;
-        }
-        let u = ((-1.0 + amc) * v * v - 2.0 * amc * cb * v + 1.0 + amc) / den;
-        if u <= 0.0 {
-            return None;
-        }
-        let q = 1.0 + v * v - 2.0 * v * cb;
-        if q <= 0.0 {
-            return None;
-        }
-        let s1 = (b2 / q).sqrt();
-        let (s1, s2, s3) = if exact {
-            polish([s1, u * s1, v * s1], self.sides2, self.cos)
-        } else {
-            (s1, u * s1, v * s1)
-        };
-        if s1 <= 0.0 || s2 <= 0.0 || s3 <= 0.0 {
-            return None;
-        }
-        let cam = [bearing[0] * s1, bearing[1] * s2, bearing[2] * s3];
-        if exact {
-            // Spurious roots (from squaring) do not reproduce the sides.
-            let side_err = ((cam[1] - cam[2]).norm_squared() - a2).abs() / a2
-                + ((cam[0] - cam[2]).norm_squared() - b2).abs() / b2
-                + ((cam[0] - cam[1]).norm_squared() - c2).abs() / c2;
-            if side_err.is_nan() || side_err >= MAX_SIDE_ERROR {
-                return None;
-            }
-        }
-        let pose = absolute_orientation(model, &cam)?;
-        (pose.translation.vector.iter().all(|x| x.is_finite())
-            && model.iter().all(|p| (pose * p).z > 0.0))
-        .then_some(pose)
-    }
-}
-
 /// The poses (up to 4) putting `model[i]` on the ray `bearing[i]` (unit
 /// vectors, camera frame), every point in front of the camera.
 pub fn grunert(model: &[Point3<f64>; 3], bearing: &[Vector3<f64>; 3]) -> Vec<Isometry3<f64>> {
-    let Some(quartic) = Quartic::new(model, bearing) else {
-        return Vec::new();
-    };
-    quartic_roots(quartic.coefficients)
-        .into_iter()
-        .filter_map(|v| quartic.pose(v, true, model, bearing))
-        .collect()
-}
-
-/// Imaginary parts below this, relative to `1 + |re|`, make a root real
-/// for [`grunert_seeds`] (the real roots come from [`quartic_roots`]).
-const COMPLEX_ROOT_IM: f64 = 1e-7;
-
-/// Durand-Kerner iterations for the complex roots of a quartic.
-const MAX_COMPLEX_ITERATIONS: usize = 200;
-
-/// The real parts of the complex (non-real) root pairs of `a` (highest
-/// degree first, degree 4), one per pair, by Durand-Kerner iteration.
-fn complex_pair_real_parts(a: [f64; 5]) -> Vec<f64> {
-    use nalgebra::Complex;
-    if a.iter().any(|v| !v.is_finite())
-        || a[0].abs() <= 1e-12 * a.iter().fold(0.0f64, |m, v| m.max(v.abs()))
-    {
+    let a2 = (model[1] - model[2]).norm_squared();
+    let b2 = (model[0] - model[2]).norm_squared();
+    let c2 = (model[0] - model[1]).norm_squared();
+    if a2 < 1e-18 || b2 < 1e-18 || c2 < 1e-18 {
         return Vec::new();
     }
-    let c: Vec<f64> = a.iter().map(|v| v / a[0]).collect();
-    let eval = |z: Complex<f64>| c.iter().fold(Complex::new(0.0, 0.0), |p, &k| p * z + k);
-    let radius = 1.0 + c[1..].iter().fold(0.0f64, |m, k| m.max(k.abs()));
-    let seed = Complex::new(0.4, 0.9);
-    let mut z: [Complex<f64>; 4] = std::array::from_fn(|k| seed.powu(k as u32) * radius.min(1e6));
-    for _ in 0..MAX_COMPLEX_ITERATIONS {
-        let mut moved: f64 = 0.0;
-        for i in 0..4 {
-            let mut den = Complex::new(1.0, 0.0);
-            for j in 0..4 {
-                if i != j {
-                    den *= z[i] - z[j];
-                }
-            }
-            if den.norm() == 0.0 {
-                continue;
-            }
-            let step = eval(z[i]) / den;
-            if !(step.re.is_finite() && step.im.is_finite()) {
-                return Vec::new();
-            }
-            z[i] -= step;
-            moved = moved.max(step.norm() / (1.0 + z[i].norm()));
+    let cos_alpha = bearing[1].dot(&bearing[2]);
+    let cos_beta = bearing[0].dot(&bearing[2]);
+    let cos_gamma = bearing[0].dot(&bearing[1]);
+    let (ca, cb, cg) = (cos_alpha, cos_beta, cos_gamma);
+    let amc = (a2 - c2) / b2;
+    let apc = (a2 + c2) / b2;
+    let bmc = (b2 - c2) / b2;
+    let bma = (b2 - a2) / b2;
+    let a4 = (amc - 1.0).powi(2) - 4.0 * c2 / b2 * ca * ca;
+    let a3 = 4.0 * (amc * (1.0 - amc) * cb - (1.0 - apc) * ca * cg + 2.0 * c2 / b2 * ca * ca * cb);
+    let a2c = 2.0
+        * (amc * amc - 1.0 + 2.0 * amc * amc * cb * cb + 2.0 * bmc * ca * ca
+            - 4.0 * apc * ca * cb * cg
+            + 2.0 * bma * cg * cg);
+    let a1 = 4.0 * (-amc * (1.0 + amc) * cb + 2.0 * a2 / b2 * cg * cg * cb - (1.0 - apc) * ca * cg);
+    let a0 = (1.0 + amc).powi(2) - 4.0 * a2 / b2 * cg * cg;
+    let mut out = Vec::new();
+    for v in quartic_roots([a4, a3, a2c, a1, a0]) {
+        if v <= 0.0 {
+            continue;
         }
-        if moved < 1e-14 {
-            break;
+        let den = 2.0 * (cg - v * ca);
+        if den.abs() < 1e-12 {
+            continue;
+        }
+        let u = ((-1.0 + amc) * v * v - 2.0 * amc * cb * v + 1.0 + amc) / den;
+        if u <= 0.0 {
+            continue;
+        }
+        let q = 1.0 + v * v - 2.0 * v * cb;
+        if q <= 0.0 {
+            continue;
+        }
+        let s1 = (b2 / q).sqrt();
+        let (s1, s2, s3) = polish([s1, u * s1, v * s1], [a2, b2, c2], [ca, cb, cg]);
+        if s1 <= 0.0 || s2 <= 0.0 || s3 <= 0.0 {
+            continue;
+        }
+        let cam = [bearing[0] * s1, bearing[1] * s2, bearing[2] * s3];
+        // Spurious roots (from squaring) do not reproduce the sides.
+        let side_err = ((cam[1] - cam[2]).norm_squared() - a2).abs() / a2
+            + ((cam[0] - cam[2]).norm_squared() - b2).abs() / b2
+            + ((cam[0] - cam[1]).norm_squared() - c2).abs() / c2;
+        if side_err.is_nan() || side_err >= MAX_SIDE_ERROR {
+            continue;
+        }
+        let Some(pose) = absolute_orientation(model, &cam) else {
+            continue;
+        };
+        if pose.translation.vector.iter().all(|x| x.is_finite())
+            && model.iter().all(|p| (pose * p).z > 0.0)
+        {
+            out.push(pose);
         }
     }
-    z.iter()
-        .filter(|z| z.im > COMPLEX_ROOT_IM * (1.0 + z.re.abs()))
-        .map(|z| z.re)
-        .collect()
-}
-
-/// Seeds for a search that refines them: the exact poses of [`grunert`],
-/// then, for each complex pair of roots of its quartic, the approximate
-/// pose of their real part (no pose puts the three points exactly on the
-/// rays there, but where two solutions have just met and left the real
-/// axis one nearby fits all points best; OpenCV's AP3P returns these too,
-/// its roots being the real parts of all four).
-pub fn grunert_seeds(model: &[Point3<f64>; 3], bearing: &[Vector3<f64>; 3]) -> Vec<Isometry3<f64>> {
-    let Some(quartic) = Quartic::new(model, bearing) else {
-        return Vec::new();
-    };
-    let mut out: Vec<Isometry3<f64>> = quartic_roots(quartic.coefficients)
-        .into_iter()
-        .filter_map(|v| quartic.pose(v, true, model, bearing))
-        .collect();
-    out.extend(
-        complex_pair_real_parts(quartic.coefficients)
-            .into_iter()
-            .filter_map(|v| quartic.pose(v, false, model, bearing)),
-    );
     out
 }
 
@@ -529,45 +418,6 @@ mod tests {
                     .sum();
                 assert!(p.abs() <= 1e-3 * size.max(1.0), "{a:?}: {o} -> {p}");
             }
-        }
-    }
-
-    #[test]
-    fn complex_pairs_give_their_real_parts() {
-        // (x^2 + 1)(x - 1)(x - 2) = x^4 - 3x^3 + 3x^2 - 3x + 2: one pair, at 0.
-        let one = complex_pair_real_parts([1.0, -3.0, 3.0, -3.0, 2.0]);
-        assert_eq!(one.len(), 1, "{one:?}");
-        assert!(one[0].abs() < 1e-9, "{one:?}");
-        // (x^2 - 2x + 5)(x^2 + 4x + 13) = x^4 + 2x^3 + 10x^2 - 6x + 65:
-        // 1 +- 2i and -2 +- 3i.
-        let mut two = complex_pair_real_parts([1.0, 2.0, 10.0, -6.0, 65.0]);
-        two.sort_by(f64::total_cmp);
-        assert_eq!(two.len(), 2, "{two:?}");
-        assert!(
-            (two[0] + 2.0).abs() < 1e-9 && (two[1] - 1.0).abs() < 1e-9,
-            "{two:?}"
-        );
-        // Four real roots: no pair.
-        assert!(complex_pair_real_parts([1.0, -0.5, -7.0, 9.5, -3.0]).is_empty());
-        assert!(complex_pair_real_parts([f64::NAN, 1.0, 0.0, 0.0, 1.0]).is_empty());
-    }
-
-    #[test]
-    fn seeds_hold_the_exact_poses() {
-        let model = [
-            Point3::new(-40.0, -30.0, 0.0),
-            Point3::new(45.0, -20.0, 5.0),
-            Point3::new(10.0, 50.0, -8.0),
-        ];
-        let mut rng = Rng::new(9);
-        for _ in 0..200 {
-            let bearing: [Vector3<f64>; 3] = std::array::from_fn(|_| {
-                Vector3::new(rng.range(-0.3, 0.3), rng.range(-0.3, 0.3), 1.0).normalize()
-            });
-            let exact = grunert(&model, &bearing);
-            let seeds = grunert_seeds(&model, &bearing);
-            assert!(seeds.len() >= exact.len() && seeds.len() <= 4);
-            assert_eq!(&seeds[..exact.len()], &exact[..]);
         }
     }
 
