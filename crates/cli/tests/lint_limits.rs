@@ -219,13 +219,17 @@ fn a_config_no_view_can_check_is_refused() {
         let out = lint(&path, &["--views", "20"]);
         assert_eq!(out.status.code(), Some(1), "{name}: {}", stdout(&out));
         let err = stderr(&out);
+        // The config check refuses a camera inside the part before lint
+        // samples a view; either way no verdict is given.
+        let refused_at_load = err.contains("field `working_range.distance_mm`");
         assert!(
-            err.contains(&path.display().to_string())
-                && err.contains("no usable view")
-                && err.contains(
-                    "none of the 1000 poses drawn from the working range sees all 6 marks"
-                )
-                && err.contains("0 of them see at least 4 marks"),
+            err.contains(&path.display().to_string()) && refused_at_load
+                || err.contains(&path.display().to_string())
+                    && err.contains("no usable view")
+                    && err.contains(
+                        "none of the 1000 poses drawn from the working range sees all 6 marks"
+                    )
+                    && err.contains("0 of them see at least 4 marks"),
             "{name}: {err}"
         );
         let text = stdout(&out);

@@ -38,6 +38,18 @@ pub enum CoreError {
         /// What the contract expects there, and what was found.
         expected: String,
     },
+    /// An output cannot be written where it is asked for: its folder is a
+    /// file, a folder stands where a file goes (or the reverse), the disk
+    /// refuses.
+    #[error("{}: cannot write ({flag}): {reason}", path.display())]
+    Unwritable {
+        /// The output path concerned (as given).
+        path: PathBuf,
+        /// The flag that named it (`--out`, `--annotate`, ...).
+        flag: String,
+        /// Why, in a few words.
+        reason: String,
+    },
     /// An output path would destroy something: an input of the same run, a
     /// file of another kind, a folder the command did not make.
     #[error("{}: {flag}: {rule}", path.display())]

@@ -363,6 +363,14 @@ fn planned(out: &Output) -> impl Iterator<Item = PathBuf> + '_ {
     files.iter().map(|f| resolve(f))
 }
 
+fn unwritable(out: &Output, reason: String) -> CoreError {
+    CoreError::Unwritable {
+        path: out.given.clone(),
+        flag: out.flag.clone(),
+        reason,
+    }
+}
+
 fn refuse(out: &Output, rule: String) -> CoreError {
     refuse_path(&out.given, &out.flag, rule)
 }
@@ -381,7 +389,10 @@ fn check_existing(out: &Output) -> Result<()> {
     match &out.target {
         Target::File(kind) => {
             if path.is_dir() {
-                return Err(refuse(out, "is a folder; a file is expected here".into()));
+                return Err(unwritable(
+                    out,
+                    "it is a folder; a file is expected here".into(),
+                ));
             }
             if path.exists() && !kind.holds(path) {
                 return Err(refuse(
@@ -395,7 +406,10 @@ fn check_existing(out: &Output) -> Result<()> {
         }
         Target::Folder { kind, force } => {
             if path.exists() && !path.is_dir() {
-                return Err(refuse(out, "is a file; a folder is expected here".into()));
+                return Err(unwritable(
+                    out,
+                    "it is a file; a folder is expected here".into(),
+                ));
             }
             if path.is_dir() && !is_empty_dir(path) {
                 if !kind.holds(path) {
@@ -421,7 +435,10 @@ fn check_existing(out: &Output) -> Result<()> {
         }
         Target::Into { files } => {
             if path.exists() && !path.is_dir() {
-                return Err(refuse(out, "is a file; a folder is expected here".into()));
+                return Err(unwritable(
+                    out,
+                    "it is a file; a folder is expected here".into(),
+                ));
             }
             if path.is_dir() && !path.join(ANNOTATIONS_STAMP).is_file() {
                 if files.is_empty() && !is_empty_dir(path) {
@@ -463,13 +480,18 @@ fn probe(out: &Output) -> Result<()> {
         }
     };
     let parent = parent(&out.given);
-    if parent.exists() && !parent.is_dir() {
-        return Err(refuse(
+    if let Some(file) = parent.ancestors().find(|a| a.is_file()) {
+        return Err(unwritable(
             out,
-            format!("cannot be written: {} is not a folder", parent.display()),
+            format!("{} is not a folder", file.display()),
         ));
     }
-    std::fs::create_dir_all(&parent).map_err(io_err(&parent, "cannot create the folder"))?;
+    std::fs::create_dir_all(&parent).map_err(|e| {
+        unwritable(
+            out,
+            format!("cannot create the folder {}: {e}", parent.display()),
+        )
+    })?;
     let where_ = match &out.target {
         Target::Into { files } => {
             let fresh = !out.given.exists() || is_empty_dir(&out.given);
@@ -488,7 +510,7 @@ fn probe(out: &Output) -> Result<()> {
         _ => out.given.clone(),
     };
     let tmp = sibling(&where_, "probe");
-    std::fs::File::create(&tmp).map_err(io_err(&out.given, "cannot write"))?;
+    std::fs::File::create(&tmp).map_err(|e| unwritable(out, e.to_string()))?;
     std::fs::remove_file(&tmp).map_err(io_err(&tmp, "cannot remove"))?;
     Ok(())
 }
