@@ -547,7 +547,7 @@ fn numeric_flags_take_negative_values_and_say_what_they_expect() {
         (
             vec!["lint", "--config", config, "--views", "-5"],
             "--views",
-            "expected a whole number, 0 or more, got `-5`",
+            "expected a whole number of views from 1 to 10000, got `-5`",
         ),
         (
             vec![
