@@ -8,54 +8,12 @@
 //! the message names the file or flag and the rule, and that the inputs
 //! are byte-identical afterwards.
 
+mod common;
+
+use common::{itertag, repo, run, snapshot, stderr};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
-
-fn itertag() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_itertag"))
-}
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn run(cmd: &mut Command) -> Output {
-    let out = cmd.output().expect("run");
-    assert!(out.status.success(), "{}", stderr(&out));
-    out
-}
-
-/// Every file under `dir` with its bytes, to show a run left them alone.
-fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for entry in std::fs::read_dir(&d).expect("list") {
-            let path = entry.expect("entry").path();
-            let meta = std::fs::symlink_metadata(&path).expect("stat");
-            if meta.is_dir() {
-                stack.push(path);
-            } else if meta.is_file() {
-                let bytes = std::fs::read(&path).expect("read");
-                out.push((path, bytes));
-            } else {
-                out.push((
-                    path.clone(),
-                    std::fs::read_link(&path)
-                        .map_or_else(|_| Vec::new(), |t| t.display().to_string().into_bytes()),
-                ));
-            }
-        }
-    }
-    out.sort();
-    out
-}
 
 /// Copies a folder and its sub-folders.
 fn copy_folder(from: &Path, to: &Path) {

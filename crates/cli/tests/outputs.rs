@@ -4,29 +4,13 @@
 //! byte-identical afterwards. Plus the races and leftovers of folder
 //! outputs: two runs onto one `--out`, and a killed run's hidden folder.
 
+mod common;
+
+use common::{itertag, repo, run, snapshot, stderr};
 use std::collections::BTreeMap;
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::sync::OnceLock;
-
-fn itertag() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_itertag"))
-}
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn run(cmd: &mut Command) -> Output {
-    let out = cmd.output().expect("run");
-    assert!(out.status.success(), "{}", stderr(&out));
-    out
-}
 
 /// The inputs every run below reads: a config, a camera file, a rendered
 /// dataset, a bundle, a filter and an identifier.
@@ -87,23 +71,6 @@ fn world() -> &'static World {
             identifier,
         }
     })
-}
-
-/// Every file under `dir` with its bytes.
-fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut files = BTreeMap::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for entry in std::fs::read_dir(&d).expect("ls") {
-            let path = entry.expect("entry").path();
-            if path.is_dir() {
-                stack.push(path);
-            } else {
-                files.insert(path.clone(), std::fs::read(&path).expect("read"));
-            }
-        }
-    }
-    files
 }
 
 /// The places an output could destroy an input `path`: the path itself,
