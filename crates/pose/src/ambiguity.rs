@@ -10,8 +10,14 @@
 //! P3P poses ([`crate::native_p3p::grunert`]); under each, every other
 //! observed point takes the nearest still-unused marker that faces the
 //! camera; assignments that come close are refined with
-//! Levenberg-Marquardt on all points. Mirrored and rotated poses are
-//! covered because P3P returns them all. A margin below the detection
+//! Levenberg-Marquardt on all points; an alternative counts when its
+//! refined pose explains every point within `REFINE_FACTOR` tolerances.
+//! Mirrored and rotated poses are covered because P3P returns them all.
+//! Within the working range, a mark can come no nearer the camera than
+//! the range's nearest distance minus the part's extent: an ordered
+//! triple of marks with a side too short to span the angle between its
+//! points' rays at that distance is skipped without its P3P solve (for
+//! twenty marks, most triples; the result is the same). A margin below the detection
 //! noise (a pixel or two) means the points do not say which mark is which:
 //! the layout is ambiguous there.
 //!
@@ -35,6 +41,7 @@ use nalgebra::{Isometry3, Point2, Point3, Vector3};
 use serde::Serialize;
 
 use itertag_core::dataset::expected_visible_markers;
+use itertag_core::sampling::RANGE_SLACK_DISTANCE;
 use itertag_core::{Constellation, Rng};
 
 use crate::native_p3p::grunert;
@@ -49,10 +56,13 @@ const REFINE_FACTOR: f64 = 8.0;
 /// those seeing every mark are kept).
 const DRAWS_PER_VIEW: usize = 50;
 
-/// The most P3P solves [`LintPlan::new`] accepts: about 4 us each with
-/// their poses' projections (release build, development machine), so
-/// about four CPU minutes. Twenty marks over the default 100 views need
-/// about 7 million (about 28 s on one core).
+/// The most P3P solves [`LintPlan::new`] accepts, counting every ordered
+/// triple of every search: about 4 us each with their poses' projections
+/// (release build, development machine), so about four CPU minutes when
+/// none is skipped (`within_working_range` false). Within the working
+/// range most are skipped before solving: twenty marks over the default
+/// 100 views plan about 7 million and take about 4.5 s on one core (26 s
+/// over any pose).
 pub const MAX_LINT_SOLVES: u64 = 60_000_000;
 
 /// The most marks [`LintPlan::new`] accepts: a search costs
@@ -146,6 +156,12 @@ type Alternative = Option<(f64, Vec<usize>)>;
 struct Search<'a> {
     constellation: &'a Constellation,
     models: Vec<Point3<f64>>,
+    /// Distances between the marks, mm, `n * n`.
+    sides: Vec<f64>,
+    /// Nearest any mark comes to the camera under a pose the (widened)
+    /// working range admits, mm: the range's nearest distance minus the
+    /// farthest mark from the part's origin (0 without the range).
+    nearest_mm: f64,
     tolerance_px: f64,
     within_working_range: bool,
     options: PoseOptions,
@@ -157,13 +173,27 @@ impl<'a> Search<'a> {
         tolerance_px: f64,
         within_working_range: bool,
     ) -> Self {
+        let models: Vec<Point3<f64>> = constellation
+            .markers
+            .iter()
+            .map(|m| m.position_mm)
+            .collect();
+        let sides = models
+            .iter()
+            .flat_map(|a| models.iter().map(move |b| (a - b).norm()))
+            .collect();
+        let farthest = models.iter().map(|p| p.coords.norm()).fold(0.0, f64::max);
+        let nearest_mm = if within_working_range {
+            (constellation.working_range.distance_mm[0] * RANGE_SLACK_DISTANCE[0] - farthest)
+                .max(0.0)
+        } else {
+            0.0
+        };
         Search {
             constellation,
-            models: constellation
-                .markers
-                .iter()
-                .map(|m| m.position_mm)
-                .collect(),
+            models,
+            sides,
+            nearest_mm,
             tolerance_px,
             within_working_range,
             options: PoseOptions {
@@ -187,6 +217,8 @@ impl<'a> Search<'a> {
         let n = self.models.len();
         let coarse = REFINE_FACTOR * self.tolerance_px;
         let rays: [Vector3<f64>; 3] = triple.map(|i| c.camera.ray(&shared[i].pixel));
+        let [s01, s02, s12] = self.shortest_sides(shared, triple, &rays);
+        let side = |a: usize, b: usize| self.sides[a * n + b];
         let others: Vec<usize> = (0..shared.len()).filter(|i| !triple.contains(i)).collect();
         let max_left_out = cases.iter().map(|c| c.left_out.len()).max().unwrap_or(0);
         let mut best: Vec<Alternative> = vec![None; cases.len()];
@@ -195,11 +227,11 @@ impl<'a> Search<'a> {
         let mut far: Vec<usize> = Vec::with_capacity(max_left_out + 1);
         for a in 0..n {
             for b in 0..n {
-                if a == b {
+                if a == b || side(a, b) < s01 {
                     continue;
                 }
                 for m3 in 0..n {
-                    if m3 == a || m3 == b {
+                    if m3 == a || m3 == b || side(a, m3) < s02 || side(b, m3) < s12 {
                         continue;
                     }
                     let marks = [a, b, m3];
@@ -240,6 +272,55 @@ impl<'a> Search<'a> {
             }
         }
         best
+    }
+
+    /// The shortest each side of the widest triple's marks can be, mm,
+    /// in an alternative that counts (pairs 0-1, 0-2, 1-2): its refined
+    /// pose is admitted, so every mark is at least `nearest_mm` from the
+    /// camera, and it explains each point within `REFINE_FACTOR` times the
+    /// tolerance, so each mark lies within `spread[i]` (radians) of the
+    /// point's ray. Two points at least `d` away, seen `phi` apart, are at
+    /// least `2 d sin(phi / 2)` apart: an ordered triple of marks with a
+    /// shorter side cannot be the start of an alternative, and its P3P
+    /// solve is skipped (for twenty marks, most of them).
+    fn shortest_sides(
+        &self,
+        shared: &[Correspondence],
+        triple: [usize; 3],
+        rays: &[Vector3<f64>; 3],
+    ) -> [f64; 3] {
+        if self.nearest_mm <= 0.0 {
+            return [0.0; 3];
+        }
+        let cam = &self.constellation.camera;
+        let coarse = REFINE_FACTOR * self.tolerance_px;
+        // The widest angle between a point's ray and the ray of a pixel
+        // `coarse` away, over 16 directions, widened by a tenth for the
+        // directions between them (the distortion map is smooth).
+        let spread: [f64; 3] = std::array::from_fn(|k| {
+            let p = shared[triple[k]].pixel;
+            let widest = (0..16)
+                .map(|d| {
+                    let phi = f64::from(d) * std::f64::consts::PI / 8.0;
+                    let q = Point2::new(p.x + coarse * phi.cos(), p.y + coarse * phi.sin());
+                    rays[k].angle(&cam.ray(&q))
+                })
+                .fold(0.0, f64::max);
+            if widest.is_finite() {
+                1.1 * widest
+            } else {
+                f64::INFINITY
+            }
+        });
+        let side = |i: usize, j: usize| {
+            let phi = rays[i].angle(&rays[j]) - spread[i] - spread[j];
+            if phi > 0.0 {
+                2.0 * self.nearest_mm * (0.5 * phi).sin()
+            } else {
+                0.0
+            }
+        };
+        [side(0, 1), side(0, 2), side(1, 2)]
     }
 
     /// Completes the assignment of `case` under `pose` (its widest triple
@@ -303,7 +384,9 @@ impl<'a> Search<'a> {
             return;
         }
         let r = est.residuals_px.iter().copied().fold(0.0, f64::max);
-        if best.as_ref().is_none_or(|b| r < b.0) {
+        // An alternative counts when it explains every point within the
+        // coarse reach (what `shortest_sides` assumes).
+        if r <= coarse && best.as_ref().is_none_or(|b| r < b.0) {
             *best = Some((r, assignment));
         }
     }
@@ -332,9 +415,10 @@ fn project_facing(
 
 /// The best alternative to the true assignment of `observed` (at least 4
 /// points): its largest residual in pixels, and the alternative itself
-/// (marker index per observed point). `None` when no other assignment
-/// gives a physical pose within `REFINE_FACTOR * tolerance_px` (margin
-/// effectively infinite).
+/// (marker index per observed point). `None` when no other assignment,
+/// under a physical pose (admitted by the working range when
+/// `within_working_range`), explains every point within
+/// `REFINE_FACTOR * tolerance_px` (margin effectively infinite).
 pub fn margin(
     constellation: &Constellation,
     observed: &[Correspondence],
@@ -843,7 +927,7 @@ mod tests {
                             continue;
                         }
                         let r = est.residuals_px.iter().copied().fold(0.0, f64::max);
-                        if best.as_ref().is_none_or(|b| r < b.0) {
+                        if r <= coarse && best.as_ref().is_none_or(|b| r < b.0) {
                             best = Some((r, assignment));
                         }
                     }
@@ -985,6 +1069,45 @@ mod tests {
         }
         let near = assert_agrees(&layout(&ring, None, [-180.0, 180.0]), 2, 1.0, true);
         assert!(near > 0, "the ring's quarter turns are found");
+    }
+
+    #[test]
+    fn skipping_short_triples_loses_no_alternative_at_the_nearest_distance() {
+        // The rectangle without its two inner marks is explained exactly
+        // by its half turn, at the same distance as the truth. With
+        // every view at the nearest distance and a tight tolerance, the
+        // skipped triples' bound is within about a quarter of the true
+        // sides: a bound that is much too strict skips the half turn.
+        let rectangle = [
+            [-60.0, -30.0, 0.0],
+            [60.0, -30.0, 0.0],
+            [60.0, 30.0, 0.0],
+            [-60.0, 30.0, 0.0],
+            [0.0, 45.0, 0.0],
+            [25.0, 10.0, 0.0],
+        ];
+        let mut c = layout(&rectangle, None, [-180.0, 180.0]);
+        c.working_range.distance_mm = [1500.0, 1530.0];
+        let search = Search::new(&c, 0.25, true);
+        assert!(search.nearest_mm > 1000.0, "{}", search.nearest_mm);
+        assert_agrees(&c, 3, 0.25, true);
+        let options = LintOptions {
+            views: 4,
+            tolerance_px: 0.25,
+            within_working_range: true,
+            seed: 5,
+        };
+        let plan = LintPlan::unlimited(&c, &options);
+        let margins = plan.margins(&|| {});
+        let inner_missing = plan
+            .sets
+            .iter()
+            .position(|s| s == &[4, 5])
+            .expect("the set without marks 5 and 6");
+        for v in 0..plan.views() {
+            let m = margins[inner_missing * plan.views() + v];
+            assert!(m < 0.25, "view {v}: the half turn's margin {m}");
+        }
     }
 
     #[test]

@@ -68,37 +68,99 @@ fn bracketed_root(c: &[f64], mut lo: f64, mut hi: f64, p_lo: f64) -> f64 {
     x
 }
 
+/// At most `N` values held inline, without allocating: the roots and
+/// the poses of one P3P solve (the search runs millions of them). Reads as
+/// a slice; iterates by value.
+#[derive(Clone, Copy, Debug)]
+pub struct Few<T: Copy, const N: usize> {
+    items: [T; N],
+    len: usize,
+}
+
+impl<T: Copy, const N: usize> Few<T, N> {
+    /// An empty list (`fill` only initialises the unused slots).
+    fn new(fill: T) -> Self {
+        Few {
+            items: [fill; N],
+            len: 0,
+        }
+    }
+
+    /// Appends `value`. The capacity is sized so that it is never
+    /// exceeded; a value past it would be dropped.
+    fn push(&mut self, value: T) {
+        debug_assert!(self.len < N, "Few: capacity {N} exceeded");
+        if self.len < N {
+            self.items[self.len] = value;
+            self.len += 1;
+        }
+    }
+}
+
+impl<T: Copy, const N: usize> std::ops::Deref for Few<T, N> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
+        &self.items[..self.len]
+    }
+}
+
+impl<T: Copy, const N: usize> IntoIterator for Few<T, N> {
+    type Item = T;
+    type IntoIter = std::iter::Take<std::array::IntoIter<T, N>>;
+    fn into_iter(self) -> Self::IntoIter {
+        self.items.into_iter().take(self.len)
+    }
+}
+
+impl<'a, T: Copy, const N: usize> IntoIterator for &'a Few<T, N> {
+    type Item = &'a T;
+    type IntoIter = std::slice::Iter<'a, T>;
+    fn into_iter(self) -> Self::IntoIter {
+        self.iter()
+    }
+}
+
+/// Real roots of a polynomial of degree at most 4: at most two per
+/// bracket (a touching critical point and a sign change), four brackets.
+type Roots = Few<f64, 8>;
+
+/// The poses of one P3P solve: one per root, at most.
+pub type Poses = Few<Isometry3<f64>, 8>;
+
 /// Sorted real roots of the polynomial `c` (highest degree first, leading
 /// coefficient nonzero, degree at most 4), near-double roots included
 /// ([`NEAR_DOUBLE_IM`]): the roots are bracketed between the derivative's
 /// real roots (found the same way) and Cauchy's bound, then refined.
-fn real_roots(c: &[f64]) -> Vec<f64> {
+fn real_roots(c: &[f64]) -> Roots {
+    let mut roots = Roots::new(0.0);
     let degree = c.len() - 1;
     match degree {
-        0 => return Vec::new(),
-        1 => return vec![-c[1] / c[0]],
+        0 => return roots,
+        1 => {
+            roots.push(-c[1] / c[0]);
+            return roots;
+        }
         _ => {}
     }
-    let derivative: Vec<f64> = c[..degree]
-        .iter()
-        .enumerate()
-        .map(|(i, k)| k * (degree - i) as f64)
-        .collect();
-    let second: Vec<f64> = derivative[..degree - 1]
-        .iter()
-        .enumerate()
-        .map(|(i, k)| k * (degree - 1 - i) as f64)
-        .collect();
+    let mut derivative = [0.0; 4];
+    for (i, k) in c[..degree].iter().enumerate() {
+        derivative[i] = k * (degree - i) as f64;
+    }
+    let mut second = [0.0; 3];
+    for (i, k) in derivative[..degree - 1].iter().enumerate() {
+        second[i] = k * (degree - 1 - i) as f64;
+    }
+    let (derivative, second) = (&derivative[..degree], &second[..degree - 1]);
     let bound = 1.0 + c[1..].iter().fold(0.0f64, |m, k| m.max((k / c[0]).abs()));
-    let mut points = vec![-bound];
-    points.extend(
-        real_roots(&derivative)
-            .into_iter()
-            .filter(|x| x.abs() < bound),
-    );
+    let mut points = Few::<f64, 10>::new(0.0);
+    points.push(-bound);
+    for x in real_roots(derivative) {
+        if x.abs() < bound {
+            points.push(x);
+        }
+    }
     points.push(bound);
-    let mut roots: Vec<f64> = Vec::new();
-    let push = |roots: &mut Vec<f64>, x: f64| {
+    let push = |roots: &mut Roots, x: f64| {
         if roots
             .last()
             .is_none_or(|&r| (x - r).abs() > 1e-12 * (1.0 + x.abs()))
@@ -112,7 +174,7 @@ fn real_roots(c: &[f64]) -> Vec<f64> {
         let (p_hi, _) = eval(c, hi);
         // A critical point on or near the axis (not the outer bounds).
         if i > 0 {
-            let (curv, _) = eval(&second, lo);
+            let (curv, _) = eval(second, lo);
             let touching = p_lo == 0.0
                 || (curv != 0.0
                     && (2.0 * p_lo / curv) >= 0.0
@@ -132,21 +194,24 @@ fn real_roots(c: &[f64]) -> Vec<f64> {
 /// bracketed by the derivative's roots, Newton with bisection; about 10x
 /// faster than the companion matrix's eigenvalues this replaced). Lower
 /// degrees when leading coefficients vanish.
-fn quartic_roots(a: [f64; 5]) -> Vec<f64> {
+fn quartic_roots(a: [f64; 5]) -> Roots {
+    let mut out = Roots::new(0.0);
     if a.iter().any(|v| !v.is_finite()) {
-        return Vec::new();
+        return out;
     }
     let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     if scale == 0.0 || !scale.is_finite() {
-        return Vec::new();
+        return out;
     }
-    let c: Vec<f64> = a.iter().map(|v| v / scale).collect();
+    let c: [f64; 5] = a.map(|v| v / scale);
     // Drop vanishing leading coefficients.
     let first = c.iter().position(|v| v.abs() > 1e-12).unwrap_or(4);
-    real_roots(&c[first..])
-        .into_iter()
-        .filter(|x| x.is_finite())
-        .collect()
+    for x in real_roots(&c[first..]) {
+        if x.is_finite() {
+            out.push(x);
+        }
+    }
+    out
 }
 
 /// Gauss-Newton on the three law-of-cosines equations in the ray
@@ -213,12 +278,13 @@ fn absolute_orientation(
 
 /// The poses (up to 4) putting `model[i]` on the ray `bearing[i]` (unit
 /// vectors, camera frame), every point in front of the camera.
-pub fn grunert(model: &[Point3<f64>; 3], bearing: &[Vector3<f64>; 3]) -> Vec<Isometry3<f64>> {
+pub fn grunert(model: &[Point3<f64>; 3], bearing: &[Vector3<f64>; 3]) -> Poses {
+    let mut out = Poses::new(Isometry3::identity());
     let a2 = (model[1] - model[2]).norm_squared();
     let b2 = (model[0] - model[2]).norm_squared();
     let c2 = (model[0] - model[1]).norm_squared();
     if a2 < 1e-18 || b2 < 1e-18 || c2 < 1e-18 {
-        return Vec::new();
+        return out;
     }
     let cos_alpha = bearing[1].dot(&bearing[2]);
     let cos_beta = bearing[0].dot(&bearing[2]);
@@ -236,7 +302,6 @@ pub fn grunert(model: &[Point3<f64>; 3], bearing: &[Vector3<f64>; 3]) -> Vec<Iso
             + 2.0 * bma * cg * cg);
     let a1 = 4.0 * (-amc * (1.0 + amc) * cb + 2.0 * a2 / b2 * cg * cg * cb - (1.0 - apc) * ca * cg);
     let a0 = (1.0 + amc).powi(2) - 4.0 * a2 / b2 * cg * cg;
-    let mut out = Vec::new();
     for v in quartic_roots([a4, a3, a2c, a1, a0]) {
         if v <= 0.0 {
             continue;
@@ -425,7 +490,7 @@ mod tests {
     fn quartic_roots_of_known_polynomial() {
         // (x - 1)(x - 2)(x + 3)(x^2 + 1) is quintic; use (x-1)(x-2)(x+3)(x-0.5).
         let roots = quartic_roots([1.0, -0.5, -7.0, 9.5, -3.0]);
-        let mut r = roots.clone();
+        let mut r = roots.to_vec();
         r.sort_by(f64::total_cmp);
         let want = [-3.0, 0.5, 1.0, 2.0];
         assert_eq!(r.len(), 4, "{roots:?}");
