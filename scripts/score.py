@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """An independent scorer, written from the data contract alone
-(/work/shared/spec/formats.md: "Dataset", "Detection result" and the
-binding "Scoring" section), not from the Rust code, so that the numbers
+(the project's binding data contract, described for users in
+docs/formats.md: "Dataset", "Detection result" and "Scoring"), not from the Rust code, so that the numbers
 `itertag evaluate` reports can be checked by a second implementation.
 
 Reads a dataset's labels.json (and the constellation config it names) and
