@@ -14,6 +14,7 @@
 mod bundle;
 mod camera;
 mod candidates;
+mod degrade;
 mod detect;
 mod evaluate;
 mod identify;
@@ -36,7 +37,7 @@ const EXIT_USAGE: i32 = 2;
 
 /// The commands of the main workflow, in the order a new part goes through them.
 const MAIN_WORKFLOW: &[&str] = &[
-    "camera", "lint", "synth", "label", "train", "detect", "track", "evaluate",
+    "camera", "lint", "synth", "degrade", "label", "train", "detect", "track", "evaluate",
 ];
 
 /// The commands that measure one stage alone (the paper's Tables II and III).
@@ -111,6 +112,7 @@ enum Command {
     Camera(camera::CameraArgs),
     Lint(identify::LintArgs),
     Synth(synth::SynthArgs),
+    Degrade(degrade::DegradeArgs),
     Label(label::LabelArgs),
     Train(detect::TrainArgs),
     Detect(detect::DetectArgs),
@@ -263,6 +265,7 @@ fn main() {
     let result = match cli.command {
         Command::Camera(args) => camera::run(&args),
         Command::Synth(args) => synth::run(&args),
+        Command::Degrade(args) => degrade::run(&args),
         Command::Candidates(args) => candidates::run(&args),
         Command::CandidateReport(args) => candidates::run_report(&args),
         Command::TrainFilter(args) => candidates::run_train_filter(&args),

@@ -5,7 +5,10 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use itertag_synth::{DatasetRequest, Impostor, SceneOptions, write_dataset, write_sequence};
+use itertag_chain::Chain;
+use itertag_synth::{
+    DatasetRequest, Impostor, SceneOptions, write_dataset, write_dataset_finished, write_sequence,
+};
 
 /// Render a labelled synthetic dataset (itertag-dataset/1) of a constellation.
 ///
@@ -80,6 +83,12 @@ pub(crate) struct SynthArgs {
     /// Spots per image with --impostor spots.
     #[arg(long, default_value_t = 40, value_name = "N")]
     spots: usize,
+    /// Degrade every rendered image by this camera chain (after the renderer's own defocus
+    /// and noise), e.g. gain=0.6,noise=3,interlace=1,jpeg=40; each image gets its own noise
+    /// and speckles from --seed. Keys: see `itertag degrade --help` or docs/camera-chain.md.
+    /// Without it the images are the renderer's.
+    #[arg(long, value_name = "SPEC", value_parser = crate::degrade::parse_chain)]
+    chain: Option<Chain>,
     /// Worker threads (0 = all cores). The output does not depend on it.
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -153,10 +162,17 @@ pub(crate) fn run(args: &SynthArgs) -> Result<()> {
     );
     bar.set_message(format!("rendering {}", args.out.display()));
     let started = std::time::Instant::now();
-    let result = if args.trajectory {
-        write_sequence(&request, &|| bar.inc(1))
-    } else {
-        write_dataset(&request, &|| bar.inc(1))
+    let result = match &args.chain {
+        Some(chain) => {
+            let finish = |index: usize, image: itertag_core::GrayImage| {
+                chain
+                    .apply(&image, crate::degrade::image_seed(args.seed, index))
+                    .map_err(|e| format!("--chain: {e}"))
+            };
+            write_dataset_finished(&request, args.trajectory, &finish, &|| bar.inc(1))
+        }
+        None if args.trajectory => write_sequence(&request, &|| bar.inc(1)),
+        None => write_dataset(&request, &|| bar.inc(1)),
     };
     bar.finish_and_clear();
     result?;

@@ -41,6 +41,14 @@ pub enum SynthError {
         #[source]
         source: std::io::Error,
     },
+    /// The change asked for every image (a camera chain) failed.
+    #[error("{}: {message}", path.display())]
+    Finish {
+        /// The image concerned.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
     /// OpenCV failed to encode an image.
     #[error("encoding {}: {source}", path.display())]
     Encode {

@@ -52,7 +52,7 @@ pub use trajectory::{
     CRUISE_SPEED_PX, DEFOCUS_KNOT_FRAMES, FAST_SHARE, FAST_SPEED_PX, MAX_MARK_MOTION_PX_PER_FRAME,
     SPEED_KNOT_FRAMES,
 };
-pub use writer::{DatasetRequest, write_dataset, write_sequence};
+pub use writer::{DatasetRequest, Finish, write_dataset, write_dataset_finished, write_sequence};
 
 use itertag_core::{Constellation, MarkerLabel, Rng};
 use std::sync::Arc;

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use itertag_core::dataset::{LABELS_FILE, labels_json};
 use itertag_core::io::write_json_atomic;
 use itertag_core::outputs::FolderKind;
-use itertag_core::{Constellation, ImageLabel, MarkerLabel, Split};
+use itertag_core::{Constellation, GrayImage, ImageLabel, MarkerLabel, Split};
 
 use crate::error::{Result, SynthError};
 use crate::impostor::{self, Impostor};
@@ -131,7 +131,36 @@ fn image_file(index: usize) -> String {
 /// `out` only when complete, so an interrupted run never leaves a folder
 /// that looks like a dataset. `progress` is called once per finished image.
 pub fn write_dataset(request: &DatasetRequest, progress: &(dyn Fn() + Sync)) -> Result<()> {
-    write(request, Layout::PoseGroups, progress)
+    write(request, Layout::PoseGroups, &unchanged, progress)
+}
+
+/// A change made to every rendered image before it is encoded (a camera
+/// chain, say): called with the image's 0-based index and its pixels,
+/// returns the pixels to write (of the same size) or why not. It must be a
+/// function of its arguments for the dataset to stay reproducible.
+pub type Finish<'a> =
+    &'a (dyn Fn(usize, GrayImage) -> std::result::Result<GrayImage, String> + Sync);
+
+/// The [`Finish`] that changes nothing.
+fn unchanged(_: usize, image: GrayImage) -> std::result::Result<GrayImage, String> {
+    Ok(image)
+}
+
+/// Like [`write_dataset`] (or [`write_sequence`] when `sequence`), with
+/// `finish` applied to every image before it is written; the labels are
+/// those of the rendered images.
+pub fn write_dataset_finished(
+    request: &DatasetRequest,
+    sequence: bool,
+    finish: Finish<'_>,
+    progress: &(dyn Fn() + Sync),
+) -> Result<()> {
+    let layout = if sequence {
+        Layout::Sequence
+    } else {
+        Layout::PoseGroups
+    };
+    write(request, layout, finish, progress)
 }
 
 /// Like [`write_dataset`], but the images are the consecutive frames of one
@@ -139,10 +168,15 @@ pub fn write_dataset(request: &DatasetRequest, progress: &(dyn Fn() + Sync)) -> 
 /// moving smoothly. Each frame is its own `pose_group` (its 0-based index);
 /// the first `train` frames form the `train` split. `repeats` must be 1.
 pub fn write_sequence(request: &DatasetRequest, progress: &(dyn Fn() + Sync)) -> Result<()> {
-    write(request, Layout::Sequence, progress)
+    write(request, Layout::Sequence, &unchanged, progress)
 }
 
-fn write(request: &DatasetRequest, layout: Layout, progress: &(dyn Fn() + Sync)) -> Result<()> {
+fn write(
+    request: &DatasetRequest,
+    layout: Layout,
+    finish: Finish<'_>,
+    progress: &(dyn Fn() + Sync),
+) -> Result<()> {
     request.validate(layout)?;
     let constellation = Constellation::load(&request.config_path)?;
     crate::check_renderable(&constellation, &request.config_path)?;
@@ -168,6 +202,7 @@ fn write(request: &DatasetRequest, layout: Layout, progress: &(dyn Fn() + Sync))
         &constellation,
         &config_bytes,
         &partial,
+        finish,
         progress,
     )
     .and_then(|()| {
@@ -186,6 +221,7 @@ fn render_into(
     constellation: &Constellation,
     config_bytes: &[u8],
     dir: &Path,
+    finish: Finish<'_>,
     progress: &(dyn Fn() + Sync),
 ) -> Result<()> {
     let images_dir = dir.join("images");
@@ -213,7 +249,7 @@ fn render_into(
                     if i >= request.images || failed.load(Ordering::Relaxed) {
                         break;
                     }
-                    match render_one(&renderer, sequence.as_ref(), request, dir, i) {
+                    match render_one(&renderer, sequence.as_ref(), request, dir, finish, i) {
                         Ok(label) => {
                             if let Ok(mut l) = labels.lock() {
                                 l[i] = Some(label);
@@ -296,10 +332,11 @@ fn render_one(
     sequence: Option<&Sequence>,
     request: &DatasetRequest,
     dir: &Path,
+    finish: Finish<'_>,
     index: usize,
 ) -> Result<ImageLabel> {
     let group = index / request.repeats;
-    let (image, pose_group) = match sequence {
+    let (mut image, pose_group) = match sequence {
         Some(sequence) => (
             renderer
                 .render_frame(sequence, index)
@@ -323,6 +360,28 @@ fn render_one(
     let shows_part = request.impostor.is_none_or(Impostor::shows_part);
     let file = image_file(index);
     let path = dir.join(&file);
+    let (width, height) = (image.width, image.height);
+    let rendered = GrayImage::new(width, height, std::mem::take(&mut image.pixels)).ok_or_else(
+        || SynthError::Finish {
+            path: path.clone(),
+            message: "the renderer gave a wrong number of pixels".into(),
+        },
+    )?;
+    let finished = finish(index, rendered).map_err(|message| SynthError::Finish {
+        path: path.clone(),
+        message,
+    })?;
+    if (finished.width(), finished.height()) != (width, height) {
+        return Err(SynthError::Finish {
+            path,
+            message: format!(
+                "expected the rendered size {width}x{height}, got {}x{}",
+                finished.width(),
+                finished.height()
+            ),
+        });
+    }
+    image.pixels = finished.pixels().to_vec();
     let png = Renderer::encode_png(&image).map_err(|source| SynthError::Encode {
         path: path.clone(),
         source,

@@ -1,0 +1,297 @@
+//! `itertag degrade`: a copy of a dataset or of images, as a real camera
+//! chain would have delivered them (see [`itertag_chain`]).
+
+use std::collections::BTreeMap;
+use std::path::{Component, Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use itertag_chain::{Chain, encode_image};
+use itertag_core::outputs::publish_folder;
+use itertag_core::{Dataset, GrayImage, Rng};
+
+use crate::output::{FolderKind, Plan};
+use crate::usage_error;
+
+/// Salt of the per-image chain seeds, so that they differ from the other
+/// uses of the same `--seed` (synth's poses and noise).
+const CHAIN_SEED_SALT: u64 = 0xc4a1_7de6_7ade_5eed;
+
+/// The seed of the chain applied to image `index` (0-based) of a run with
+/// `seed`: every image gets its own noise and speckles, the same in every
+/// run.
+pub(crate) fn image_seed(seed: u64, index: usize) -> u64 {
+    Rng::for_stream(seed ^ CHAIN_SEED_SALT, index as u64).next_u64()
+}
+
+/// Reads `--chain SPEC` (a usage error naming the key, exit code 2).
+pub(crate) fn parse_chain(text: &str) -> std::result::Result<Chain, String> {
+    Chain::parse(text).map_err(|e| e.to_string())
+}
+
+/// The help's list of the spec keys, one a line.
+pub(crate) fn chain_keys_help() -> String {
+    let width = itertag_chain::spec::KEYS
+        .iter()
+        .map(|(k, _)| k.len())
+        .max()
+        .unwrap_or(0);
+    itertag_chain::spec::KEYS
+        .iter()
+        .map(|(key, meaning)| format!("  {key:width$}  {meaning}\n"))
+        .collect()
+}
+
+fn after_help() -> String {
+    format!(
+        "Example:\n  itertag degrade --dataset tests/fixtures/four_dots_video --out datasets/four_dots_degraded \\\n      \
+         --chain defocus=1.5,gain=0.45,offset=5,noise=3,hot=2e-4,speckle=1e-4,interlace=1.5,jpeg=35\n  \
+         itertag degrade tests/fixtures/four_dots_video/frames --out degraded_frames --chain noise=4,jpeg=30\n\n\
+         The chain SPEC is key=value items separated by commas (no spaces), applied in this order \
+         (optics, sensor, analogue link, recorder); a key left out has no effect:\n{}\n\
+         The sensor clips to 0..255 after the speckles. With --dataset the copy has the same \
+         labels.json and other files, and every image listed in labels.json is degraded under \
+         its own name (PNG stays PNG; a JPEG is written again at quality 95); an image that \
+         cannot be read fails the run (the copy would be incomplete). With image arguments each \
+         image is written to DIR under its name relative to the argument; an image that cannot \
+         be read is reported and skipped. Image k (0-based, in labels.json or argument order) \
+         gets noise and speckles of its own, from --seed and k. See docs/camera-chain.md.",
+        chain_keys_help()
+    )
+}
+
+/// Write a copy of a dataset (or of images) degraded by a camera chain.
+///
+/// The chain models a radiation-tolerant camera chain: defocus, gain and
+/// offset, sensor noise, hot pixels and radiation speckles, interlace,
+/// a low-resolution link and JPEG recording. The same input, chain and
+/// seed always give the same bytes.
+#[derive(Args)]
+#[command(after_help = after_help())]
+pub(crate) struct DegradeArgs {
+    /// Dataset folder (itertag-dataset/1) to copy with its images degraded.
+    #[arg(long, value_name = "DIR", conflicts_with = "images")]
+    dataset: Option<PathBuf>,
+    /// Image files or folders (searched with their sub-folders) to degrade
+    /// instead of a dataset.
+    #[arg(value_name = "IMAGES")]
+    images: Vec<PathBuf>,
+    /// Output folder: with --dataset a new dataset (new or empty; an
+    /// earlier dataset is replaced only with --force, a folder of other
+    /// files never); with images a folder the degraded images are written
+    /// into.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// The camera chain, e.g. gain=0.45,noise=3,jpeg=35 (keys below).
+    #[arg(long, value_name = "SPEC", value_parser = parse_chain)]
+    chain: Chain,
+    /// Seed of the random effects (noise, speckles); each image gets its
+    /// own seed from it.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Replace an earlier dataset at --out (only once the new one is
+    /// complete).
+    #[arg(long)]
+    force: bool,
+}
+
+pub(crate) fn run(args: &DegradeArgs) -> Result<()> {
+    match &args.dataset {
+        Some(dataset) => run_dataset(args, dataset),
+        None if args.images.is_empty() => usage_error!(
+            "nothing to degrade: give --dataset DIR or image files or folders (IMAGES)"
+        ),
+        None => run_images(args),
+    }
+}
+
+/// The image's degraded copy, encoded in the format of its file name.
+fn degrade_file(chain: &Chain, path: &Path, seed: u64) -> Result<Vec<u8>> {
+    let image: GrayImage = itertag_candidates::read_image(path)?;
+    let degraded = chain
+        .apply(&image, seed)
+        .with_context(|| format!("{}: degrading", path.display()))?;
+    let extension = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+    encode_image(&degraded, extension).with_context(|| format!("{}", path.display()))
+}
+
+/// `file` (a labels.json entry) as a path inside the dataset, or why not.
+fn inside_dataset(file: &str) -> Option<PathBuf> {
+    let path = Path::new(file);
+    path.components()
+        .all(|c| matches!(c, Component::Normal(_)))
+        .then(|| path.to_path_buf())
+}
+
+/// Copies every file under `from` to `to` except `skip` (paths relative
+/// to `from`) and hidden names (leftovers, stamps).
+fn copy_tree(from: &Path, to: &Path, relative: &Path, skip: &BTreeMap<PathBuf, usize>) -> Result<()> {
+    let dir = from.join(relative);
+    let entries =
+        std::fs::read_dir(&dir).with_context(|| format!("{}: cannot list folder", dir.display()))?;
+    std::fs::create_dir_all(to.join(relative))
+        .with_context(|| format!("{}: cannot create folder", to.join(relative).display()))?;
+    for entry in entries {
+        let entry = entry.with_context(|| format!("{}: cannot list folder", dir.display()))?;
+        let name = entry.file_name();
+        if name.to_string_lossy().starts_with('.') {
+            continue;
+        }
+        let rel = relative.join(&name);
+        let path = from.join(&rel);
+        if path.is_dir() {
+            copy_tree(from, to, &rel, skip)?;
+        } else if !skip.contains_key(&rel) {
+            std::fs::copy(&path, to.join(&rel)).with_context(|| {
+                format!("{}: cannot copy to {}", path.display(), to.join(&rel).display())
+            })?;
+        }
+    }
+    Ok(())
+}
+
+fn run_dataset(args: &DegradeArgs, dir: &Path) -> Result<()> {
+    let dataset = Dataset::load(dir)?;
+    let mut plan = Plan::new();
+    plan.input(dir)
+        .folder(&args.out, "--out", FolderKind::Dataset, args.force);
+    crate::output::check(&plan)?;
+    // Each file once, with the index of its first entry.
+    let mut files: BTreeMap<PathBuf, usize> = BTreeMap::new();
+    for (index, image) in dataset.images.iter().enumerate() {
+        let Some(rel) = inside_dataset(&image.file) else {
+            bail!(
+                "{}: image {} (`{}`): expected a path inside the dataset folder (no `..`, not absolute) to copy it",
+                dataset.labels_path().display(),
+                index + 1,
+                image.file
+            );
+        };
+        files.entry(rel).or_insert(index);
+    }
+    let partial = itertag_core::io::temporary_sibling(&args.out);
+    if partial.exists() {
+        std::fs::remove_dir_all(&partial)
+            .with_context(|| format!("{}: cannot remove", partial.display()))?;
+    }
+    let started = std::time::Instant::now();
+    let result = build_dataset(args, &dataset, &files, &partial).and_then(|()| {
+        publish_folder(&partial, &args.out, FolderKind::Dataset, args.force).map_err(Into::into)
+    });
+    if result.is_err() {
+        let _ = std::fs::remove_dir_all(&partial);
+    }
+    result?;
+    eprintln!(
+        "wrote {} degraded images (chain {}) of {} to {} in {:.1} s",
+        files.len(),
+        args.chain,
+        dir.display(),
+        args.out.display(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+fn build_dataset(
+    args: &DegradeArgs,
+    dataset: &Dataset,
+    files: &BTreeMap<PathBuf, usize>,
+    partial: &Path,
+) -> Result<()> {
+    copy_tree(&dataset.root, partial, Path::new(""), files)?;
+    let jobs: Vec<(&PathBuf, usize)> = files.iter().map(|(p, &i)| (p, i)).collect();
+    let bar = crate::progress::bar(jobs.len(), &format!("degrading {}", args.out.display()));
+    let failed = AtomicBool::new(false);
+    let results = crate::progress::parallel_map(&jobs, |&(rel, index)| -> Result<()> {
+        if failed.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        let source = dataset.root.join(rel);
+        let result = degrade_file(&args.chain, &source, image_seed(args.seed, index)).and_then(
+            |bytes| {
+                let target = partial.join(rel);
+                if let Some(parent) = target.parent() {
+                    std::fs::create_dir_all(parent)
+                        .with_context(|| format!("{}: cannot create folder", parent.display()))?;
+                }
+                std::fs::write(&target, bytes)
+                    .with_context(|| format!("{}: cannot write", target.display()))
+            },
+        );
+        if result.is_err() {
+            failed.store(true, Ordering::Relaxed);
+        }
+        bar.inc(1);
+        result
+    });
+    bar.finish_and_clear();
+    for result in results {
+        result.context("the dataset copy would be incomplete: nothing written")?;
+    }
+    Ok(())
+}
+
+fn run_images(args: &DegradeArgs) -> Result<()> {
+    let inputs = crate::inputs::expand(&args.images, Some(&args.out))?;
+    let mut targets: BTreeMap<PathBuf, &Path> = BTreeMap::new();
+    for input in &inputs {
+        let target = args.out.join(&input.relative);
+        if let Some(first) = targets.insert(target.clone(), &input.path) {
+            usage_error!(
+                "--out: {} and {} would both be written to {}; degrade them in separate runs (each with its own --out folder)",
+                first.display(),
+                input.path.display(),
+                target.display()
+            );
+        }
+    }
+    let files: Vec<PathBuf> = targets.keys().cloned().collect();
+    let mut plan = Plan::new();
+    plan.inputs(&args.images).into_folder(&args.out, "--out", &files);
+    crate::output::check(&plan)?;
+    let started = std::time::Instant::now();
+    let bar = crate::progress::bar(inputs.len(), &format!("degrading into {}", args.out.display()));
+    let indexed: Vec<(usize, &crate::inputs::Input)> = inputs.iter().enumerate().collect();
+    let results = crate::progress::parallel_map(&indexed, |&(index, input)| {
+        let target = args.out.join(&input.relative);
+        let result = degrade_file(&args.chain, &input.path, image_seed(args.seed, index))
+            .and_then(|bytes| {
+                if let Some(parent) = target.parent() {
+                    std::fs::create_dir_all(parent)
+                        .with_context(|| format!("{}: cannot create folder", parent.display()))?;
+                }
+                itertag_core::io::write_atomic(&target, &bytes).map_err(anyhow::Error::from)
+            });
+        bar.inc(1);
+        result
+    });
+    bar.finish_and_clear();
+    let mut written = 0;
+    let mut skipped = 0;
+    for result in results {
+        match result {
+            Ok(()) => written += 1,
+            Err(e) => {
+                skipped += 1;
+                eprintln!("warning: skipped: {}", crate::render_error(&e));
+            }
+        }
+    }
+    if written == 0 {
+        bail!("no image could be degraded ({skipped} skipped)");
+    }
+    eprintln!(
+        "wrote {written} degraded images (chain {}) to {} in {:.1} s{}",
+        args.chain,
+        args.out.display(),
+        started.elapsed().as_secs_f64(),
+        if skipped > 0 {
+            format!("; {skipped} skipped")
+        } else {
+            String::new()
+        }
+    );
+    Ok(())
+}
