@@ -126,10 +126,15 @@ fn inside_dataset(file: &str) -> Option<PathBuf> {
 
 /// Copies every file under `from` to `to` except `skip` (paths relative
 /// to `from`) and hidden names (leftovers, stamps).
-fn copy_tree(from: &Path, to: &Path, relative: &Path, skip: &BTreeMap<PathBuf, usize>) -> Result<()> {
+fn copy_tree(
+    from: &Path,
+    to: &Path,
+    relative: &Path,
+    skip: &BTreeMap<PathBuf, usize>,
+) -> Result<()> {
     let dir = from.join(relative);
-    let entries =
-        std::fs::read_dir(&dir).with_context(|| format!("{}: cannot list folder", dir.display()))?;
+    let entries = std::fs::read_dir(&dir)
+        .with_context(|| format!("{}: cannot list folder", dir.display()))?;
     std::fs::create_dir_all(to.join(relative))
         .with_context(|| format!("{}: cannot create folder", to.join(relative).display()))?;
     for entry in entries {
@@ -144,7 +149,11 @@ fn copy_tree(from: &Path, to: &Path, relative: &Path, skip: &BTreeMap<PathBuf, u
             copy_tree(from, to, &rel, skip)?;
         } else if !skip.contains_key(&rel) {
             std::fs::copy(&path, to.join(&rel)).with_context(|| {
-                format!("{}: cannot copy to {}", path.display(), to.join(&rel).display())
+                format!(
+                    "{}: cannot copy to {}",
+                    path.display(),
+                    to.join(&rel).display()
+                )
             })?;
         }
     }
@@ -209,8 +218,8 @@ fn build_dataset(
             return Ok(());
         }
         let source = dataset.root.join(rel);
-        let result = degrade_file(&args.chain, &source, image_seed(args.seed, index)).and_then(
-            |bytes| {
+        let result =
+            degrade_file(&args.chain, &source, image_seed(args.seed, index)).and_then(|bytes| {
                 let target = partial.join(rel);
                 if let Some(parent) = target.parent() {
                     std::fs::create_dir_all(parent)
@@ -218,8 +227,7 @@ fn build_dataset(
                 }
                 std::fs::write(&target, bytes)
                     .with_context(|| format!("{}: cannot write", target.display()))
-            },
-        );
+            });
         if result.is_err() {
             failed.store(true, Ordering::Relaxed);
         }
@@ -249,21 +257,26 @@ fn run_images(args: &DegradeArgs) -> Result<()> {
     }
     let files: Vec<PathBuf> = targets.keys().cloned().collect();
     let mut plan = Plan::new();
-    plan.inputs(&args.images).into_folder(&args.out, "--out", &files);
+    plan.inputs(&args.images)
+        .into_folder(&args.out, "--out", &files);
     crate::output::check(&plan)?;
     let started = std::time::Instant::now();
-    let bar = crate::progress::bar(inputs.len(), &format!("degrading into {}", args.out.display()));
+    let bar = crate::progress::bar(
+        inputs.len(),
+        &format!("degrading into {}", args.out.display()),
+    );
     let indexed: Vec<(usize, &crate::inputs::Input)> = inputs.iter().enumerate().collect();
     let results = crate::progress::parallel_map(&indexed, |&(index, input)| {
         let target = args.out.join(&input.relative);
-        let result = degrade_file(&args.chain, &input.path, image_seed(args.seed, index))
-            .and_then(|bytes| {
+        let result = degrade_file(&args.chain, &input.path, image_seed(args.seed, index)).and_then(
+            |bytes| {
                 if let Some(parent) = target.parent() {
                     std::fs::create_dir_all(parent)
                         .with_context(|| format!("{}: cannot create folder", parent.display()))?;
                 }
                 itertag_core::io::write_atomic(&target, &bytes).map_err(anyhow::Error::from)
-            });
+            },
+        );
         bar.inc(1);
         result
     });

@@ -9,7 +9,8 @@ use std::path::Path;
 
 use common::{itertag, run, snapshot, stderr};
 
-const SPEC: &str = "defocus=1.5,gain=0.45,offset=5,noise=3,hot=2e-4,speckle=1e-4,interlace=1.5,jpeg=35";
+const SPEC: &str =
+    "defocus=1.5,gain=0.45,offset=5,noise=3,hot=2e-4,speckle=1e-4,interlace=1.5,jpeg=35";
 
 /// Renders a small dataset of the knuckle config at `out`.
 fn synth(out: &Path, extra: &[&str]) {
@@ -51,7 +52,11 @@ fn a_degraded_copy_keeps_the_labels_changes_the_images_and_is_reproducible() {
     for (out, seed) in [(&a, "1"), (&b, "1"), (&c, "2")] {
         let o = degrade(&ds, out, &["--seed", seed]);
         assert!(o.status.success(), "{}", stderr(&o));
-        assert!(stderr(&o).contains("wrote 3 degraded images"), "{}", stderr(&o));
+        assert!(
+            stderr(&o).contains("wrote 3 degraded images"),
+            "{}",
+            stderr(&o)
+        );
     }
     assert_eq!(snapshot(&ds), before, "the input is left alone");
     for file in ["labels.json", "constellation.json"] {
@@ -85,7 +90,13 @@ fn degrade_refuses_its_input_as_output_and_a_bad_spec() {
     let before = snapshot(&ds);
     for out in [ds.clone(), ds.join("images"), t.path().to_path_buf()] {
         let o = degrade(&ds, &out, &["--force"]);
-        assert_eq!(o.status.code(), Some(2), "{}: {}", out.display(), stderr(&o));
+        assert_eq!(
+            o.status.code(),
+            Some(2),
+            "{}: {}",
+            out.display(),
+            stderr(&o)
+        );
         assert!(stderr(&o).contains("--out"), "{}", stderr(&o));
     }
     assert_eq!(snapshot(&ds), before);
@@ -135,7 +146,10 @@ fn degrade_writes_plain_images_and_skips_a_bad_one() {
         let name = format!("{k:06}.png");
         let bytes = std::fs::read(out.join(&name)).expect("written");
         assert!(bytes.starts_with(b"\x89PNG"));
-        assert_ne!(bytes, std::fs::read(ds.join("images").join(&name)).expect("input"));
+        assert_ne!(
+            bytes,
+            std::fs::read(ds.join("images").join(&name)).expect("input")
+        );
     }
     assert!(!out.join("broken.png").exists());
 }
@@ -178,7 +192,10 @@ fn the_help_explains_every_key_of_the_spec() {
     let o = run(itertag().args(["degrade", "--help"]));
     let text = String::from_utf8_lossy(&o.stdout);
     for key in KEYS {
-        assert!(text.contains(&format!("  {key} ")), "--help lacks {key}: {text}");
+        assert!(
+            text.contains(&format!("  {key} ")),
+            "--help lacks {key}: {text}"
+        );
     }
     assert!(text.contains("tests/fixtures/four_dots_video"), "{text}");
 }
@@ -186,6 +203,14 @@ fn the_help_explains_every_key_of_the_spec() {
 /// The keys of the spec (the chain crate's `spec::KEYS`; the binary's tests
 /// do not link it).
 const KEYS: &[&str] = &[
-    "defocus", "gain", "offset", "noise", "shot", "hot", "speckle", "interlace", "downscale",
+    "defocus",
+    "gain",
+    "offset",
+    "noise",
+    "shot",
+    "hot",
+    "speckle",
+    "interlace",
+    "downscale",
     "jpeg",
 ];

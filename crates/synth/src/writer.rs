@@ -361,12 +361,13 @@ fn render_one(
     let file = image_file(index);
     let path = dir.join(&file);
     let (width, height) = (image.width, image.height);
-    let rendered = GrayImage::new(width, height, std::mem::take(&mut image.pixels)).ok_or_else(
-        || SynthError::Finish {
-            path: path.clone(),
-            message: "the renderer gave a wrong number of pixels".into(),
-        },
-    )?;
+    let rendered =
+        GrayImage::new(width, height, std::mem::take(&mut image.pixels)).ok_or_else(|| {
+            SynthError::Finish {
+                path: path.clone(),
+                message: "the renderer gave a wrong number of pixels".into(),
+            }
+        })?;
     let finished = finish(index, rendered).map_err(|message| SynthError::Finish {
         path: path.clone(),
         message,
