@@ -111,7 +111,7 @@ impl Augmentation {
             ("downscale", self.downscale),
         ];
         for (field, [lo, hi]) in ranges {
-            if !(lo <= hi) {
+            if lo.partial_cmp(&hi).is_none_or(|o| o.is_gt()) {
                 return Err(field_error(
                     field,
                     field,
