@@ -48,15 +48,7 @@ fn after_help() -> String {
         "Example:\n  itertag degrade --dataset tests/fixtures/four_dots_video --out datasets/four_dots_degraded \\\n      \
          --chain defocus=1.5,gain=0.45,offset=5,noise=3,hot=2e-4,speckle=1e-4,interlace=1.5,jpeg=35\n  \
          itertag degrade tests/fixtures/four_dots_video/frames --out degraded_frames --chain noise=4,jpeg=30\n\n\
-         The chain SPEC is key=value items separated by commas (no spaces), applied in this order \
-         (optics, sensor, analogue link, recorder); a key left out has no effect:\n{}\n\
-         The sensor clips to 0..255 after the speckles. With --dataset the copy has the same \
-         labels.json and other files, and every image listed in labels.json is degraded under \
-         its own name (PNG stays PNG; a JPEG is written again at quality 95); an image that \
-         cannot be read fails the run (the copy would be incomplete). With image arguments each \
-         image is written to DIR under its name relative to the argument; an image that cannot \
-         be read is reported and skipped. Image k (0-based, in labels.json or argument order) \
-         gets noise and speckles of its own, from --seed and k. See docs/camera-chain.md.",
+         The chain SPEC is key=value items separated by commas (no spaces), applied in\nthis order (optics, sensor, analogue link, recorder); a key left out has no\neffect:\n{}\nThe sensor clips to 0..255 after the speckles. With --dataset the copy has the\nsame labels.json and other files, and every image listed in labels.json is\ndegraded under its own name (PNG stays PNG; a JPEG is written again at quality\n95); an image that cannot be read fails the run (the copy would be\nincomplete). With image arguments each image is written to DIR under its name\nrelative to the argument; an image that cannot be read is reported and\nskipped. Image k (0-based, in labels.json or argument order) gets noise and\nspeckles of its own, from --seed and k. See docs/camera-chain.md.",
         chain_keys_help()
     )
 }
