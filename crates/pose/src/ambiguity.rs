@@ -995,6 +995,17 @@ mod tests {
     /// Every (set, view) margin of the plan against the reference search
     /// on that set alone: every alternative within [`VERDICT_TOLERANCES`]
     /// is found, as close. Returns how many there were.
+    /// A rectangle, a mark on its axis and one off it: with both inner
+    /// marks missing its half turn explains every view exactly.
+    const RECTANGLE: [[f64; 3]; 6] = [
+        [-60.0, -30.0, 0.0],
+        [60.0, -30.0, 0.0],
+        [60.0, 30.0, 0.0],
+        [-60.0, 30.0, 0.0],
+        [0.0, 45.0, 0.0],
+        [25.0, 10.0, 0.0],
+    ];
+
     fn assert_agrees(c: &Constellation, views: usize, tolerance_px: f64, within: bool) -> usize {
         let options = LintOptions {
             views,
@@ -1037,15 +1048,7 @@ mod tests {
         // A rectangle and a mark on its axis: with that mark missing the
         // half turn explains every view; alternatives also with any pose
         // (mirrors of the plane) and at a lax tolerance.
-        let rectangle = [
-            [-60.0, -30.0, 0.0],
-            [60.0, -30.0, 0.0],
-            [60.0, 30.0, 0.0],
-            [-60.0, 30.0, 0.0],
-            [0.0, 45.0, 0.0],
-            [25.0, 10.0, 0.0],
-        ];
-        let c = layout(&rectangle, None, [-180.0, 180.0]);
+        let c = layout(&RECTANGLE, None, [-180.0, 180.0]);
         let near = assert_agrees(&c, 3, 1.0, true);
         assert!(near > 0, "the rectangle's half turn is found");
         assert_agrees(&c, 2, 3.0, false);
@@ -1078,15 +1081,7 @@ mod tests {
         // every view at the nearest distance and a tight tolerance, the
         // skipped triples' bound is within about a quarter of the true
         // sides: a bound that is much too strict skips the half turn.
-        let rectangle = [
-            [-60.0, -30.0, 0.0],
-            [60.0, -30.0, 0.0],
-            [60.0, 30.0, 0.0],
-            [-60.0, 30.0, 0.0],
-            [0.0, 45.0, 0.0],
-            [25.0, 10.0, 0.0],
-        ];
-        let mut c = layout(&rectangle, None, [-180.0, 180.0]);
+        let mut c = layout(&RECTANGLE, None, [-180.0, 180.0]);
         c.working_range.distance_mm = [1500.0, 1530.0];
         let search = Search::new(&c, 0.25, true);
         assert!(search.nearest_mm > 1000.0, "{}", search.nearest_mm);
