@@ -234,7 +234,9 @@ fn build_dataset(
 }
 
 fn run_images(args: &DegradeArgs) -> Result<()> {
-    let inputs = crate::inputs::expand(&args.images, Some(&args.out))?;
+    crate::inputs::check_copies_folder(&args.out, &args.images, "--out", "degraded")?;
+    let inputs =
+        crate::inputs::expand_leaving_out(&args.images, Some(&args.out), "--out", "degraded")?;
     let mut targets: BTreeMap<PathBuf, &Path> = BTreeMap::new();
     for input in &inputs {
         let target = args.out.join(&input.relative);

@@ -49,6 +49,18 @@ fn is_hidden(path: &Path) -> bool {
 /// folder without any image is a usage error naming it, and naming the
 /// --annotate folder when that is where its images are.
 pub(crate) fn expand(inputs: &[PathBuf], skip: Option<&Path>) -> Result<Vec<Input>> {
+    expand_leaving_out(inputs, skip, "--annotate", "annotated")
+}
+
+/// [`expand`], where `skip` is the output folder of `flag` holding the
+/// `what` copies (such as `--out` and "degraded"), named so in the message
+/// when the inputs' only images are there.
+pub(crate) fn expand_leaving_out(
+    inputs: &[PathBuf],
+    skip: Option<&Path>,
+    flag: &str,
+    what: &str,
+) -> Result<Vec<Input>> {
     let skip = skip.and_then(|s| Some((s, s.canonicalize().ok()?)));
     let mut out = Vec::new();
     for input in inputs {
@@ -87,7 +99,7 @@ pub(crate) fn expand(inputs: &[PathBuf], skip: Option<&Path>) -> Result<Vec<Inpu
                     };
                     inside.folder(Path::new(""))?;
                     usage_error!(
-                        "{}: no images (PNG, JPEG or TIFF) outside the --annotate folder {}, which holds {} and is left out (it is where the annotated copies go); give the images' folder itself, or write the annotated copies to a folder outside the inputs",
+                        "{}: no images (PNG, JPEG or TIFF) outside the {flag} folder {}, which holds {} and is left out (it is where the {what} copies go); give the images' folder itself, or write the {what} copies to a folder outside the inputs",
                         input.display(),
                         dir.display(),
                         match inside.found.len() {
@@ -203,21 +215,32 @@ pub(crate) fn check_annotated_names(inputs: &[Input], dir: &Path) -> Result<()> 
 /// Refuses an --annotate value that names a file (an image or an existing
 /// file) rather than a folder.
 pub(crate) fn check_annotate_folder(dir: &Path, inputs: &[PathBuf]) -> Result<()> {
+    check_copies_folder(dir, inputs, "--annotate", "annotated")
+}
+
+/// [`check_annotate_folder`] for the folder of `flag` that the `what`
+/// copies of the images go to (such as `--out` and "degraded").
+pub(crate) fn check_copies_folder(
+    dir: &Path,
+    inputs: &[PathBuf],
+    flag: &str,
+    what: &str,
+) -> Result<()> {
     if dir.is_file() || (!dir.exists() && is_image(dir)) {
         usage_error!(
-            "--annotate {}: a folder is expected (the annotated copies are written into it, named as their images)",
+            "{flag} {}: a folder is expected (the {what} copies are written into it, named as their images)",
             dir.display()
         );
     }
     let canonical = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
-    let annotate = canonical(dir);
+    let target = canonical(dir);
     if let Some(input) = inputs
         .iter()
         .filter(|i| i.is_dir())
-        .find(|i| canonical(i) == annotate)
+        .find(|i| canonical(i) == target)
     {
         usage_error!(
-            "--annotate {}: it is the input folder {}; write the annotated copies to a folder of their own (outside the inputs, or the next run reads them as images)",
+            "{flag} {}: it is the input folder {}; write the {what} copies to a folder of their own (outside the inputs, or the next run reads them as images)",
             dir.display(),
             input.display()
         );

@@ -125,6 +125,29 @@ fn degrade_refuses_its_input_as_output_and_a_bad_spec() {
 }
 
 #[test]
+fn image_mode_refuses_the_image_folder_itself_as_out_naming_out() {
+    let t = tempfile::tempdir().expect("tempdir");
+    let ds = t.path().join("ds");
+    synth(&ds, &[]);
+    let before = snapshot(&ds);
+    let o = itertag()
+        .arg("degrade")
+        .arg(ds.join("images"))
+        .arg("--out")
+        .arg(ds.join("images"))
+        .args(["--chain", "jpeg=30"])
+        .output()
+        .expect("run");
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(
+        e.contains("--out") && e.contains("it is the input folder") && !e.contains("--annotate"),
+        "{e}"
+    );
+    assert_eq!(snapshot(&ds), before);
+}
+
+#[test]
 fn degrade_writes_plain_images_and_skips_a_bad_one() {
     let t = tempfile::tempdir().expect("tempdir");
     let ds = t.path().join("ds");
