@@ -117,12 +117,21 @@ fn table3_md(use_case: &str, ours: &OcclusionTable, alone: &OcclusionTable) -> S
     s
 }
 
+/// The evaluation's `report.md`: its header, Table II with the scoring
+/// notes, Table III, Tables IV and V, and the timing.
 fn markdown(e: &Evaluation, model: &str) -> String {
-    let r = &e.report;
+    let mut s = md_header(&e.report, model);
+    s.push_str(&md_table2(&e.report));
+    s.push_str(&md_table3(e));
+    s.push_str(&md_tables45(e));
+    s.push_str(&md_timing(&e.report));
+    s
+}
+
+/// The title and what was evaluated on what.
+fn md_header(r: &itertag_eval::report::Report, model: &str) -> String {
     let uc = r.use_case.as_str();
-    let p2 = paper::table2(uc);
-    let pp = |i: usize| p2.map_or_else(|| "n/a".to_string(), |p| format!("{:.0}%", 100.0 * p[i]));
-    let mut s = format!(
+    format!(
         "# itertag evaluation: {uc}\n\nModel `{model}`, dataset `{}` ({}): {} images, {} in the test split, \
          detected at the operating point {:e} (the threshold on the false-alarm bound). \
          The paper's figures are from real images (synthetic for the bridging link); ours from the dataset named here.\n\n",
@@ -134,7 +143,15 @@ fn markdown(e: &Evaluation, model: &str) -> String {
         r.images,
         r.test_images,
         r.max_false_alarms
-    );
+    )
+}
+
+/// Table II beside the paper's, the verification rows, and the notes on
+/// scoring, unreadable images, the filter and identification.
+fn md_table2(r: &itertag_eval::report::Report) -> String {
+    let p2 = paper::table2(r.use_case.as_str());
+    let pp = |i: usize| p2.map_or_else(|| "n/a".to_string(), |p| format!("{:.0}%", 100.0 * p[i]));
+    let mut s = String::new();
     s.push_str("## Table II: robustness at consecutive pipeline stages\n\n| stage | measure | paper | ours |\n|---|---|---|---|\n");
     let rows = [
         (
@@ -225,6 +242,14 @@ fn markdown(e: &Evaluation, model: &str) -> String {
         num(r.candidate_centre_error_px.mean),
         num(r.candidate_centre_error_px.max)
     ));
+    s
+}
+
+/// Table III (one mark missing), with the occlusion plot.
+fn md_table3(e: &Evaluation) -> String {
+    let r = &e.report;
+    let uc = r.use_case.as_str();
+    let mut s = String::new();
     s.push_str(&format!(
         "## Table III: true correspondence rate with one mark missing\n\nOver {} test images with every mark visible, non-difficult and matched by a candidate; every candidate within the match tolerance of mark k's label is removed, the rest identified and verified, and the answer judged by the image rule over the whole frame (an extra id on clutter fails). \
          A failure is indistinguishable when another assignment with a pose in the working range explains the remaining points within 1 px (computed from the geometry, for the failures only).\n\n",
@@ -236,6 +261,15 @@ fn markdown(e: &Evaluation, model: &str) -> String {
         &e.occlusion_identifier,
     ));
     s.push_str("\n![per-mark occlusion rates](occlusion.png)\n\n");
+    s
+}
+
+/// Tables IV and V (pose accuracy and precision) beside the paper's, with
+/// the error plots.
+fn md_tables45(e: &Evaluation) -> String {
+    let r = &e.report;
+    let uc = r.use_case.as_str();
+    let mut s = String::new();
     let names = [
         "e_t (mm)",
         "e_x (mm)",
@@ -272,6 +306,12 @@ fn markdown(e: &Evaluation, model: &str) -> String {
         ));
     }
     s.push_str("\n![translation error](pose_e_t.png)\n![rotation error](pose_e_R.png)\n\n");
+    s
+}
+
+/// Per-image time.
+fn md_timing(r: &itertag_eval::report::Report) -> String {
+    let mut s = String::new();
     s.push_str(&format!(
         "## Timing\n\nPer image, decoding included: median {} ms, 95th percentile {} ms (linear interpolation; one thread per image, {} threads).\n",
         num(r.timing_ms.median_total),
