@@ -334,31 +334,7 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     let bundle = crate::bundle::load(&args.model)?;
     let mut dataset = Dataset::load(&args.dataset)?;
     crate::camera::apply_to_evaluation(args.camera.as_deref(), &bundle, &args.model, &mut dataset)?;
-    if dataset.constellation.fingerprint() != bundle.constellation.fingerprint() {
-        let (a, b) = (&dataset.constellation, &bundle.constellation);
-        let differs: Vec<&str> = [
-            (a.markers != b.markers, "markers"),
-            (a.marker != b.marker, "marker"),
-            (a.camera != b.camera, "camera"),
-            (a.working_range != b.working_range, "working_range"),
-        ]
-        .iter()
-        .filter(|(d, _)| *d)
-        .map(|(_, f)| *f)
-        .collect();
-        anyhow::bail!(
-            "{}: the dataset's constellation `{}` is not the model's (`{}` in {}): they differ in {}; evaluate with a model trained for it",
-            dataset.labels_path().display(),
-            a.name,
-            b.name,
-            args.model.display(),
-            if differs.is_empty() {
-                "their geometry".to_string()
-            } else {
-                differs.join(", ")
-            }
-        );
-    }
+    same_constellation(&dataset, &bundle, &args.model)?;
     let pipeline = crate::bundle::pipeline(bundle, args.max_false_alarms)?;
     let n_test = dataset
         .images
@@ -393,6 +369,66 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     std::fs::create_dir_all(tmp.join("examples"))
         .with_context(|| format!("{}: cannot create", tmp.display()))?;
     let c = &pipeline.bundle().constellation;
+    draw_plots(&tmp, c, &e)?;
+    let examples = write_examples(&tmp, &pipeline, &dataset, &e, args.examples);
+    let mut md = markdown(&e, &args.model.display().to_string());
+    md.push_str(&examples);
+    itertag_core::io::write_atomic(&tmp.join("report.md"), md.as_bytes())?;
+    itertag_core::io::write_json_atomic(&tmp.join("report.json"), &e.report.to_json())?;
+    if let Some(path) = &args.detections {
+        let mut text = String::new();
+        for rec in &e.images {
+            text.push_str(&rec.result.to_json_line());
+            text.push('\n');
+        }
+        itertag_core::io::write_atomic(path, text.as_bytes())?;
+    }
+    itertag_core::outputs::publish_folder(&tmp, &args.out, FolderKind::Report, true)?;
+    print_summary(c, &e, &args.out);
+    fail_on_unreadable(&e)
+}
+
+/// Refuses a dataset whose constellation is not the model's, naming what
+/// differs.
+fn same_constellation(
+    dataset: &Dataset,
+    bundle: &itertag_pipeline::ModelBundle,
+    model: &std::path::Path,
+) -> Result<()> {
+    if dataset.constellation.fingerprint() != bundle.constellation.fingerprint() {
+        let (a, b) = (&dataset.constellation, &bundle.constellation);
+        let differs: Vec<&str> = [
+            (a.markers != b.markers, "markers"),
+            (a.marker != b.marker, "marker"),
+            (a.camera != b.camera, "camera"),
+            (a.working_range != b.working_range, "working_range"),
+        ]
+        .iter()
+        .filter(|(d, _)| *d)
+        .map(|(_, f)| *f)
+        .collect();
+        anyhow::bail!(
+            "{}: the dataset's constellation `{}` is not the model's (`{}` in {}): they differ in {}; evaluate with a model trained for it",
+            dataset.labels_path().display(),
+            a.name,
+            b.name,
+            model.display(),
+            if differs.is_empty() {
+                "their geometry".to_string()
+            } else {
+                differs.join(", ")
+            }
+        );
+    }
+    Ok(())
+}
+
+/// The report's plots: Table III's per-mark rates and the pose errors.
+fn draw_plots(
+    tmp: &std::path::Path,
+    c: &itertag_core::Constellation,
+    e: &Evaluation,
+) -> Result<()> {
     let labels: Vec<String> = c.markers.iter().map(|m| format!("#{}", m.id)).collect();
     let ours: Vec<Option<f64>> = e
         .occlusion_pipeline
@@ -438,6 +474,18 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
     for p in plots {
         p.map_err(|m| anyhow::anyhow!("cannot draw a plot: {m}"))?;
     }
+    Ok(())
+}
+
+/// Annotated examples (up to `per_kind` wrong, rejected and identified
+/// images) under `tmp/examples`, and the report's section listing them.
+fn write_examples(
+    tmp: &std::path::Path,
+    pipeline: &itertag_pipeline::Pipeline,
+    dataset: &Dataset,
+    e: &Evaluation,
+    per_kind: usize,
+) -> String {
     // Examples: a few of each kind, every wrong one up to the limit.
     let mut examples = String::from("\n## Examples\n\n");
     for (kind, pick) in [
@@ -455,7 +503,7 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
             .images
             .iter()
             .filter(|r| pick(r.judgement, r.result.status))
-            .take(args.examples)
+            .take(per_kind)
         {
             let label = &dataset.images[rec.index];
             let name = format!(
@@ -465,7 +513,7 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
                     .map_or_else(|| "image".into(), |s| s.to_string_lossy())
             );
             let (_, written) = itertag_eval::annotate::detect_file_annotated(
-                &pipeline,
+                pipeline,
                 &dataset.image_path(label),
                 &label.file,
                 &tmp.join("examples").join(&name),
@@ -485,19 +533,11 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
             ));
         }
     }
-    let mut md = markdown(&e, &args.model.display().to_string());
-    md.push_str(&examples);
-    itertag_core::io::write_atomic(&tmp.join("report.md"), md.as_bytes())?;
-    itertag_core::io::write_json_atomic(&tmp.join("report.json"), &e.report.to_json())?;
-    if let Some(path) = &args.detections {
-        let mut text = String::new();
-        for rec in &e.images {
-            text.push_str(&rec.result.to_json_line());
-            text.push('\n');
-        }
-        itertag_core::io::write_atomic(path, text.as_bytes())?;
-    }
-    itertag_core::outputs::publish_folder(&tmp, &args.out, FolderKind::Report, true)?;
+    examples
+}
+
+/// The one-line summary on standard output.
+fn print_summary(c: &itertag_core::Constellation, e: &Evaluation, out: &std::path::Path) {
     let r = &e.report;
     println!(
         "{}: full pipeline {} | wrong {} | rejected {} | identification {} | Table III min {} | e_t mean {} mm | median {} ms -> {}",
@@ -514,8 +554,13 @@ pub(crate) fn run(args: &EvaluateArgs) -> Result<()> {
             .reduce(f64::min)),
         num(r.pose.accuracy.get("e_t").and_then(|m| m.mean)),
         num(r.timing_ms.median_total),
-        args.out.display()
+        out.display()
     );
+}
+
+/// An error naming every test image that could not be read (they are in
+/// the report, counted in every rate).
+fn fail_on_unreadable(e: &Evaluation) -> Result<()> {
     let unreadable: Vec<&itertag_pipeline::DetectionResult> = e
         .images
         .iter()
