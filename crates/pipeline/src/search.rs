@@ -74,6 +74,22 @@ use crate::verify::{
     ANCHORS, Background, MIN_CONFIRMED, Method, Refusal, Verified, VerifyParams, evidence, verify,
 };
 
+/// The share of the acceptance threshold the identifier stage spends. A
+/// frame's expected false alarms are the sum over the stages that test it
+/// (a union bound): each stage's hypotheses are counted against the
+/// threshold times its share, i.e. its bound is its own count of
+/// hypotheses divided by the share. The identifier stage, which finds
+/// nearly every part a frame holds with few hypotheses, gets most of it.
+pub const IDENTIFIER_SHARE: f64 = 0.9;
+
+/// The share of the acceptance threshold the P3P search spends (see
+/// [`IDENTIFIER_SHARE`]; the two sum to 1). Its hypotheses are thousands
+/// per frame and it runs where the identifier found nothing, often on
+/// clutter alone: on the rendered 60-spot fields of fresh seed 7001 the
+/// two wrong identifications were P3P-search answers with bounds of
+/// 1.7e-4 and 2.0e-4 counted against the whole threshold.
+pub const P3P_SHARE: f64 = 1.0 - IDENTIFIER_SHARE;
+
 /// Subsets (best summed score first) whose runner-up assignments are tried
 /// when no subset's best assignment verified: they cost a pose fit each,
 /// and the gain is in the subsets most likely to be marks.
@@ -267,18 +283,23 @@ impl Findings {
     /// Counts a verification that reached the acceptance test (its bound
     /// computed, whether or not it passed).
     fn count_tested(&mut self, verdict: &Result<Verified, Refusal>) {
-        if matches!(verdict, Ok(_) | Err(Refusal::Chance(_))) {
+        if matches!(
+            verdict,
+            Ok(_) | Err(Refusal::Chance(_) | Refusal::LookAlike(_))
+        ) {
             self.tested += 1;
         }
     }
 
-    /// Remembers a refusal: the closest call on chance wins, else the first.
+    /// Remembers a refusal: of those that reached the acceptance test, the
+    /// smallest bound wins (the closest call on chance, or a look-alike's),
+    /// else the first.
     fn note(&mut self, r: Refusal) {
-        if let Refusal::Chance(v) = r {
+        if let Some(v) = tested_bound(&r) {
             if self
                 .best_refusal
                 .as_ref()
-                .is_none_or(|b| !matches!(b, Refusal::Chance(w) if *w <= v))
+                .is_none_or(|b| tested_bound(b).is_none_or(|w| w > v))
             {
                 self.best_refusal = Some(r);
             }
@@ -293,6 +314,15 @@ impl Findings {
             method,
             pose_ambiguous,
         });
+    }
+}
+
+/// The bound of a refused hypothesis that reached the acceptance test (a
+/// bound too large, or a look-alike beside an unconfirmed mark).
+fn tested_bound(r: &Refusal) -> Option<f64> {
+    match r {
+        Refusal::Chance(v) | Refusal::LookAlike(v) => Some(*v),
+        _ => None,
     }
 }
 
@@ -436,6 +466,14 @@ impl Search<'_> {
         outcome: &mut Outcome,
     ) -> bool {
         let n = self.c.markers.len();
+        // `T`: every subset the identifier is shown (drawn from the best
+        // kept candidates, by score alone) times every assignment of ids
+        // to it, over both subset sizes, against the stage's share.
+        let family = sets
+            .iter()
+            .map(|s| falling(n, s.len()))
+            .sum::<f64>()
+            / IDENTIFIER_SHARE;
         for set in sets.iter().take(limit) {
             if self.over() {
                 findings.over_budget = true;
@@ -457,11 +495,6 @@ impl Search<'_> {
             let Ok(ids) = ids else { continue };
             for answer in ids {
                 let t = Instant::now();
-                // `T`: the subsets of this size the identifier is shown
-                // (drawn from the best kept candidates, by score alone)
-                // times every assignment of ids to them.
-                let shown = sets.iter().filter(|s| s.len() == set.len()).count();
-                let family = shown as f64 * falling(n, set.len());
                 self.verify_answer(set, &answer.ids, family, findings);
                 outcome.pose_ms += ms(t.elapsed());
                 if self.stops_early(&findings.found) {
@@ -608,9 +641,9 @@ impl Search<'_> {
         };
         let t = Instant::now();
         // `T`: the triples of the candidates the search draws from times
-        // the ordered marker triples.
+        // the ordered marker triples, against the stage's share.
         let drawn = self.kept.len().min(params.search.search_candidates);
-        let family = choose(drawn, 3) * falling(n, 3);
+        let family = choose(drawn, 3) * falling(n, 3) / P3P_SHARE;
         for (pose, seeds) in hypotheses {
             if self.over() {
                 findings.over_budget = true;
@@ -657,10 +690,7 @@ impl Search<'_> {
         } = findings;
         outcome.hypotheses = hypotheses;
         outcome.tested = tested;
-        let refused_bound = match best_refusal {
-            Some(Refusal::Chance(v)) => Some(v),
-            _ => None,
-        };
+        let refused_bound = best_refusal.as_ref().and_then(tested_bound);
         outcome.best_bound = found
             .iter()
             .map(|f| f.verified.nfa)
@@ -757,6 +787,9 @@ impl Search<'_> {
             Some(Refusal::Pose(e)) => format!("no hypothesis verified: {e}"),
             Some(Refusal::Inconsistent) => {
                 "no hypothesis verified: the confirmed marks fit the pose too loosely".into()
+            }
+            Some(Refusal::LookAlike(_)) => {
+                "no hypothesis verified: a mark-like spot lies beside a mark the pose expects but nothing confirms (a moved mark, or another part's)".into()
             }
             None => "no hypothesis could be formed".into(),
         }

@@ -65,10 +65,13 @@
 //!
 //! `NFA = T * f * k * C(m - 3, c) * prod p_i * prod q_j`,
 //!
-//! where `T` counts every hypothesis the search could have produced (for an
-//! identifier answer: the candidate subsets it was shown times the
-//! `N! / (N - n)!` ways of giving `n` points distinct ids; for the P3P
-//! search: candidate triples times ordered marker triples), and `f` is the
+//! where `T` counts every hypothesis the search stage could have produced,
+//! divided by the stage's share of the threshold (for an identifier answer:
+//! every candidate subset it was shown times the `N! / (N - n)!` ways of
+//! giving its `n` points distinct ids, over 0.9; for the P3P search:
+//! candidate triples times ordered marker triples, over 0.1: a frame's
+//! false alarms are the sum over the stages that test it,
+//! [`crate::search::IDENTIFIER_SHARE`]), and `f` is the
 //! expected number of *admissible* poses per hypothesis under the null (in
 //! front of the camera, marks facing it, admitted by the working range),
 //! the `q_j` are the confirmations' shape evidence (below), and `f` is
@@ -80,7 +83,11 @@
 //! checks), when at least 4 markers are confirmed, when the refined pose
 //! passes the pose checks (finite, in front, identified marks facing the
 //! camera, well conditioned)
-//! and when the working range admits it.
+//! and when the working range admits it, and when no expected mark left
+//! unconfirmed has a *look-alike* beside it (a kept candidate of the
+//! confirmed marks' appearance within [`LOOKALIKE_DIAMETERS`] of its
+//! prediction: a moved mark, another part's, or a field of mark-like
+//! spots the pose happens to line up with).
 //!
 //! **Shape evidence.** A pose predicts each mark's ellipse (axis ratio and
 //! direction of the projected disc, [`predicted_shape`]). Where the
@@ -110,8 +117,8 @@
 //! **The steps.** [`evidence`] runs them in order, each a function of its
 //! own returning the matches it keeps or the [`Refusal`] that ends the
 //! hypothesis: `gather`, `drop_dragging_match`, `visibility_gate`,
-//! `leave_one_out`, `anchor`, `tighten`, the working range, and
-//! `acceptance_bound` (private functions of this module, each unit-tested).
+//! `leave_one_out`, `anchor`, `tighten`, the working range,
+//! `has_lookalike` and `acceptance_bound` (private functions of this module, each unit-tested).
 
 mod background;
 mod null;
@@ -126,9 +133,9 @@ use itertag_pose::{Correspondence, PoseOptions, refine, refine_minimal};
 pub use background::{Background, Window, footprint};
 pub use null::null_admissible_rate;
 pub use params::{
-    ANCHORS, AcceptanceGates, FOOTPRINT_MARGIN_DIAMETERS, GATHER_ROUNDS, MAX_P3P_POSES, MIN_CHANCE,
-    MIN_CONFIRMED, MIN_FOR_LEAVE_ONE_OUT, MIN_SHARES_FOR_MEDIAN, REGATHER_FACTOR, SearchBudget,
-    VerifyParams, VerifyParamsV1,
+    ANCHORS, AcceptanceGates, FOOTPRINT_MARGIN_DIAMETERS, GATHER_ROUNDS, LOOKALIKE_DIAMETERS,
+    LOOKALIKE_MIN_DIAMETERS, LOOKALIKE_MIN_SCORE, LOOKALIKE_SHARE_RATIO, MAX_P3P_POSES, MIN_CHANCE, MIN_CONFIRMED, MIN_FOR_LEAVE_ONE_OUT,
+    MIN_SHARES_FOR_MEDIAN, REGATHER_FACTOR, SearchBudget, VerifyParams, VerifyParamsV1,
 };
 pub use shape::predicted_shape;
 
@@ -188,6 +195,11 @@ pub struct Verified {
     pub family: f64,
     /// Markers expected in view under the pose.
     pub expected: usize,
+    /// Whether an expected marker left unconfirmed has a look-alike beside
+    /// its prediction (see [`LOOKALIKE_DIAMETERS`]): [`verify`] refuses
+    /// such a hypothesis whatever its bound; the uniqueness test weighs a
+    /// runner-up's bound regardless.
+    pub look_alike: bool,
 }
 
 impl Verified {
@@ -223,6 +235,10 @@ pub enum Refusal {
     /// The confirmed marks fit the pose too loosely: their reprojection RMS
     /// exceeds `max_rms_fraction` of their mean radius.
     Inconsistent,
+    /// A mark the pose expects but nothing confirms has a look-alike near
+    /// its prediction (see [`LOOKALIKE_DIAMETERS`]): a moved mark, or
+    /// another part's. Carries the hypothesis' bound, which passed.
+    LookAlike(f64),
 }
 
 fn ln_choose(n: usize, k: usize) -> f64 {
@@ -252,6 +268,9 @@ pub fn verify(
     )?;
     if v.nfa >= params.gates.max_false_alarms {
         return Err(Refusal::Chance(v.nfa));
+    }
+    if v.look_alike {
+        return Err(Refusal::LookAlike(v.nfa));
     }
     Ok(v)
 }
@@ -294,7 +313,9 @@ pub fn evidence(
     if !constellation.working_range.admits(&pose) {
         return Err(Refusal::OutOfRange);
     }
-    // Step 8: the acceptance test's bound.
+    // Step 8: whether an unconfirmed mark has a look-alike beside it.
+    let look_alike = has_lookalike(&scene, &pose, &confirmed);
+    // Step 9: the acceptance test's bound.
     let nfa = acceptance_bound(
         &scene, background, &pose, &confirmed, expected, family, seeds,
     );
@@ -311,6 +332,7 @@ pub fn evidence(
         nfa,
         family,
         expected,
+        look_alike,
     })
 }
 
@@ -707,7 +729,67 @@ fn tighten(
     Err(Refusal::Inconsistent)
 }
 
-/// Step 8, the acceptance test: the bound on the number of false alarms of
+/// A candidate's share of marker `m`'s predicted disc under `pose`: its
+/// half-maximum blob's area (the region's own where no blob was measured)
+/// over the foreshortened disc's.
+fn disc_share(scene: &Scene, pose: &Isometry3<f64>, k: usize, m: usize) -> f64 {
+    let candidate = &scene.candidates[k].candidate;
+    let area = candidate
+        .half_max_blob
+        .map_or(candidate.area_px as f64, |b| b.area_px);
+    area / view(scene.constellation, pose, m).area
+}
+
+/// Step 8, the look-alike check: an expected marker that no candidate
+/// confirms must not have a *look-alike* between [`LOOKALIKE_MIN_DIAMETERS`]
+/// and [`LOOKALIKE_DIAMETERS`] projected diameters from its prediction
+/// (nearer, a candidate overlaps the predicted disc: the mark itself, seen
+/// imperfectly): a candidate the filter kept with a score of at least
+/// [`LOOKALIKE_MIN_SCORE`], used by no confirmation, whose share of the predicted disc
+/// ([`disc_share`]) is within [`LOOKALIKE_SHARE_RATIO`] of the
+/// confirmations' median (the marks of one image share blur and
+/// appearance: a whole mark, not a fragment of a hidden one). A real part's
+/// mark is where its pose puts it, or hidden; a mark-like spot beside that
+/// place says the layout only resembles the part's (a mark moved, as on a
+/// look-alike part) or that the pose rests on mark-like spots that happen
+/// to line up (a field of them, another part's marks). Either way
+/// [`verify`] refuses the hypothesis: a rejected frame is safe, a
+/// confident wrong pose is not. On fresh seed 7001 a knuckle with one mark moved by about 16 px was
+/// identified on its 4 other marks' fit, the fifth mark missing with a kept
+/// spot 2-3 diameters from its prediction.
+fn has_lookalike(scene: &Scene, pose: &Isometry3<f64>, confirmed: &[Match]) -> bool {
+    let c = scene.constellation;
+    let mut shares: Vec<f64> = confirmed
+        .iter()
+        .map(|x| disc_share(scene, pose, x.candidate, x.marker))
+        .collect();
+    shares.sort_by(f64::total_cmp);
+    let median = shares[shares.len() / 2];
+    let (low, high) = (median / LOOKALIKE_SHARE_RATIO, median * LOOKALIKE_SHARE_RATIO);
+    let used = |k: usize| confirmed.iter().any(|x| x.candidate == k);
+    for e in c.expected_marks(pose) {
+        let Some(q) = e.visible_centre(c) else {
+            continue;
+        };
+        if confirmed.iter().any(|x| x.marker == e.marker) {
+            continue;
+        }
+        let ring = LOOKALIKE_MIN_DIAMETERS * e.diameter_px..=LOOKALIKE_DIAMETERS * e.diameter_px;
+        let lookalike = scene.candidates.iter().enumerate().any(|(k, s)| {
+            s.kept
+                && s.score >= LOOKALIKE_MIN_SCORE
+                && !used(k)
+                && ring.contains(&(s.candidate.centre_px - q).norm())
+                && (low..=high).contains(&disc_share(scene, pose, k, e.marker))
+        });
+        if lookalike {
+            return true;
+        }
+    }
+    false
+}
+
+/// Step 9, the acceptance test: the bound on the number of false alarms of
 /// a hypothesis whose refined pose `pose` the matches `confirmed` support
 /// (see the module docs), from the family size `family` and the P3P seeds
 /// `seeds` (discounted first).
@@ -1171,6 +1253,54 @@ mod tests {
         let set = matched(&scene, &pose, &(0..8).collect::<Vec<_>>());
         let t10 = acceptance_bound(&scene, &background, &pose, &set, 8, 10_000.0, &[]);
         assert!((t10 / eight - 10.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_whole_mark_beside_an_unconfirmed_one_refuses_and_a_fragment_does_not() {
+        let (c, pose, params, all) = setup();
+        // Mark 7 missing: the other seven confirm, mark 7 is unconfirmed.
+        let seven: Vec<ScoredCandidate> = all[..7].to_vec();
+        let scene = scene_of(&c, &params, &seven);
+        let set = matched(&scene, &pose, &(0..7).collect::<Vec<_>>());
+        assert!(!has_lookalike(&scene, &pose, &set));
+        let d = c.expected_mark(&pose, 7).diameter_px;
+        let with = |offset: f64, share: f64, kept: bool| {
+            let mut extra = candidate(&c, &pose, 7, (offset * d, 0.0));
+            extra.kept = kept;
+            if let Some(b) = extra.candidate.half_max_blob.as_mut() {
+                b.area_px *= share;
+            }
+            let mut cands = seven.clone();
+            cands.push(extra);
+            cands
+        };
+        let refuses = |cands: &[ScoredCandidate]| {
+            has_lookalike(&scene_of(&c, &params, cands), &pose, &set)
+        };
+        // A whole mark of the kind, moved 2 diameters: refused.
+        assert!(refuses(&with(2.0, 1.0, true)));
+        // Just inside and just outside the ring: nearer than a diameter,
+        // the candidate is the mark itself, seen imperfectly.
+        assert!(refuses(&with(LOOKALIKE_DIAMETERS - 0.1, 1.0, true)));
+        assert!(!refuses(&with(LOOKALIKE_DIAMETERS + 0.1, 1.0, true)));
+        assert!(refuses(&with(LOOKALIKE_MIN_DIAMETERS + 0.1, 1.0, true)));
+        assert!(!refuses(&with(LOOKALIKE_MIN_DIAMETERS - 0.1, 1.0, true)));
+        // A fragment (a quarter of the share) or a blob three times too
+        // large is no look-alike; a whole mark the filter doubted neither.
+        assert!(!refuses(&with(2.0, 0.25, true)));
+        assert!(!refuses(&with(2.0, 3.0, true)));
+        assert!(!refuses(&with(2.0, 1.0, false)));
+        // Nor one the filter kept only as a doubt.
+        let mut doubted = with(2.0, 1.0, true);
+        doubted.last_mut().expect("pushed").score = LOOKALIKE_MIN_SCORE - 0.1;
+        assert!(!refuses(&doubted));
+        // The gate needs an unconfirmed mark: with all eight, nothing
+        // refuses, whatever lies around.
+        let mut eight = all.clone();
+        eight.push(candidate(&c, &pose, 7, (2.0 * d, 0.0)));
+        let scene8 = scene_of(&c, &params, &eight);
+        let set8 = matched(&scene8, &pose, &(0..8).collect::<Vec<_>>());
+        assert!(!has_lookalike(&scene8, &pose, &set8));
     }
 
     #[test]

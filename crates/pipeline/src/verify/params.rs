@@ -42,6 +42,29 @@ pub const MIN_SHARES_FOR_MEDIAN: usize = 3;
 /// logarithm stays finite; far below any threshold in use).
 pub const MIN_CHANCE: f64 = 1e-300;
 
+/// Reach of the look-alike gate around an unconfirmed mark's prediction,
+/// in projected mark diameters: a mark moved by up to this much (a part
+/// that only resembles the model), or another part's mark this close,
+/// refuses the hypothesis.
+pub const LOOKALIKE_DIAMETERS: f64 = 4.0;
+
+/// Distance from an unconfirmed mark's prediction, in projected mark
+/// diameters, inside which a candidate is taken for that mark itself, seen
+/// imperfectly (partly hidden, or its centre biased at a grazing angle),
+/// not for a look-alike: it overlaps the predicted disc.
+pub const LOOKALIKE_MIN_DIAMETERS: f64 = 1.0;
+
+/// Filter score a look-alike needs: the filter's own decision boundary
+/// (the candidate is more likely a mark than not). Clutter the filter
+/// keeps only as a doubt does not refuse a hypothesis.
+pub const LOOKALIKE_MIN_SCORE: f64 = 0.5;
+
+/// How far a look-alike's share of its predicted disc (half-maximum blob
+/// area over the foreshortened disc's) may lie from the confirmations'
+/// median share, as a factor either way: a whole mark of the kind, not a
+/// fragment or a larger blob.
+pub const LOOKALIKE_SHARE_RATIO: f64 = 2.0;
+
 /// Widening of the hypothesis' footprint on each side, in projected mark
 /// diameters: a mark's own candidate and its near neighbours fall inside.
 pub const FOOTPRINT_MARGIN_DIAMETERS: f64 = 2.0;
