@@ -71,7 +71,7 @@ use itertag_pose::{Correspondence, PoseOptions, estimate};
 
 use crate::result::{Status, TIME_BUDGET};
 use crate::verify::{
-    ANCHORS, Background, MIN_CONFIRMED, Method, Refusal, Verified, VerifyParams, evidence, verify,
+    ANCHORS, Background, MIN_CONFIRMED, Method, Refusal, Verified, VerifyParams, evidence,
 };
 
 /// The share of the acceptance threshold the identifier stage spends. A
@@ -277,20 +277,13 @@ struct Findings {
     tested: usize,
     /// The frame's time budget ran out before the search was done.
     over_budget: bool,
+    /// Hypotheses whose bound passed but which left a look-alike beside
+    /// an unconfirmed mark ([`Refusal::LookAlike`]): each is a competitor
+    /// no answer giving some candidate another id may be reported beside.
+    look_alikes: Vec<Verified>,
 }
 
 impl Findings {
-    /// Counts a verification that reached the acceptance test (its bound
-    /// computed, whether or not it passed).
-    fn count_tested(&mut self, verdict: &Result<Verified, Refusal>) {
-        if matches!(
-            verdict,
-            Ok(_) | Err(Refusal::Chance(_) | Refusal::LookAlike(_))
-        ) {
-            self.tested += 1;
-        }
-    }
-
     /// Remembers a refusal: of those that reached the acceptance test, the
     /// smallest bound wins (the closest call on chance, or a look-alike's),
     /// else the first.
@@ -305,6 +298,22 @@ impl Findings {
             }
         } else if self.best_refusal.is_none() {
             self.best_refusal = Some(r);
+        }
+    }
+
+    /// Counts `verdict` as tested when it reached the acceptance test, and
+    /// keeps a look-alike's hypothesis as a competitor.
+    fn weigh(&mut self, verdict: &Result<Verified, (Refusal, Option<Verified>)>) {
+        match verdict {
+            Ok(_) => self.tested += 1,
+            Err((r, v)) => {
+                if tested_bound(r).is_some() {
+                    self.tested += 1;
+                }
+                if let Some(v) = v {
+                    self.look_alikes.push(v.clone());
+                }
+            }
         }
     }
 
@@ -400,7 +409,7 @@ pub fn identify_within(
     // Step 2: the identifier on subsets of the best kept candidates.
     search.identifier_stage(&mut findings, &mut outcome);
     // Step 3: the P3P search, when the identifier found nothing.
-    if findings.found.is_empty() && !findings.over_budget {
+    if findings.found.is_empty() && findings.look_alikes.is_empty() && !findings.over_budget {
         search.p3p_stage(&mut findings, &mut outcome);
     }
     // Step 4: the decision.
@@ -408,6 +417,33 @@ pub fn identify_within(
 }
 
 impl Search<'_> {
+    /// [`verify`], also handing back the hypothesis a look-alike refused
+    /// (its bound passed: a competitor for the decision).
+    fn check(
+        &self,
+        pose: &Isometry3<f64>,
+        family: f64,
+        seeds: &[usize],
+    ) -> Result<Verified, (Refusal, Option<Verified>)> {
+        let v = evidence(
+            self.c,
+            self.params,
+            &self.background,
+            self.scored,
+            pose,
+            family,
+            seeds,
+        )
+        .map_err(|r| (r, None))?;
+        if v.nfa >= self.params.gates.max_false_alarms {
+            return Err((Refusal::Chance(v.nfa), None));
+        }
+        if v.look_alike {
+            return Err((Refusal::LookAlike(v.nfa), Some(v)));
+        }
+        Ok(v)
+    }
+
     /// Whether the frame's time budget has run out.
     fn over(&self) -> bool {
         self.deadline.is_some_and(|d| Instant::now() >= d)
@@ -469,11 +505,7 @@ impl Search<'_> {
         // `T`: every subset the identifier is shown (drawn from the best
         // kept candidates, by score alone) times every assignment of ids
         // to it, over both subset sizes, against the stage's share.
-        let family = sets
-            .iter()
-            .map(|s| falling(n, s.len()))
-            .sum::<f64>()
-            / IDENTIFIER_SHARE;
+        let family = sets.iter().map(|s| falling(n, s.len())).sum::<f64>() / IDENTIFIER_SHARE;
         for set in sets.iter().take(limit) {
             if self.over() {
                 findings.over_budget = true;
@@ -548,9 +580,9 @@ impl Search<'_> {
         let mut first: Option<Verified> = None;
         for (i, pose) in poses.iter().enumerate() {
             findings.hypotheses += 1;
-            let verdict = verify(c, params, &self.background, self.scored, pose, family, &[]);
-            findings.count_tested(&verdict);
-            match verdict {
+            let verdict = self.check(pose, family, &[]);
+            findings.weigh(&verdict);
+            match verdict.map_err(|(r, _)| r) {
                 Ok(v) => {
                     if i == 0 {
                         first = Some(v);
@@ -650,16 +682,9 @@ impl Search<'_> {
                 break;
             }
             findings.hypotheses += 1;
-            let verdict = verify(
-                c,
-                params,
-                &self.background,
-                self.scored,
-                &pose,
-                family,
-                &seeds,
-            );
-            findings.count_tested(&verdict);
+            let verdict = self.check(&pose, family, &seeds);
+            findings.weigh(&verdict);
+            let verdict = verdict.map_err(|(r, _)| r);
             match verdict {
                 Ok(v)
                     if v.matches.len() >= params.gates.min_search_confirmations.min(n)
@@ -687,6 +712,7 @@ impl Search<'_> {
             hypotheses,
             tested,
             over_budget,
+            look_alikes,
         } = findings;
         outcome.hypotheses = hypotheses;
         outcome.tested = tested;
@@ -710,6 +736,16 @@ impl Search<'_> {
             .iter()
             .map(|f| f.verified.object_to_camera)
             .collect();
+        // A hypothesis refused only for a look-alike beside an unconfirmed
+        // mark passed its bound: a competitor like any verified one.
+        if let Some(other) = look_alikes.iter().find(|v| conflicts(&best.verified, v)) {
+            outcome.runner_up_bound = Some(other.nfa);
+            let reason = format!(
+                "ambiguous: another identification (false-alarm bound {:.1e}) passes the test but leaves a mark-like spot beside a mark it expects (a look-alike part or a moved mark in view)",
+                other.nfa
+            );
+            return outcome.rejected(reason);
+        }
         if let Some(other) = found[1..]
             .iter()
             .find(|f| conflicts(&best.verified, &f.verified))
@@ -1097,6 +1133,7 @@ pub(crate) fn ms(d: std::time::Duration) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::verify::verify;
     use serde::Deserialize;
     use std::path::Path;
 

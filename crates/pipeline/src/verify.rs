@@ -56,7 +56,11 @@
 //! and at most each one's confirmation radius: a fit as tight as the
 //! centres' precision is strong evidence, a loose one weak (as in
 //! a-contrario RANSAC; choosing `eps` from the data costs a factor of the
-//! number of confirmations `k`). Three confirmations can always be had (a
+//! number of confirmations `k`). For a P3P hypothesis, a further
+//! confirmation's reach is also at least its residual under the exact
+//! pose through the three seeds (at most its gathering reach): the refit
+//! on all of them absorbs 6 of their `2k` coordinates, and its residuals
+//! understate how far the search's pose missed them. Three confirmations can always be had (a
 //! pose has six degrees of freedom), so three are discounted: a P3P
 //! hypothesis' seeds (its pose sits on them by construction), otherwise
 //! the strongest (the bound must hold whichever three anchor the pose). With `m` expected markers and `c = k - 3` further
@@ -110,6 +114,17 @@
 //! prediction (1st-99th percentile) and directions within 11 degrees
 //! (99th percentile); on tilted real frames this is what lets four marks
 //! (one confirmation beyond the three anchors) beat chance.
+//! **Size evidence.** The pose also predicts each mark's foreshortened
+//! disc; the marks of one image share blur and exposure, so their
+//! half-maximum blobs cover similar shares of their discs. A further
+//! confirmation whose share lies within [`SIZE_EVIDENCE_RATIO`] (1.5) of
+//! the anchors' median earns the share, among the candidates scoring at
+//! least as high, of those whose share of that disc lies in the band
+//! (image-wide, or within the footprint where larger: a field of
+//! mark-sized spots earns nothing). The filter's features include size,
+//! so the population is the one the position chance counts. Switched with
+//! the shape evidence (`shape_evidence`).
+//!
 //! The bound is an expected number
 //! of false alarms per frame, not a probability: no `confidence` is derived
 //! from it.
@@ -134,8 +149,9 @@ pub use background::{Background, Window, footprint};
 pub use null::null_admissible_rate;
 pub use params::{
     ANCHORS, AcceptanceGates, FOOTPRINT_MARGIN_DIAMETERS, GATHER_ROUNDS, LOOKALIKE_DIAMETERS,
-    LOOKALIKE_MIN_DIAMETERS, LOOKALIKE_MIN_SCORE, LOOKALIKE_SHARE_RATIO, MAX_P3P_POSES, MIN_CHANCE, MIN_CONFIRMED, MIN_FOR_LEAVE_ONE_OUT,
-    MIN_SHARES_FOR_MEDIAN, REGATHER_FACTOR, SearchBudget, VerifyParams, VerifyParamsV1,
+    LOOKALIKE_MIN_DIAMETERS, LOOKALIKE_MIN_SCORE, LOOKALIKE_SHARE_RATIO, MAX_P3P_POSES, MIN_CHANCE,
+    MIN_CONFIRMED, MIN_FOR_LEAVE_ONE_OUT, MIN_SHARES_FOR_MEDIAN, REGATHER_FACTOR,
+    SIZE_EVIDENCE_RATIO, SearchBudget, VerifyParams, VerifyParamsV1,
 };
 pub use shape::predicted_shape;
 
@@ -740,6 +756,90 @@ fn disc_share(scene: &Scene, pose: &Isometry3<f64>, k: usize, m: usize) -> f64 {
     area / view(scene.constellation, pose, m).area
 }
 
+/// For a P3P hypothesis whose three seeds all confirm: the largest
+/// residual of the other confirmations under the exact pose through the
+/// seeds (the solution nearest `pose`), as the search formed it; 0
+/// otherwise. The refined pose is fitted to every confirmation, so it
+/// absorbs 6 of their `2k` coordinates and shrinks their residuals: with
+/// 5 marks (10 coordinates), a mark-like spot 2 px from a prediction can
+/// end 0.5 px from the refit's. On a development 60-spot field (seed 2's
+/// bridging-link model) a wrong 5-mark answer fitted to 0.49 px rms had a
+/// bound of 1.7e-5 on its refit residuals. The seed pose's residuals are
+/// the ones the a-contrario count is about (as in ORSA: the model from the
+/// minimal sample, the others' residuals against it).
+fn seed_residual(
+    scene: &Scene,
+    pose: &Isometry3<f64>,
+    confirmed: &[Match],
+    seeds: &[usize],
+) -> f64 {
+    let (at_seeds, others): (Vec<Match>, Vec<Match>) =
+        confirmed.iter().partition(|x| seeds.contains(&x.candidate));
+    if at_seeds.len() != ANCHORS {
+        return 0.0;
+    }
+    let corr = scene.correspondences(&at_seeds, false);
+    refine_minimal(scene.constellation, &corr, pose).map_or(0.0, |exact| {
+        others
+            .iter()
+            .map(|x| scene.residual(&exact, x))
+            .fold(0.0, f64::max)
+    })
+}
+
+/// The anchors' median share of their predicted discs ([`disc_share`]):
+/// the size the further confirmations are held to.
+fn size_reference(scene: &Scene, pose: &Isometry3<f64>, anchors: &[&Match]) -> f64 {
+    let mut shares: Vec<f64> = anchors
+        .iter()
+        .map(|x| disc_share(scene, pose, x.candidate, x.marker))
+        .collect();
+    shares.sort_by(f64::total_cmp);
+    shares[shares.len() / 2]
+}
+
+/// Size evidence, the chance under the null that a further confirmation's
+/// size agrees with the anchors' as well as `x`'s does: when its share of
+/// its predicted disc lies within [`SIZE_EVIDENCE_RATIO`] of `reference`
+/// (the anchors' median: the marks of one image share blur and exposure,
+/// and the pose predicts each one's foreshortened disc), the share of
+/// the candidates scoring at least as high as `x`'s whose share of that
+/// same disc lies in the band (image-wide, or within the hypothesis'
+/// footprint where that is larger: a field of mark-sized spots, or another
+/// part's marks, agree in size too); otherwise 1. The filter's features
+/// include sizes, so the share is over candidates as strong as the
+/// confirmation, the population its position chance counts: the product
+/// is the chance of a candidate that strong, that close and that sized.
+fn size_chance(
+    scene: &Scene,
+    pose: &Isometry3<f64>,
+    window: &Window,
+    reference: f64,
+    x: &Match,
+) -> f64 {
+    let band = reference / SIZE_EVIDENCE_RATIO..=reference * SIZE_EVIDENCE_RATIO;
+    if !band.contains(&disc_share(scene, pose, x.candidate, x.marker)) {
+        return 1.0;
+    }
+    let score = scene.candidates[x.candidate].score;
+    let strong: Vec<usize> = (0..scene.candidates.len())
+        .filter(|&k| scene.candidates[k].score >= score)
+        .collect();
+    let share = |population: &[usize]| {
+        let sized = population
+            .iter()
+            .filter(|&&k| band.contains(&disc_share(scene, pose, k, x.marker)))
+            .count();
+        sized.max(1) as f64 / population.len().max(1) as f64
+    };
+    let near: Vec<usize> = strong
+        .iter()
+        .copied()
+        .filter(|&k| window.contains(&scene.candidates[k].candidate.centre_px))
+        .collect();
+    share(&strong).max(share(&near))
+}
+
 /// Step 8, the look-alike check: an expected marker that no candidate
 /// confirms must not have a *look-alike* between [`LOOKALIKE_MIN_DIAMETERS`]
 /// and [`LOOKALIKE_DIAMETERS`] projected diameters from its prediction
@@ -765,7 +865,10 @@ fn has_lookalike(scene: &Scene, pose: &Isometry3<f64>, confirmed: &[Match]) -> b
         .collect();
     shares.sort_by(f64::total_cmp);
     let median = shares[shares.len() / 2];
-    let (low, high) = (median / LOOKALIKE_SHARE_RATIO, median * LOOKALIKE_SHARE_RATIO);
+    let (low, high) = (
+        median / LOOKALIKE_SHARE_RATIO,
+        median * LOOKALIKE_SHARE_RATIO,
+    );
     let used = |k: usize| confirmed.iter().any(|x| x.candidate == k);
     for e in c.expected_marks(pose) {
         let Some(q) = e.visible_centre(c) else {
@@ -815,8 +918,15 @@ fn acceptance_bound(
         .iter()
         .map(|x| scene.residual(pose, x))
         .fold(params.gates.precision_floor_px, f64::max);
-    // Each confirmation's reach: `eps`, at most its own radius.
-    let reach = |x: &Match| eps.min(x.radius_px);
+    // A P3P hypothesis' further confirmations as its seeds' exact pose
+    // predicted them: at most the gathering reach, where it found them.
+    let seeded = seed_residual(scene, pose, confirmed, seeds);
+    // Each confirmation's reach: `eps`, at most its own radius (or the
+    // seed pose's miss, at most its gathering reach, when larger).
+    let reach = |x: &Match| {
+        eps.min(x.radius_px)
+            .max(seeded.min(params.gates.gather_factor * x.radius_px))
+    };
     use std::f64::consts::PI;
     // Three confirmations are discounted: the hypothesis' seeds (a P3P
     // pose sits on them by construction) first, then the strongest (by
@@ -843,6 +953,17 @@ fn acceptance_bound(
             (1.0 - (-rho * PI * e * e).exp()).max(MIN_CHANCE).ln()
         })
         .sum();
+    // Each further confirmation's size against the anchors'.
+    let ln_sizes: f64 = if params.gates.shape_evidence {
+        let reference = size_reference(scene, pose, &order[..ANCHORS]);
+        order[ANCHORS..]
+            .iter()
+            .map(|x| size_chance(scene, pose, &window, reference, x).ln())
+            .sum()
+    } else {
+        0.0
+    };
+    let ln_chances = ln_chances + ln_sizes;
     // Each confirmation's shape: the ellipse its blob draws against the
     // one the pose predicts for that mark (the anchors' too: no pose is
     // fitted to shapes). Only for a complete hypothesis, one confirming
@@ -1222,6 +1343,96 @@ mod tests {
     }
 
     #[test]
+    fn a_further_confirmation_sized_like_the_anchors_earns_the_share_of_clutter_so_sized() {
+        let (c, pose, params, mut candidates) = setup();
+        // 40 strong clutter blobs far from the marks, all four times a
+        // mark's disc: a mark-sized confirmation is then rare.
+        for i in 0..40 {
+            let mut s = candidates[0].clone();
+            s.candidate.centre_px = Point2::new(10.0 + 15.0 * i as f64, 15.0);
+            if let Some(b) = s.candidate.half_max_blob.as_mut() {
+                b.area_px *= 4.0;
+            }
+            candidates.push(s);
+        }
+        let bound = |cands: &[ScoredCandidate], params: &VerifyParams| {
+            let scene = scene_of(&c, params, cands);
+            let background = Background::new(&c, cands);
+            let set = matched(&scene, &pose, &[0, 1, 2, 3]);
+            acceptance_bound(&scene, &background, &pose, &set, 8, 1000.0, &[])
+        };
+        // Where only marks lie near the hypothesis, every candidate there
+        // is mark-sized: the footprint's share is 1 and nothing is gained,
+        // whatever the image holds elsewhere.
+        let mut large = candidates.clone();
+        if let Some(b) = large[3].candidate.half_max_blob.as_mut() {
+            b.area_px *= 3.0;
+        }
+        let clean = bound(&large, &params) / bound(&candidates, &params);
+        assert!((clean - 1.0).abs() < 1e-9, "{clean}");
+        // With large blobs inside the footprint too, the larger of the two
+        // shares of mark-sized candidates is the evidence; the fourth
+        // mark's blob three times too large earns none.
+        let mut crowded = candidates.clone();
+        // Four large blobs at the layout's centre, inside the footprint.
+        let mid = (0..8)
+            .map(|m| {
+                c.expected_mark(&pose, m)
+                    .centre_px
+                    .expect("in front")
+                    .coords
+            })
+            .sum::<nalgebra::Vector2<f64>>()
+            / 8.0;
+        for i in 0..4 {
+            let mut s = crowded[40].clone();
+            s.candidate.centre_px = Point2::new(mid.x + 12.0 * i as f64 - 18.0, mid.y);
+            crowded.push(s);
+        }
+        let mut crowded_large = crowded.clone();
+        if let Some(b) = crowded_large[3].candidate.half_max_blob.as_mut() {
+            b.area_px *= 3.0;
+        }
+        // Near the hypothesis 8 of the 12 strong candidates are mark-sized
+        // (image-wide 8 of 52): the chance is 2/3.
+        let gain = bound(&crowded_large, &params) / bound(&crowded, &params);
+        assert!((gain - 1.5).abs() < 1e-9, "size evidence gained {gain}");
+        // Off with the shape evidence (the paper-faithful variant).
+        let plain = VerifyParams {
+            gates: AcceptanceGates {
+                shape_evidence: false,
+                ..params.gates.clone()
+            },
+            ..params.clone()
+        };
+        let off = bound(&crowded_large, &plain) / bound(&crowded, &plain);
+        assert!((off - 1.0).abs() < 1e-9, "{off}");
+    }
+
+    #[test]
+    fn a_p3p_hypothesis_is_judged_by_its_seed_pose_residuals() {
+        let (c, pose, params, mut candidates) = setup();
+        // Mark 4's candidate 1 px off: the exact pose through marks 0-2
+        // (the truth) misses it by 1 px; a refit on all five spreads that.
+        candidates[4].candidate.centre_px.x += 1.0;
+        let scene = scene_of(&c, &params, &candidates);
+        let set = matched(&scene, &pose, &[0, 1, 2, 3, 4]);
+        let refit = scene
+            .refit(&scene.correspondences(&set, false), &pose)
+            .expect("refit");
+        let refit_max = set
+            .iter()
+            .map(|x| scene.residual(&refit, x))
+            .fold(0.0, f64::max);
+        let seeded = seed_residual(&scene, &refit, &set, &[0, 1, 2]);
+        assert!((seeded - 1.0).abs() < 0.05, "{seeded}");
+        assert!(refit_max < 0.9 * seeded, "{refit_max} vs {seeded}");
+        // Not a P3P hypothesis, or a seed unconfirmed: nothing added.
+        assert_eq!(seed_residual(&scene, &refit, &set, &[]), 0.0);
+        assert_eq!(seed_residual(&scene, &refit, &set, &[0, 1, 7]), 0.0);
+    }
+
+    #[test]
     fn the_bound_falls_with_confirmations_and_rises_with_clutter() {
         let (c, pose, params, candidates) = setup();
         let scene = scene_of(&c, &params, &candidates);
@@ -1274,9 +1485,8 @@ mod tests {
             cands.push(extra);
             cands
         };
-        let refuses = |cands: &[ScoredCandidate]| {
-            has_lookalike(&scene_of(&c, &params, cands), &pose, &set)
-        };
+        let refuses =
+            |cands: &[ScoredCandidate]| has_lookalike(&scene_of(&c, &params, cands), &pose, &set);
         // A whole mark of the kind, moved 2 diameters: refused.
         assert!(refuses(&with(2.0, 1.0, true)));
         // Just inside and just outside the ring: nearer than a diameter,

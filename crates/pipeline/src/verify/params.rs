@@ -65,6 +65,14 @@ pub const LOOKALIKE_MIN_SCORE: f64 = 0.5;
 /// fragment or a larger blob.
 pub const LOOKALIKE_SHARE_RATIO: f64 = 2.0;
 
+/// Size evidence: a further confirmation whose share of its predicted disc
+/// (half-maximum blob area over the foreshortened disc's) lies within this
+/// factor, either way, of the anchors' median share earns the chance of a
+/// candidate that sized (the `verify` module's docs). Fixed before any
+/// measurement: the band's width only trades how often a true mark earns
+/// the evidence against how much it earns, never the bound's honesty.
+pub const SIZE_EVIDENCE_RATIO: f64 = 1.5;
+
 /// Widening of the hypothesis' footprint on each side, in projected mark
 /// diameters: a mark's own candidate and its near neighbours fall inside.
 pub const FOOTPRINT_MARGIN_DIAMETERS: f64 = 2.0;
@@ -183,8 +191,9 @@ pub struct AcceptanceGates {
     /// the most conservative). Default `None` (`itertag train` measures
     /// it); in (0, 4].
     pub null_admissible_rate: Option<f64>,
-    /// Whether each confirmation's shape counts as evidence in the
-    /// acceptance test (see the `verify` module's docs). Default on.
+    /// Whether each confirmation's shape, and each further confirmation's
+    /// size against the anchors', count as evidence in the acceptance test
+    /// (see the `verify` module's docs). Default on.
     pub shape_evidence: bool,
     /// Largest difference of axis ratios (minor over major) for a shape to
     /// agree with its prediction. Default 0.1; >= 0.
