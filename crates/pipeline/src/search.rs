@@ -303,7 +303,7 @@ impl Findings {
 
     /// Counts `verdict` as tested when it reached the acceptance test, and
     /// keeps a look-alike's hypothesis as a competitor.
-    fn weigh(&mut self, verdict: &Result<Verified, (Refusal, Option<Verified>)>) {
+    fn weigh(&mut self, verdict: &Result<Verified, (Refusal, Option<Box<Verified>>)>) {
         match verdict {
             Ok(_) => self.tested += 1,
             Err((r, v)) => {
@@ -311,7 +311,7 @@ impl Findings {
                     self.tested += 1;
                 }
                 if let Some(v) = v {
-                    self.look_alikes.push(v.clone());
+                    self.look_alikes.push(Verified::clone(v));
                 }
             }
         }
@@ -424,7 +424,7 @@ impl Search<'_> {
         pose: &Isometry3<f64>,
         family: f64,
         seeds: &[usize],
-    ) -> Result<Verified, (Refusal, Option<Verified>)> {
+    ) -> Result<Verified, (Refusal, Option<Box<Verified>>)> {
         let v = evidence(
             self.c,
             self.params,
@@ -439,7 +439,7 @@ impl Search<'_> {
             return Err((Refusal::Chance(v.nfa), None));
         }
         if v.look_alike {
-            return Err((Refusal::LookAlike(v.nfa), Some(v)));
+            return Err((Refusal::LookAlike(v.nfa), Some(Box::new(v))));
         }
         Ok(v)
     }
