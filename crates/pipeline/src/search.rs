@@ -417,7 +417,7 @@ pub fn identify_within(
 }
 
 impl Search<'_> {
-    /// [`verify`], also handing back the hypothesis a look-alike refused
+    /// [`crate::verify::verify`], also handing back the hypothesis a look-alike refused
     /// (its bound passed: a competitor for the decision).
     fn check(
         &self,
