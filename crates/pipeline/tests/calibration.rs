@@ -146,9 +146,10 @@ fn the_bound_keeps_its_promise_on_dense_clutter() {
         "{identified} of {FRAMES} clutter frames identified: the threshold promises {promised:.1} on average"
     );
     let reached = bounds.iter().filter(|b| b.is_finite()).count();
+    println!("dense clutter frames: {FRAMES}, {reached} reached the test, {identified} identified");
     assert!(
         reached >= 5,
-        "no null frame produced a hypothesis that reached the acceptance test: the check is vacuous"
+        "{reached} null frames produced a hypothesis that reached the acceptance test (5 needed): the check is vacuous"
     );
 }
 
