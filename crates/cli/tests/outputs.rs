@@ -167,6 +167,27 @@ fn cases(w: &World) -> Vec<Case> {
         case(
             "--out",
             &[
+                &"degrade",
+                &"--dataset",
+                ds,
+                &"--out",
+                &"@",
+                &"--chain",
+                &"noise=2,jpeg=50",
+                &"--force",
+            ],
+            &[ds],
+        ),
+        case(
+            "--out",
+            &[
+                &"degrade", &one, &two, &"--out", &"@", &"--chain", &"noise=2",
+            ],
+            &[&one, &two],
+        ),
+        case(
+            "--out",
+            &[
                 &"detect",
                 &"--model",
                 m,
