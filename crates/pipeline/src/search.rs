@@ -71,7 +71,7 @@ use itertag_pose::{Correspondence, PoseOptions, estimate};
 
 use crate::result::{Status, TIME_BUDGET};
 use crate::verify::{
-    ANCHORS, Background, MIN_CONFIRMED, Method, Refusal, Verified, VerifyParams, evidence,
+    ANCHORS, Background, MIN_CONFIRMED, Method, Refusal, Verified, VerifyParams, evidence, judge,
 };
 
 /// The share of the acceptance threshold the identifier stage spends. A
@@ -435,13 +435,7 @@ impl Search<'_> {
             seeds,
         )
         .map_err(|r| (r, None))?;
-        if v.nfa >= self.params.gates.max_false_alarms {
-            return Err((Refusal::Chance(v.nfa), None));
-        }
-        if v.look_alike {
-            return Err((Refusal::LookAlike(v.nfa), Some(Box::new(v))));
-        }
-        Ok(v)
+        judge(self.params, v)
     }
 
     /// Whether the frame's time budget has run out.

@@ -282,11 +282,22 @@ pub fn verify(
         family,
         seeds,
     )?;
+    judge(params, v).map_err(|(r, _)| r)
+}
+
+/// The last step of [`verify`] on a hypothesis' [`evidence`]: refused when
+/// its bound is not below `max_false_alarms`, or when it left a look-alike
+/// beside an unconfirmed mark (the hypothesis is then handed back with the
+/// refusal: its bound passed, so the search weighs it as a competitor).
+pub(crate) fn judge(
+    params: &VerifyParams,
+    v: Verified,
+) -> Result<Verified, (Refusal, Option<Box<Verified>>)> {
     if v.nfa >= params.gates.max_false_alarms {
-        return Err(Refusal::Chance(v.nfa));
+        return Err((Refusal::Chance(v.nfa), None));
     }
     if v.look_alike {
-        return Err(Refusal::LookAlike(v.nfa));
+        return Err((Refusal::LookAlike(v.nfa), Some(Box::new(v))));
     }
     Ok(v)
 }
