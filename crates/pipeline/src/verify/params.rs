@@ -96,7 +96,12 @@ pub struct VerifyParams {
 #[serde(deny_unknown_fields)]
 pub struct SearchBudget {
     /// Kept candidates (best scores first) the identifier's subsets draw
-    /// from, beyond the constellation's marker count. Default 2; any count.
+    /// from, beyond the constellation's marker count. Default 1; any count.
+    /// Every subset of that pool counts in the test's `T`, so a larger pool
+    /// costs every answer evidence: with 2, `T` was 2.7 times larger for
+    /// a 5-mark part, and 8 of 320 right 4-mark knuckle answers (development
+    /// seed 2) missed 1e-3 by that factor or less; with 1, none did, and no
+    /// development set lost a frame.
     pub extra_candidates: usize,
     /// Most candidate subsets given to the identifier per frame. Default
     /// 60; at least 1.
@@ -543,7 +548,7 @@ impl Default for VerifyParamsV1 {
             shape_tolerance_px: 3.0,
             shape_min_diameter_px: 10.0,
             max_false_alarms: 1e-3,
-            extra_candidates: 2,
+            extra_candidates: 1,
             max_subsets: 60,
             assignments_per_subset: 3,
             search_candidates: 6,
