@@ -3,11 +3,12 @@
 use std::io::Write;
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Args;
+use itertag_chain::Augmentation;
 use itertag_core::Dataset;
 use itertag_identification::TrainingOptions;
-use itertag_pipeline::train::{TrainEvent, TrainOptions, train_bundle};
+use itertag_pipeline::train::{Augment, TrainEvent, TrainOptions, train_bundle};
 use itertag_pipeline::{DetectOptions, NoObserver, PipelineError, Status};
 
 use crate::identify::VariantArg;
@@ -58,11 +59,57 @@ pub(crate) struct TrainArgs {
     /// records the file. It must be for the train images' size.
     #[arg(long, value_name = "FILE")]
     camera: Option<PathBuf>,
+    /// Also train the filter on N degraded copies of every train image
+    /// (--augment alone: 2), each through a camera chain drawn at random:
+    /// gain and offset, read noise, hot pixels, radiation speckles,
+    /// defocus, interlace, JPEG compression (the ranges in
+    /// docs/camera-chain.md, or --augment-draws). A model so trained keeps
+    /// finding the marks when the light, focus or compression changes.
+    /// Training takes about N + 1 times as long on the candidates; the
+    /// bundle records what was drawn.
+    #[arg(long, value_name = "N", num_args = 0..=1, default_missing_value = "2",
+        value_parser = clap::value_parser!(u32).range(1..=64))]
+    augment: Option<u32>,
+    /// JSON file of the distributions --augment draws from (fields of
+    /// docs/camera-chain.md's table, each optional: e.g. {"gain": [0.3,
+    /// 1.0], "jpeg_probability": 1.0}). Needs --augment.
+    #[arg(long, value_name = "FILE", requires = "augment")]
+    augment_draws: Option<PathBuf>,
+}
+
+/// The augmentation `--augment` and `--augment-draws` ask for.
+fn augment_option(args: &TrainArgs) -> Result<Option<Augment>> {
+    let Some(copies) = args.augment else {
+        return Ok(None);
+    };
+    let draws = match &args.augment_draws {
+        None => Augmentation::default(),
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("{}: cannot read --augment-draws", path.display()))?;
+            let draws: Augmentation = serde_json::from_str(&text).with_context(|| {
+                format!(
+                    "{}: --augment-draws: not an augmentation (JSON object of the fields in docs/camera-chain.md)",
+                    path.display()
+                )
+            })?;
+            draws
+                .validate()
+                .with_context(|| format!("{}: --augment-draws", path.display()))?;
+            draws
+        }
+    };
+    Ok(Some(Augment {
+        copies: copies as usize,
+        draws,
+    }))
 }
 
 pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
     let mut plan = Plan::new();
-    plan.input(&args.dataset).inputs(&args.camera);
+    plan.input(&args.dataset)
+        .inputs(&args.camera)
+        .inputs(&args.augment_draws);
     plan.folder(&args.out, "--out", FolderKind::Bundle, args.force);
     crate::output::check(&plan)?;
     let mut dataset = Dataset::load(&args.dataset)?;
@@ -70,6 +117,7 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
         crate::camera::apply_to_training(camera, &mut dataset)?;
     }
     let mut options = TrainOptions::new(args.seed);
+    options.augment = augment_option(args)?;
     options.features = crate::candidates::feature_set(&args.features);
     if let VariantArg::Paper = args.variant {
         options.identifier = TrainingOptions {
@@ -96,13 +144,19 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
         TrainEvent::Filter {
             images: n,
             unreadable,
+            copies,
             threshold,
             oob_rates: (tpr, fpr),
         } => {
             images.finish_and_clear();
             skipped.store(unreadable, std::sync::atomic::Ordering::Relaxed);
+            let augmented = if copies > 0 {
+                format!(" and {copies} degraded copies")
+            } else {
+                String::new()
+            };
             eprintln!(
-                "filter: {n} train images ({unreadable} unreadable), threshold {threshold:.3}, out-of-bag TPR {tpr:.4} FPR {fpr:.4}"
+                "filter: {n} train images ({unreadable} unreadable){augmented}, threshold {threshold:.3}, out-of-bag TPR {tpr:.4} FPR {fpr:.4}"
             );
             if n - unreadable < crate::synth::MIN_TRAIN_ADVISED {
                 eprintln!(

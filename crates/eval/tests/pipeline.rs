@@ -87,6 +87,7 @@ fn train_bundle(dataset: &Dataset) -> ModelBundle {
         format: itertag_pipeline::bundle::BUNDLE_FORMAT,
         assumed: Vec::new(),
         camera_file: None,
+        augment: None,
     }
 }
 

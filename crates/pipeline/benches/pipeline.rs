@@ -92,6 +92,7 @@ fn bench(c: &mut Criterion) {
             format: itertag_pipeline::bundle::BUNDLE_FORMAT,
             assumed: Vec::new(),
             camera_file: None,
+            augment: None,
         });
         let test: Vec<Vec<u8>> = pngs[TRAIN..].to_vec();
         let image = decode_image(&test[0], Path::new("bench.png")).expect("decode");

@@ -6,7 +6,8 @@
 //!                        "filter": "filter.json", "identifier": "identifier.json",
 //!                        "candidates": {...CandidateParams},
 //!                        "verification": {"search": {...SearchBudget}, "gates": {...AcceptanceGates}},
-//!                        "camera_file": "calib/cam0.yaml"   (only when trained with --camera)}
+//!                        "camera_file": "calib/cam0.yaml"   (only when trained with --camera),
+//!                        "augment": {"copies": 2, "draws": {...Augmentation}}   (only with --augment)}
 //!   constellation.json  the use case's config (itertag-constellation/1)
 //!   filter.json         the candidate filter (itertag-filter/1)
 //!   identifier.json     the identifier (itertag-identifier/1)
@@ -28,7 +29,9 @@
 //! `camera_file` (optional; absent unless the bundle was trained with
 //! `itertag train --camera`) records the calibration file whose camera
 //! replaced the dataset config's; the camera itself is in
-//! `constellation.json`, the only place it is read from.
+//! `constellation.json`, the only place it is read from. `augment`
+//! (optional likewise) records the camera-chain copies the filter was
+//! trained on ([`crate::train::Augment`]).
 //!
 //! Loading checks every part against the others: the filter must be for
 //! the config's mark appearance and the identifier for the config's exact
@@ -48,6 +51,7 @@ use itertag_identification::Identifier;
 
 use crate::error::{PipelineError, Result};
 use crate::verify::{VerifyParams, VerifyParamsV1, null_admissible_rate};
+use crate::train::Augment;
 
 /// Format tag of the `model.json` that [`ModelBundle::save`] writes.
 pub const BUNDLE_FORMAT: &str = "itertag-model/2";
@@ -85,6 +89,9 @@ pub struct ModelBundle {
     /// the camera is the dataset config's. The camera is
     /// `constellation.camera` either way.
     pub camera_file: Option<String>,
+    /// The camera-chain augmentation the filter was trained with
+    /// (`itertag train --augment`), for the record; `None` without.
+    pub augment: Option<Augment>,
 }
 
 /// `model.json` of an `itertag-model/2` bundle: every field required.
@@ -101,6 +108,9 @@ struct Index {
     /// file stay byte for byte as before.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     camera_file: Option<String>,
+    /// Written only when set, as `camera_file`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    augment: Option<Augment>,
 }
 
 /// `model.json` of an `itertag-model/1` bundle, as that format defined it.
@@ -127,6 +137,7 @@ struct Parts {
     format: &'static str,
     assumed: Vec<String>,
     camera_file: Option<String>,
+    augment: Option<Augment>,
 }
 
 /// Whether a v1 `verification` object spells out `field`.
@@ -182,6 +193,7 @@ fn read_v1(value: Value) -> std::result::Result<Parts, String> {
         format: BUNDLE_FORMAT_V1,
         assumed,
         camera_file: None,
+        augment: None,
     })
 }
 
@@ -217,6 +229,7 @@ fn read_v2(value: Value) -> std::result::Result<Parts, String> {
         format: BUNDLE_FORMAT,
         assumed: Vec::new(),
         camera_file: index.camera_file,
+        augment: index.augment,
     })
 }
 
@@ -283,6 +296,7 @@ impl ModelBundle {
             format: parts.format,
             assumed: parts.assumed,
             camera_file: parts.camera_file,
+            augment: parts.augment,
         })
     }
 
@@ -330,6 +344,7 @@ impl ModelBundle {
                 candidates: self.candidates,
                 verification: self.verification.clone(),
                 camera_file: self.camera_file.clone(),
+                augment: self.augment.clone(),
             };
             let value = serde_json::to_value(&index).unwrap_or(Value::Null);
             itertag_core::io::write_json_atomic(&tmp.join(INDEX_FILE), &value)?;

@@ -4,18 +4,23 @@
 //! Steps: refuse a layout whose ids no image can reveal (an exact symmetry
 //! the working range admits); detect the candidates of every labelled
 //! `train` image (on all cores) and label them from the dataset's marks;
-//! train the candidate filter (random forest, grouped by image); train the
-//! identifier from the constellation alone (random views of its working
-//! range); measure `f` of the acceptance test
+//! with [`TrainOptions::augment`], detect and label the candidates of
+//! degraded copies of every train image too (camera chains drawn at random,
+//! [`Augment`]); train the candidate filter (random forest, grouped by
+//! image, a copy in its image's group); train the identifier from the
+//! constellation alone (random views of its working range); measure `f` of
+//! the acceptance test
 //! ([`null_admissible_rate`]). What happens is reported to a callback as
 //! [`TrainEvent`]s; nothing is printed or written.
 
 use std::path::PathBuf;
 
 use itertag_candidates::{CandidateDetector, CandidateParams, read_image};
-use itertag_core::{Dataset, FeatureSet, ImageLabel, Split};
+use itertag_chain::Augmentation;
+use itertag_core::{Candidate, Dataset, FeatureSet, GrayImage, ImageLabel, Rng, Split};
 use itertag_filtering::{FilterModel, ForestParams};
 use itertag_identification::TrainingOptions;
+use serde::{Deserialize, Serialize};
 
 use crate::bundle::{BUNDLE_FORMAT, ModelBundle, NULL_TRIALS};
 use crate::error::{PipelineError, Result};
@@ -36,6 +41,42 @@ pub struct TrainOptions {
     pub seed: u64,
     /// Threads for the candidates of the train images (0: all cores).
     pub threads: usize,
+    /// Degraded copies of the train images the filter also learns from
+    /// (`None`: the images alone).
+    pub augment: Option<Augment>,
+}
+
+/// Filter training on camera-chain copies (`itertag train --augment`):
+/// each train image also gives `copies` degraded copies, each through a
+/// chain drawn from `draws` ([`Augmentation::draw`]). A copy's candidates
+/// are labelled from the image's marks as the image's own are (no effect of
+/// a chain moves a mark's centre by more than the labels' tolerance: the
+/// downscale the draws leave out would), and stay in the image's group, so
+/// that the out-of-bag scores which set the threshold never come from a
+/// copy of an image a tree saw. Recorded in the bundle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Augment {
+    /// Degraded copies per train image; at least 1.
+    pub copies: usize,
+    /// The distributions the chains are drawn from.
+    pub draws: Augmentation,
+}
+
+/// Stream of the augmentation's chain draws in [`Rng::for_stream`].
+const AUGMENT_STREAM: u64 = 0x6175_6700;
+
+impl Augment {
+    /// The chain of copy `copy` of train image `image` (its index among
+    /// the train images) and the seed it is applied with: one function of
+    /// the training seed, so that the same inputs give the same bundle
+    /// whatever the threads.
+    fn chain(&self, seed: u64, image: usize, copy: usize) -> (itertag_chain::Chain, u64) {
+        let index = (image * self.copies + copy) as u64;
+        let mut rng = Rng::for_stream(seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15), AUGMENT_STREAM);
+        let chain = self.draws.draw(&mut rng);
+        (chain, rng.next_u64())
+    }
 }
 
 impl TrainOptions {
@@ -54,6 +95,7 @@ impl TrainOptions {
             identifier,
             seed,
             threads: 0,
+            augment: None,
         }
     }
 }
@@ -86,6 +128,9 @@ pub enum TrainEvent {
         images: usize,
         /// Train images skipped (unreadable).
         unreadable: usize,
+        /// Degraded copies learnt from besides the images (0 without
+        /// augmentation).
+        copies: usize,
         /// Its score threshold.
         threshold: f64,
         /// Out-of-bag true and false positive rates.
@@ -134,9 +179,11 @@ pub fn train_bundle(
     let detector = CandidateDetector::new(c, options.candidates);
     let (filter, unreadable) = train_filter(dataset, &images, &detector, options, report)?;
     let t = filter.training();
+    let copies = options.augment.as_ref().map_or(0, |a| a.copies);
     report(TrainEvent::Filter {
         images: images.len(),
         unreadable,
+        copies: copies * (images.len() - unreadable),
         threshold: filter.threshold(),
         oob_rates: (t.oob_true_positive_rate, t.oob_false_positive_rate),
     });
@@ -164,6 +211,7 @@ pub fn train_bundle(
         format: BUNDLE_FORMAT,
         assumed: Vec::new(),
         camera_file: None,
+        augment: options.augment.clone(),
     })
 }
 
@@ -194,8 +242,34 @@ pub fn train_images<'a>(
     Ok(images)
 }
 
-/// Trains a filter on the candidates of `images` (training labels from the
-/// dataset's marks); returns it and the number of unreadable images.
+/// The candidates of one train image, then of each of its degraded copies
+/// ([`TrainOptions::augment`]); an error names the image.
+fn image_candidates(
+    image: &GrayImage,
+    index: usize,
+    detector: &CandidateDetector,
+    options: &TrainOptions,
+) -> std::result::Result<Vec<Vec<Candidate>>, String> {
+    let mut all = vec![detector.detect(image).map_err(|e| e.to_string())?];
+    if let Some(augment) = &options.augment {
+        for copy in 0..augment.copies {
+            let (chain, seed) = augment.chain(options.seed, index, copy);
+            let degraded = chain
+                .apply(image, seed)
+                .map_err(|e| format!("degraded copy {copy} ({chain}): {e}"))?;
+            let candidates = detector
+                .detect(&degraded)
+                .map_err(|e| format!("degraded copy {copy} ({chain}): {e}"))?;
+            all.push(candidates);
+        }
+    }
+    Ok(all)
+}
+
+/// Trains a filter on the candidates of `images` and of their degraded
+/// copies when [`TrainOptions::augment`] asks for them (training labels
+/// from the dataset's marks; a copy in its image's group); returns it and
+/// the number of unreadable images.
 pub fn train_filter(
     dataset: &Dataset,
     images: &[&ImageLabel],
@@ -205,11 +279,13 @@ pub fn train_filter(
 ) -> Result<(FilterModel, usize)> {
     let c = &dataset.constellation;
     let total = images.len();
-    let results = crate::parallel::map(images, options.threads, |label| {
+    let indexed: Vec<(usize, &ImageLabel)> = images.iter().copied().enumerate().collect();
+    let results = crate::parallel::map(&indexed, options.threads, |&(index, label)| {
         let path = dataset.image_path(label);
         let r = read_image(&path)
-            .and_then(|img| detector.detect(&img))
-            .map_err(|e| (path, e.to_string()));
+            .map_err(|e| e.to_string())
+            .and_then(|img| image_candidates(&img, index, detector, options))
+            .map_err(|e| (path, e));
         report(TrainEvent::ImageDone { total });
         r
     });
@@ -218,12 +294,14 @@ pub fn train_filter(
     let mut unreadable = 0;
     for (image, (label, result)) in images.iter().zip(results).enumerate() {
         match result {
-            Ok(candidates) => {
-                let labels = itertag_core::metrics::training_labels(c, label, &candidates);
-                for (cand, is_mark) in candidates.into_iter().zip(labels) {
-                    if let Some(is_mark) = is_mark {
-                        samples.push((cand, is_mark));
-                        groups.push(image);
+            Ok(copies) => {
+                for candidates in copies {
+                    let labels = itertag_core::metrics::training_labels(c, label, &candidates);
+                    for (cand, is_mark) in candidates.into_iter().zip(labels) {
+                        if let Some(is_mark) = is_mark {
+                            samples.push((cand, is_mark));
+                            groups.push(image);
+                        }
                     }
                 }
             }

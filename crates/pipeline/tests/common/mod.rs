@@ -67,5 +67,6 @@ pub fn train_bundle(dataset: &Dataset) -> ModelBundle {
         format: itertag_pipeline::bundle::BUNDLE_FORMAT,
         assumed: Vec::new(),
         camera_file: None,
+        augment: None,
     }
 }
