@@ -59,17 +59,20 @@ pub(crate) struct TrainArgs {
     /// records the file. It must be for the train images' size.
     #[arg(long, value_name = "FILE")]
     camera: Option<PathBuf>,
-    /// Also train the filter on N degraded copies of every train image
-    /// (--augment alone: 2), each through a camera chain drawn at random:
-    /// gain and offset, read noise, hot pixels, radiation speckles,
-    /// defocus, interlace, JPEG compression (the ranges in
+    /// Also train the filter on degraded copies of every train image
+    /// (--augment-copies of each), each through a camera chain drawn at
+    /// random: gain and offset, read noise, hot pixels, radiation
+    /// speckles, defocus, interlace, JPEG compression (the ranges in
     /// docs/camera-chain.md, or --augment-draws). A model so trained keeps
     /// finding the marks when the light, focus or compression changes.
-    /// Training takes about N + 1 times as long on the candidates; the
-    /// bundle records what was drawn.
-    #[arg(long, value_name = "N", num_args = 0..=1, default_missing_value = "2",
+    /// The candidates take (copies + 1) times as long to gather; the bundle
+    /// records what was drawn.
+    #[arg(long)]
+    augment: bool,
+    /// Degraded copies per train image with --augment (1-64).
+    #[arg(long, value_name = "N", default_value_t = 2, requires = "augment",
         value_parser = clap::value_parser!(u32).range(1..=64))]
-    augment: Option<u32>,
+    augment_copies: u32,
     /// JSON file of the distributions --augment draws from (fields of
     /// docs/camera-chain.md's table, each optional: e.g. {"gain": [0.3,
     /// 1.0], "jpeg_probability": 1.0}). Needs --augment.
@@ -79,9 +82,10 @@ pub(crate) struct TrainArgs {
 
 /// The augmentation `--augment` and `--augment-draws` ask for.
 fn augment_option(args: &TrainArgs) -> Result<Option<Augment>> {
-    let Some(copies) = args.augment else {
+    if !args.augment {
         return Ok(None);
-    };
+    }
+    let copies = args.augment_copies;
     let draws = match &args.augment_draws {
         None => Augmentation::default(),
         Some(path) => {

@@ -37,9 +37,12 @@ fn write_config(dir: &Path, name: &str, value: &Value) -> (PathBuf, Vec<u8>) {
     (path, bytes)
 }
 
-/// Longest a case may run: a refused config exits at once, an accepted one
-/// renders a single image (well under a second for the shipped cameras).
-const CASE_LIMIT: Duration = Duration::from_secs(20);
+/// Longest a case may run before it counts as hung: a refused config exits
+/// at once, an accepted one renders a single image (well under a second for
+/// the shipped cameras). A hang guard, not a speed test: on a machine
+/// shared with a full `reproduce`, refusals took 4-5 s and a 200-mark
+/// trajectory case over 20 s.
+const CASE_LIMIT: Duration = Duration::from_secs(120);
 
 /// Runs `cmd` with [`CASE_LIMIT`]; `None` when it had to be killed.
 fn run_limited(cmd: &mut Command) -> Option<(ExitStatus, String)> {
@@ -393,8 +396,8 @@ fn a_part_far_from_its_camera_of_huge_images_is_refused_by_synth_before_any_work
         "{err}"
     );
     assert!(
-        started.elapsed() < Duration::from_secs(5),
-        "refused at once"
+        started.elapsed() < Duration::from_secs(30),
+        "refused at once (not after rendering: a hang guard, generous for a loaded machine)"
     );
     assert!(!out_dir.exists());
     assert_eq!(std::fs::read(&config).expect("read"), bytes);

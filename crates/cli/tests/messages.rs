@@ -619,3 +619,83 @@ fn a_tolerance_must_be_finite_and_positive() {
     assert!(!report.exists());
     assert_eq!(snapshot(&f.dataset), before);
 }
+
+#[test]
+fn train_augment_records_its_draws_and_names_a_bad_draws_file_and_field() {
+    let f = fixture();
+    let dir = scratch("augment");
+    let cases: [(&str, &str, &[&str]); 3] = [
+        (
+            "not_json.json",
+            "{gain",
+            &["not_json.json: --augment-draws: not an augmentation"],
+        ),
+        (
+            "unknown.json",
+            r#"{"gains": [0.5, 1.0]}"#,
+            &["unknown.json: --augment-draws", "unknown field `gains`"],
+        ),
+        (
+            "reversed.json",
+            r#"{"gain": [2.0, 1.0]}"#,
+            &["reversed.json: --augment-draws", "gain", "lo <= hi"],
+        ),
+    ];
+    for (name, text, expected) in cases {
+        let draws = dir.join(name);
+        std::fs::write(&draws, text).expect("write");
+        let out = itertag()
+            .args(["train", "--augment", "--dataset"])
+            .arg(&f.dataset)
+            .arg("--out")
+            .arg(dir.join("refused"))
+            .arg("--augment-draws")
+            .arg(&draws)
+            .output()
+            .expect("run");
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(1), "{name}: {err}");
+        for e in expected {
+            assert!(err.contains(e), "{name}: expected `{e}` in: {err}");
+        }
+        assert!(!dir.join("refused").exists(), "{name}: nothing written");
+        assert_no_library_noise(&err);
+    }
+    let out = itertag()
+        .args(["train", "--augment-copies", "3", "--dataset"])
+        .arg(&f.dataset)
+        .arg("--out")
+        .arg(dir.join("refused"))
+        .output()
+        .expect("run");
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("--augment"), "{}", stderr(&out));
+
+    let draws = dir.join("draws.json");
+    std::fs::write(&draws, r#"{"gain": [0.4, 1.0], "jpeg_probability": 1.0}"#).expect("write");
+    let out = itertag()
+        .args(["train", "--augment", "--augment-copies", "1", "--dataset"])
+        .arg(&f.dataset)
+        .arg("--out")
+        .arg(dir.join("model"))
+        .arg("--augment-draws")
+        .arg(&draws)
+        .output()
+        .expect("run");
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(err.contains("and 8 degraded copies"), "{err}");
+    let index: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("model/model.json")).expect("index"))
+            .expect("json");
+    assert_eq!(index["augment"]["copies"], 1, "{index}");
+    assert_eq!(
+        index["augment"]["draws"]["gain"],
+        serde_json::json!([0.4, 1.0])
+    );
+    assert_eq!(index["augment"]["draws"]["jpeg_probability"], 1.0);
+    assert_eq!(
+        index["augment"]["draws"]["defocus_px"],
+        serde_json::json!([0.0, 2.0])
+    );
+}

@@ -50,8 +50,8 @@ use itertag_filtering::FilterModel;
 use itertag_identification::Identifier;
 
 use crate::error::{PipelineError, Result};
-use crate::verify::{VerifyParams, VerifyParamsV1, null_admissible_rate};
 use crate::train::Augment;
+use crate::verify::{VerifyParams, VerifyParamsV1, null_admissible_rate};
 
 /// Format tag of the `model.json` that [`ModelBundle::save`] writes.
 pub const BUNDLE_FORMAT: &str = "itertag-model/2";

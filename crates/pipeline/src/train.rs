@@ -73,7 +73,10 @@ impl Augment {
     /// whatever the threads.
     fn chain(&self, seed: u64, image: usize, copy: usize) -> (itertag_chain::Chain, u64) {
         let index = (image * self.copies + copy) as u64;
-        let mut rng = Rng::for_stream(seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15), AUGMENT_STREAM);
+        let mut rng = Rng::for_stream(
+            seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            AUGMENT_STREAM,
+        );
         let chain = self.draws.draw(&mut rng);
         (chain, rng.next_u64())
     }

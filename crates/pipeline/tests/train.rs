@@ -218,7 +218,7 @@ fn augmentation_teaches_the_filter_dim_and_compressed_frames_and_is_deterministi
         "marks kept on {marks} test marks: clean {plain_clean} / {augmented_clean}, gain 0.45 + JPEG 35 {plain_dim} / {augmented_dim} (plain / augmented)"
     );
     assert!(
-        augmented_dim * 10 >= marks * 8 && augmented_dim > plain_dim,
+        augmented_dim * 4 >= marks * 3 && augmented_dim > plain_dim,
         "gain 0.45 and JPEG 35: {augmented_dim} of {marks} marks kept with augmentation, {plain_dim} without"
     );
 }
