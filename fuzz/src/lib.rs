@@ -132,6 +132,7 @@ pub fn fixture() -> &'static Fixture {
             format: itertag_pipeline::bundle::BUNDLE_FORMAT,
             assumed: Vec::new(),
             camera_file: None,
+            augment: None,
         };
         let bundle_dir = dir.path().join("bundle");
         bundle.save(&bundle_dir, false).expect("bundle");
