@@ -154,20 +154,8 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
         } => {
             images.finish_and_clear();
             skipped.store(unreadable, std::sync::atomic::Ordering::Relaxed);
-            let augmented = if copies > 0 {
-                format!(" and {copies} degraded copies")
-            } else {
-                String::new()
-            };
-            eprintln!(
-                "filter: {n} train images ({unreadable} unreadable){augmented}, threshold {threshold:.3}, out-of-bag TPR {tpr:.4} FPR {fpr:.4}"
-            );
-            if n - unreadable < crate::synth::MIN_TRAIN_ADVISED {
-                eprintln!(
-                    "warning: only {} usable train images: the filter's out-of-bag rates say little, and it may miss marks on harder frames; label or render more (at least {})",
-                    n - unreadable,
-                    crate::synth::MIN_TRAIN_ADVISED
-                );
+            for line in filter_lines(n, unreadable, copies, threshold, (tpr, fpr)) {
+                eprintln!("{line}");
             }
             iterations.set_draw_target(indicatif::ProgressDrawTarget::stderr());
         }
@@ -209,6 +197,38 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
         eprintln!("{note}");
     }
     Ok(())
+}
+
+/// What `train` says once the filter is trained: its summary line, and a
+/// warning when too few train images could be used.
+fn filter_lines(
+    n: usize,
+    unreadable: usize,
+    copies: usize,
+    threshold: f64,
+    (tpr, fpr): (f64, f64),
+) -> Vec<String> {
+    let augmented = if copies > 0 {
+        format!(" and {copies} degraded copies")
+    } else {
+        String::new()
+    };
+    let threshold = if threshold < 1e-3 {
+        format!("{threshold:.1e}")
+    } else {
+        format!("{threshold:.3}")
+    };
+    let mut lines = vec![format!(
+        "filter: {n} train images ({unreadable} unreadable){augmented}, threshold {threshold}, out-of-bag TPR {tpr:.4} FPR {fpr:.4}"
+    )];
+    if n - unreadable < crate::synth::MIN_TRAIN_ADVISED {
+        lines.push(format!(
+            "warning: only {} usable train images: the filter's out-of-bag rates say little, and it may miss marks on harder frames; label or render more (at least {})",
+            n - unreadable,
+            crate::synth::MIN_TRAIN_ADVISED
+        ));
+    }
+    lines
 }
 
 /// Detect and identify the marks, and estimate the pose, in images.
