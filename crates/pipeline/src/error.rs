@@ -55,6 +55,10 @@ pub enum PipelineError {
         /// Its train images (none labelled).
         train: usize,
     },
+    /// The augmentation's distributions are invalid (see
+    /// [`itertag_chain::Augmentation::validate`]), or its copies are 0.
+    #[error("augmentation: {0}")]
+    Augment(String),
     /// The constellation config or a dataset is invalid.
     #[error(transparent)]
     Core(#[from] itertag_core::CoreError),

@@ -67,6 +67,18 @@ pub struct Augment {
 const AUGMENT_STREAM: u64 = 0x6175_6700;
 
 impl Augment {
+    /// Checks the draws' ranges and that there is at least one copy.
+    pub fn check(&self) -> Result<()> {
+        if self.copies == 0 {
+            return Err(PipelineError::Augment(
+                "copies: expected at least 1 degraded copy per train image, got 0".into(),
+            ));
+        }
+        self.draws
+            .validate()
+            .map_err(|e| PipelineError::Augment(e.to_string()))
+    }
+
     /// The chain of copy `copy` of train image `image` (its index among
     /// the train images) and the seed it is applied with: one function of
     /// the training seed, so that the same inputs give the same bundle
@@ -280,6 +292,9 @@ pub fn train_filter(
     options: &TrainOptions,
     report: &(dyn Fn(TrainEvent) + Sync),
 ) -> Result<(FilterModel, usize)> {
+    if let Some(augment) = &options.augment {
+        augment.check()?;
+    }
     let c = &dataset.constellation;
     let total = images.len();
     let indexed: Vec<(usize, &ImageLabel)> = images.iter().copied().enumerate().collect();

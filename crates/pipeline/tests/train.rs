@@ -191,6 +191,24 @@ fn augmentation_teaches_the_filter_dim_and_compressed_frames_and_is_deterministi
         augmented.training().positives,
         plain.training().positives
     );
+    // Invalid draws are refused before any work, naming the field.
+    let dataset = Dataset::load(fixture()).expect("fixture dataset");
+    let images = train_images(&dataset, &|_| {}).expect("train images");
+    let mut options = TrainOptions::new(1);
+    options.augment = Some(Augment {
+        copies: 1,
+        draws: Augmentation {
+            gain: [2.0, 1.0],
+            ..Augmentation::default()
+        },
+    });
+    let detector = CandidateDetector::new(&dataset.constellation, options.candidates);
+    let err = train_filter(&dataset, &images, &detector, &options, &|_| {})
+        .expect_err("reversed gain range");
+    assert!(
+        matches!(err, PipelineError::Augment(_)) && err.to_string().contains("gain"),
+        "{err}"
+    );
     // Whatever the threads, the same bytes.
     let (_, again) = filters(3, 1);
     let tmp = tempfile::tempdir().expect("tmp");
