@@ -32,7 +32,7 @@ pub const DEFAULT_JPEG_QUALITY: [u8; 2] = [25, 95];
 pub const DEFAULT_DOWNSCALE: [f64; 2] = [1.0, 1.0];
 
 /// The distributions of the camera chains `train --augment` draws, one
-/// chain per training image; see the [crate docs](crate#augmentation) for
+/// chain per degraded copy of a training image; see the [crate docs](crate#augmentation) for
 /// exactly what [`Augmentation::draw`] draws. Every range is `[lo, hi]`
 /// (`lo == hi` fixes the value); the serde form uses the field names,
 /// every field optional with the `DEFAULT_*` value.

@@ -48,9 +48,9 @@
 //!
 //! # Augmentation
 //!
-//! [`Augmentation`] holds the distributions `train --augment` is to draw a
-//! chain per training image from; [`Augmentation::draw`] draws, with the
-//! defaults:
+//! [`Augmentation`] holds the distributions `train --augment` draws a chain
+//! per degraded copy of a training image from; [`Augmentation::draw`]
+//! draws, with the defaults:
 //!
 //! | field | drawn |
 //! |---|---|
