@@ -149,8 +149,8 @@ pub use background::{Background, Window, footprint};
 pub use null::null_admissible_rate;
 pub use params::{
     ANCHORS, AcceptanceGates, FOOTPRINT_MARGIN_DIAMETERS, GATHER_ROUNDS, LOOKALIKE_DIAMETERS,
-    LOOKALIKE_MIN_DIAMETERS, LOOKALIKE_MIN_SCORE, LOOKALIKE_SHARE_RATIO, MAX_P3P_POSES, MIN_CHANCE,
-    MIN_CONFIRMED, MIN_FOR_LEAVE_ONE_OUT, MIN_SHARES_FOR_MEDIAN, REGATHER_FACTOR,
+    LOOKALIKE_MIN_SCORE, LOOKALIKE_SHARE_RATIO, LOOKALIKE_WHOLE_DIAMETERS, MAX_P3P_POSES,
+    MIN_CHANCE, MIN_CONFIRMED, MIN_FOR_LEAVE_ONE_OUT, MIN_SHARES_FOR_MEDIAN, REGATHER_FACTOR,
     SIZE_EVIDENCE_RATIO, SearchBudget, VerifyParams, VerifyParamsV1,
 };
 pub use shape::predicted_shape;
@@ -479,15 +479,7 @@ fn gather(scene: &Scene, initial: &Isometry3<f64>) -> Result<Gathered, Refusal> 
             // The candidate's area must be comparable with the disc's; a
             // disc seen at this angle has axis ratio cos_view, and a mark
             // mostly hidden leaves a much flatter fragment.
-            let min_axis = if d >= params.gates.shape_min_diameter_px {
-                cos_view
-                    - params
-                        .gates
-                        .shape_tolerance
-                        .max(params.gates.shape_tolerance_px / d)
-            } else {
-                0.0
-            };
+            let min_axis = params.gates.min_axis_ratio(d, cos_view);
             let nearest = nearest_candidate(
                 candidates,
                 &q,
@@ -852,13 +844,12 @@ fn size_chance(
 }
 
 /// Step 8, the look-alike check: an expected marker that no candidate
-/// confirms must not have a *look-alike* between [`LOOKALIKE_MIN_DIAMETERS`]
-/// and [`LOOKALIKE_DIAMETERS`] projected diameters from its prediction
-/// (nearer, a candidate overlaps the predicted disc: the mark itself, seen
-/// imperfectly): a candidate the filter kept with a score of at least
-/// [`LOOKALIKE_MIN_SCORE`], used by no confirmation, whose share of the predicted disc
-/// ([`disc_share`]) is within [`LOOKALIKE_SHARE_RATIO`] of the
-/// confirmations' median (the marks of one image share blur and
+/// confirms must not have a *look-alike* beyond its confirmation radius
+/// and within [`LOOKALIKE_DIAMETERS`] projected diameters of its
+/// prediction: a candidate the filter kept with a score of at least
+/// [`LOOKALIKE_MIN_SCORE`], used by no confirmation, whose share of the
+/// predicted disc ([`disc_share`]) is within [`LOOKALIKE_SHARE_RATIO`] of
+/// the confirmations' median (the marks of one image share blur and
 /// appearance: a whole mark, not a fragment of a hidden one). A real part's
 /// mark is where its pose puts it, or hidden; a mark-like spot beside that
 /// place says the layout only resembles the part's (a mark moved, as on a
@@ -868,6 +859,16 @@ fn size_chance(
 /// confident wrong pose is not. On fresh seed 7001 a knuckle with one mark moved by about 16 px was
 /// identified on its 4 other marks' fit, the fifth mark missing with a kept
 /// spot 2-3 diameters from its prediction.
+///
+/// The ring starts at the confirmation radius: a whole mark (unclipped,
+/// as round as a match must be) under [`LOOKALIKE_WHOLE_DIAMETERS`] from
+/// its prediction yet outside the radius says the pose is bent; a
+/// fragment there is the mark itself, partly hidden, its centre off. Four marks fix a pose up to 2 coordinates, so a pose
+/// can bend to fit a moved mark and leave a true one just outside its
+/// radius. On development near-miss sets (bridging link, seed 31) two
+/// 4-mark answers reported the moved mark this way, the true mark 3 lying
+/// 2.5 and 3.5 px (a quarter and half a diameter) from its prediction,
+/// with bounds of 8.9e-4 and 8.5e-4.
 fn has_lookalike(scene: &Scene, pose: &Isometry3<f64>, confirmed: &[Match]) -> bool {
     let c = scene.constellation;
     let mut shares: Vec<f64> = confirmed
@@ -888,12 +889,23 @@ fn has_lookalike(scene: &Scene, pose: &Isometry3<f64>, confirmed: &[Match]) -> b
         if confirmed.iter().any(|x| x.marker == e.marker) {
             continue;
         }
-        let ring = LOOKALIKE_MIN_DIAMETERS * e.diameter_px..=LOOKALIKE_DIAMETERS * e.diameter_px;
+        let gates = &scene.params.gates;
+        // Outside the confirmation radius: a whole mark nearer than that
+        // would have confirmed.
+        let ring = gates.confirmation_radius(e.diameter_px)..=LOOKALIKE_DIAMETERS * e.diameter_px;
+        // Overlapping the predicted disc, only a whole mark counts: a
+        // fragment of this one, partly hidden, has its centre off.
+        let min_axis = gates.min_axis_ratio(e.diameter_px, view(c, pose, e.marker).cos_view);
+        let whole = |s: &ScoredCandidate| {
+            s.candidate.cut.is_none() && half_max_roundness(&s.candidate) >= min_axis
+        };
         let lookalike = scene.candidates.iter().enumerate().any(|(k, s)| {
+            let dist = (s.candidate.centre_px - q).norm();
             s.kept
                 && s.score >= LOOKALIKE_MIN_SCORE
                 && !used(k)
-                && ring.contains(&(s.candidate.centre_px - q).norm())
+                && ring.contains(&dist)
+                && (dist >= LOOKALIKE_WHOLE_DIAMETERS * e.diameter_px || whole(s))
                 && (low..=high).contains(&disc_share(scene, pose, k, e.marker))
         });
         if lookalike {
@@ -1500,12 +1512,39 @@ mod tests {
             |cands: &[ScoredCandidate]| has_lookalike(&scene_of(&c, &params, cands), &pose, &set);
         // A whole mark of the kind, moved 2 diameters: refused.
         assert!(refuses(&with(2.0, 1.0, true)));
-        // Just inside and just outside the ring: nearer than a diameter,
-        // the candidate is the mark itself, seen imperfectly.
+        // Just inside and just outside the ring.
         assert!(refuses(&with(LOOKALIKE_DIAMETERS - 0.1, 1.0, true)));
         assert!(!refuses(&with(LOOKALIKE_DIAMETERS + 0.1, 1.0, true)));
-        assert!(refuses(&with(LOOKALIKE_MIN_DIAMETERS + 0.1, 1.0, true)));
-        assert!(!refuses(&with(LOOKALIKE_MIN_DIAMETERS - 0.1, 1.0, true)));
+        // Under a diameter but outside the confirmation radius: a whole
+        // mark there says the pose is bent, refused too.
+        let r = params.gates.confirmation_radius(d);
+        assert!(r < 0.5 * d, "radius {r} vs diameter {d}");
+        assert!(refuses(&with(0.5, 1.0, true)));
+        assert!(refuses(&with((r + 0.2) / d, 1.0, true)));
+        // There a fragment of the mark itself, partly hidden, refuses
+        // nothing: flattened (where the mark is large enough to judge its
+        // shape) or clipped by an occluder. Beyond a diameter it would.
+        let mut judged = params.clone();
+        judged.gates.shape_min_diameter_px = 0.0;
+        let refuses_judged =
+            |cands: &[ScoredCandidate]| has_lookalike(&scene_of(&c, &judged, cands), &pose, &set);
+        let flat = |offset: f64| {
+            let mut cands = with(offset, 1.0, true);
+            let x = &mut cands.last_mut().expect("pushed").candidate;
+            x.features.half_max_axis_ratio = 0.3;
+            x.half_max_blob.as_mut().expect("a blob").axis_ratio = 0.3;
+            cands
+        };
+        assert!(!refuses_judged(&flat(0.5)));
+        assert!(refuses_judged(&flat(1.5)));
+        assert!(refuses_judged(&with(0.5, 1.0, true)));
+        let mut clipped = with(0.5, 1.0, true);
+        clipped.last_mut().expect("pushed").candidate.cut = Some(Cut {
+            point_px: Point2::new(0.0, 0.0),
+            normal: [1.0, 0.0],
+            axis_ratio: None,
+        });
+        assert!(!refuses(&clipped));
         // A fragment (a quarter of the share) or a blob three times too
         // large is no look-alike; a whole mark the filter doubted neither.
         assert!(!refuses(&with(2.0, 0.25, true)));

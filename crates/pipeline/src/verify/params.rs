@@ -49,10 +49,12 @@ pub const MIN_CHANCE: f64 = 1e-300;
 pub const LOOKALIKE_DIAMETERS: f64 = 4.0;
 
 /// Distance from an unconfirmed mark's prediction, in projected mark
-/// diameters, inside which a candidate is taken for that mark itself, seen
-/// imperfectly (partly hidden, or its centre biased at a grazing angle),
-/// not for a look-alike: it overlaps the predicted disc.
-pub const LOOKALIKE_MIN_DIAMETERS: f64 = 1.0;
+/// diameters, inside which a look-alike must also be *whole* (not
+/// clipped, and as round as a matching candidate must be): there the
+/// candidate overlaps the predicted disc, and a fragment of the mark
+/// itself, partly hidden, shows a biased centre. A whole mark there,
+/// outside its confirmation radius, says the pose is bent.
+pub const LOOKALIKE_WHOLE_DIAMETERS: f64 = 1.0;
 
 /// Filter score a look-alike needs: the filter's own decision boundary
 /// (the candidate is more likely a mark than not). Clutter the filter
@@ -272,6 +274,22 @@ impl AcceptanceGates {
     /// from its prediction a candidate may be to be considered at all).
     pub fn gathering_radius(&self, diameter_px: f64) -> f64 {
         self.gather_factor * self.confirmation_radius(diameter_px)
+    }
+
+    /// The smallest half-maximum axis ratio a candidate may show to match
+    /// a mark of projected diameter `diameter_px` seen at viewing cosine
+    /// `cos_view`: `cos_view - max(shape_tolerance, shape_tolerance_px /
+    /// diameter_px)`, or 0 (no shape judged) under
+    /// `shape_min_diameter_px`.
+    pub fn min_axis_ratio(&self, diameter_px: f64, cos_view: f64) -> f64 {
+        if diameter_px >= self.shape_min_diameter_px {
+            cos_view
+                - self
+                    .shape_tolerance
+                    .max(self.shape_tolerance_px / diameter_px)
+        } else {
+            0.0
+        }
     }
 }
 
