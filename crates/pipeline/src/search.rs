@@ -330,7 +330,7 @@ impl Findings {
 /// bound too large, or a look-alike beside an unconfirmed mark).
 fn tested_bound(r: &Refusal) -> Option<f64> {
     match r {
-        Refusal::Chance(v) | Refusal::LookAlike(v) => Some(*v),
+        Refusal::Chance(v) | Refusal::LookAlike(v) | Refusal::SizesDisagree(v) => Some(*v),
         _ => None,
     }
 }
@@ -820,6 +820,9 @@ impl Search<'_> {
             }
             Some(Refusal::LookAlike(_)) => {
                 "no hypothesis verified: a mark-like spot lies beside a mark the pose expects but nothing confirms (a moved mark, or another part's)".into()
+            }
+            Some(Refusal::SizesDisagree(_)) => {
+                "no hypothesis verified: a confirmed mark is far larger than the pose predicts beside the others (a layout that only resembles the part's)".into()
             }
             None => "no hypothesis could be formed".into(),
         }

@@ -91,7 +91,10 @@
 //! unconfirmed has a *look-alike* beside it (a kept candidate of the
 //! confirmed marks' appearance within [`LOOKALIKE_DIAMETERS`] of its
 //! prediction: a moved mark, another part's, or a field of mark-like
-//! spots the pose happens to line up with).
+//! spots the pose happens to line up with), and when no confirmation's
+//! blob is far larger, for the disc the pose predicts, than the others'
+//! ([`SIZE_AGREEMENT_RATIO`] times their median share: a pose bent to fit
+//! a layout that only resembles the part's gets the marks' depths wrong).
 //!
 //! **Shape evidence.** A pose predicts each mark's ellipse (axis ratio and
 //! direction of the projected disc, [`predicted_shape`]). Where the
@@ -133,7 +136,7 @@
 //! own returning the matches it keeps or the [`Refusal`] that ends the
 //! hypothesis: `gather`, `drop_dragging_match`, `visibility_gate`,
 //! `leave_one_out`, `anchor`, `tighten`, the working range,
-//! `has_lookalike` and `acceptance_bound` (private functions of this module, each unit-tested).
+//! `has_lookalike`, `sizes_disagree` and `acceptance_bound` (private functions of this module, each unit-tested).
 
 mod background;
 mod null;
@@ -151,7 +154,7 @@ pub use params::{
     ANCHORS, AcceptanceGates, FOOTPRINT_MARGIN_DIAMETERS, GATHER_ROUNDS, LOOKALIKE_DIAMETERS,
     LOOKALIKE_MIN_SCORE, LOOKALIKE_SHARE_RATIO, LOOKALIKE_WHOLE_DIAMETERS, MAX_P3P_POSES,
     MIN_CHANCE, MIN_CONFIRMED, MIN_FOR_LEAVE_ONE_OUT, MIN_SHARES_FOR_MEDIAN, REGATHER_FACTOR,
-    SIZE_EVIDENCE_RATIO, SearchBudget, VerifyParams, VerifyParamsV1,
+    SIZE_AGREEMENT_RATIO, SIZE_EVIDENCE_RATIO, SearchBudget, VerifyParams, VerifyParamsV1,
 };
 pub use shape::predicted_shape;
 
@@ -216,6 +219,11 @@ pub struct Verified {
     /// such a hypothesis whatever its bound; the uniqueness test weighs a
     /// runner-up's bound regardless.
     pub look_alike: bool,
+    /// Whether some confirmation's blob is much larger, for its predicted
+    /// disc, than the others' (see [`SIZE_AGREEMENT_RATIO`]): the pose is
+    /// bent to a layout that only resembles the part's. Refused and
+    /// weighed like a look-alike.
+    pub sizes_disagree: bool,
 }
 
 impl Verified {
@@ -255,6 +263,11 @@ pub enum Refusal {
     /// its prediction (see [`LOOKALIKE_DIAMETERS`]): a moved mark, or
     /// another part's. Carries the hypothesis' bound, which passed.
     LookAlike(f64),
+    /// A confirmation's blob is much larger, for the disc the pose
+    /// predicts, than the others' (see [`SIZE_AGREEMENT_RATIO`]): the pose
+    /// is bent to a layout that only resembles the part's. Carries the
+    /// hypothesis' bound, which passed.
+    SizesDisagree(f64),
 }
 
 fn ln_choose(n: usize, k: usize) -> f64 {
@@ -287,8 +300,9 @@ pub fn verify(
 
 /// The last step of [`verify`] on a hypothesis' [`evidence`]: refused when
 /// its bound is not below `max_false_alarms`, or when it left a look-alike
-/// beside an unconfirmed mark (the hypothesis is then handed back with the
-/// refusal: its bound passed, so the search weighs it as a competitor).
+/// beside an unconfirmed mark or its marks' sizes disagree (the hypothesis
+/// is then handed back with the refusal: its bound passed, so the search
+/// weighs it as a competitor).
 pub(crate) fn judge(
     params: &VerifyParams,
     v: Verified,
@@ -298,6 +312,9 @@ pub(crate) fn judge(
     }
     if v.look_alike {
         return Err((Refusal::LookAlike(v.nfa), Some(Box::new(v))));
+    }
+    if v.sizes_disagree {
+        return Err((Refusal::SizesDisagree(v.nfa), Some(Box::new(v))));
     }
     Ok(v)
 }
@@ -342,7 +359,9 @@ pub fn evidence(
     }
     // Step 8: whether an unconfirmed mark has a look-alike beside it.
     let look_alike = has_lookalike(&scene, &pose, &confirmed);
-    // Step 9: the acceptance test's bound.
+    // Step 9: whether the marks' sizes disagree with the pose.
+    let sizes_disagree = sizes_disagree(&scene, &pose, &confirmed);
+    // Step 10: the acceptance test's bound.
     let nfa = acceptance_bound(
         &scene, background, &pose, &confirmed, expected, family, seeds,
     );
@@ -360,6 +379,7 @@ pub fn evidence(
         family,
         expected,
         look_alike,
+        sizes_disagree,
     })
 }
 
@@ -915,7 +935,43 @@ fn has_lookalike(scene: &Scene, pose: &Isometry3<f64>, confirmed: &[Match]) -> b
     false
 }
 
-/// Step 9, the acceptance test: the bound on the number of false alarms of
+/// Step 9, size agreement: whether some confirmation's share of its
+/// predicted disc ([`disc_share`]; measured blobs of marks at least
+/// `shape_min_diameter_px` across only: a smaller blob's area is too
+/// coarse, the pipe flange's 5-8 px marks spreading 0.58-1.13 in one
+/// right answer; clipped marks left out: the cut shrinks theirs) exceeds [`SIZE_AGREEMENT_RATIO`]
+/// times the median share (with [`MIN_SHARES_FOR_MEDIAN`] or more). The
+/// marks of one image share blur and exposure, and occlusion only shrinks
+/// a blob: a mark far larger than the others for its predicted disc says
+/// the pose gets its depth wrong, bent to fit a layout that only resembles
+/// the part's. Four coplanar marks fix a pose up to 2 coordinates, so a
+/// mark moved 1-2 diameters can be absorbed by a pose tilted differently:
+/// on seed 12001's near-misses of the 4-dot part, two answers tilted
+/// 7-12 degrees wrong showed shares of 0.93-1.75 and 0.77-1.45 of their
+/// predicted discs (1.35 and 1.38 times the median), where the true poses
+/// give 1.11-1.14 and 0.98-1.03.
+fn sizes_disagree(scene: &Scene, pose: &Isometry3<f64>, confirmed: &[Match]) -> bool {
+    let mut shares: Vec<f64> = confirmed
+        .iter()
+        .filter(|x| {
+            let c = &scene.candidates[x.candidate].candidate;
+            c.cut.is_none()
+                && c.half_max_blob.is_some()
+                && view(scene.constellation, pose, x.marker).d
+                    >= scene.params.gates.shape_min_diameter_px
+        })
+        .map(|x| disc_share(scene, pose, x.candidate, x.marker))
+        .collect();
+    if shares.len() < MIN_SHARES_FOR_MEDIAN {
+        return false;
+    }
+    shares.sort_by(f64::total_cmp);
+    let n = shares.len();
+    let median = 0.5 * (shares[(n - 1) / 2] + shares[n / 2]);
+    shares[n - 1] > SIZE_AGREEMENT_RATIO * median
+}
+
+/// Step 10, the acceptance test: the bound on the number of false alarms of
 /// a hypothesis whose refined pose `pose` the matches `confirmed` support
 /// (see the module docs), from the family size `family` and the P3P seeds
 /// `seeds` (discounted first).
@@ -1487,6 +1543,68 @@ mod tests {
         let set = matched(&scene, &pose, &(0..8).collect::<Vec<_>>());
         let t10 = acceptance_bound(&scene, &background, &pose, &set, 8, 10_000.0, &[]);
         assert!((t10 / eight - 10.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_mark_far_larger_than_predicted_beside_the_others_refuses() {
+        let (c, pose, small, all) = setup();
+        // The test part's marks are under `shape_min_diameter_px`: judged
+        // here as if large enough (and, below, left alone as they are).
+        assert!(c.expected_mark(&pose, 3).diameter_px < small.gates.shape_min_diameter_px);
+        let mut params = small.clone();
+        params.gates.shape_min_diameter_px = 0.0;
+        let grown = |k: usize, factor: f64, clipped: bool| {
+            let mut cands = all.clone();
+            let x = &mut cands[k].candidate;
+            if let Some(b) = x.half_max_blob.as_mut() {
+                b.area_px *= factor;
+            }
+            if clipped {
+                x.cut = Some(Cut {
+                    point_px: Point2::new(0.0, 0.0),
+                    normal: [1.0, 0.0],
+                    axis_ratio: None,
+                });
+            }
+            cands
+        };
+        let disagree = |cands: &[ScoredCandidate]| {
+            let scene = scene_of(&c, &params, cands);
+            let set = matched(&scene, &pose, &(0..8).collect::<Vec<_>>());
+            sizes_disagree(&scene, &pose, &set)
+        };
+        assert!(!disagree(&all));
+        assert!(disagree(&grown(3, SIZE_AGREEMENT_RATIO + 0.05, false)));
+        assert!(!disagree(&grown(3, SIZE_AGREEMENT_RATIO - 0.05, false)));
+        // Smaller blobs are what occlusion leaves: no disagreement.
+        assert!(!disagree(&grown(3, 0.5, false)));
+        // A clipped mark's blob is not compared (the cut shrinks it).
+        assert!(!disagree(&grown(3, 2.0, true)));
+        // Fewer than three measured blobs: no median to compare against.
+        let mut few = grown(3, 2.0, false);
+        for (k, s) in few.iter_mut().enumerate() {
+            if k != 3 && k != 0 {
+                s.candidate.half_max_blob = None;
+            }
+        }
+        assert!(!disagree(&few));
+        // And `judge` refuses such a hypothesis, handing it back.
+        let scene = scene_of(&c, &params, &all);
+        let background = Background::new(&c, &all);
+        let grown3 = grown(3, 2.0, false);
+        let v = evidence(&c, &params, &background, &grown3, &pose, 1.0, &[]).expect("evidence");
+        assert!(v.sizes_disagree);
+        assert!(matches!(
+            judge(&params, v),
+            Err((Refusal::SizesDisagree(_), Some(_)))
+        ));
+        let v = evidence(&c, &params, &background, scene.candidates, &pose, 1.0, &[])
+            .expect("evidence");
+        assert!(!v.sizes_disagree);
+        // Marks too small to measure an area are not compared.
+        let scene = scene_of(&c, &small, &grown3);
+        let set = matched(&scene, &pose, &(0..8).collect::<Vec<_>>());
+        assert!(!sizes_disagree(&scene, &pose, &set));
     }
 
     #[test]

@@ -75,6 +75,18 @@ pub const LOOKALIKE_SHARE_RATIO: f64 = 2.0;
 /// the evidence against how much it earns, never the bound's honesty.
 pub const SIZE_EVIDENCE_RATIO: f64 = 1.5;
 
+/// Size agreement: the largest share of its predicted disc (half-maximum
+/// blob area over the foreshortened disc's) a confirmation may show over
+/// the median share of the hypothesis' confirmations. The marks of one
+/// image share blur and exposure, and occlusion only shrinks a blob, so a
+/// mark much larger than the pose predicts, beside the others, says the
+/// pose is bent: it was fitted to a layout that only resembles the part's,
+/// its depth wrong mark by mark. On development data (seeds 1-3, the real
+/// video's development half) right answers reached 1.13; two 4-dot
+/// near-miss answers of seed 12001, a moved mark absorbed by a pose tilted
+/// 7-12 degrees wrong, showed 1.35 and 1.38.
+pub const SIZE_AGREEMENT_RATIO: f64 = 1.25;
+
 /// Widening of the hypothesis' footprint on each side, in projected mark
 /// diameters: a mark's own candidate and its near neighbours fall inside.
 pub const FOOTPRINT_MARGIN_DIAMETERS: f64 = 2.0;
