@@ -278,8 +278,10 @@ struct Findings {
     /// The frame's time budget ran out before the search was done.
     over_budget: bool,
     /// Hypotheses whose bound passed but which left a look-alike beside
-    /// an unconfirmed mark ([`Refusal::LookAlike`]): each is a competitor
-    /// no answer giving some candidate another id may be reported beside.
+    /// an unconfirmed mark ([`Refusal::LookAlike`]) or whose marks' sizes
+    /// disagree with the pose ([`Refusal::SizesDisagree`]): each is a
+    /// competitor no answer giving some candidate another id may be
+    /// reported beside.
     look_alikes: Vec<Verified>,
 }
 
