@@ -883,9 +883,9 @@ fn size_chance(
 /// The ring starts at the confirmation radius: a whole mark (unclipped,
 /// as round as a match must be) under [`LOOKALIKE_WHOLE_DIAMETERS`] from
 /// its prediction yet outside the radius says the pose is bent; a
-/// fragment there is the mark itself, partly hidden, its centre off. Four marks fix a pose up to 2 coordinates, so a pose
-/// can bend to fit a moved mark and leave a true one just outside its
-/// radius. On development near-miss sets (bridging link, seed 31) two
+/// fragment there is the mark itself, partly hidden, its centre off.
+/// Four marks fix a pose up to 2 coordinates, so a pose can bend to fit a
+/// moved mark and leave a true one just outside its radius. On development near-miss sets (bridging link, seed 31) two
 /// 4-mark answers reported the moved mark this way, the true mark 3 lying
 /// 2.5 and 3.5 px (a quarter and half a diameter) from its prediction,
 /// with bounds of 8.9e-4 and 8.5e-4.
@@ -939,8 +939,8 @@ fn has_lookalike(scene: &Scene, pose: &Isometry3<f64>, confirmed: &[Match]) -> b
 /// predicted disc ([`disc_share`]; measured blobs of marks at least
 /// `shape_min_diameter_px` across only: a smaller blob's area is too
 /// coarse, the pipe flange's 5-8 px marks spreading 0.58-1.13 in one
-/// right answer; clipped marks left out: the cut shrinks theirs) exceeds [`SIZE_AGREEMENT_RATIO`]
-/// times the median share (with [`MIN_SHARES_FOR_MEDIAN`] or more). The
+/// right answer; clipped marks left out: the cut shrinks theirs)
+/// exceeds [`SIZE_AGREEMENT_RATIO`] times the median share (with [`MIN_SHARES_FOR_MEDIAN`] or more). The
 /// marks of one image share blur and exposure, and occlusion only shrinks
 /// a blob: a mark far larger than the others for its predicted disc says
 /// the pose gets its depth wrong, bent to fit a layout that only resembles
