@@ -287,8 +287,8 @@ struct Findings {
 
 impl Findings {
     /// Remembers a refusal: of those that reached the acceptance test, the
-    /// smallest bound wins (the closest call on chance, or a look-alike's),
-    /// else the first.
+    /// smallest bound wins (the closest call on chance, or a look-alike's
+    /// or size disagreement's), else the first.
     fn note(&mut self, r: Refusal) {
         if let Some(v) = tested_bound(&r) {
             if self
@@ -304,7 +304,8 @@ impl Findings {
     }
 
     /// Counts `verdict` as tested when it reached the acceptance test, and
-    /// keeps a look-alike's hypothesis as a competitor.
+    /// keeps a look-alike's (or size disagreement's) hypothesis as a
+    /// competitor.
     fn weigh(&mut self, verdict: &Result<Verified, (Refusal, Option<Box<Verified>>)>) {
         match verdict {
             Ok(_) => self.tested += 1,
@@ -329,7 +330,8 @@ impl Findings {
 }
 
 /// The bound of a refused hypothesis that reached the acceptance test (a
-/// bound too large, or a look-alike beside an unconfirmed mark).
+/// bound too large, a look-alike beside an unconfirmed mark, or
+/// disagreeing sizes).
 fn tested_bound(r: &Refusal) -> Option<f64> {
     match r {
         Refusal::Chance(v) | Refusal::LookAlike(v) | Refusal::SizesDisagree(v) => Some(*v),
@@ -419,8 +421,9 @@ pub fn identify_within(
 }
 
 impl Search<'_> {
-    /// [`crate::verify::verify`], also handing back the hypothesis a look-alike refused
-    /// (its bound passed: a competitor for the decision).
+    /// [`crate::verify::verify`], also handing back the hypothesis a
+    /// look-alike or disagreeing sizes refused (its bound passed: a
+    /// competitor for the decision).
     fn check(
         &self,
         pose: &Isometry3<f64>,
@@ -733,11 +736,17 @@ impl Search<'_> {
             .map(|f| f.verified.object_to_camera)
             .collect();
         // A hypothesis refused only for a look-alike beside an unconfirmed
-        // mark passed its bound: a competitor like any verified one.
+        // mark, or for disagreeing sizes, passed its bound: a competitor
+        // like any verified one.
         if let Some(other) = look_alikes.iter().find(|v| conflicts(&best.verified, v)) {
             outcome.runner_up_bound = Some(other.nfa);
+            let why = if other.look_alike {
+                "leaves a mark-like spot beside a mark it expects (a look-alike part or a moved mark in view)"
+            } else {
+                "has a mark far larger than its pose predicts beside the others (a layout that only resembles the part's)"
+            };
             let reason = format!(
-                "ambiguous: another identification (false-alarm bound {:.1e}) passes the test but leaves a mark-like spot beside a mark it expects (a look-alike part or a moved mark in view)",
+                "ambiguous: another identification (false-alarm bound {:.1e}) passes the test but {why}",
                 other.nfa
             );
             return outcome.rejected(reason);

@@ -1588,6 +1588,32 @@ mod tests {
             }
         }
         assert!(!disagree(&few));
+        // Three measured blobs are enough.
+        let mut three = grown(3, 2.0, false);
+        for (k, s) in three.iter_mut().enumerate() {
+            if ![0, 1, 3].contains(&k) {
+                s.candidate.half_max_blob = None;
+            }
+        }
+        assert!(disagree(&three));
+        // Against the median (the mean of the middle two), not either
+        // middle one: four shares of 0.8, three of 1 (median 0.9).
+        let spread = |last: f64| {
+            let mut cands = all.clone();
+            for (k, s) in cands.iter_mut().enumerate() {
+                let factor = match k {
+                    0..=3 => 0.8,
+                    7 => last,
+                    _ => 1.0,
+                };
+                if let Some(b) = s.candidate.half_max_blob.as_mut() {
+                    b.area_px *= factor;
+                }
+            }
+            cands
+        };
+        assert!(disagree(&spread(1.2)));
+        assert!(!disagree(&spread(1.1)));
         // And `judge` refuses such a hypothesis, handing it back.
         let scene = scene_of(&c, &params, &all);
         let background = Background::new(&c, &all);
@@ -1639,6 +1665,8 @@ mod tests {
         assert!(r < 0.5 * d, "radius {r} vs diameter {d}");
         assert!(refuses(&with(0.5, 1.0, true)));
         assert!(refuses(&with((r + 0.2) / d, 1.0, true)));
+        // Inside the radius it is no look-alike (it would have confirmed).
+        assert!(!refuses(&with((r - 0.2) / d, 1.0, true)));
         // There a fragment of the mark itself, partly hidden, refuses
         // nothing: flattened (where the mark is large enough to judge its
         // shape) or clipped by an occluder. Beyond a diameter it would.

@@ -35,7 +35,8 @@ pub const REGATHER_FACTOR: f64 = 1.5;
 pub const MAX_P3P_POSES: f64 = 4.0;
 
 /// Fewest visible-share measurements (half-maximum blobs) for the
-/// visibility gate to have a median to compare against.
+/// visibility gate, and the size agreement, to have a median to compare
+/// against.
 pub const MIN_SHARES_FOR_MEDIAN: usize = 3;
 
 /// Smallest chance the acceptance test takes for one confirmation (so its
@@ -167,8 +168,10 @@ pub struct AcceptanceGates {
     /// See `shape_tolerance`, pixels. Default 3; >= 0.
     pub shape_tolerance_px: f64,
     /// Marks smaller than this (projected diameter, pixels) are not
-    /// shape-checked, nor do they earn shape evidence: a few pixels say
-    /// little about an ellipse. Default 10; >= 0.
+    /// shape-checked, nor do they earn shape evidence, nor are their blob
+    /// areas compared by the size agreement (nor judged whole or not by
+    /// the look-alike check): a few pixels say little about an ellipse or
+    /// an area. Default 10; >= 0.
     pub shape_min_diameter_px: f64,
     /// Smallest share a confirmation's half-maximum blob may cover of its
     /// predicted disc, relative to the median share over the hypothesis'
