@@ -37,6 +37,13 @@ const CORNER_MARGIN_PX: f64 = 1.0;
 const MIN_ARC_POINTS: usize = 16;
 /// Largest RMS of the arc about its fitted ellipse, pixels.
 const ARC_RMS_PX: f64 = 0.12;
+/// The ellipse through the whole outline must fit at least this many
+/// times worse (RMS) than the one through the arc alone. Leaving a few
+/// points out always tightens a fit a little: on whole marks of the real
+/// 4-dot video, clean or through a noisy, compressing chain, the gain was
+/// 1.0-1.6, while on the rendered knuckle's step-clipped marks, where the
+/// arc's centre was the better one, it was 2.8 or more.
+const MIN_RMS_GAIN: f64 = 2.0;
 /// Smallest distance of the centre from the cut, pixels.
 const MIN_CENTRE_MARGIN_PX: f64 = 1.0;
 /// Smallest share of the ellipse seen.
@@ -234,7 +241,8 @@ pub(crate) fn clipped_centre(
         // Some ray never left the blob: it runs into something else.
         return None;
     }
-    if fit_ellipse(&points).is_some_and(|q| rms(&q, &points) <= WHOLE_RMS_PX) {
+    let whole_rms = fit_ellipse(&points).map_or(f64::INFINITY, |q| rms(&q, &points));
+    if whole_rms <= WHOLE_RMS_PX {
         return None;
     }
     // The chord: the line through two outline points with the most
@@ -297,7 +305,8 @@ pub(crate) fn clipped_centre(
         return None;
     }
     let q = fit_ellipse(&arc)?;
-    if rms(&q, &arc) > ARC_RMS_PX {
+    let arc_rms = rms(&q, &arc);
+    if arc_rms > ARC_RMS_PX || whole_rms < MIN_RMS_GAIN * arc_rms {
         return None;
     }
     let (cx, cy) = conic_centre(&q)?;

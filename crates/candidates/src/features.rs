@@ -104,6 +104,13 @@ fn hull_area(pts: Vec<(i64, i64)>) -> f64 {
     polygon_area(&convex_hull(pts))
 }
 
+/// The share of the disc around a centre whose brightest pixels the
+/// profile's peak sets aside (see [`PEAK_SPECK_PX`]).
+const PEAK_SPECK_SHARE: f64 = 0.04;
+/// At most this many pixels are set aside from the profile's peak: a hot
+/// pixel or a 2x2 speckle, the radiation damage of a tolerant sensor.
+const PEAK_SPECK_PX: usize = 4;
+
 /// Samples on the ring of [`quick_contrast`].
 const QUICK_RING_SAMPLES: usize = 32;
 
@@ -112,8 +119,18 @@ const QUICK_RING_SAMPLES: usize = 32;
 /// median of 32 samples on a circle through the middle of `describe`'s
 /// inner ring (signed by `sign`, scaled to `[-1, 1]`).
 pub(crate) fn quick_contrast(image: GrayView<'_>, region: &Region, sign: f64) -> f64 {
+    match ring_median(image, region) {
+        Some((mean, ring)) => sign * (mean - ring) / 255.0,
+        None => f64::NEG_INFINITY,
+    }
+}
+
+/// The region's mean grey level and the median of 32 samples on a circle
+/// through the middle of [`describe`]'s inner ring around it; `None` for
+/// an empty region or a circle wholly outside the image.
+pub(crate) fn ring_median(image: GrayView<'_>, region: &Region) -> Option<(f64, f64)> {
     if region.is_empty() {
-        return f64::NEG_INFINITY;
+        return None;
     }
     let n = region.len() as f64;
     let (mut sx, mut sy, mut sum) = (0.0, 0.0, 0.0);
@@ -135,9 +152,9 @@ pub(crate) fn quick_contrast(image: GrayView<'_>, region: &Region, sign: f64) ->
         }
     }
     if len == 0 {
-        return f64::NEG_INFINITY;
+        return None;
     }
-    sign * (sum / n - median(&mut ring[..len])) / 255.0
+    Some((sum / n, median(&mut ring[..len])))
 }
 
 /// The unit directions `(cos a, sin a)` of [`quick_contrast`]'s samples,
@@ -397,16 +414,20 @@ fn profile_features(
             levels[usize::from(v)] += 1;
         }
     }
-    // The peak: the largest contrast within `r_eq + 1` of the centre,
-    // tested over that disc's bounding box widened by a pixel (every
-    // pixel beyond it fails the test by more than a pixel's width).
-    let mut peak = 0.0f64;
+    // The peak: the largest contrast within `r_eq + 1` of the centre
+    // once the brightest `PEAK_SPECK_SHARE` of that disc (at most
+    // `PEAK_SPECK_PX` pixels) is set aside, so that a hot pixel or a 2x2
+    // speckle on a dim mark does not set the half-maximum level above
+    // the mark itself. Tested over that disc's bounding box widened by a
+    // pixel (every pixel beyond it fails the test by more than a pixel's
+    // width).
     let peak_reach = r_eq + 1.0;
     let peak_reach_sq = peak_reach.powi(2);
     let (px_lo, px_hi) = (
         ((centre.x - peak_reach) as i64 - 1).max(x_lo),
         ((centre.x + peak_reach) as i64 + 1).min(x_hi),
     );
+    let mut disc: Vec<f64> = Vec::new();
     for y in ((centre.y - peak_reach) as i64 - 1).max(y_lo)
         ..=((centre.y + peak_reach) as i64 + 1).min(y_hi)
     {
@@ -414,10 +435,18 @@ fn profile_features(
         for x in px_lo..=px_hi {
             let (dx, dy) = (x as f64 - centre.x, y as f64 - centre.y);
             if dx * dx + dy * dy <= peak_reach_sq {
-                peak = peak.max(contrast[usize::from(row[x as usize])]);
+                disc.push(contrast[usize::from(row[x as usize])]);
             }
         }
     }
+    let skipped = ((PEAK_SPECK_SHARE * disc.len() as f64) as usize).min(PEAK_SPECK_PX);
+    let peak = if disc.is_empty() {
+        0.0
+    } else {
+        *disc
+            .select_nth_unstable_by(skipped, |a, b| b.total_cmp(a))
+            .1
+    };
     if peak <= 0.0 {
         return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     }
@@ -617,6 +646,41 @@ mod tests {
             blob < 0.65 && fragment.features.half_max_axis_ratio < 0.65,
             "{fragment:?}"
         );
+    }
+
+    #[test]
+    fn a_hot_pixel_on_a_dim_mark_does_not_set_its_half_maximum() {
+        // A dim disc (100 grey levels above the background) with a 2x2
+        // speckle at 255 inside it: half of the speckle's peak lies above
+        // the disc, so a peak taken from the brightest pixel left a
+        // half-maximum blob of the speckle alone.
+        let (w, h) = (40usize, 40usize);
+        let (cx, cy, r) = (20.3, 18.6, 5.0);
+        let mut pixels = vec![30u8; w * h];
+        let mut region = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let d = ((x as f64 - cx).powi(2) + (y as f64 - cy).powi(2)).sqrt();
+                let cover = (r + 0.5 - d).clamp(0.0, 1.0);
+                pixels[y * w + x] = (30.0 + 100.0 * cover) as u8;
+                if d <= r {
+                    region.push((x as i32, y as i32));
+                }
+            }
+        }
+        for (x, y) in [(21, 17), (22, 17), (21, 18), (22, 18)] {
+            pixels[y * w + x] = 255;
+        }
+        let img = itertag_core::GrayImage::new(w, h, pixels).expect("img");
+        let c =
+            describe(img.view(), &region, Appearance::Bright, 78.5, (20.0, 300.0)).expect("bright");
+        let blob = c.half_max_blob.expect("blob");
+        assert!(
+            blob.area_px > 60.0,
+            "the half-maximum blob is the disc's: {} px",
+            blob.area_px
+        );
+        assert!(c.features.half_max_area > 0.75, "{:?}", c.features);
     }
 
     #[test]

@@ -35,6 +35,7 @@ pub mod params;
 mod roi;
 #[cfg(test)]
 mod timing;
+mod valley;
 mod video;
 
 pub use annotate::write_annotated;
@@ -217,11 +218,11 @@ impl CandidateDetector {
         deadline: Option<std::time::Instant>,
     ) -> Option<Vec<Candidate>> {
         let over = || deadline.is_some_and(|d| std::time::Instant::now() >= d);
-        let nests = self.nests(image.width(), image.height(), &mut regions);
         let sign = match self.expected.appearance {
             Appearance::Bright => 1.0,
             Appearance::Dark => -1.0,
         };
+        let nests = self.nests(image, sign, &mut regions);
         let mut out = Vec::with_capacity(nests.len());
         for nest in &nests {
             if over() {
@@ -253,8 +254,16 @@ impl CandidateDetector {
             // One region (most nests): no choice to make.
             NestChoice::HighestContrast if nest.len() == 1 => nest[0],
             NestChoice::HighestContrast => {
+                // A speck is never a whole mark: when the nest holds a
+                // region a mark could be, a brighter speck beside it
+                // (a hot pixel or speckle its halo reached) is not chosen.
+                let speck_px = self.speck_px();
+                let sizeable = nest.iter().any(|&ri| regions[ri].len() as f64 >= speck_px);
                 let mut best = (f64::NEG_INFINITY, nest[0]);
                 for &ri in nest {
+                    if sizeable && (regions[ri].len() as f64) < speck_px {
+                        continue;
+                    }
                     let c = features::quick_contrast(image, &regions[ri], sign);
                     if c > best.0 {
                         best = (c, ri);
@@ -265,10 +274,23 @@ impl CandidateDetector {
         }
     }
 
+    /// Below this area (half the smallest a whole mark can show, in
+    /// pixels) a region is a speck: a hot pixel, a speckle or a fleck of a
+    /// textured mark's interior, never a mark.
+    fn speck_px(&self) -> f64 {
+        0.5 * self.expected.mark_area_range_px().0
+    }
+
     /// Groups `regions` (sorted here by increasing area) into nests of
     /// overlapping regions: each nest's region indices, smallest first;
     /// nests in the order their first region was visited.
-    fn nests(&self, width: usize, height: usize, regions: &mut [mser::Region]) -> Vec<Vec<usize>> {
+    fn nests(
+        &self,
+        image: GrayView<'_>,
+        sign: f64,
+        regions: &mut [mser::Region],
+    ) -> Vec<Vec<usize>> {
+        let (width, height) = (image.width(), image.height());
         // Overlapping sets ("nests"): regions of one pass are nested or
         // disjoint, so visiting them by increasing area, a region either
         // touches no earlier one (it starts a nest), lies over the regions
@@ -276,15 +298,16 @@ impl CandidateDetector {
         // them into one when at most one of them holds a region of a
         // quarter of its area or of half the smallest mark area or more
         // (specks of a textured or noisy mark's interior, each a nest of
-        // its own until the mark's region spans them); otherwise it spans
-        // marks (or marks on a common halo) and is no candidate. The first
-        // pixel fixes the order of equal areas.
+        // its own until the mark's region spans them), or when the grey
+        // valley between those sizeable pieces is shallow against their
+        // contrast (one mark's plateau broken up by compression blocks or
+        // speckle); otherwise it spans marks (or marks on a common halo)
+        // and is no candidate. The first pixel fixes the order of equal
+        // areas.
         regions.sort_by_key(|r| (r.len(), r.first().map(|&(x, y)| (y, x))));
         let idx = |&(x, y): &(i32, i32)| y as usize * width + x as usize;
         let mut owner = vec![u32::MAX; width * height];
-        // Below half the smallest area a whole mark can show, a nest is
-        // a speck.
-        let speck_px = 0.5 * self.expected.mark_area_range_px().0;
+        let speck_px = self.speck_px();
         // Union-find over nest ids; `largest[root]`: its largest region.
         let mut parent: Vec<u32> = Vec::new();
         let mut largest: Vec<usize> = Vec::new();
@@ -320,15 +343,30 @@ impl CandidateDetector {
                 }
                 1 => touched[0],
                 _ => {
-                    let big = touched
+                    // The sizeable pieces (nests holding a region of a
+                    // quarter of this one's area or a speck's or more).
+                    let pieces: Vec<u32> = touched
                         .iter()
-                        .filter(|&&r| {
+                        .copied()
+                        .filter(|&r| {
                             let a = largest[r as usize];
                             4 * a >= region.len() || a as f64 >= speck_px
                         })
-                        .count();
-                    if big > 1 {
-                        continue;
+                        .collect();
+                    if pieces.len() > 1 {
+                        // Several marks, unless the valley between the
+                        // pieces is a ripple of one blob (see `valley`).
+                        let piece_of: Vec<u32> = region
+                            .iter()
+                            .map(|p| match owner[idx(p)] {
+                                u32::MAX => u32::MAX,
+                                o => root(&mut parent, o),
+                            })
+                            .collect();
+                        let depth = valley::valley_depth(image, region, &piece_of, &pieces, sign);
+                        if depth.is_none_or(|d| d > valley::ONE_BLOB_MAX_VALLEY_DEPTH) {
+                            continue;
+                        }
                     }
                     let keep = touched[0];
                     for &r in &touched[1..] {

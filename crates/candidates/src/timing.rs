@@ -143,7 +143,7 @@ fn split(constellation: &Constellation, frames: &[GrayImage]) -> Split {
             times[3] = ms(t);
             s.regions += regions.len();
             let t = Instant::now();
-            let nests = d.nests(view.width(), view.height(), &mut regions);
+            let nests = d.nests(view, sign, &mut regions);
             times[4] = ms(t);
             s.nests += nests.len();
             let t = Instant::now();

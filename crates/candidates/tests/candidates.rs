@@ -525,3 +525,70 @@ fn candidates_in_windows_are_the_full_frames_candidates_there() {
         "{same} of {total} full-frame candidates found the same in windows"
     );
 }
+
+/// A real video frame (or a crop of one) through a degraded camera chain
+/// (`tests/fixtures/camera_chain`, see its `SOURCE.md`) and the video's
+/// constellation.
+fn chain_crop(name: &str) -> (Constellation, GrayImage) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures");
+    let c = Constellation::load(root.join("four_dots_video/constellation.json")).expect("config");
+    let grey = read_image(&root.join("camera_chain").join(name)).expect("crop");
+    (c, grey)
+}
+
+/// The candidates of `grey` within 2 px of `(x, y)` larger than `min_px`.
+fn mark_at(
+    c: &Constellation,
+    grey: &GrayImage,
+    (x, y): (f64, f64),
+    min_px: usize,
+) -> Vec<itertag_core::Candidate> {
+    CandidateDetector::new(c, CandidateParams::default())
+        .detect(grey)
+        .expect("detect")
+        .into_iter()
+        .filter(|k| (k.centre_px - nalgebra::Point2::new(x, y)).norm() < 2.0 && k.area_px > min_px)
+        .collect()
+}
+
+#[test]
+fn a_plateau_broken_up_by_compression_is_one_mark() {
+    // A saturated real mark under JPEG quality 35: its plateau ripples
+    // into three pieces of 12-14 px, each over half the smallest mark
+    // area, so the mark's region spans several sizeable nests and used
+    // to be refused as spanning marks, leaving only specks. The valley
+    // between the pieces is 2 % of the mark's contrast: one blob.
+    let (c, grey) = chain_crop("jpeg35_0003.png");
+    let mark = mark_at(&c, &grey, (244.6, 228.9), 80);
+    assert_eq!(mark.len(), 1, "the whole mark is a candidate: {mark:?}");
+}
+
+#[test]
+fn a_brighter_speckle_beside_a_mark_does_not_replace_it() {
+    // A real mark with a 2x2 speckle at 255 3 px above its edge: the
+    // mark's halo reaches it, so the speckle joins the mark's nest, and
+    // it stands out more from its ring than the mark does. A speck is
+    // never a mark (below half the smallest mark area): the mark stays
+    // the candidate.
+    let (c, grey) = chain_crop("speckle_0002.png");
+    let mark = mark_at(&c, &grey, (96.8, 256.8), 80);
+    assert_eq!(mark.len(), 1, "the mark is a candidate: {mark:?}");
+}
+
+#[test]
+fn a_whole_mark_through_a_noisy_compressing_chain_is_not_cut() {
+    // A real mark through gain, noise, speckle, defocus, interlace and
+    // JPEG 40: its outline wanders enough that an ellipse through all of
+    // it misses the tight fit, and leaving out a straight-looking run of
+    // it fitted the rest only 1.2 times better. That was taken for a cut,
+    // and verification then held the mark to a clipped mark's stricter
+    // test and refused the frame.
+    let (c, grey) = chain_crop("false_cut_0006.png");
+    let mark = mark_at(&c, &grey, (24.0, 24.3), 40);
+    assert_eq!(mark.len(), 1, "{mark:?}");
+    assert!(
+        mark[0].cut.is_none(),
+        "a whole mark taken for a cut one: {:?}",
+        mark[0].cut
+    );
+}
