@@ -264,6 +264,22 @@ def headline(root):
                 f"({t['identified_wrong']} / {full['identified_wrong']} wrong)")
     lines.append("| video tracking: right frames, tracked / frame by frame (wrong) | " + " | ".join(
         tracking(c) for c in cols) + " |")
+    def camera_chain():
+        path = os.path.join(root, "camera_chain.json")
+        if not os.path.exists(path):
+            return "n/a"
+        with open(path) as f:
+            record = json.load(f)
+        degraded = [v for v in record.values() if v.get("chain")]
+        worst, wrong = [], 0
+        for key in ("clean", "augment", "matching"):
+            cells = [v[key] for v in degraded if v.get(key)]
+            wrong += sum(c["wrong"] for c in cells)
+            worst.append(pct(min(c["rate"] for c in cells)) if cells else "n/a")
+        return (f"n/a / worst of {len(degraded)}: {worst[0]} / {worst[1]} / {worst[2]} "
+                f"({wrong} wrong)")
+    lines.append("| camera chains (degraded copies of the video): clean-trained / --augment / "
+                 "trained on the variant | n/a | n/a | n/a | " + camera_chain() + " |")
     text = "\n".join(lines) + "\n"
     with open(os.path.join(root, "results.md"), "w") as f:
         f.write(text)
