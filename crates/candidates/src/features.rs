@@ -550,8 +550,11 @@ fn moment_shape(points: &[(f64, f64)]) -> (f64, f64) {
 mod tests {
     use super::*;
 
-    #[test]
-    fn disc_features_are_disc_like_and_centre_is_subpixel() {
+    /// A 40 x 40 image at grey 30 holding an antialiased disc of radius 5
+    /// at (20.3, 18.6), `contrast` grey levels brighter, with `touch`
+    /// applied to its pixels; and the disc's region (pixel centres within
+    /// the radius).
+    fn disc(contrast: f64, touch: impl Fn(&mut [u8])) -> (itertag_core::GrayImage, Region) {
         let (w, h) = (40usize, 40usize);
         let (cx, cy, r) = (20.3, 18.6, 5.0);
         let mut pixels = vec![30u8; w * h];
@@ -560,13 +563,23 @@ mod tests {
             for x in 0..w {
                 let d = ((x as f64 - cx).powi(2) + (y as f64 - cy).powi(2)).sqrt();
                 let cover = (r + 0.5 - d).clamp(0.0, 1.0);
-                pixels[y * w + x] = (30.0 + 200.0 * cover) as u8;
+                pixels[y * w + x] = (30.0 + contrast * cover) as u8;
                 if d <= r {
                     region.push((x as i32, y as i32));
                 }
             }
         }
-        let img = itertag_core::GrayImage::new(w, h, pixels).expect("img");
+        touch(&mut pixels);
+        (
+            itertag_core::GrayImage::new(w, h, pixels).expect("img"),
+            region,
+        )
+    }
+
+    #[test]
+    fn disc_features_are_disc_like_and_centre_is_subpixel() {
+        let (cx, cy) = (20.3, 18.6);
+        let (img, region) = disc(200.0, |_| {});
         let c =
             describe(img.view(), &region, Appearance::Bright, 78.5, (20.0, 300.0)).expect("bright");
         assert!(
@@ -654,24 +667,11 @@ mod tests {
         // speckle at 255 inside it: half of the speckle's peak lies above
         // the disc, so a peak taken from the brightest pixel left a
         // half-maximum blob of the speckle alone.
-        let (w, h) = (40usize, 40usize);
-        let (cx, cy, r) = (20.3, 18.6, 5.0);
-        let mut pixels = vec![30u8; w * h];
-        let mut region = Vec::new();
-        for y in 0..h {
-            for x in 0..w {
-                let d = ((x as f64 - cx).powi(2) + (y as f64 - cy).powi(2)).sqrt();
-                let cover = (r + 0.5 - d).clamp(0.0, 1.0);
-                pixels[y * w + x] = (30.0 + 100.0 * cover) as u8;
-                if d <= r {
-                    region.push((x as i32, y as i32));
-                }
+        let (img, region) = disc(100.0, |pixels| {
+            for (x, y) in [(21, 17), (22, 17), (21, 18), (22, 18)] {
+                pixels[y * 40 + x] = 255;
             }
-        }
-        for (x, y) in [(21, 17), (22, 17), (21, 18), (22, 18)] {
-            pixels[y * w + x] = 255;
-        }
-        let img = itertag_core::GrayImage::new(w, h, pixels).expect("img");
+        });
         let c =
             describe(img.view(), &region, Appearance::Bright, 78.5, (20.0, 300.0)).expect("bright");
         let blob = c.half_max_blob.expect("blob");

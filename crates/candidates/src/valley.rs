@@ -153,13 +153,18 @@ mod tests {
         (GrayImage::new(40, 40, pixels).unwrap(), region)
     }
 
-    /// Each pixel's piece: 0 left of `split_x` and at or above `peak_min`,
-    /// 1 right of it, `u32::MAX` below it.
-    fn pieces_of(image: &GrayImage, region: &Region, split_x: i32, peak_min: u8) -> Vec<u32> {
+    /// Each pixel's piece: 0 left of `split_x` and 1 right of it where
+    /// `in_piece(grey)`, else `u32::MAX`.
+    fn pieces_of(
+        image: &GrayImage,
+        region: &Region,
+        split_x: i32,
+        in_piece: impl Fn(u8) -> bool,
+    ) -> Vec<u32> {
         region
             .iter()
             .map(|&(x, y)| {
-                if image.view().get(i64::from(x), i64::from(y)).unwrap() < peak_min {
+                if !in_piece(image.view().get(i64::from(x), i64::from(y)).unwrap()) {
                     u32::MAX
                 } else if x < split_x {
                     0
@@ -170,22 +175,35 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn a_ripple_on_one_plateau_is_shallow() {
-        // A disc of radius 8 at 250 with a column of 235 through it:
-        // background 50, so the valley is 15 / 200 deep.
+    /// The valley depth of a disc of radius 8 at 250 with a column of 235
+    /// through it on a background of 50 (15 / 200 deep), or of its
+    /// negative measured as a dark mark.
+    fn ripple_depth(dark: bool) -> f64 {
+        let level = |v: u8| if dark { 255 - v } else { v };
         let (image, region) = scene(
-            50,
+            level(50),
             |x, y| {
                 let inside = (x - 20).pow(2) + (y - 20).pow(2) <= 64;
-                inside.then_some(if x == 20 { 235 } else { 250 })
+                inside.then_some(level(if x == 20 { 235 } else { 250 }))
             },
-            200,
+            if dark { 0 } else { 200 },
         );
-        let piece_of = pieces_of(&image, &region, 20, 240);
-        let d = valley_depth(image.view(), &region, &piece_of, &[0, 1], 1.0).unwrap();
+        let piece_of = pieces_of(&image, &region, 20, |v| level(v) >= 240);
+        let sign = if dark { -1.0 } else { 1.0 };
+        valley_depth(image.view(), &region, &piece_of, &[0, 1], sign).unwrap()
+    }
+
+    #[test]
+    fn a_ripple_on_one_plateau_is_shallow() {
+        let d = ripple_depth(false);
         assert!((d - 0.075).abs() < 1e-9, "{d}");
         assert!(d <= ONE_BLOB_MAX_VALLEY_DEPTH);
+    }
+
+    #[test]
+    fn dark_polarity_floods_from_the_darkest() {
+        let d = ripple_depth(true);
+        assert!((d - 0.075).abs() < 1e-9, "{d}");
     }
 
     #[test]
@@ -206,38 +224,10 @@ mod tests {
             },
             100,
         );
-        let piece_of = pieces_of(&image, &region, 20, 240);
+        let piece_of = pieces_of(&image, &region, 20, |v| v >= 240);
         let d = valley_depth(image.view(), &region, &piece_of, &[0, 1], 1.0).unwrap();
         assert!((d - 0.65).abs() < 1e-9, "{d}");
         assert!(d > ONE_BLOB_MAX_VALLEY_DEPTH);
-    }
-
-    #[test]
-    fn dark_polarity_floods_from_the_darkest() {
-        // The ripple scene inverted, measured as dark marks.
-        let (image, region) = scene(
-            205,
-            |x, y| {
-                let inside = (x - 20).pow(2) + (y - 20).pow(2) <= 64;
-                inside.then_some(if x == 20 { 20 } else { 5 })
-            },
-            0,
-        );
-        let piece_of: Vec<u32> = region
-            .iter()
-            .map(|&(x, y)| {
-                let v = image.view().get(i64::from(x), i64::from(y)).unwrap();
-                if v > 15 {
-                    u32::MAX
-                } else if x < 20 {
-                    0
-                } else {
-                    1
-                }
-            })
-            .collect();
-        let d = valley_depth(image.view(), &region, &piece_of, &[0, 1], -1.0).unwrap();
-        assert!((d - 0.075).abs() < 1e-9, "{d}");
     }
 
     #[test]
@@ -247,7 +237,7 @@ mod tests {
             |x, y| ((x - 20).pow(2) + (y - 20).pow(2) <= 64).then_some(250),
             200,
         );
-        let piece_of = pieces_of(&image, &region, 20, 240);
+        let piece_of = pieces_of(&image, &region, 20, |v| v >= 240);
         // One piece only; a piece with no pixel; a peak below the ring.
         assert!(valley_depth(image.view(), &region, &piece_of, &[0], 1.0).is_none());
         assert!(valley_depth(image.view(), &region, &piece_of, &[0, 7], 1.0).is_none());
