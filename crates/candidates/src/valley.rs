@@ -17,8 +17,8 @@ use crate::mser::Region;
 /// A valley this shallow, as a fraction of the dimmest piece's peak above
 /// the surroundings, makes the pieces one blob.
 ///
-/// Compression ripples on a saturated or blurred mark measured on the
-/// real video under JPEG quality 35 reach about 0.15 of the mark's
+/// On the two real video marks JPEG quality 35 had broken up (each into
+/// pieces of 12-14 px) the valley was 0.015 and 0.03 of the mark's
 /// contrast; two marks whose valley stays above three quarters of their
 /// contrast are one blob to any camera.
 pub(crate) const ONE_BLOB_MAX_VALLEY_DEPTH: f64 = 0.25;
@@ -77,7 +77,7 @@ pub(crate) fn valley_depth(
     } else {
         (1u64 << pieces.len()) - 1
     };
-    // Counting sort by level, brightest first; ties in region order.
+    // By level, brightest first (a stable sort: ties in region order).
     let mut order: Vec<u32> = (0..region.len() as u32).collect();
     order.sort_by_key(|&i| std::cmp::Reverse(levels[i as usize]));
     let mut parent: Vec<u32> = (0..region.len() as u32).collect();
