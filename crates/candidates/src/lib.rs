@@ -321,6 +321,11 @@ impl CandidateDetector {
             x
         }
         let mut touched: Vec<u32> = Vec::new();
+        // Piece sets (sorted nest roots) whose valley was too deep: a
+        // larger region over the same pieces meets them at the same level
+        // (the pieces connect above the smaller region's threshold, inside
+        // it), so it is refused without flooding again.
+        let mut deep: std::collections::HashSet<Vec<u32>> = std::collections::HashSet::new();
         for (ri, region) in regions.iter().enumerate() {
             touched.clear();
             let mut last = u32::MAX;
@@ -356,6 +361,11 @@ impl CandidateDetector {
                     if pieces.len() > 1 {
                         // Several marks, unless the valley between the
                         // pieces is a ripple of one blob (see `valley`).
+                        let mut key = pieces.clone();
+                        key.sort_unstable();
+                        if deep.contains(&key) {
+                            continue;
+                        }
                         let piece_of: Vec<u32> = region
                             .iter()
                             .map(|p| match owner[idx(p)] {
@@ -365,6 +375,7 @@ impl CandidateDetector {
                             .collect();
                         let depth = valley::valley_depth(image, region, &piece_of, &pieces, sign);
                         if depth.is_none_or(|d| d > valley::ONE_BLOB_MAX_VALLEY_DEPTH) {
+                            deep.insert(key);
                             continue;
                         }
                     }
