@@ -414,39 +414,7 @@ fn profile_features(
             levels[usize::from(v)] += 1;
         }
     }
-    // The peak: the largest contrast within `r_eq + 1` of the centre
-    // once the brightest `PEAK_SPECK_SHARE` of that disc (at most
-    // `PEAK_SPECK_PX` pixels) is set aside, so that a hot pixel or a 2x2
-    // speckle on a dim mark does not set the half-maximum level above
-    // the mark itself. Tested over that disc's bounding box widened by a
-    // pixel (every pixel beyond it fails the test by more than a pixel's
-    // width).
-    let peak_reach = r_eq + 1.0;
-    let peak_reach_sq = peak_reach.powi(2);
-    let (px_lo, px_hi) = (
-        ((centre.x - peak_reach) as i64 - 1).max(x_lo),
-        ((centre.x + peak_reach) as i64 + 1).min(x_hi),
-    );
-    let mut disc: Vec<f64> = Vec::new();
-    for y in ((centre.y - peak_reach) as i64 - 1).max(y_lo)
-        ..=((centre.y + peak_reach) as i64 + 1).min(y_hi)
-    {
-        let row = image.row(y as usize);
-        for x in px_lo..=px_hi {
-            let (dx, dy) = (x as f64 - centre.x, y as f64 - centre.y);
-            if dx * dx + dy * dy <= peak_reach_sq {
-                disc.push(contrast[usize::from(row[x as usize])]);
-            }
-        }
-    }
-    let skipped = ((PEAK_SPECK_SHARE * disc.len() as f64) as usize).min(PEAK_SPECK_PX);
-    let peak = if disc.is_empty() {
-        0.0
-    } else {
-        *disc
-            .select_nth_unstable_by(skipped, |a, b| b.total_cmp(a))
-            .1
-    };
+    let peak = robust_peak(image, centre, r_eq, &contrast, (x_lo, x_hi), (y_lo, y_hi));
     if peak <= 0.0 {
         return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     }
@@ -476,10 +444,74 @@ fn profile_features(
             }
         }
     }
-    // The 4-connected part of the half-maximum set that holds the pixel
-    // nearest the centre (or, below half-maximum, the first 8-neighbour
-    // above it): a neighbouring
-    // blob inside the window does not flatten it.
+    let blob = centre_blob(&above, side, r, (cx, cy), centre);
+    let (blob_ratio, blob_axis) = moment_shape(&blob);
+    (
+        a80 / a20.max(1.0),
+        half.len() as f64 / typical_area_px.max(1.0),
+        moment_shape(&half).0,
+        blob_ratio,
+        blob.len() as f64,
+        blob_axis,
+    )
+}
+
+/// The peak of [`profile_features`]: the largest contrast (`contrast`:
+/// by grey level) within `r_eq + 1` of `centre` once the brightest
+/// [`PEAK_SPECK_SHARE`] of that disc (at most [`PEAK_SPECK_PX`] pixels) is
+/// set aside, so that a hot pixel or a 2x2 speckle on a dim mark does not
+/// set the half-maximum level above the mark itself. Tested over that
+/// disc's bounding box widened by a pixel and clipped to the window's
+/// columns `xs` and rows `ys` (every pixel beyond the box fails the test
+/// by more than a pixel's width); 0 for an empty disc.
+fn robust_peak(
+    image: GrayView<'_>,
+    centre: Point2<f64>,
+    r_eq: f64,
+    contrast: &[f64; 256],
+    (x_lo, x_hi): (i64, i64),
+    (y_lo, y_hi): (i64, i64),
+) -> f64 {
+    let peak_reach = r_eq + 1.0;
+    let peak_reach_sq = peak_reach.powi(2);
+    let (px_lo, px_hi) = (
+        ((centre.x - peak_reach) as i64 - 1).max(x_lo),
+        ((centre.x + peak_reach) as i64 + 1).min(x_hi),
+    );
+    let mut disc: Vec<f64> = Vec::new();
+    for y in ((centre.y - peak_reach) as i64 - 1).max(y_lo)
+        ..=((centre.y + peak_reach) as i64 + 1).min(y_hi)
+    {
+        let row = image.row(y as usize);
+        for x in px_lo..=px_hi {
+            let (dx, dy) = (x as f64 - centre.x, y as f64 - centre.y);
+            if dx * dx + dy * dy <= peak_reach_sq {
+                disc.push(contrast[usize::from(row[x as usize])]);
+            }
+        }
+    }
+    let skipped = ((PEAK_SPECK_SHARE * disc.len() as f64) as usize).min(PEAK_SPECK_PX);
+    if disc.is_empty() {
+        0.0
+    } else {
+        *disc
+            .select_nth_unstable_by(skipped, |a, b| b.total_cmp(a))
+            .1
+    }
+}
+
+/// The 4-connected part of the half-maximum set `above` (a `side` x
+/// `side` grid, the window of half-width `r` around the pixel `(cx, cy)`)
+/// that holds the pixel nearest the centre (or, below half-maximum, the
+/// first 8-neighbour above it), as offsets from `centre`: a neighbouring
+/// blob inside the window does not flatten it. Empty when none is above.
+fn centre_blob(
+    above: &[bool],
+    side: usize,
+    r: i64,
+    (cx, cy): (i64, i64),
+    centre: Point2<f64>,
+) -> Vec<(f64, f64)> {
     let at = |i: usize| above[i];
     let middle = r as usize * side + r as usize;
     let seed = std::iter::once(middle)
@@ -508,15 +540,7 @@ fn profile_features(
             }
         }
     }
-    let (blob_ratio, blob_axis) = moment_shape(&blob);
-    (
-        a80 / a20.max(1.0),
-        half.len() as f64 / typical_area_px.max(1.0),
-        moment_shape(&half).0,
-        blob_ratio,
-        blob.len() as f64,
-        blob_axis,
-    )
+    blob
 }
 
 /// Minor over major axis of a point set's second moments (pixel squares:
