@@ -196,6 +196,40 @@ fn edge_shift(
     Some(shifts[shifts.len() / 2])
 }
 
+/// The chord of an outline (one point per ray, relative to the
+/// centroid): the line through two outline points with the most points
+/// within [`CHORD_TOLERANCE_PX`], found among pairs a few rays apart.
+/// (The points' coordinates as arrays: the count vectorises.)
+fn best_chord(points: &[(f64, f64)]) -> Option<Chord> {
+    let xs: [f64; RAYS] = std::array::from_fn(|k| points[k].0);
+    let ys: [f64; RAYS] = std::array::from_fn(|k| points[k].1);
+    let mut best: Option<Chord> = None;
+    for i in 0..RAYS {
+        for gap in 3..=RAYS / 4 {
+            let (p, q) = (points[i], points[(i + gap) % RAYS]);
+            let (ux, uy) = (q.0 - p.0, q.1 - p.1);
+            let len = (ux * ux + uy * uy).sqrt();
+            if len < 1e-6 {
+                continue;
+            }
+            let n = (-uy / len, ux / len);
+            let count = xs
+                .iter()
+                .zip(&ys)
+                .filter(|&(&x, &y)| ((x - p.0) * n.0 + (y - p.1) * n.1).abs() <= CHORD_TOLERANCE_PX)
+                .count();
+            if best.is_none_or(|b| count > b.count) {
+                best = Some(Chord {
+                    count,
+                    point: p,
+                    normal: n,
+                });
+            }
+        }
+    }
+    best
+}
+
 /// The centre of a mark cut by a straight edge, from the arc of its
 /// outline (module docs), and the cut; or `None` when the outline is whole, not an
 /// ellipse plus a chord, or not measurable. `centroid`: the blob's
@@ -245,35 +279,7 @@ pub(crate) fn clipped_centre(
     if whole_rms <= WHOLE_RMS_PX {
         return None;
     }
-    // The chord: the line through two outline points with the most
-    // points within tolerance, found among pairs a few rays apart. (The
-    // points' coordinates as arrays: the count vectorises.)
-    let xs: [f64; RAYS] = std::array::from_fn(|k| points[k].0);
-    let ys: [f64; RAYS] = std::array::from_fn(|k| points[k].1);
-    let mut best: Option<Chord> = None;
-    for i in 0..RAYS {
-        for gap in 3..=RAYS / 4 {
-            let (p, q) = (points[i], points[(i + gap) % RAYS]);
-            let (ux, uy) = (q.0 - p.0, q.1 - p.1);
-            let len = (ux * ux + uy * uy).sqrt();
-            if len < 1e-6 {
-                continue;
-            }
-            let n = (-uy / len, ux / len);
-            let count = xs
-                .iter()
-                .zip(&ys)
-                .filter(|&(&x, &y)| ((x - p.0) * n.0 + (y - p.1) * n.1).abs() <= CHORD_TOLERANCE_PX)
-                .count();
-            if best.is_none_or(|b| count > b.count) {
-                best = Some(Chord {
-                    count,
-                    point: p,
-                    normal: n,
-                });
-            }
-        }
-    }
+    let best = best_chord(&points);
     let Chord {
         count,
         point: p,
