@@ -230,6 +230,57 @@ fn best_chord(points: &[(f64, f64)]) -> Option<Chord> {
     best
 }
 
+/// Outline points at half maximum (`level` above `background`, signed
+/// by `sign`), relative to `centroid`, one per ray where the ray leaves
+/// the blob within `reach` (`at_centroid`: the contrast at the centroid);
+/// `None` when a ray leaves the image.
+fn outline(
+    image: GrayView<'_>,
+    centroid: Point2<f64>,
+    sign: f64,
+    background: f64,
+    level: f64,
+    at_centroid: f64,
+    reach: f64,
+) -> Option<Vec<(f64, f64)>> {
+    let mut points: Vec<(f64, f64)> = Vec::with_capacity(RAYS);
+    for &(dx, dy) in ray_directions() {
+        let mut prev = (0.0, at_centroid);
+        let mut t = STEP_PX;
+        while t <= reach {
+            let v =
+                sign * (bilinear(image, centroid.x + t * dx, centroid.y + t * dy)? - background);
+            if v < level {
+                let frac = (prev.1 - level) / (prev.1 - v).max(1e-12);
+                let r = prev.0 + frac * (t - prev.0);
+                points.push((r * dx, r * dy));
+                break;
+            }
+            prev = (t, v);
+            t += STEP_PX;
+        }
+    }
+    Some(points)
+}
+
+/// The share of the ellipse `q` (centre `(cx, cy)`) on the seen side of a
+/// cut with unit normal `n` that lies `c_side` from the centre: in the
+/// ellipse's own unit-circle frame the cut lies at `h = c_side / w` from
+/// the centre (`w`: the ellipse's half-width across the cut), and a cap
+/// `acos h - h sqrt(1 - h^2)` of `pi` is hidden. `None` for a conic that
+/// is no real ellipse.
+fn seen_fraction(q: &[f64; 6], (cx, cy): (f64, f64), n: (f64, f64), c_side: f64) -> Option<f64> {
+    let [a, b, c, _, _, _] = *q;
+    let det = a * c - 0.25 * b * b;
+    let inside = -(a * cx * cx + b * cx * cy + c * cy * cy + q[3] * cx + q[4] * cy + q[5]);
+    if det <= 0.0 || inside <= 0.0 {
+        return None;
+    }
+    let w = (inside * (c * n.0 * n.0 - b * n.0 * n.1 + a * n.1 * n.1) / det).sqrt();
+    let h = (c_side / w).clamp(-1.0, 1.0);
+    Some(1.0 - (h.acos() - h * (1.0 - h * h).sqrt()) / std::f64::consts::PI)
+}
+
 /// The centre of a mark cut by a straight edge, from the arc of its
 /// outline (module docs), and the cut; or `None` when the outline is whole, not an
 /// ellipse plus a chord, or not measurable. `centroid`: the blob's
@@ -253,24 +304,7 @@ pub(crate) fn clipped_centre(
     if at_centroid < level {
         return None;
     }
-    // Outline points, relative to the centroid, one per ray.
-    let mut points: Vec<(f64, f64)> = Vec::with_capacity(RAYS);
-    for &(dx, dy) in ray_directions() {
-        let mut prev = (0.0, at_centroid);
-        let mut t = STEP_PX;
-        while t <= reach {
-            let v =
-                sign * (bilinear(image, centroid.x + t * dx, centroid.y + t * dy)? - background);
-            if v < level {
-                let frac = (prev.1 - level) / (prev.1 - v).max(1e-12);
-                let r = prev.0 + frac * (t - prev.0);
-                points.push((r * dx, r * dy));
-                break;
-            }
-            prev = (t, v);
-            t += STEP_PX;
-        }
-    }
+    let points = outline(image, centroid, sign, background, level, at_centroid, reach)?;
     if points.len() < RAYS {
         // Some ray never left the blob: it runs into something else.
         return None;
@@ -335,23 +369,14 @@ pub(crate) fn clipped_centre(
     // inside the cut, and the share of the ellipse seen at least
     // `MIN_SEEN_FRACTION` (a mark whose centre or more than half of whose
     // disc is hidden is not visible, and near that line the pixels cannot
-    // tell). In the ellipse's own unit-circle frame the cut lies at
-    // `h = c_side / w` from the centre (`w`: the ellipse's half-width
-    // across the cut), and a cap `acos h - h sqrt(1 - h^2)` of `pi` is hidden.
-    let [a, b, c, _, _, _] = q;
-    let det = a * c - 0.25 * b * b;
-    let inside = -(a * cx * cx + b * cx * cy + c * cy * cy + q[3] * cx + q[4] * cy + q[5]);
-    if det <= 0.0 || inside <= 0.0 {
-        return None;
-    }
-    let w = (inside * (c * n.0 * n.0 - b * n.0 * n.1 + a * n.1 * n.1) / det).sqrt();
-    let h = (c_side / w).clamp(-1.0, 1.0);
-    let seen = 1.0 - (h.acos() - h * (1.0 - h * h).sqrt()) / std::f64::consts::PI;
+    // tell; `seen_fraction`).
+    let seen = seen_fraction(&q, (cx, cy), n, c_side)?;
     if c_side < MIN_CENTRE_MARGIN_PX || seen < MIN_SEEN_FRACTION {
         return None;
     }
     // Axis ratio of the ellipse: square root of the ratio of the
     // eigenvalues of its quadratic form.
+    let [a, b, c, _, _, _] = q;
     let mean = 0.5 * (a + c);
     let half_gap = (0.25 * (a - c) * (a - c) + 0.25 * b * b).sqrt();
     let axis_ratio = ((mean - half_gap) / (mean + half_gap)).max(0.0).sqrt();
