@@ -312,19 +312,8 @@ impl CandidateDetector {
         let mut parent: Vec<u32> = Vec::new();
         let mut largest: Vec<usize> = Vec::new();
         let mut member: Vec<(usize, u32)> = Vec::new(); // (region, nest id)
-        fn root(parent: &mut [u32], mut x: u32) -> u32 {
-            while parent[x as usize] != x {
-                let up = parent[parent[x as usize] as usize];
-                parent[x as usize] = up;
-                x = up;
-            }
-            x
-        }
         let mut touched: Vec<u32> = Vec::new();
-        // Piece sets (sorted nest roots) whose valley was too deep: a
-        // larger region over the same pieces meets them at the same level
-        // (the pieces connect above the smaller region's threshold, inside
-        // it), so it is refused without flooding again.
+        // Piece sets found too deep (see `several_marks`).
         let mut deep: std::collections::HashSet<Vec<u32>> = std::collections::HashSet::new();
         for (ri, region) in regions.iter().enumerate() {
             touched.clear();
@@ -358,26 +347,18 @@ impl CandidateDetector {
                             4 * a >= region.len() || a as f64 >= speck_px
                         })
                         .collect();
-                    if pieces.len() > 1 {
-                        // Several marks, unless the valley between the
-                        // pieces is a ripple of one blob (see `valley`).
-                        let mut key = pieces.clone();
-                        key.sort_unstable();
-                        if deep.contains(&key) {
-                            continue;
-                        }
-                        let piece_of: Vec<u32> = region
-                            .iter()
-                            .map(|p| match owner[idx(p)] {
-                                u32::MAX => u32::MAX,
-                                o => root(&mut parent, o),
-                            })
-                            .collect();
-                        let depth = valley::valley_depth(image, region, &piece_of, &pieces, sign);
-                        if depth.is_none_or(|d| d > valley::ONE_BLOB_MAX_VALLEY_DEPTH) {
-                            deep.insert(key);
-                            continue;
-                        }
+                    if pieces.len() > 1
+                        && several_marks(
+                            image,
+                            sign,
+                            region,
+                            &pieces,
+                            &owner,
+                            &mut parent,
+                            &mut deep,
+                        )
+                    {
+                        continue;
                     }
                     let keep = touched[0];
                     for &r in &touched[1..] {
@@ -407,4 +388,51 @@ impl CandidateDetector {
         }
         nests
     }
+}
+
+/// The root of nest `x` in the union-find `parent` (halving the path).
+fn root(parent: &mut [u32], mut x: u32) -> u32 {
+    while parent[x as usize] != x {
+        let up = parent[parent[x as usize] as usize];
+        parent[x as usize] = up;
+        x = up;
+    }
+    x
+}
+
+/// Whether `region`, over several sizeable nests (`pieces`, their roots),
+/// spans several marks: unless the valley between the pieces is a ripple
+/// of one blob (see `valley`). `owner`: each pixel's nest id (row-major,
+/// `u32::MAX` for none); `deep`: the piece sets already found too deep (a
+/// larger region over the same pieces meets them at the same level: the
+/// pieces connect above the smaller region's threshold, inside it), so
+/// they are not flooded again.
+fn several_marks(
+    image: GrayView<'_>,
+    sign: f64,
+    region: &mser::Region,
+    pieces: &[u32],
+    owner: &[u32],
+    parent: &mut [u32],
+    deep: &mut std::collections::HashSet<Vec<u32>>,
+) -> bool {
+    let mut key = pieces.to_vec();
+    key.sort_unstable();
+    if deep.contains(&key) {
+        return true;
+    }
+    let width = image.width();
+    let piece_of: Vec<u32> = region
+        .iter()
+        .map(|&(x, y)| match owner[y as usize * width + x as usize] {
+            u32::MAX => u32::MAX,
+            o => root(parent, o),
+        })
+        .collect();
+    let depth = valley::valley_depth(image, region, &piece_of, pieces, sign);
+    if depth.is_none_or(|d| d > valley::ONE_BLOB_MAX_VALLEY_DEPTH) {
+        deep.insert(key);
+        return true;
+    }
+    false
 }
