@@ -292,10 +292,15 @@ fn label_candidates_in_headless_chromium_and_find_them_after_a_reload() {
         Path::new("/usr/bin/chromedriver"),
     );
     if !chromium.exists() || !chromedriver.exists() {
-        eprintln!(
-            "SKIPPED label_candidates_in_headless_chromium: /usr/bin/chromium or /usr/bin/chromedriver \
-             missing (Debian packages chromium, chromium-driver; scripts/setup installs them)"
+        let why = "/usr/bin/chromium or /usr/bin/chromedriver missing (Debian packages chromium, \
+                   chromium-driver; scripts/setup installs them)";
+        // On CI the browser is part of the test: a machine without it
+        // must not pass as green.
+        assert!(
+            std::env::var("CI").map_or(true, |v| v.is_empty() || v == "false"),
+            "label_candidates_in_headless_chromium: {why}; CI is set, so this fails instead of skipping"
         );
+        eprintln!("SKIPPED label_candidates_in_headless_chromium (CI is not set): {why}");
         return;
     }
     let tmp = tempfile::tempdir().expect("tmp");

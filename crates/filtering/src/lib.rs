@@ -11,8 +11,9 @@
 //! training candidate scored only by trees that did not see it, so the
 //! estimate is honest; with [`FilterModel::train_grouped`], as `itertag
 //! train` does, only by trees that saw nothing of its image, since the
-//! marks of one image look alike): the highest threshold that still keeps
-//! [`TARGET_RECALL`] of the training marks. The model records the
+//! marks of one image look alike): a quarter ([`THRESHOLD_MARGIN`]) of the
+//! highest threshold that still keeps [`TARGET_RECALL`] of the training
+//! marks. The model records the
 //! out-of-bag true and false positive rates at that threshold.
 //!
 //! Not here: finding candidates, reading images.
@@ -39,6 +40,18 @@ pub const FILTER_FORMAT: &str = "itertag-filter/1";
 /// 99.8% (with 80 training images: all but at most one training mark)
 /// gives 99.7-100% there, at 1.1-1.6x the kept candidates per frame.
 pub const TARGET_RECALL: f64 = 0.998;
+
+/// The threshold is this share of the lowest out-of-bag score that keeps
+/// [`TARGET_RECALL`]. With a few hundred training marks that score is the
+/// lowest mark's, and the lowest of a few hundred overstates the low tail
+/// of marks on new images; out of bag it is also a vote of about a third
+/// of the trees, so it moves in steps of several hundredths (1/22 where 22
+/// trees scored the mark). On development seed 2 the knuckle's threshold
+/// fell on one such step (0.045): test marks at 0.033 were dropped, and at
+/// half of it (0.023) marks on its bevel at 0.017 still were (2 frames of
+/// 320 lost); a quarter (0.011) loses none there, and the real video's
+/// development half keeps all 218 frames (217 at half).
+pub const THRESHOLD_MARGIN: f64 = 0.25;
 
 /// Fewest marks and non-marks training accepts.
 pub const MIN_SAMPLES_PER_CLASS: usize = 5;
@@ -74,14 +87,32 @@ pub struct FilterModel {
     feature_set: FeatureSet,
     appearance: String,
     threshold: f64,
+    /// The threshold [`THRESHOLD_MARGIN`] was applied to (absent from
+    /// models trained before it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    decision_threshold: Option<f64>,
     training: TrainingSummary,
     params: ForestParams,
     forest: RandomForest,
 }
 
-/// Picks the threshold on out-of-bag scores: the highest keeping
-/// [`TARGET_RECALL`] of the marks. Returns it and the OOB TPR / FPR there.
-fn choose_threshold(oob: &[Option<f64>], labels: &[bool]) -> (f64, f64, f64) {
+/// The threshold chosen on out-of-bag scores and the rates there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Chosen {
+    /// The highest threshold keeping [`TARGET_RECALL`] of the marks.
+    decision: f64,
+    /// [`THRESHOLD_MARGIN`] times `decision`: the candidates kept.
+    keep: f64,
+    /// Out-of-bag share of marks kept.
+    tpr: f64,
+    /// Out-of-bag share of kept candidates that are not marks.
+    fpr: f64,
+}
+
+/// Picks the threshold on out-of-bag scores: [`THRESHOLD_MARGIN`] times the
+/// highest keeping [`TARGET_RECALL`] of the marks, and the OOB TPR / FPR
+/// there.
+fn choose_threshold(oob: &[Option<f64>], labels: &[bool]) -> Chosen {
     let mut pos: Vec<f64> = oob
         .iter()
         .zip(labels)
@@ -90,7 +121,8 @@ fn choose_threshold(oob: &[Option<f64>], labels: &[bool]) -> (f64, f64, f64) {
         .collect();
     pos.sort_by(f64::total_cmp);
     let drop = ((1.0 - TARGET_RECALL) * pos.len() as f64).floor() as usize;
-    let threshold = pos.get(drop).copied().unwrap_or(0.5).clamp(1e-6, 1.0);
+    let decision = pos.get(drop).copied().unwrap_or(1.0).clamp(1e-6, 1.0);
+    let threshold = (THRESHOLD_MARGIN * decision).clamp(1e-6, 1.0);
     let (mut tp, mut p, mut fp, mut kept) = (0usize, 0usize, 0usize, 0usize);
     for (score, &label) in oob.iter().zip(labels) {
         let Some(s) = score else { continue };
@@ -110,7 +142,12 @@ fn choose_threshold(oob: &[Option<f64>], labels: &[bool]) -> (f64, f64, f64) {
     } else {
         0.0
     };
-    (threshold, tpr, fpr)
+    Chosen {
+        decision,
+        keep: threshold,
+        tpr,
+        fpr,
+    }
 }
 
 fn appearance_name(a: Appearance) -> &'static str {
@@ -173,25 +210,34 @@ impl FilterModel {
             .collect();
         let labels: Vec<bool> = candidates.iter().map(|(_, l)| *l).collect();
         let (forest, oob) = RandomForest::fit(&rows, &labels, images, params)?;
-        let (threshold, tpr, fpr) = choose_threshold(&oob.probabilities, &labels);
+        let chosen = choose_threshold(&oob.probabilities, &labels);
         Ok(FilterModel {
             feature_set,
             appearance: appearance_name(appearance).to_string(),
-            threshold,
+            threshold: chosen.keep,
+            decision_threshold: Some(chosen.decision),
             training: TrainingSummary {
                 positives,
                 negatives,
-                oob_true_positive_rate: tpr,
-                oob_false_positive_rate: fpr,
+                oob_true_positive_rate: chosen.tpr,
+                oob_false_positive_rate: chosen.fpr,
             },
             params: *params,
             forest,
         })
     }
 
-    /// The score threshold.
+    /// The score threshold: candidates scoring at least this are kept.
     pub fn threshold(&self) -> f64 {
         self.threshold
+    }
+
+    /// The threshold the kept one is [`THRESHOLD_MARGIN`] of: the highest
+    /// keeping [`TARGET_RECALL`] of the training marks out of bag. A kept
+    /// candidate below it is one the filter doubts. `None` for a model
+    /// trained before the margin.
+    pub fn decision_threshold(&self) -> Option<f64> {
+        self.decision_threshold
     }
 
     /// The feature set.
@@ -332,12 +378,26 @@ mod tests {
     fn threshold_keeps_the_target_recall() {
         let oob: Vec<Option<f64>> = (0..1000).map(|i| Some(i as f64 / 1000.0)).collect();
         let labels: Vec<bool> = (0..1000).map(|i| i >= 500).collect();
-        let (t, tpr, fpr) = choose_threshold(&oob, &labels);
+        let Chosen {
+            decision,
+            keep: t,
+            tpr,
+            fpr,
+        } = choose_threshold(&oob, &labels);
         assert!(tpr >= TARGET_RECALL, "{tpr}");
         // 500 marks scored 0.500, 0.501, ...: the lowest floor((1 - recall)
-        // 500) of them are let go, and the threshold is the next score.
+        // 500) of them may be let go, the next score is the highest
+        // threshold keeping the rest, and the threshold [`THRESHOLD_MARGIN`] of it.
         let dropped = ((1.0 - TARGET_RECALL) * 500.0).floor();
-        assert!((t - (0.5 + dropped / 1000.0)).abs() < 1e-9, "{t}");
-        assert_eq!(fpr, 0.0);
+        let highest = 0.5 + dropped / 1000.0;
+        assert!((decision - highest).abs() < 1e-9, "{decision}");
+        assert!((t - THRESHOLD_MARGIN * highest).abs() < 1e-9, "{t}");
+        assert_eq!(tpr, 1.0);
+        // Every non-mark from there up is kept too.
+        let negatives_kept = 500.0 - (THRESHOLD_MARGIN * highest * 1000.0).ceil();
+        assert!(
+            (fpr - negatives_kept / (negatives_kept + 500.0)).abs() < 1e-9,
+            "{fpr}"
+        );
     }
 }

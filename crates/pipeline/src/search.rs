@@ -9,7 +9,9 @@
 //!    pose) is verified. Subsets of `N` and of `N - 1` candidates (at least
 //!    4) among the best `N + extra_candidates` kept ones are tried, best
 //!    summed score first, at most `max_subsets` (so a spurious point can be
-//!    dropped and a missing mark tolerated). When no subset's best
+//!    dropped and a missing mark tolerated); and the subsets the pool's
+//!    candidates the filter is confident of would give alone, of the sizes
+//!    not tried yet. When no subset's best
 //!    assignment verifies, the network's runners-up (Murty's k-best
 //!    assignments, `assignments_per_subset` in all) are tried for the best
 //!    `RUNNER_UP_SUBSETS` subsets.
@@ -112,6 +114,34 @@ const RUNNER_UP_POSES: usize = 6;
 /// identifier stage stops early only once a verified hypothesis explains
 /// every strong kept candidate (the filter's own decision boundary).
 const STRONG_SCORE: f64 = 0.5;
+
+/// The families `T` of a stage's hypotheses at its two score levels, from
+/// `all` (every hypothesis it could form) and `confident` (those whose
+/// candidates, the identifier's subset or a P3P search's seeds, all score
+/// at least the filter's decision threshold, `gates.confident_score`):
+/// `(for the others, for the confident ones)`.
+///
+/// A hypothesis on confident candidates is counted among the confident
+/// ones' hypotheses only, any other among them all, and both are
+/// multiplied by `c = 2 - confident / all`. Under the null, a level's
+/// hypotheses pass a threshold `t` at most `t / (c T)` each, so the
+/// expected false alarms are at most `t / c * (confident / confident +
+/// (all - confident) / all) = t`: a union bound over the levels, which
+/// costs nothing (`c = 1`) when every candidate is confident. The filter
+/// keeps candidates down to a quarter of its decision threshold
+/// ([`itertag_filtering::THRESHOLD_MARGIN`]) so that verification can use
+/// a doubted mark; without the levels every doubted candidate kept would
+/// multiply the family of hypotheses made of confident marks (on the
+/// occluded bridging link of development seed 2 the lower threshold took 4
+/// kept candidates to 7, and the bounds of 7 identified frames rose 8-60
+/// fold, past the threshold).
+pub fn score_level_families(all: f64, confident: f64) -> (f64, f64) {
+    if all <= 0.0 {
+        return (all, confident);
+    }
+    let c = 2.0 - (confident / all).clamp(0.0, 1.0);
+    (c * all, c * confident)
+}
 
 /// How far below `max_false_alarms` the bound of a hypothesis confirming
 /// every expected marker but at most one must be for the identifier stage
@@ -443,14 +473,38 @@ impl Search<'_> {
         judge(self.params, v)
     }
 
+    /// Whether candidate `k` scores at least the filter's decision
+    /// threshold (`gates.confident_score`; without one, no candidate is
+    /// confident and the families have one level).
+    fn confident(&self, k: usize) -> bool {
+        self.params
+            .gates
+            .confident_score
+            .is_some_and(|s| self.scored[k].score >= s)
+    }
+
+    /// Whether every candidate of `set` is confident
+    /// ([`Search::confident`]).
+    fn all_confident(&self, set: &[usize]) -> bool {
+        set.iter().all(|&k| self.confident(k))
+    }
+
     /// Whether the frame's time budget has run out.
     fn over(&self) -> bool {
         self.deadline.is_some_and(|d| Instant::now() >= d)
     }
 
     /// Subsets of `N` and `N - 1` of the best `N + extra_candidates` kept
-    /// candidates (at least [`MIN_CONFIRMED`]), best summed score first
-    /// (ties: the larger), at most `max_subsets`.
+    /// candidates (at least [`MIN_CONFIRMED`]), and those the pool's
+    /// confident candidates ([`Search::confident`]) alone give, of sizes
+    /// not given yet; best summed score first (ties: the larger), at most
+    /// `max_subsets`.
+    ///
+    /// The confident pool is what the pool was before the filter kept
+    /// doubted candidates too: a part with 4 of its 6 marks in view and 3
+    /// doubted candidates kept beside them gives subsets of 6 and 5 only,
+    /// none of them its 4 marks (7 frames of the occluded bridging link of
+    /// development seed 2 were lost so).
     fn candidate_sets(&self) -> Vec<Vec<usize>> {
         let n = self.c.markers.len();
         let pool = &self.kept[..self.kept.len().min(n + self.params.search.extra_candidates)];
@@ -461,6 +515,23 @@ impl Search<'_> {
             }
             sets.extend(
                 Subsets::new(pool.len(), size).map(|idx| idx.iter().map(|&i| pool[i]).collect()),
+            );
+        }
+        // The subsets the pool of confident candidates alone would give,
+        // of the sizes not given yet.
+        let confident: Vec<usize> = pool
+            .iter()
+            .copied()
+            .filter(|&k| self.confident(k))
+            .collect();
+        let given: Vec<usize> = sets.iter().map(Vec::len).collect();
+        let m = confident.len();
+        for size in [n.min(m), (n - 1).min(m.saturating_sub(1))] {
+            if size < MIN_CONFIRMED || given.contains(&size) {
+                continue;
+            }
+            sets.extend(
+                Subsets::new(m, size).map(|idx| idx.iter().map(|&i| confident[i]).collect()),
             );
         }
         let total = |set: &Vec<usize>| set.iter().map(|&k| self.scored[k].score).sum::<f64>();
@@ -503,9 +574,24 @@ impl Search<'_> {
         let n = self.c.markers.len();
         // `T`: every subset the identifier is shown (drawn from the best
         // kept candidates, by score alone) times every assignment of ids
-        // to it, over both subset sizes, against the stage's share.
-        let family = sets.iter().map(|s| falling(n, s.len())).sum::<f64>() / IDENTIFIER_SHARE;
+        // to it, over both subset sizes, against the stage's share; at
+        // each score level (a subset of confident candidates is counted
+        // among those: [`score_level_families`]).
+        let family_of = |confident_only: bool| {
+            sets.iter()
+                .filter(|s| !confident_only || self.all_confident(s))
+                .map(|s| falling(n, s.len()))
+                .sum::<f64>()
+                / IDENTIFIER_SHARE
+        };
+        let (family_all, family_confident) =
+            score_level_families(family_of(false), family_of(true));
         for set in sets.iter().take(limit) {
+            let family = if self.all_confident(set) {
+                family_confident
+            } else {
+                family_all
+            };
             if self.over() {
                 findings.over_budget = true;
                 return true;
@@ -672,14 +758,24 @@ impl Search<'_> {
         };
         let t = Instant::now();
         // `T`: the triples of the candidates the search draws from times
-        // the ordered marker triples, against the stage's share.
-        let drawn = self.kept.len().min(params.search.search_candidates);
-        let family = choose(drawn, 3) * falling(n, 3) / P3P_SHARE;
+        // the ordered marker triples, against the stage's share; at each
+        // score level (confident seeds are counted among the confident
+        // ones: [`score_level_families`]).
+        let pool = &self.kept[..self.kept.len().min(params.search.search_candidates)];
+        let confident = pool.iter().filter(|&&k| self.confident(k)).count();
+        let family_of = |drawn: usize| choose(drawn, 3) * falling(n, 3) / P3P_SHARE;
+        let (family_all, family_confident) =
+            score_level_families(family_of(pool.len()), family_of(confident));
         for (pose, seeds) in hypotheses {
             if self.over() {
                 findings.over_budget = true;
                 break;
             }
+            let family = if self.all_confident(&seeds) {
+                family_confident
+            } else {
+                family_all
+            };
             findings.hypotheses += 1;
             let verdict = self.check(&pose, family, &seeds);
             findings.weigh(&verdict);
@@ -1144,6 +1240,23 @@ mod tests {
     use crate::verify::verify;
     use serde::Deserialize;
     use std::path::Path;
+
+    #[test]
+    fn score_levels_cost_nothing_without_doubted_candidates_and_keep_the_union_bound() {
+        // Every candidate confident: one level, the family of them all.
+        assert_eq!(score_level_families(360.0, 360.0), (360.0, 360.0));
+        // No confident hypothesis: the others' family doubles at most.
+        assert_eq!(score_level_families(5040.0, 0.0), (10080.0, 0.0));
+        for (all, strong) in [(5600.0, 400.0), (48.0, 24.0), (1e6, 1.0)] {
+            let (weak_t, strong_t) = score_level_families(all, strong);
+            // A confident hypothesis is counted among far fewer.
+            assert!(strong_t < weak_t);
+            // Each level's hypotheses pass t at most t / T each: the
+            // expected false alarms over both levels stay at most t.
+            let spent = strong / strong_t + (all - strong) / weak_t;
+            assert!((spent - 1.0).abs() < 1e-12, "{spent}");
+        }
+    }
 
     #[derive(Deserialize)]
     struct Mark {

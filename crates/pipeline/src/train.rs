@@ -217,6 +217,7 @@ pub fn train_bundle(
     report(TrainEvent::NullRate(f));
     let mut verification = VerifyParams::default();
     verification.gates.null_admissible_rate = Some(f);
+    verification.gates.confident_score = filter.decision_threshold();
     Ok(ModelBundle {
         constellation: c.clone(),
         candidates: options.candidates,

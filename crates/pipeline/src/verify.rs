@@ -75,7 +75,10 @@
 //! giving its `n` points distinct ids, over 0.9; for the P3P search:
 //! candidate triples times ordered marker triples, over 0.1: a frame's
 //! false alarms are the sum over the stages that test it,
-//! [`crate::search::IDENTIFIER_SHARE`]), and `f` is the
+//! [`crate::search::IDENTIFIER_SHARE`]; both counted at two score levels,
+//! a hypothesis on candidates the filter is confident of among those only,
+//! with a union bound over the levels,
+//! [`crate::search::score_level_families`]), and `f` is the
 //! expected number of *admissible* poses per hypothesis under the null (in
 //! front of the camera, marks facing it, admitted by the working range),
 //! the `q_j` are the confirmations' shape evidence (below), and `f` is

@@ -91,3 +91,83 @@ fn a_search_out_of_time_is_rejected_never_identified() {
         "{identified} frames identified without a budget"
     );
 }
+
+/// The family `T` at two score levels: candidates the filter doubts,
+/// kept as well, must not weaken the bound of an answer made of marks it
+/// scored high. Each frame identified is identified again with only the
+/// answer's marks kept (scored at least the filter's decision threshold),
+/// then with every other candidate below it kept too (they enter the
+/// identifier's pool): the same answer both
+/// times, its family at most twice as large (the union bound over the two
+/// levels), where counting the weak candidates' subsets with the strong
+/// ones would multiply it many times.
+#[test]
+fn doubted_candidates_kept_cost_a_confident_answer_at_most_a_factor_two() {
+    use itertag_core::ScoredCandidate;
+    use itertag_pipeline::verify::Verified;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/four_dots_video");
+    let dataset = Dataset::load(&root).expect("the committed video frames");
+    let pipeline = Pipeline::new(common::train_bundle(&dataset));
+    let b = pipeline.bundle();
+    let identify = |scored: &[ScoredCandidate]| {
+        let o = itertag_pipeline::search::identify(
+            &b.constellation,
+            &b.verification,
+            &b.identifier,
+            scored,
+            None,
+        );
+        o.verified.filter(|_| o.status == Status::Identified)
+    };
+    let pairs = |v: &Verified| {
+        let mut m: Vec<_> = v.matches.iter().map(|x| (x.candidate, x.marker)).collect();
+        m.sort();
+        m
+    };
+    let keep =
+        |scored: &[ScoredCandidate], which: &dyn Fn(usize) -> bool| -> Vec<ScoredCandidate> {
+            (0..scored.len())
+                .map(|i| ScoredCandidate {
+                    kept: which(i),
+                    ..scored[i].clone()
+                })
+                .collect()
+        };
+    let mut compared = 0;
+    for label in dataset.images.iter().filter(|i| i.split == Split::Test) {
+        let image = itertag_candidates::read_image(&dataset.image_path(label)).expect("frame");
+        let (scored, _, _) = pipeline.score(&image, 1).expect("scored");
+        let Some(v) = identify(&scored) else { continue };
+        let confident = b
+            .verification
+            .gates
+            .confident_score
+            .expect("train records the decision threshold");
+        let marks_strong = v
+            .matches
+            .iter()
+            .all(|x| scored[x.candidate].score >= confident);
+        let weak = (0..scored.len())
+            .filter(|&i| !v.uses_candidate(i) && scored[i].score < confident)
+            .count();
+        if !marks_strong || weak < 2 {
+            continue;
+        }
+        let strong_only = identify(&keep(&scored, &|i| v.uses_candidate(i)))
+            .unwrap_or_else(|| panic!("{}: not identified from its marks alone", label.file));
+        let with_weak = identify(&keep(&scored, &|i| {
+            v.uses_candidate(i) || scored[i].score < confident
+        }))
+        .unwrap_or_else(|| panic!("{}: not identified with weak candidates kept", label.file));
+        assert_eq!(pairs(&strong_only), pairs(&v), "{}", label.file);
+        assert_eq!(pairs(&with_weak), pairs(&v), "{}", label.file);
+        let (a, b) = (strong_only.family, with_weak.family);
+        assert!(
+            b > a && b <= 2.0 * a * (1.0 + 1e-12),
+            "{}: family {b} with {weak} weak candidates kept, {a} without",
+            label.file
+        );
+        compared += 1;
+    }
+    assert!(compared >= 5, "{compared} frames compared");
+}

@@ -226,6 +226,16 @@ pub struct AcceptanceGates {
     /// Predicted axis ratio at or above which the direction is not judged
     /// (a near-round ellipse has none to speak of). Default 0.85; in [0, 1].
     pub shape_evidence_round: f64,
+    /// The filter's decision threshold
+    /// (`itertag_filtering::FilterModel::decision_threshold`; `itertag
+    /// train` records it): the filter keeps candidates down to a quarter
+    /// of it, and a hypothesis whose candidates all score at least this is
+    /// counted among such hypotheses only
+    /// ([`score_level_families`](crate::search::score_level_families)).
+    /// Default `None`: one level, every hypothesis counted among all
+    /// (bundles trained before it); in (0, 1].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confident_score: Option<f64>,
     /// Whether an identification must pass the uniqueness test (the
     /// runner-up giving the same candidates other ids is at least
     /// [`UNIQUENESS_RATIO`](crate::search::UNIQUENESS_RATIO) times weaker).
@@ -271,6 +281,7 @@ impl From<VerifyParamsV1> for VerifyParams {
                 shape_evidence_angle_deg: v1.shape_evidence_angle_deg,
                 shape_evidence_round: v1.shape_evidence_round,
                 uniqueness_test: v1.uniqueness_test,
+                confident_score: None,
             },
         }
     }
@@ -426,6 +437,11 @@ impl AcceptanceGates {
                 .is_none_or(|f| positive(f) && f <= MAX_P3P_POSES),
             "gates.null_admissible_rate",
             "a number in (0, 4]",
+        )?;
+        need(
+            g.confident_score.is_none_or(|s| positive(s) && s <= 1.0),
+            "gates.confident_score",
+            "a number in (0, 1]",
         )?;
         need(
             at_least(g.shape_evidence_ratio, 0.0),

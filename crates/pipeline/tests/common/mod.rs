@@ -58,6 +58,7 @@ pub fn train_bundle(dataset: &Dataset) -> ModelBundle {
         verification: {
             let mut p = VerifyParams::default();
             p.gates.null_admissible_rate = Some(null_admissible_rate(&c, 4000, 1));
+            p.gates.confident_score = filter.decision_threshold();
             p
         },
         constellation: c,
