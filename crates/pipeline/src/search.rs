@@ -483,6 +483,17 @@ impl Search<'_> {
             .is_some_and(|s| self.scored[k].score >= s)
     }
 
+    /// [`score_level_families`] when the bundle records the filter's
+    /// decision threshold; one level (`all` for every hypothesis) when it
+    /// does not.
+    fn families(&self, all: f64, confident: f64) -> (f64, f64) {
+        if self.params.gates.confident_score.is_some() {
+            score_level_families(all, confident)
+        } else {
+            (all, all)
+        }
+    }
+
     /// Whether every candidate of `set` is confident
     /// ([`Search::confident`]).
     fn all_confident(&self, set: &[usize]) -> bool {
@@ -576,7 +587,7 @@ impl Search<'_> {
         // kept candidates, by score alone) times every assignment of ids
         // to it, over both subset sizes, against the stage's share; at
         // each score level (a subset of confident candidates is counted
-        // among those: [`score_level_families`]).
+        // among those: [`Search::families`]).
         let family_of = |confident_only: bool| {
             sets.iter()
                 .filter(|s| !confident_only || self.all_confident(s))
@@ -584,8 +595,7 @@ impl Search<'_> {
                 .sum::<f64>()
                 / IDENTIFIER_SHARE
         };
-        let (family_all, family_confident) =
-            score_level_families(family_of(false), family_of(true));
+        let (family_all, family_confident) = self.families(family_of(false), family_of(true));
         for set in sets.iter().take(limit) {
             let family = if self.all_confident(set) {
                 family_confident
@@ -760,12 +770,12 @@ impl Search<'_> {
         // `T`: the triples of the candidates the search draws from times
         // the ordered marker triples, against the stage's share; at each
         // score level (confident seeds are counted among the confident
-        // ones: [`score_level_families`]).
+        // ones: [`Search::families`]).
         let pool = &self.kept[..self.kept.len().min(params.search.search_candidates)];
         let confident = pool.iter().filter(|&&k| self.confident(k)).count();
         let family_of = |drawn: usize| choose(drawn, 3) * falling(n, 3) / P3P_SHARE;
         let (family_all, family_confident) =
-            score_level_families(family_of(pool.len()), family_of(confident));
+            self.families(family_of(pool.len()), family_of(confident));
         for (pose, seeds) in hypotheses {
             if self.over() {
                 findings.over_budget = true;

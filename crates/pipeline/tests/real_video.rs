@@ -160,6 +160,19 @@ fn doubted_candidates_kept_cost_a_confident_answer_at_most_a_factor_two() {
         }))
         .unwrap_or_else(|| panic!("{}: not identified with weak candidates kept", label.file));
         assert_eq!(pairs(&strong_only), pairs(&v), "{}", label.file);
+        // A bundle that does not record the decision threshold counts one
+        // level: with every kept candidate confident, the same family.
+        let mut one_level = b.verification.clone();
+        one_level.gates.confident_score = None;
+        let o = itertag_pipeline::search::identify(
+            &b.constellation,
+            &one_level,
+            &b.identifier,
+            &keep(&scored, &|i| v.uses_candidate(i)),
+            None,
+        );
+        let u = o.verified.expect("identified with one level");
+        assert_eq!(u.family, strong_only.family, "{}", label.file);
         assert_eq!(pairs(&with_weak), pairs(&v), "{}", label.file);
         let (a, b) = (strong_only.family, with_weak.family);
         assert!(
