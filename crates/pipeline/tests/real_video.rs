@@ -13,11 +13,17 @@ mod common;
 /// across, so `0.5 d` is larger; the floor is the stricter test).
 const TOLERANCE_PX: f64 = 2.0;
 
-#[test]
-fn identifies_real_frames_and_never_lies() {
+/// The committed frames and a bundle trained on their train split.
+fn video() -> (Dataset, Pipeline) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/four_dots_video");
     let dataset = Dataset::load(&root).expect("the committed video frames");
     let pipeline = Pipeline::new(common::train_bundle(&dataset));
+    (dataset, pipeline)
+}
+
+#[test]
+fn identifies_real_frames_and_never_lies() {
+    let (dataset, pipeline) = video();
     let (mut right, mut tests) = (0, 0);
     for label in dataset.images.iter().filter(|i| i.split == Split::Test) {
         tests += 1;
@@ -54,9 +60,7 @@ fn identifies_real_frames_and_never_lies() {
 /// identified. So no search cut short reports an identification.
 #[test]
 fn a_search_out_of_time_is_rejected_never_identified() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/four_dots_video");
-    let dataset = Dataset::load(&root).expect("the committed video frames");
-    let pipeline = Pipeline::new(common::train_bundle(&dataset));
+    let (dataset, pipeline) = video();
     let b = pipeline.bundle();
     let mut identified = 0;
     for label in dataset.images.iter().filter(|i| i.split == Split::Test) {
@@ -97,17 +101,15 @@ fn a_search_out_of_time_is_rejected_never_identified() {
 /// scored high. Each frame identified is identified again with only the
 /// answer's marks kept (scored at least the filter's decision threshold),
 /// then with every other candidate below it kept too (they enter the
-/// identifier's pool): the same answer both
-/// times, its family at most twice as large (the union bound over the two
-/// levels), where counting the weak candidates' subsets with the strong
-/// ones would multiply it many times.
+/// identifier's pool): the same answer both times, its family at most
+/// twice as large (the union bound over the two levels), where counting
+/// the doubted candidates' subsets with the confident ones would multiply
+/// it many times.
 #[test]
 fn doubted_candidates_kept_cost_a_confident_answer_at_most_a_factor_two() {
     use itertag_core::ScoredCandidate;
     use itertag_pipeline::verify::Verified;
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/four_dots_video");
-    let dataset = Dataset::load(&root).expect("the committed video frames");
-    let pipeline = Pipeline::new(common::train_bundle(&dataset));
+    let (dataset, pipeline) = video();
     let b = pipeline.bundle();
     let identify = |scored: &[ScoredCandidate]| {
         let o = itertag_pipeline::search::identify(
@@ -143,23 +145,28 @@ fn doubted_candidates_kept_cost_a_confident_answer_at_most_a_factor_two() {
             .gates
             .confident_score
             .expect("train records the decision threshold");
-        let marks_strong = v
+        let marks_confident = v
             .matches
             .iter()
             .all(|x| scored[x.candidate].score >= confident);
-        let weak = (0..scored.len())
+        let doubted = (0..scored.len())
             .filter(|&i| !v.uses_candidate(i) && scored[i].score < confident)
             .count();
-        if !marks_strong || weak < 2 {
+        if !marks_confident || doubted < 2 {
             continue;
         }
-        let strong_only = identify(&keep(&scored, &|i| v.uses_candidate(i)))
+        let confident_only = identify(&keep(&scored, &|i| v.uses_candidate(i)))
             .unwrap_or_else(|| panic!("{}: not identified from its marks alone", label.file));
-        let with_weak = identify(&keep(&scored, &|i| {
+        let with_doubted = identify(&keep(&scored, &|i| {
             v.uses_candidate(i) || scored[i].score < confident
         }))
-        .unwrap_or_else(|| panic!("{}: not identified with weak candidates kept", label.file));
-        assert_eq!(pairs(&strong_only), pairs(&v), "{}", label.file);
+        .unwrap_or_else(|| {
+            panic!(
+                "{}: not identified with doubted candidates kept",
+                label.file
+            )
+        });
+        assert_eq!(pairs(&confident_only), pairs(&v), "{}", label.file);
         // A bundle that does not record the decision threshold counts one
         // level: with every kept candidate confident, the same family.
         let mut one_level = b.verification.clone();
@@ -172,12 +179,12 @@ fn doubted_candidates_kept_cost_a_confident_answer_at_most_a_factor_two() {
             None,
         );
         let u = o.verified.expect("identified with one level");
-        assert_eq!(u.family, strong_only.family, "{}", label.file);
-        assert_eq!(pairs(&with_weak), pairs(&v), "{}", label.file);
-        let (a, b) = (strong_only.family, with_weak.family);
+        assert_eq!(u.family, confident_only.family, "{}", label.file);
+        assert_eq!(pairs(&with_doubted), pairs(&v), "{}", label.file);
+        let (a, b) = (confident_only.family, with_doubted.family);
         assert!(
             b > a && b <= 2.0 * a * (1.0 + 1e-12),
-            "{}: family {b} with {weak} weak candidates kept, {a} without",
+            "{}: family {b} with {doubted} doubted candidates kept, {a} without",
             label.file
         );
         compared += 1;
