@@ -416,15 +416,9 @@ pub fn put_image(state: &State, index: usize, body: &[u8]) -> Reply {
     let Some(revision) = value.get("revision").and_then(Value::as_u64) else {
         return bad("field `revision`: expected the revision last read (an integer)".into());
     };
-    let split = match value.get("split") {
-        None | Some(Value::Null) => None,
-        Some(Value::String(s)) if s == "train" => Some(Split::Train),
-        Some(Value::String(s)) if s == "test" => Some(Split::Test),
-        Some(other) => {
-            return bad(format!(
-                "field `split`: expected \"train\" or \"test\", found {other}"
-            ));
-        }
+    let split = match split_field(&value) {
+        Ok(s) => s,
+        Err(reply) => return reply,
     };
     let Some(list) = value.get("markers").and_then(Value::as_array) else {
         return bad("field `markers`: expected an array of {id, x, y}".into());
@@ -437,44 +431,10 @@ pub fn put_image(state: &State, index: usize, body: &[u8]) -> Reply {
         .iter()
         .map(|m| m.id)
         .collect();
-    let mut given: HashMap<u32, (f64, f64, bool)> = HashMap::new();
-    for (k, m) in list.iter().enumerate() {
-        let field = |name: &str| m.get(name);
-        let Some(id) = field("id")
-            .and_then(Value::as_u64)
-            .and_then(|v| u32::try_from(v).ok())
-        else {
-            return bad(format!("field `markers[{k}].id`: expected a marker id"));
-        };
-        if !ids.contains(&id) {
-            return bad(format!(
-                "field `markers[{k}].id`: {id} is not an id of the constellation"
-            ));
-        }
-        let coord = |name: &str, size: usize| {
-            field(name).and_then(Value::as_f64).filter(|v| {
-                v.is_finite() && (analysis.error.is_some() || (-0.5..size as f64 - 0.5).contains(v))
-            })
-        };
-        let (Some(x), Some(y)) = (coord("x", analysis.width), coord("y", analysis.height)) else {
-            return bad(format!(
-                "field `markers[{k}]`: expected x and y inside the {}x{} image",
-                analysis.width, analysis.height
-            ));
-        };
-        let difficult = match field("difficult") {
-            None | Some(Value::Null) => false,
-            Some(Value::Bool(b)) => *b,
-            Some(other) => {
-                return bad(format!(
-                    "field `markers[{k}].difficult`: expected true or false, found {other}"
-                ));
-            }
-        };
-        if given.insert(id, (x, y, difficult)).is_some() {
-            return bad(format!("field `markers[{k}].id`: id {id} given twice"));
-        }
-    }
+    let given = match marker_fields(list, &ids, &analysis) {
+        Ok(g) => g,
+        Err(reply) => return reply,
+    };
     let current = labels.revisions[index];
     if revision != current {
         let image = &labels.dataset.images[index];
@@ -487,9 +447,93 @@ pub fn put_image(state: &State, index: usize, body: &[u8]) -> Reply {
         );
     }
     let mut updated = labels.dataset.images[index].clone();
-    updated.markers = labels
-        .dataset
-        .constellation
+    updated.markers = marker_labels(&labels.dataset.constellation, &given);
+    updated.labelled = true;
+    if let Some(s) = split {
+        updated.split = s;
+    }
+    let previous = std::mem::replace(&mut labels.dataset.images[index], updated);
+    if let Err(e) = labels.dataset.save() {
+        labels.dataset.images[index] = previous;
+        return Reply::error(500, format!("cannot save: {e}"));
+    }
+    labels.revisions[index] += 1;
+    let image = &labels.dataset.images[index];
+    Reply::json(200, &image_json(image, labels.revisions[index]))
+}
+
+/// `put_image`'s optional `split`: `"train"`, `"test"` or absent.
+fn split_field(value: &Value) -> Result<Option<Split>, Reply> {
+    match value.get("split") {
+        None | Some(Value::Null) => Ok(None),
+        Some(Value::String(s)) if s == "train" => Ok(Some(Split::Train)),
+        Some(Value::String(s)) if s == "test" => Ok(Some(Split::Test)),
+        Some(other) => Err(Reply::error(
+            400,
+            format!("field `split`: expected \"train\" or \"test\", found {other}"),
+        )),
+    }
+}
+
+/// `put_image`'s `markers`, checked: each an id of the constellation
+/// (`ids`), given once, with a centre inside the image (any centre when
+/// the image could not be read) and an optional `difficult`.
+fn marker_fields(
+    list: &[Value],
+    ids: &BTreeSet<u32>,
+    analysis: &Analysis,
+) -> Result<HashMap<u32, (f64, f64, bool)>, Reply> {
+    let bad = |m: String| Reply::error(400, m);
+    let mut given: HashMap<u32, (f64, f64, bool)> = HashMap::new();
+    for (k, m) in list.iter().enumerate() {
+        let field = |name: &str| m.get(name);
+        let Some(id) = field("id")
+            .and_then(Value::as_u64)
+            .and_then(|v| u32::try_from(v).ok())
+        else {
+            return Err(bad(format!(
+                "field `markers[{k}].id`: expected a marker id"
+            )));
+        };
+        if !ids.contains(&id) {
+            return Err(bad(format!(
+                "field `markers[{k}].id`: {id} is not an id of the constellation"
+            )));
+        }
+        let coord = |name: &str, size: usize| {
+            field(name).and_then(Value::as_f64).filter(|v| {
+                v.is_finite() && (analysis.error.is_some() || (-0.5..size as f64 - 0.5).contains(v))
+            })
+        };
+        let (Some(x), Some(y)) = (coord("x", analysis.width), coord("y", analysis.height)) else {
+            return Err(bad(format!(
+                "field `markers[{k}]`: expected x and y inside the {}x{} image",
+                analysis.width, analysis.height
+            )));
+        };
+        let difficult = match field("difficult") {
+            None | Some(Value::Null) => false,
+            Some(Value::Bool(b)) => *b,
+            Some(other) => {
+                return Err(bad(format!(
+                    "field `markers[{k}].difficult`: expected true or false, found {other}"
+                )));
+            }
+        };
+        if given.insert(id, (x, y, difficult)).is_some() {
+            return Err(bad(format!("field `markers[{k}].id`: id {id} given twice")));
+        }
+    }
+    Ok(given)
+}
+
+/// Every marker of the constellation: visible at its centre when `given`
+/// lists it, not visible otherwise.
+fn marker_labels(
+    constellation: &itertag_core::Constellation,
+    given: &HashMap<u32, (f64, f64, bool)>,
+) -> Vec<MarkerLabel> {
+    constellation
         .markers
         .iter()
         .map(|m| match given.get(&m.id) {
@@ -506,17 +550,5 @@ pub fn put_image(state: &State, index: usize, body: &[u8]) -> Reply {
                 difficult: false,
             },
         })
-        .collect();
-    updated.labelled = true;
-    if let Some(s) = split {
-        updated.split = s;
-    }
-    let previous = std::mem::replace(&mut labels.dataset.images[index], updated);
-    if let Err(e) = labels.dataset.save() {
-        labels.dataset.images[index] = previous;
-        return Reply::error(500, format!("cannot save: {e}"));
-    }
-    labels.revisions[index] += 1;
-    let image = &labels.dataset.images[index];
-    Reply::json(200, &image_json(image, labels.revisions[index]))
+        .collect()
 }
