@@ -170,104 +170,10 @@ impl Constellation {
                 diameter_mm: m.required("diameter_mm", |n| n.positive_f64())?,
             })
         })?;
-        let markers = root.required("markers", |list| {
-            let markers = list.each(|_, m| {
-                let id = m.required("id", |n| n.positive_u32())?;
-                let position_mm = m.required("position_mm", |n| n.f64_array::<3>())?;
-                let normal = m
-                    .optional("normal", |n| {
-                        let v = Vector3::from(n.f64_array::<3>()?);
-                        // Huge components overflow the norm: scale them first.
-                        let v = if v.amax() > 1e100 { v / v.amax() } else { v };
-                        Unit::try_new(v, 1e-9).ok_or_else(|| n.error("a non-zero vector"))
-                    })?
-                    .unwrap_or_else(Vector3::z_axis);
-                Ok(Marker {
-                    id,
-                    position_mm: Point3::from(position_mm),
-                    normal,
-                })
-            })?;
-            if markers.len() < MIN_MARKERS {
-                return Err(list.error_msg(format!(
-                    "at least {MIN_MARKERS} markers (a pose needs {MIN_MARKERS}), found {}",
-                    markers.len()
-                )));
-            }
-            let mut seen = BTreeSet::new();
-            for (i, m) in markers.iter().enumerate() {
-                if !seen.insert(m.id) {
-                    return Err(CoreError::invalid(
-                        path,
-                        format!("markers[{i}].id"),
-                        format!("a unique id, but id {} is used twice", m.id),
-                    ));
-                }
-            }
-            Ok(markers)
-        })?;
-        let diameter = marker.diameter_mm;
-        for (i, a) in markers.iter().enumerate() {
-            for b in &markers[i + 1..] {
-                if (a.position_mm - b.position_mm).norm() < diameter {
-                    return Err(CoreError::invalid(
-                        path,
-                        format!("markers[{i}].position_mm"),
-                        format!(
-                            "marks at least one diameter ({diameter} mm) apart, but marks {} and {} overlap",
-                            a.id, b.id
-                        ),
-                    ));
-                }
-            }
-        }
-        let camera = root.required("camera", |c| {
-            let dim = |key: &str| {
-                c.required(key, |n| {
-                    let v = n.positive_u32()?;
-                    if v > MAX_IMAGE_SIDE_PX {
-                        Err(n.error("an image size from 1 to 32768 pixels"))
-                    } else {
-                        Ok(v)
-                    }
-                })
-            };
-            Ok(Camera {
-                width: dim("width")?,
-                height: dim("height")?,
-                fx: c.required("fx", |n| n.positive_f64())?,
-                fy: c.required("fy", |n| n.positive_f64())?,
-                cx: c.required("cx", |n| n.f64())?,
-                cy: c.required("cy", |n| n.f64())?,
-                distortion: c
-                    .optional("distortion", |n| n.f64_array::<5>())?
-                    .unwrap_or([0.0; 5]),
-            })
-        })?;
-        let working_range = root.required("working_range", |w| {
-            let distance_mm = w.required("distance_mm", |n| {
-                let r = n.range()?;
-                if r[0] <= 0.0 {
-                    Err(n.error("a range of positive distances"))
-                } else {
-                    Ok(r)
-                }
-            })?;
-            Ok(WorkingRange {
-                distance_mm,
-                max_tilt_deg: w.required("max_tilt_deg", |n| n.f64_in(0.0, MAX_ANGLE_DEG))?,
-                roll_deg: w.required("roll_deg", |n| {
-                    let r = n.range()?;
-                    if r[0] < -360.0 || r[1] > 360.0 {
-                        Err(n.error("a range within [-360, 360] degrees"))
-                    } else {
-                        Ok(r)
-                    }
-                })?,
-                max_off_axis_deg: w
-                    .required("max_off_axis_deg", |n| n.f64_in(0.0, MAX_ANGLE_DEG))?,
-            })
-        })?;
+        let markers = markers_field(&root, path)?;
+        check_spacing(path, &marker, &markers)?;
+        let camera = camera_field(&root)?;
+        let working_range = working_range_field(&root)?;
         check_visible(path, &marker, &markers, &camera, &working_range)?;
         Ok(Constellation {
             name,
@@ -730,6 +636,122 @@ fn check_visible(
         ));
     }
     Ok(())
+}
+
+/// The config's `markers`: at least [`MIN_MARKERS`], each with a positive
+/// id (unique), a position and an optional normal (default +z).
+fn markers_field(root: &Node<'_>, path: &Path) -> Result<Vec<Marker>> {
+    root.required("markers", |list| {
+        let markers = list.each(|_, m| {
+            let id = m.required("id", |n| n.positive_u32())?;
+            let position_mm = m.required("position_mm", |n| n.f64_array::<3>())?;
+            let normal = m
+                .optional("normal", |n| {
+                    let v = Vector3::from(n.f64_array::<3>()?);
+                    // Huge components overflow the norm: scale them first.
+                    let v = if v.amax() > 1e100 { v / v.amax() } else { v };
+                    Unit::try_new(v, 1e-9).ok_or_else(|| n.error("a non-zero vector"))
+                })?
+                .unwrap_or_else(Vector3::z_axis);
+            Ok(Marker {
+                id,
+                position_mm: Point3::from(position_mm),
+                normal,
+            })
+        })?;
+        if markers.len() < MIN_MARKERS {
+            return Err(list.error_msg(format!(
+                "at least {MIN_MARKERS} markers (a pose needs {MIN_MARKERS}), found {}",
+                markers.len()
+            )));
+        }
+        let mut seen = BTreeSet::new();
+        for (i, m) in markers.iter().enumerate() {
+            if !seen.insert(m.id) {
+                return Err(CoreError::invalid(
+                    path,
+                    format!("markers[{i}].id"),
+                    format!("a unique id, but id {} is used twice", m.id),
+                ));
+            }
+        }
+        Ok(markers)
+    })
+}
+
+/// Marks at least one diameter apart (centre to centre).
+fn check_spacing(path: &Path, marker: &MarkerStyle, markers: &[Marker]) -> Result<()> {
+    let diameter = marker.diameter_mm;
+    for (i, a) in markers.iter().enumerate() {
+        for b in &markers[i + 1..] {
+            if (a.position_mm - b.position_mm).norm() < diameter {
+                return Err(CoreError::invalid(
+                    path,
+                    format!("markers[{i}].position_mm"),
+                    format!(
+                        "marks at least one diameter ({diameter} mm) apart, but marks {} and {} overlap",
+                        a.id, b.id
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The config's `camera`: image size, focal lengths, principal point and
+/// optional distortion.
+fn camera_field(root: &Node<'_>) -> Result<Camera> {
+    root.required("camera", |c| {
+        let dim = |key: &str| {
+            c.required(key, |n| {
+                let v = n.positive_u32()?;
+                if v > MAX_IMAGE_SIDE_PX {
+                    Err(n.error("an image size from 1 to 32768 pixels"))
+                } else {
+                    Ok(v)
+                }
+            })
+        };
+        Ok(Camera {
+            width: dim("width")?,
+            height: dim("height")?,
+            fx: c.required("fx", |n| n.positive_f64())?,
+            fy: c.required("fy", |n| n.positive_f64())?,
+            cx: c.required("cx", |n| n.f64())?,
+            cy: c.required("cy", |n| n.f64())?,
+            distortion: c
+                .optional("distortion", |n| n.f64_array::<5>())?
+                .unwrap_or([0.0; 5]),
+        })
+    })
+}
+
+/// The config's `working_range`: distances, tilt, roll and off-axis angle.
+fn working_range_field(root: &Node<'_>) -> Result<WorkingRange> {
+    root.required("working_range", |w| {
+        let distance_mm = w.required("distance_mm", |n| {
+            let r = n.range()?;
+            if r[0] <= 0.0 {
+                Err(n.error("a range of positive distances"))
+            } else {
+                Ok(r)
+            }
+        })?;
+        Ok(WorkingRange {
+            distance_mm,
+            max_tilt_deg: w.required("max_tilt_deg", |n| n.f64_in(0.0, MAX_ANGLE_DEG))?,
+            roll_deg: w.required("roll_deg", |n| {
+                let r = n.range()?;
+                if r[0] < -360.0 || r[1] > 360.0 {
+                    Err(n.error("a range within [-360, 360] degrees"))
+                } else {
+                    Ok(r)
+                }
+            })?,
+            max_off_axis_deg: w.required("max_off_axis_deg", |n| n.f64_in(0.0, MAX_ANGLE_DEG))?,
+        })
+    })
 }
 
 #[cfg(test)]
