@@ -270,10 +270,10 @@ def headline(root):
             return "n/a"
         with open(path) as f:
             record = json.load(f)
-        degraded = [v for v in record.values() if v.get("chain")]
+        degraded = [v for v in record.values() if v.get("chain") or v.get("video")]
         worst, wrong = [], 0
         for key in ("clean", "augment", "matching"):
-            cells = [v[key] for v in degraded if v.get(key)]
+            cells = [v[key] for v in degraded if v.get(key) and "rate" in v[key]]
             wrong += sum(c["wrong"] for c in cells)
             worst.append(pct(min(c["rate"] for c in cells)) if cells else "n/a")
         return (f"n/a / worst of {len(degraded)}: {worst[0]} / {worst[1]} / {worst[2]} "

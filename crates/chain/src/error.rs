@@ -38,6 +38,14 @@ pub enum ChainError {
         /// Why.
         problem: String,
     },
+    /// A video file cannot be written.
+    #[error("{}: cannot write the video: {problem}", path.display())]
+    Video {
+        /// The video file.
+        path: std::path::PathBuf,
+        /// Why.
+        problem: String,
+    },
     /// OpenCV failed (JPEG coding, resampling, PNG encoding).
     #[error("OpenCV {action}: {source}")]
     OpenCv {

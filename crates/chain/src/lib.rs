@@ -37,6 +37,12 @@
 //!    then its decoder (8x8 blocks, ringing around edges, flattened
 //!    texture).
 //!
+//! A recorder that stores a whole sequence as one video file is
+//! [`VideoRecorder`]: Motion JPEG at a quality, or MPEG-4 with motion
+//! between frames ([`VideoCodec`]), written with OpenCV's videoio
+//! (`itertag degrade --video`). Reading it back is
+//! `itertag_candidates::VideoReader`'s job.
+//!
 //! Every field's default does nothing; the default chain returns the same
 //! bytes. The random effects draw from [`Rng::for_stream`](itertag_core::Rng::for_stream)
 //! streams of the seed (noise and speckles each their own), so changing the
@@ -84,6 +90,7 @@ mod chain;
 mod codec;
 mod effects;
 mod error;
+mod recorder;
 pub mod spec;
 #[cfg(test)]
 mod tests;
@@ -100,3 +107,4 @@ pub use chain::{
 };
 pub use codec::encode_image;
 pub use error::{ChainError, Result};
+pub use recorder::{VIDEO_CODECS, VIDEO_FPS, VideoCodec, VideoRecorder};

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use itertag_chain::{Chain, encode_image};
+use itertag_chain::{Chain, VideoCodec, VideoRecorder, encode_image};
 use itertag_core::outputs::publish_folder;
 use itertag_core::{Dataset, GrayImage, Rng};
 
@@ -28,6 +28,14 @@ pub(crate) fn image_seed(seed: u64, index: usize) -> u64 {
 /// Reads `--chain SPEC` (a usage error naming the key, exit code 2).
 pub(crate) fn parse_chain(text: &str) -> std::result::Result<Chain, String> {
     Chain::parse(text).map_err(|e| e.to_string())
+}
+
+/// Reads `--video CODEC` (a usage error naming what is accepted).
+fn parse_video(text: &str) -> std::result::Result<VideoCodec, String> {
+    text.parse::<VideoCodec>().map_err(|e| match e {
+        itertag_chain::ChainError::Spec { problem, .. } => problem,
+        other => other.to_string(),
+    })
 }
 
 /// The help's list of the spec keys, one a line.
@@ -82,10 +90,26 @@ pub(crate) struct DegradeArgs {
     /// own seed from it.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Also record the degraded frames, in the order labels.json lists
+    /// them, as one video in the copy: `video.avi` for `mjpg:Q` (Motion
+    /// JPEG at quality Q, 1-100, OpenCV's own encoder, whose scale is
+    /// milder than `jpeg=Q`'s) or `video.mp4` for `mp4v` (MPEG-4, FFmpeg's
+    /// encoder, motion between frames). The copy's frames are then the
+    /// video's, decoded again, so `itertag track` on the video and on the
+    /// copy see the same pixels, and the copy scores what tracking the
+    /// video gives. Only with --dataset, with frames of one size stored
+    /// losslessly (.png, .tif).
+    #[arg(long, value_name = "CODEC", requires = "dataset", value_parser = parse_video)]
+    video: Option<VideoCodec>,
     /// Replace an earlier dataset at --out (only once the new one is
     /// complete).
     #[arg(long)]
     force: bool,
+}
+
+/// The name of the video `--video` writes in the copy.
+fn video_name(codec: VideoCodec) -> String {
+    format!("video.{}", codec.extension())
 }
 
 pub(crate) fn run(args: &DegradeArgs) -> Result<()> {
@@ -171,6 +195,9 @@ fn run_dataset(args: &DegradeArgs, dir: &Path) -> Result<()> {
         };
         files.entry(rel).or_insert(index);
     }
+    if let Some(codec) = args.video {
+        check_video_frames(&dataset, &files, codec)?;
+    }
     let partial = itertag_core::io::temporary_sibling(&args.out);
     if partial.exists() {
         std::fs::remove_dir_all(&partial)
@@ -185,11 +212,15 @@ fn run_dataset(args: &DegradeArgs, dir: &Path) -> Result<()> {
     }
     result?;
     eprintln!(
-        "wrote {} degraded images (chain {}) of {} to {} in {:.1} s",
+        "wrote {} degraded images (chain {}) of {} to {}{} in {:.1} s",
         files.len(),
         args.chain,
         dir.display(),
         args.out.display(),
+        args.video.map_or(String::new(), |codec| format!(
+            ", recorded as {} ({codec}; the frames are the video's)",
+            args.out.join(video_name(codec)).display()
+        )),
         started.elapsed().as_secs_f64()
     );
     Ok(())
@@ -230,6 +261,91 @@ fn build_dataset(
     for result in results {
         result.context("the dataset copy would be incomplete: nothing written")?;
     }
+    match args.video {
+        Some(codec) => record_video(codec, files, partial),
+        None => Ok(()),
+    }
+}
+
+/// Why `--video` cannot record this dataset, before any work: a frame not
+/// stored losslessly, or a file already named as the video.
+fn check_video_frames(
+    dataset: &Dataset,
+    files: &BTreeMap<PathBuf, usize>,
+    codec: VideoCodec,
+) -> Result<()> {
+    let video = video_name(codec);
+    if dataset.root.join(&video).exists() {
+        usage_error!(
+            "--video: {} already holds a file `{video}`, the name the video would take in the copy",
+            dataset.root.display()
+        );
+    }
+    for (rel, &index) in files {
+        let extension = rel
+            .extension()
+            .and_then(|e| e.to_str())
+            .unwrap_or("")
+            .to_ascii_lowercase();
+        if !matches!(extension.as_str(), "png" | "tif" | "tiff") {
+            usage_error!(
+                "--video: {}: image {} (`{}`) is not stored losslessly; expected .png or .tif frames, so that the copy's frames hold exactly what the video holds",
+                dataset.labels_path().display(),
+                index + 1,
+                rel.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Records the degraded frames under `partial` (in labels.json order) as
+/// one video there, then replaces each frame with the video's, decoded
+/// again.
+fn record_video(codec: VideoCodec, files: &BTreeMap<PathBuf, usize>, partial: &Path) -> Result<()> {
+    let mut order: Vec<(usize, &PathBuf)> = files.iter().map(|(p, &i)| (i, p)).collect();
+    order.sort();
+    let path = partial.join(video_name(codec));
+    let bar = crate::progress::bar(2 * order.len(), &format!("recording {codec} video"));
+    let mut recorder: Option<VideoRecorder> = None;
+    for (_, rel) in &order {
+        let frame = itertag_candidates::read_image(&partial.join(rel))?;
+        let recorder = match recorder.as_mut() {
+            Some(r) => r,
+            None => recorder.insert(VideoRecorder::create(
+                &path,
+                codec,
+                frame.width(),
+                frame.height(),
+            )?),
+        };
+        recorder
+            .write(&frame)
+            .with_context(|| format!("--video: {}", rel.display()))?;
+        bar.inc(1);
+    }
+    if let Some(recorder) = recorder {
+        recorder.finish()?;
+    }
+    let mut reader = itertag_candidates::VideoReader::open(&path)?;
+    for (index, rel) in &order {
+        let frame = match reader.next_frame() {
+            Some(frame) => frame?,
+            None => bail!(
+                "{}: the video just written ends before frame {} ({}): nothing written",
+                path.display(),
+                index + 1,
+                rel.display()
+            ),
+        };
+        let extension = rel.extension().and_then(|e| e.to_str()).unwrap_or("");
+        let bytes =
+            encode_image(&frame, extension).with_context(|| format!("{}", rel.display()))?;
+        std::fs::write(partial.join(rel), bytes)
+            .with_context(|| format!("{}: cannot write", partial.join(rel).display()))?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
     Ok(())
 }
 

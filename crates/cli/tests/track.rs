@@ -182,18 +182,92 @@ fn a_rendered_sequence_is_tracked_at_least_as_well_as_detected() {
         .arg(&f.sequence));
     let from_dataset = f.root.join("dataset.jsonl");
     std::fs::write(&from_dataset, &out.stdout).expect("write");
-    let strip = |v: &[Value]| -> Vec<Value> {
-        v.iter()
-            .map(|r| {
-                let mut r = r.clone();
-                let o = r.as_object_mut().expect("object");
-                o.remove("timing_ms");
-                o.remove("file");
-                r
-            })
-            .collect()
-    };
-    assert_eq!(strip(&lines(&from_dataset)), strip(&tracked));
+    assert_eq!(strip_names(&lines(&from_dataset)), strip_names(&tracked));
+}
+
+/// The results without the fields that name the input or time it.
+fn strip_names(v: &[Value]) -> Vec<Value> {
+    v.iter()
+        .map(|r| {
+            let mut r = r.clone();
+            let o = r.as_object_mut().expect("object");
+            o.remove("timing_ms");
+            o.remove("file");
+            r
+        })
+        .collect()
+}
+
+#[test]
+fn a_recorded_video_tracks_as_its_decoded_frames_do() {
+    let f = fixture();
+    for (codec, video) in [("mjpg:35", "video.avi"), ("mp4v", "video.mp4")] {
+        let copy = f.root.join(format!("recorded_{}", &codec[..4]));
+        let out = run(itertag()
+            .arg("degrade")
+            .arg("--dataset")
+            .arg(&f.sequence)
+            .arg("--out")
+            .arg(&copy)
+            .args(["--chain", "none", "--video", codec, "--force"]));
+        assert!(stderr(&out).contains(video), "{}", stderr(&out));
+        assert_eq!(
+            std::fs::read(copy.join("labels.json")).expect("labels"),
+            std::fs::read(f.sequence.join("labels.json")).expect("labels"),
+        );
+        // The frames are the video's: compressed, so not the renders.
+        let frame = "images/000007.png";
+        assert_ne!(
+            std::fs::read(copy.join(frame)).expect("frame"),
+            std::fs::read(f.sequence.join(frame)).expect("frame"),
+            "{codec}: the copy holds the video's frames"
+        );
+        let from_video = f.root.join(format!("recorded_{}.jsonl", &codec[..4]));
+        run(itertag()
+            .args(["track", "--model"])
+            .arg(&f.model)
+            .arg(copy.join(video))
+            .arg("--out")
+            .arg(&from_video));
+        let from_frames = f
+            .root
+            .join(format!("recorded_{}_frames.jsonl", &codec[..4]));
+        run(itertag()
+            .args(["track", "--model"])
+            .arg(&f.model)
+            .arg(&copy)
+            .arg("--out")
+            .arg(&from_frames));
+        let (video_lines, frame_lines) = (lines(&from_video), lines(&from_frames));
+        assert_eq!(video_lines.len(), 40, "{codec}");
+        assert_eq!(
+            strip_names(&video_lines),
+            strip_names(&frame_lines),
+            "{codec}: the video and its decoded frames give the same results"
+        );
+        let right = right_frames(&video_lines, &labels());
+        assert!(right >= 30, "{codec}: {right} of 40 video frames right");
+    }
+    // Bad requests are refused before any work, naming what is expected.
+    let copy = f.root.join("recorded_bad");
+    for (codec, expected) in [
+        ("mjpg", "mjpg:Q"),
+        ("mjpg:0", "quality 1-100"),
+        ("h264", "unknown video codec"),
+    ] {
+        let out = itertag()
+            .arg("degrade")
+            .arg("--dataset")
+            .arg(&f.sequence)
+            .arg("--out")
+            .arg(&copy)
+            .args(["--chain", "none", "--video", codec])
+            .output()
+            .expect("run");
+        assert_eq!(out.status.code(), Some(2), "{codec}: {}", stderr(&out));
+        assert!(stderr(&out).contains(expected), "{codec}: {}", stderr(&out));
+        assert!(!copy.exists(), "{codec}: nothing written");
+    }
 }
 
 #[test]
