@@ -49,6 +49,11 @@ pub use video::{MAX_FAILED_FRAMES, VideoReader};
 
 use itertag_core::{Appearance, Constellation, GrayView};
 
+/// How many times larger than a region its nest's largest region must be
+/// for the region, when smaller than a whole mark can be, to be a fleck on
+/// a mark rather than the mark (see `CandidateDetector::choose`).
+const FLECK_AREA_RATIO: usize = 4;
+
 /// The candidate stage, configured for one constellation.
 #[derive(Debug, Clone)]
 pub struct CandidateDetector {
@@ -259,9 +264,23 @@ impl CandidateDetector {
                 // (a hot pixel or speckle its halo reached) is not chosen.
                 let speck_px = self.speck_px();
                 let sizeable = nest.iter().any(|&ri| regions[ri].len() as f64 >= speck_px);
+                // Nor is a fleck on a mark: a region smaller than a whole
+                // mark can be, inside a region of its nest a whole mark
+                // could be and FLECK_AREA_RATIO times its size (a
+                // speckle or hot pixel on the mark's plateau, blurred by
+                // the chain, stands out more from the plateau than the
+                // mark from its surroundings).
+                let whole_px = 2.0 * speck_px;
+                let largest = nest.iter().map(|&ri| regions[ri].len()).max().unwrap_or(0);
+                let fleck = |len: usize| {
+                    (len as f64) < whole_px
+                        && largest as f64 >= whole_px
+                        && largest >= FLECK_AREA_RATIO * len
+                };
                 let mut best = (f64::NEG_INFINITY, nest[0]);
                 for &ri in nest {
-                    if sizeable && (regions[ri].len() as f64) < speck_px {
+                    let len = regions[ri].len();
+                    if sizeable && (len as f64) < speck_px || fleck(len) {
                         continue;
                     }
                     let c = features::quick_contrast(image, &regions[ri], sign);

@@ -592,3 +592,20 @@ fn a_whole_mark_through_a_noisy_compressing_chain_is_not_cut() {
         mark[0].cut
     );
 }
+
+#[test]
+fn a_speckle_on_a_mark_does_not_replace_it() {
+    // A real mark through gain, noise, speckle, defocus, interlace and
+    // JPEG 40, with a 2x2 speckle on its plateau: blurred by the chain to
+    // a 12 px region at 200-240 on the mark's 130, it stands out more from
+    // the plateau than the mark from the background, and it is just over
+    // half the smallest mark area, so the speck rule let it stand in for
+    // the mark, 2.7 px off its centre. A region smaller than a whole mark
+    // inside a nest region at least 4 times its size that a whole mark
+    // could be is a fleck on that mark.
+    let (c, grey) = chain_crop("fleck_0016.png");
+    let mark = mark_at(&c, &grey, (24.2, 24.1), 40);
+    assert_eq!(mark.len(), 1, "the whole mark is the candidate: {mark:?}");
+    let off = (mark[0].centre_px - nalgebra::Point2::new(24.2, 24.1)).norm();
+    assert!(off < 1.0, "{off:.2} px off the label");
+}
