@@ -156,3 +156,72 @@ fn train_detect_evaluate() {
         "no report for a refused evaluation"
     );
 }
+
+/// `itertag evaluate`'s identified-right and identified-wrong counts of
+/// `model` on the committed real video frames' test split.
+fn video_right_wrong(model: &Path, out: &Path) -> (u64, u64) {
+    run(itertag()
+        .args(["evaluate", "--model"])
+        .arg(model)
+        .arg("--dataset")
+        .arg(repo().join("tests/fixtures/four_dots_video"))
+        .arg("--out")
+        .arg(out)
+        .args(["--skip-table3", "--examples", "0", "--force"]));
+    let text = std::fs::read_to_string(out.join("report.json")).expect("report");
+    let r: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+    (
+        r["identified_right"].as_u64().expect("right"),
+        r["identified_wrong"].as_u64().expect("wrong"),
+    )
+}
+
+#[test]
+fn the_identifiers_training_seed_does_not_decide_the_real_video() {
+    // The real 4-dot video's near-rectangle (140 x 120 mm, tilted hard)
+    // is hard for the network: trained with seed 4 its best assignment,
+    // and the two runners-up tried before, were wrong on every committed
+    // test frame, which the P3P search then found only with bounds over
+    // the threshold (0 of 8; seeds 1-6 gave 8, 6, 1, 0, 1, 8). `T` counts
+    // every assignment of ids anyway, so every one of the 24 is tried:
+    // the frames no longer depend on how the network happened to train.
+    let tmp = tempfile::tempdir().expect("tmp");
+    let model = tmp.path().join("model");
+    run(itertag()
+        .args(["train", "--seed", "4", "--dataset"])
+        .arg(repo().join("tests/fixtures/four_dots_video"))
+        .arg("--out")
+        .arg(&model));
+    let bundle = std::fs::read_to_string(model.join("model.json")).expect("bundle");
+    assert!(
+        bundle.contains("\"assignments_per_subset\": 24"),
+        "{bundle}"
+    );
+    let (right, wrong) = video_right_wrong(&model, &tmp.path().join("every"));
+    assert_eq!(wrong, 0);
+    assert!(
+        right >= 7,
+        "{right} of 8 frames with every assignment tried"
+    );
+    // The premise: with 3 assignments this network loses the frames.
+    let three = tmp.path().join("three");
+    std::fs::create_dir(&three).expect("mkdir");
+    for entry in std::fs::read_dir(&model).expect("bundle") {
+        let path = entry.expect("entry").path();
+        std::fs::copy(&path, three.join(path.file_name().expect("name"))).expect("copy");
+    }
+    std::fs::write(
+        three.join("model.json"),
+        bundle.replace(
+            "\"assignments_per_subset\": 24",
+            "\"assignments_per_subset\": 3",
+        ),
+    )
+    .expect("write");
+    let (few, wrong) = video_right_wrong(&three, &tmp.path().join("few"));
+    assert_eq!(wrong, 0);
+    assert!(
+        few + 4 <= right,
+        "seed 4's network with 3 assignments: {few} of 8 (the premise of this test)"
+    );
+}

@@ -13,7 +13,9 @@
 //!    candidates the filter is confident of would give alone, of the sizes
 //!    not tried yet. When no subset's best
 //!    assignment verifies, the network's runners-up (Murty's k-best
-//!    assignments, `assignments_per_subset` in all) are tried for the best
+//!    assignments, `assignments_per_subset` in all; by default 24, every
+//!    assignment of four marks: `T` counts every assignment anyway, so
+//!    trying them costs the bound nothing) are tried for the best
 //!    `RUNNER_UP_SUBSETS` subsets.
 //! 2. **P3P search** (only when nothing above verified, and also with only
 //!    3 kept candidates): every triple of the best `search_candidates` kept

@@ -123,7 +123,7 @@ pub struct SearchBudget {
     pub max_subsets: usize,
     /// Assignments per subset tried when no subset's best verifies: the
     /// network's runners-up by summed probability (1: the best only).
-    /// Default 3; at least 1.
+    /// Default 24 (every assignment of 4 marks); at least 1.
     pub assignments_per_subset: usize,
     /// Kept candidates (best first) whose triples seed the P3P search.
     /// Default 6; at least 3.
@@ -599,7 +599,13 @@ impl Default for VerifyParamsV1 {
             max_false_alarms: 1e-3,
             extra_candidates: 1,
             max_subsets: 60,
-            assignments_per_subset: 3,
+            // Every assignment of 4 points to 4 marks: `T` counts them all
+            // anyway, so trying them costs the bound nothing, and a
+            // network that happens to be wrong on a part's poses no longer
+            // decides the frame. With 3, the real 4-dot video's
+            // development half gave 100 / 89.0 / 20.6 % for identifiers
+            // trained with seeds 1 / 2 / 3; with 24, 100 / 98.2 / 98.6 %.
+            assignments_per_subset: 24,
             search_candidates: 6,
             min_search_confirmations: 5,
             thin_max_unconfirmed: 1,
