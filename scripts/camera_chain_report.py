@@ -14,8 +14,9 @@ degrade --video CODEC`), tracked by each model twice: from the video file
 (<name>_<model>_video.jsonl) and from the copy's frames, which are the
 video's decoded again (<name>_<model>_frames.jsonl, scored by score.py in
 <name>_<model>_score.json). The two must give the same lines but for
-`file` and `timing_ms`; the cell then shows the frames' score. Exit code 1
-when any pair differs (the table says where)."""
+`file` and `timing_ms`; the cell then shows the frames' score. Exit code 3
+when any pair differs or is missing (the table says where); 1 on other
+errors."""
 import json
 import os
 import sys
@@ -47,13 +48,15 @@ def video_cell(root, name, key):
     lines and its frames' lines part (a failure)."""
     base = os.path.join(root, "camera_chain", f"{name}_{key}")
     paths = [base + "_video.jsonl", base + "_frames.jsonl", base + "_score.json"]
-    if not all(os.path.exists(p) for p in paths):
-        return None, "n/a", True
+    missing = [p for p in paths if not os.path.exists(p)]
+    if missing:
+        return {"same_as_frames": False, "detail": f"missing {missing[0]}"}, \
+            f"**missing** `{os.path.basename(missing[0])}`", False
     video, frames = read_lines(paths[0]), read_lines(paths[1])
     differ = [k for k, (a, b) in enumerate(zip(video, frames)) if a != b]
     if len(video) != len(frames) or differ:
-        text = (f"video {len(video)} lines, frames {len(frames)}; differ at frames "
-                f"{differ[:5]}")
+        text = f"video {len(video)} lines, frames {len(frames)}" + (
+            f"; differ at frames {differ[:5]}" if differ else "")
         return {"same_as_frames": False, "detail": text}, f"**differs** ({text})", False
     with open(paths[2]) as f:
         score = json.load(f)
@@ -103,7 +106,7 @@ def main(root, variants, videos):
               "that of tracking the copy's frames (the video's, decoded again), which "
               + ("gave the same lines as the video in every cell." if same else
                  "**did not** give the same lines as the video everywhere (see the cells)."))
-    return 0 if same else 1
+    return 0 if same else 3
 
 
 if __name__ == "__main__":
@@ -112,6 +115,9 @@ if __name__ == "__main__":
     if "--videos" in args:
         at = args.index("--videos")
         args, videos = args[:at], args[at + 1:]
+        bad = [v for v in videos if v.count("|") != 2]
+        if bad:
+            sys.exit(f"camera_chain_report.py: --videos {bad[0]!r}: expected NAME|CHAIN|CODEC")
     if len(args) < 2:
         sys.exit("usage: camera_chain_report.py REPORTS NAME=CHAIN ... [--videos NAME|CHAIN|CODEC ...]")
     sys.exit(main(args[0], args[1:], videos))

@@ -280,7 +280,7 @@ impl CandidateDetector {
                 let mut best = (f64::NEG_INFINITY, nest[0]);
                 for &ri in nest {
                     let len = regions[ri].len();
-                    if sizeable && (len as f64) < speck_px || fleck(len) {
+                    if (sizeable && (len as f64) < speck_px) || fleck(len) {
                         continue;
                     }
                     let c = features::quick_contrast(image, &regions[ri], sign);

@@ -274,6 +274,20 @@ fn check_video_frames(
     files: &BTreeMap<PathBuf, usize>,
     codec: VideoCodec,
 ) -> Result<()> {
+    if files.len() < dataset.images.len() {
+        let mut seen: BTreeMap<&str, usize> = BTreeMap::new();
+        for (index, image) in dataset.images.iter().enumerate() {
+            if let Some(first) = seen.insert(&image.file, index) {
+                usage_error!(
+                    "--video: {}: images {} and {} are both `{}`; a video holds each frame once, so every entry must name its own file",
+                    dataset.labels_path().display(),
+                    first + 1,
+                    index + 1,
+                    image.file
+                );
+            }
+        }
+    }
     let video = video_name(codec);
     if dataset.root.join(&video).exists() {
         usage_error!(
@@ -338,6 +352,18 @@ fn record_video(codec: VideoCodec, files: &BTreeMap<PathBuf, usize>, partial: &P
                 rel.display()
             ),
         };
+        let recorded = itertag_candidates::read_image(&partial.join(rel))?;
+        if (frame.width(), frame.height()) != (recorded.width(), recorded.height()) {
+            bail!(
+                "--video {codec}: image {} (`{}`): the video gives {}x{} frames for {}x{} (MPEG-4 needs an even width and height): nothing written",
+                index + 1,
+                rel.display(),
+                frame.width(),
+                frame.height(),
+                recorded.width(),
+                recorded.height()
+            );
+        }
         let extension = rel.extension().and_then(|e| e.to_str()).unwrap_or("");
         let bytes =
             encode_image(&frame, extension).with_context(|| format!("{}", rel.display()))?;

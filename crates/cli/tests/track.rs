@@ -268,6 +268,42 @@ fn a_recorded_video_tracks_as_its_decoded_frames_do() {
         assert!(stderr(&out).contains(expected), "{codec}: {}", stderr(&out));
         assert!(!copy.exists(), "{codec}: nothing written");
     }
+    // A file listed twice (a video holds each frame once): refused before
+    // any work, naming both entries.
+    let twice = f.root.join("listed_twice");
+    let _ = std::fs::remove_dir_all(&twice);
+    std::fs::create_dir_all(&twice).expect("mkdir");
+    std::fs::create_dir_all(twice.join("images")).expect("mkdir");
+    let mut labels = labels();
+    let images = labels["images"].as_array_mut().expect("images");
+    let first = images[0].clone();
+    images.push(first);
+    for k in 1..=40 {
+        let name = format!("images/{k:06}.png");
+        std::fs::copy(f.sequence.join(&name), twice.join(&name)).expect("copy");
+    }
+    std::fs::copy(
+        f.sequence.join("constellation.json"),
+        twice.join("constellation.json"),
+    )
+    .expect("copy");
+    std::fs::write(twice.join("labels.json"), labels.to_string()).expect("write");
+    let out = itertag()
+        .arg("degrade")
+        .arg("--dataset")
+        .arg(&twice)
+        .arg("--out")
+        .arg(&copy)
+        .args(["--chain", "none", "--video", "mjpg:35"])
+        .output()
+        .expect("run");
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("images 1 and 41 are both"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!copy.exists(), "nothing written");
 }
 
 #[test]
