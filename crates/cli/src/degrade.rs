@@ -262,7 +262,14 @@ fn build_dataset(
         result.context("the dataset copy would be incomplete: nothing written")?;
     }
     match args.video {
-        Some(codec) => record_video(codec, files, partial),
+        // The video is made in the temporary folder, which is gone when
+        // this fails: say which output it was for.
+        Some(codec) => record_video(codec, files, partial).with_context(|| {
+            format!(
+                "--video {codec}: recording {} failed",
+                args.out.join(video_name(codec)).display()
+            )
+        }),
         None => Ok(()),
     }
 }
@@ -335,7 +342,7 @@ fn record_video(codec: VideoCodec, files: &BTreeMap<PathBuf, usize>, partial: &P
         };
         recorder
             .write(&frame)
-            .with_context(|| format!("--video: {}", rel.display()))?;
+            .with_context(|| format!("`{}`", rel.display()))?;
         bar.inc(1);
     }
     if let Some(recorder) = recorder {
@@ -355,7 +362,7 @@ fn record_video(codec: VideoCodec, files: &BTreeMap<PathBuf, usize>, partial: &P
         let recorded = itertag_candidates::read_image(&partial.join(rel))?;
         if (frame.width(), frame.height()) != (recorded.width(), recorded.height()) {
             bail!(
-                "--video {codec}: image {} (`{}`): the video gives {}x{} frames for {}x{} (MPEG-4 needs an even width and height): nothing written",
+                "image {} (`{}`): the video gives {}x{} frames for {}x{} (MPEG-4 needs an even width and height): nothing written",
                 index + 1,
                 rel.display(),
                 frame.width(),
