@@ -198,18 +198,28 @@ fn strip_names(v: &[Value]) -> Vec<Value> {
         .collect()
 }
 
+/// `itertag degrade --dataset DATASET --out OUT --chain none --video CODEC`
+/// and any `extra` arguments.
+fn degrade_video(dataset: &Path, out: &Path, codec: &str, extra: &[&str]) -> Output {
+    itertag()
+        .arg("degrade")
+        .arg("--dataset")
+        .arg(dataset)
+        .arg("--out")
+        .arg(out)
+        .args(["--chain", "none", "--video", codec])
+        .args(extra)
+        .output()
+        .expect("run")
+}
+
 #[test]
 fn a_recorded_video_tracks_as_its_decoded_frames_do() {
     let f = fixture();
     for (codec, video) in [("mjpg:35", "video.avi"), ("mp4v", "video.mp4")] {
         let copy = f.root.join(format!("recorded_{}", &codec[..4]));
-        let out = run(itertag()
-            .arg("degrade")
-            .arg("--dataset")
-            .arg(&f.sequence)
-            .arg("--out")
-            .arg(&copy)
-            .args(["--chain", "none", "--video", codec, "--force"]));
+        let out = degrade_video(&f.sequence, &copy, codec, &["--force"]);
+        assert!(out.status.success(), "{codec}: {}", stderr(&out));
         assert!(stderr(&out).contains(video), "{}", stderr(&out));
         assert_eq!(
             std::fs::read(copy.join("labels.json")).expect("labels"),
@@ -255,15 +265,7 @@ fn a_recorded_video_tracks_as_its_decoded_frames_do() {
         ("mjpg:0", "quality 1-100"),
         ("h264", "unknown video codec"),
     ] {
-        let out = itertag()
-            .arg("degrade")
-            .arg("--dataset")
-            .arg(&f.sequence)
-            .arg("--out")
-            .arg(&copy)
-            .args(["--chain", "none", "--video", codec])
-            .output()
-            .expect("run");
+        let out = degrade_video(&f.sequence, &copy, codec, &[]);
         assert_eq!(out.status.code(), Some(2), "{codec}: {}", stderr(&out));
         assert!(stderr(&out).contains(expected), "{codec}: {}", stderr(&out));
         assert!(!copy.exists(), "{codec}: nothing written");
@@ -288,15 +290,7 @@ fn a_recorded_video_tracks_as_its_decoded_frames_do() {
     )
     .expect("copy");
     std::fs::write(twice.join("labels.json"), labels.to_string()).expect("write");
-    let out = itertag()
-        .arg("degrade")
-        .arg("--dataset")
-        .arg(&twice)
-        .arg("--out")
-        .arg(&copy)
-        .args(["--chain", "none", "--video", "mjpg:35"])
-        .output()
-        .expect("run");
+    let out = degrade_video(&twice, &copy, "mjpg:35", &[]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(
         stderr(&out).contains("images 1 and 41 are both"),
