@@ -155,9 +155,10 @@ pub use background::{Background, Window, footprint};
 pub use null::null_admissible_rate;
 pub use params::{
     ANCHORS, AcceptanceGates, FOOTPRINT_MARGIN_DIAMETERS, GATHER_ROUNDS, LOOKALIKE_DIAMETERS,
-    LOOKALIKE_MIN_SCORE, LOOKALIKE_SHARE_RATIO, LOOKALIKE_WHOLE_DIAMETERS, MAX_P3P_POSES,
-    MIN_CHANCE, MIN_CONFIRMED, MIN_FOR_LEAVE_ONE_OUT, MIN_SHARES_FOR_MEDIAN, REGATHER_FACTOR,
-    SIZE_AGREEMENT_RATIO, SIZE_EVIDENCE_RATIO, SearchBudget, VerifyParams, VerifyParamsV1,
+    LOOKALIKE_FAR_MIN_SCORE, LOOKALIKE_MIN_SCORE, LOOKALIKE_SHARE_RATIO, LOOKALIKE_WHOLE_DIAMETERS,
+    MAX_P3P_POSES, MIN_CHANCE, MIN_CONFIRMED, MIN_FOR_LEAVE_ONE_OUT, MIN_SHARES_FOR_MEDIAN,
+    REGATHER_FACTOR, SIZE_AGREEMENT_RATIO, SIZE_EVIDENCE_RATIO, SearchBudget, VerifyParams,
+    VerifyParamsV1,
 };
 pub use shape::predicted_shape;
 
@@ -870,7 +871,8 @@ fn size_chance(
 /// confirms must not have a *look-alike* beyond its confirmation radius
 /// and within [`LOOKALIKE_DIAMETERS`] projected diameters of its
 /// prediction: a candidate the filter kept with a score of at least
-/// [`LOOKALIKE_MIN_SCORE`], used by no confirmation, whose share of the
+/// [`LOOKALIKE_MIN_SCORE`] ([`LOOKALIKE_FAR_MIN_SCORE`] beyond
+/// [`LOOKALIKE_WHOLE_DIAMETERS`]), used by no confirmation, whose share of the
 /// predicted disc ([`disc_share`]) is within [`LOOKALIKE_SHARE_RATIO`] of
 /// the confirmations' median (the marks of one image share blur and
 /// appearance: a whole mark, not a fragment of a hidden one). A real part's
@@ -924,11 +926,17 @@ fn has_lookalike(scene: &Scene, pose: &Isometry3<f64>, confirmed: &[Match]) -> b
         };
         let lookalike = scene.candidates.iter().enumerate().any(|(k, s)| {
             let dist = (s.candidate.centre_px - q).norm();
+            let far = dist >= LOOKALIKE_WHOLE_DIAMETERS * e.diameter_px;
+            let min_score = if far {
+                LOOKALIKE_FAR_MIN_SCORE
+            } else {
+                LOOKALIKE_MIN_SCORE
+            };
             s.kept
-                && s.score >= LOOKALIKE_MIN_SCORE
+                && s.score >= min_score
                 && !used(k)
                 && ring.contains(&dist)
-                && (dist >= LOOKALIKE_WHOLE_DIAMETERS * e.diameter_px || whole(s))
+                && (far || whole(s))
                 && (low..=high).contains(&disc_share(scene, pose, k, e.marker))
         });
         if lookalike {
@@ -1699,10 +1707,22 @@ mod tests {
         assert!(!refuses(&with(2.0, 0.25, true)));
         assert!(!refuses(&with(2.0, 3.0, true)));
         assert!(!refuses(&with(2.0, 1.0, false)));
-        // Nor one the filter kept only as a doubt.
-        let mut doubted = with(2.0, 1.0, true);
-        doubted.last_mut().expect("pushed").score = LOOKALIKE_MIN_SCORE - 0.1;
-        assert!(!refuses(&doubted));
+        // Beyond a diameter, a whole mark the filter doubts refuses (the
+        // part's own mark in other light, left by a bent pose), down to
+        // the far floor; under it, a candidate kept only as a doubt does
+        // not.
+        let scored = |offset: f64, score: f64| {
+            let mut cands = with(offset, 1.0, true);
+            cands.last_mut().expect("pushed").score = score;
+            cands
+        };
+        assert!(refuses(&scored(2.0, LOOKALIKE_MIN_SCORE - 0.1)));
+        assert!(refuses(&scored(2.0, LOOKALIKE_FAR_MIN_SCORE)));
+        assert!(!refuses(&scored(2.0, LOOKALIKE_FAR_MIN_SCORE - 0.05)));
+        // Under a diameter, a doubted candidate is more often a fragment
+        // of the mark itself: it needs the filter's decision boundary.
+        assert!(!refuses(&scored(0.5, LOOKALIKE_MIN_SCORE - 0.1)));
+        assert!(refuses(&scored(0.5, LOOKALIKE_MIN_SCORE)));
         // The gate needs an unconfirmed mark: with all eight, nothing
         // refuses, whatever lies around.
         let mut eight = all.clone();

@@ -57,10 +57,26 @@ pub const LOOKALIKE_DIAMETERS: f64 = 4.0;
 /// outside its confirmation radius, says the pose is bent.
 pub const LOOKALIKE_WHOLE_DIAMETERS: f64 = 1.0;
 
-/// Filter score a look-alike needs: the filter's own decision boundary
-/// (the candidate is more likely a mark than not). Clutter the filter
-/// keeps only as a doubt does not refuse a hypothesis.
+/// Filter score a look-alike needs within [`LOOKALIKE_WHOLE_DIAMETERS`] of
+/// its prediction: the filter's own decision boundary (the candidate is
+/// more likely a mark than not). There a candidate the filter doubts is
+/// more often a fragment of the mark itself, off centre (on development
+/// seed 2's knuckle, two right answers had one at a fifth of a diameter,
+/// scored 0.25 and 0.27), and it does not refuse a hypothesis.
 pub const LOOKALIKE_MIN_SCORE: f64 = 0.5;
+
+/// Filter score a look-alike needs from [`LOOKALIKE_WHOLE_DIAMETERS`] out
+/// to [`LOOKALIKE_DIAMETERS`]: a whole mark there, even one the filter
+/// doubts, says the pose is bent. The filter scores a mark from its own
+/// pixels, and a part's mark seen at another angle or in another light
+/// may score well under 0.5: on seed 15001's knuckle near-misses, two
+/// poses bent to two moved marks left the part's own unmoved mark 2-3
+/// diameters from its prediction, scored 0.28 and 0.40, and were
+/// identified wrong. Chosen on development data (seeds 2 and 15001): at
+/// 0.25 the rendered use cases lose at most 1 of 320 frames per set and
+/// the real video's development half none; at the filter's decision
+/// threshold (0.05) the knuckle loses 7.
+pub const LOOKALIKE_FAR_MIN_SCORE: f64 = 0.25;
 
 /// How far a look-alike's share of its predicted disc (half-maximum blob
 /// area over the foreshortened disc's) may lie from the confirmations'
