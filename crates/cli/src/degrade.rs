@@ -98,7 +98,9 @@ pub(crate) struct DegradeArgs {
     /// video's, decoded again, so `itertag track` on the video and on the
     /// copy see the same pixels, and the copy scores what tracking the
     /// video gives. Only with --dataset, with frames of one size stored
-    /// losslessly (.png, .tif).
+    /// losslessly (.png, .tif). Video files already in the dataset (a
+    /// copy recorded before) are left out of the copy, with or without
+    /// --video: they hold the frames undegraded.
     #[arg(long, value_name = "CODEC", requires = "dataset", value_parser = parse_video)]
     video: Option<VideoCodec>,
     /// Replace an earlier dataset at --out (only once the new one is
@@ -140,13 +142,31 @@ fn inside_dataset(file: &str) -> Option<PathBuf> {
         .then(|| path.to_path_buf())
 }
 
+/// File name extensions of videos (lower case). A video in a dataset holds
+/// its frames undegraded, so the copy leaves it out: beside the degraded
+/// frames it would be a record of other pixels (`--video` records the
+/// copy's own).
+const VIDEO_EXTENSIONS: [&str; 9] = [
+    "avi", "mp4", "mkv", "mov", "m4v", "webm", "mpg", "mpeg", "wmv",
+];
+
+/// Whether `path` names a video file, by its extension.
+fn is_video(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| VIDEO_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+}
+
 /// Copies every file under `from` to `to` except `skip` (paths relative
-/// to `from`) and hidden names (leftovers, stamps).
+/// to `from`), hidden names (leftovers, stamps) and videos
+/// ([`VIDEO_EXTENSIONS`]), whose paths (relative to `from`) it adds to
+/// `left_out`.
 fn copy_tree(
     from: &Path,
     to: &Path,
     relative: &Path,
     skip: &BTreeMap<PathBuf, usize>,
+    left_out: &mut Vec<PathBuf>,
 ) -> Result<()> {
     let dir = from.join(relative);
     let entries = std::fs::read_dir(&dir)
@@ -162,8 +182,12 @@ fn copy_tree(
         let rel = relative.join(&name);
         let path = from.join(&rel);
         if path.is_dir() {
-            copy_tree(from, to, &rel, skip)?;
-        } else if !skip.contains_key(&rel) {
+            copy_tree(from, to, &rel, skip, left_out)?;
+        } else if skip.contains_key(&rel) {
+            continue;
+        } else if is_video(&rel) {
+            left_out.push(rel);
+        } else {
             std::fs::copy(&path, to.join(&rel)).with_context(|| {
                 format!(
                     "{}: cannot copy to {}",
@@ -195,8 +219,8 @@ fn run_dataset(args: &DegradeArgs, dir: &Path) -> Result<()> {
         };
         files.entry(rel).or_insert(index);
     }
-    if let Some(codec) = args.video {
-        check_video_frames(&dataset, &files, codec)?;
+    if args.video.is_some() {
+        check_video_frames(&dataset, &files)?;
     }
     let partial = itertag_core::io::temporary_sibling(&args.out);
     if partial.exists() {
@@ -232,7 +256,19 @@ fn build_dataset(
     files: &BTreeMap<PathBuf, usize>,
     partial: &Path,
 ) -> Result<()> {
-    copy_tree(&dataset.root, partial, Path::new(""), files)?;
+    let mut left_out = Vec::new();
+    copy_tree(&dataset.root, partial, Path::new(""), files, &mut left_out)?;
+    for video in &left_out {
+        eprintln!(
+            "left out {}: a video of the frames as they were, not as the copy holds them{}",
+            dataset.root.join(video).display(),
+            if args.video.is_some() {
+                ""
+            } else {
+                " (--video CODEC records the copy's)"
+            }
+        );
+    }
     let jobs: Vec<(&PathBuf, usize)> = files.iter().map(|(p, &i)| (p, i)).collect();
     let bar = crate::progress::bar(jobs.len(), &format!("degrading {}", args.out.display()));
     let failed = AtomicBool::new(false);
@@ -274,13 +310,9 @@ fn build_dataset(
     }
 }
 
-/// Why `--video` cannot record this dataset, before any work: a frame not
-/// stored losslessly, or a file already named as the video.
-fn check_video_frames(
-    dataset: &Dataset,
-    files: &BTreeMap<PathBuf, usize>,
-    codec: VideoCodec,
-) -> Result<()> {
+/// Why `--video` cannot record this dataset, before any work: a file
+/// listed twice, or a frame not stored losslessly.
+fn check_video_frames(dataset: &Dataset, files: &BTreeMap<PathBuf, usize>) -> Result<()> {
     if files.len() < dataset.images.len() {
         let mut seen: BTreeMap<&str, usize> = BTreeMap::new();
         for (index, image) in dataset.images.iter().enumerate() {
@@ -294,13 +326,6 @@ fn check_video_frames(
                 );
             }
         }
-    }
-    let video = video_name(codec);
-    if dataset.root.join(&video).exists() {
-        usage_error!(
-            "--video: {} already holds a file `{video}`, the name the video would take in the copy",
-            dataset.root.display()
-        );
     }
     for (rel, &index) in files {
         let extension = rel

@@ -257,6 +257,30 @@ fn a_recorded_video_tracks_as_its_decoded_frames_do() {
         );
         let right = right_frames(&video_lines, &labels());
         assert!(right >= 30, "{codec}: {right} of 40 video frames right");
+        // Degraded again, the copy leaves the old video out (it holds the
+        // frames as they were), naming it; with --video it records anew.
+        let again = f.root.join(format!("again_{}", &codec[..4]));
+        let out = itertag()
+            .args(["degrade", "--dataset"])
+            .arg(&copy)
+            .arg("--out")
+            .arg(&again)
+            .args(["--chain", "noise=2", "--force"])
+            .output()
+            .expect("run");
+        assert!(out.status.success(), "{codec}: {}", stderr(&out));
+        assert!(
+            !again.join(video).exists(),
+            "{codec}: the old video is left out"
+        );
+        assert!(
+            stderr(&out).contains(&format!("left out {}", copy.join(video).display())),
+            "{codec}: {}",
+            stderr(&out)
+        );
+        let out = degrade_video(&copy, &again, codec, &["--force"]);
+        assert!(out.status.success(), "{codec}: {}", stderr(&out));
+        assert!(again.join(video).exists(), "{codec}: recorded anew");
     }
     // Bad requests are refused before any work, naming what is expected.
     let copy = f.root.join("recorded_bad");
