@@ -44,10 +44,16 @@ pub const MIN_SHARES_FOR_MEDIAN: usize = 3;
 pub const MIN_CHANCE: f64 = 1e-300;
 
 /// Reach of the look-alike gate around an unconfirmed mark's prediction,
-/// in projected mark diameters: a mark moved by up to this much (a part
-/// that only resembles the model), or another part's mark this close,
-/// refuses the hypothesis.
-pub const LOOKALIKE_DIAMETERS: f64 = 4.0;
+/// in projected mark diameters: a mark moved by up to 3 diameters (a part
+/// that only resembles the model), seen under a pose bent by as much to
+/// fit the part's other moved marks, or another part's mark this close,
+/// refuses the hypothesis. It was 4 until a development near-miss (seed
+/// 2, frame 314 of 1 250) was identified wrong on 4 marks, one of them
+/// moved 3 diameters, with the fifth, moved too, 5.2 diameters from where
+/// the bent pose put it; at 6 the development knuckle lost 1 right answer
+/// of 320 (a mark-like spot 5 diameters from a hidden mark's prediction),
+/// the other rendered sets and the real video's development half none.
+pub const LOOKALIKE_DIAMETERS: f64 = 6.0;
 
 /// Distance from an unconfirmed mark's prediction, in projected mark
 /// diameters, inside which a look-alike must also be *whole* (not
