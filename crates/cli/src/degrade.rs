@@ -56,7 +56,7 @@ fn after_help() -> String {
         "Example:\n  itertag degrade --dataset tests/fixtures/four_dots_video --out datasets/four_dots_degraded \\\n      \
          --chain defocus=1.5,gain=0.45,offset=5,noise=3,hot=2e-4,speckle=1e-4,interlace=1.5,jpeg=35\n  \
          itertag degrade tests/fixtures/four_dots_video/frames --out degraded_frames --chain noise=4,jpeg=30\n\n\
-         The chain SPEC is key=value items separated by commas (no spaces), applied in\nthis order (optics, sensor, analogue link, recorder); a key left out has no\neffect:\n{}\nThe sensor clips to 0..255 after the speckles. With --dataset the copy has the\nsame labels.json and other files, and every image listed in labels.json is\ndegraded under its own name (PNG stays PNG; a JPEG is written again at quality\n95); an image that cannot be read fails the run (the copy would be\nincomplete). With image arguments each image is written to DIR under its name\nrelative to the argument; an image that cannot be read is reported and\nskipped. Image k (0-based, in labels.json or argument order) gets noise and\nspeckles of its own, from --seed and k. See docs/camera-chain.md.",
+         The chain SPEC is key=value items separated by commas (no spaces), applied in\nthis order (optics, sensor, analogue link, recorder); a key left out has no\neffect:\n{}\nThe sensor clips to 0..255 after the speckles. With --dataset the copy has the\nsame labels.json and other files (video files left out: they hold the frames\nundegraded), and every image listed in labels.json is\ndegraded under its own name (PNG stays PNG; a JPEG is written again at quality\n95); an image that cannot be read fails the run (the copy would be\nincomplete). With image arguments each image is written to DIR under its name\nrelative to the argument; an image that cannot be read is reported and\nskipped. Image k (0-based, in labels.json or argument order) gets noise and\nspeckles of its own, from --seed and k. See docs/camera-chain.md.",
         chain_keys_help()
     )
 }
@@ -146,8 +146,8 @@ fn inside_dataset(file: &str) -> Option<PathBuf> {
 /// its frames undegraded, so the copy leaves it out: beside the degraded
 /// frames it would be a record of other pixels (`--video` records the
 /// copy's own).
-const VIDEO_EXTENSIONS: [&str; 9] = [
-    "avi", "mp4", "mkv", "mov", "m4v", "webm", "mpg", "mpeg", "wmv",
+const VIDEO_EXTENSIONS: [&str; 13] = [
+    "avi", "mp4", "mkv", "mov", "m4v", "webm", "mpg", "mpeg", "wmv", "ts", "flv", "ogv", "3gp",
 ];
 
 /// Whether `path` names a video file, by its extension.
@@ -219,8 +219,8 @@ fn run_dataset(args: &DegradeArgs, dir: &Path) -> Result<()> {
         };
         files.entry(rel).or_insert(index);
     }
-    if args.video.is_some() {
-        check_video_frames(&dataset, &files)?;
+    if let Some(codec) = args.video {
+        check_video_frames(&dataset, &files, codec)?;
     }
     let partial = itertag_core::io::temporary_sibling(&args.out);
     if partial.exists() {
@@ -258,14 +258,15 @@ fn build_dataset(
 ) -> Result<()> {
     let mut left_out = Vec::new();
     copy_tree(&dataset.root, partial, Path::new(""), files, &mut left_out)?;
+    left_out.sort();
     for video in &left_out {
         eprintln!(
-            "left out {}: a video of the frames as they were, not as the copy holds them{}",
+            "note: {}: left out, a video file (it would not show the degraded frames{})",
             dataset.root.join(video).display(),
             if args.video.is_some() {
                 ""
             } else {
-                " (--video CODEC records the copy's)"
+                "; --video CODEC records the copy's"
             }
         );
     }
@@ -311,8 +312,21 @@ fn build_dataset(
 }
 
 /// Why `--video` cannot record this dataset, before any work: a file
-/// listed twice, or a frame not stored losslessly.
-fn check_video_frames(dataset: &Dataset, files: &BTreeMap<PathBuf, usize>) -> Result<()> {
+/// listed twice, a frame not stored losslessly, or a folder (or other
+/// non-file) where the video would go (a file there, an earlier video, is
+/// left out of the copy).
+fn check_video_frames(
+    dataset: &Dataset,
+    files: &BTreeMap<PathBuf, usize>,
+    codec: VideoCodec,
+) -> Result<()> {
+    let video = dataset.root.join(video_name(codec));
+    if video.exists() && !video.is_file() {
+        usage_error!(
+            "--video: {}: expected a video file or nothing there, the name the video takes in the copy; it is not a file",
+            video.display()
+        );
+    }
     if files.len() < dataset.images.len() {
         let mut seen: BTreeMap<&str, usize> = BTreeMap::new();
         for (index, image) in dataset.images.iter().enumerate() {
@@ -475,4 +489,20 @@ fn run_images(args: &DegradeArgs) -> Result<()> {
         }
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn videos_are_known_by_their_extension_in_any_case_and_folder() {
+        assert!(is_video(Path::new("video.avi")));
+        assert!(is_video(Path::new("sub/take 2/Recording.MP4")));
+        assert!(is_video(Path::new("clip.Mkv")));
+        assert!(!is_video(Path::new("images/000001.png")));
+        assert!(!is_video(Path::new("labels.json")));
+        assert!(!is_video(Path::new("avi")));
+        assert!(!is_video(Path::new("notes.avi.txt")));
+    }
 }

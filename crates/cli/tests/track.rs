@@ -273,14 +273,28 @@ fn a_recorded_video_tracks_as_its_decoded_frames_do() {
             !again.join(video).exists(),
             "{codec}: the old video is left out"
         );
+        let note = format!("note: {}: left out", copy.join(video).display());
+        assert!(stderr(&out).contains(&note), "{codec}: {}", stderr(&out));
         assert!(
-            stderr(&out).contains(&format!("left out {}", copy.join(video).display())),
-            "{codec}: {}",
+            stderr(&out).contains("--video CODEC records"),
+            "{}",
             stderr(&out)
         );
         let out = degrade_video(&copy, &again, codec, &["--force"]);
         assert!(out.status.success(), "{codec}: {}", stderr(&out));
-        assert!(again.join(video).exists(), "{codec}: recorded anew");
+        assert!(stderr(&out).contains(&note), "{codec}: {}", stderr(&out));
+        assert!(
+            !stderr(&out).contains("--video CODEC records"),
+            "{}",
+            stderr(&out)
+        );
+        // Recorded from the copy's frames (compressed twice), not the old
+        // video copied over.
+        assert_ne!(
+            std::fs::read(again.join(video)).expect("video"),
+            std::fs::read(copy.join(video)).expect("video"),
+            "{codec}: recorded anew"
+        );
     }
     // Bad requests are refused before any work, naming what is expected.
     let copy = f.root.join("recorded_bad");

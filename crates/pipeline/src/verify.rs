@@ -1670,6 +1670,9 @@ mod tests {
         // Just inside and just outside the ring.
         assert!(refuses(&with(LOOKALIKE_DIAMETERS - 0.1, 1.0, true)));
         assert!(!refuses(&with(LOOKALIKE_DIAMETERS + 0.1, 1.0, true)));
+        // A mark moved 3 diameters, under a pose bent as much (seed 2's
+        // near-miss left one 5.2 diameters off): inside the reach.
+        assert!(refuses(&with(5.2, 1.0, true)));
         // Under a diameter but outside the confirmation radius: a whole
         // mark there says the pose is bent, refused too.
         let r = params.gates.confirmation_radius(d);
@@ -1723,6 +1726,10 @@ mod tests {
         // of the mark itself: it needs the filter's decision boundary.
         assert!(!refuses(&scored(0.5, LOOKALIKE_MIN_SCORE - 0.1)));
         assert!(refuses(&scored(0.5, LOOKALIKE_MIN_SCORE)));
+        // The split lies at a diameter.
+        let doubt = LOOKALIKE_MIN_SCORE - 0.1;
+        assert!(!refuses(&scored(LOOKALIKE_WHOLE_DIAMETERS - 0.1, doubt)));
+        assert!(refuses(&scored(LOOKALIKE_WHOLE_DIAMETERS + 0.1, doubt)));
         // The gate needs an unconfirmed mark: with all eight, nothing
         // refuses, whatever lies around.
         let mut eight = all.clone();

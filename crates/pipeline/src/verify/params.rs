@@ -72,16 +72,16 @@ pub const LOOKALIKE_WHOLE_DIAMETERS: f64 = 1.0;
 pub const LOOKALIKE_MIN_SCORE: f64 = 0.5;
 
 /// Filter score a look-alike needs from [`LOOKALIKE_WHOLE_DIAMETERS`] out
-/// to [`LOOKALIKE_DIAMETERS`]: a whole mark there, even one the filter
-/// doubts, says the pose is bent. The filter scores a mark from its own
+/// to [`LOOKALIKE_DIAMETERS`]: a candidate of the marks' size there, even
+/// one the filter doubts, says the pose is bent. The filter scores a mark from its own
 /// pixels, and a part's mark seen at another angle or in another light
 /// may score well under 0.5: on seed 15001's knuckle near-misses, two
 /// poses bent to two moved marks left the part's own unmoved mark 2-3
 /// diameters from its prediction, scored 0.28 and 0.40, and were
-/// identified wrong. Chosen on development data (seeds 2 and 15001): at
-/// 0.25 the rendered use cases lose at most 1 of 320 frames per set and
-/// the real video's development half none; at the filter's decision
-/// threshold (0.05) the knuckle loses 7.
+/// identified wrong. Chosen on development data (seeds 2 and 15001), at
+/// a reach of 4 diameters: at 0.25 the rendered use cases lost at most 1
+/// of 320 frames per set and the real video's development half none; at
+/// the bundle's `confident_score` (0.05) the knuckle lost 7.
 pub const LOOKALIKE_FAR_MIN_SCORE: f64 = 0.25;
 
 /// How far a look-alike's share of its predicted disc (half-maximum blob
