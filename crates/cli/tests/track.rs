@@ -336,6 +336,18 @@ fn a_recorded_video_tracks_as_its_decoded_frames_do() {
         stderr(&out)
     );
     assert!(!copy.exists(), "nothing written");
+    // A folder where the video would go: refused before any work (a file
+    // there, an earlier video, is left out instead).
+    std::fs::write(twice.join("labels.json"), self::labels().to_string()).expect("write");
+    std::fs::create_dir_all(twice.join("video.avi")).expect("mkdir");
+    let out = degrade_video(&twice, &copy, "mjpg:35", &[]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("it is not a file"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!copy.exists(), "nothing written");
 }
 
 #[test]
