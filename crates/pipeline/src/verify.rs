@@ -156,9 +156,9 @@ pub use null::null_admissible_rate;
 pub use params::{
     ANCHORS, AcceptanceGates, FOOTPRINT_MARGIN_DIAMETERS, GATHER_ROUNDS, LOOKALIKE_DIAMETERS,
     LOOKALIKE_FAR_MIN_SCORE, LOOKALIKE_MIN_SCORE, LOOKALIKE_SHARE_RATIO, LOOKALIKE_WHOLE_DIAMETERS,
-    MAX_P3P_POSES, MIN_CHANCE, MIN_CONFIRMED, MIN_FOR_LEAVE_ONE_OUT, MIN_SHARES_FOR_MEDIAN,
-    REGATHER_FACTOR, SIZE_AGREEMENT_RATIO, SIZE_EVIDENCE_RATIO, SearchBudget, VerifyParams,
-    VerifyParamsV1,
+    LOOKALIKE_WHOLE_SHARE_RATIO, MAX_P3P_POSES, MIN_CHANCE, MIN_CONFIRMED, MIN_FOR_LEAVE_ONE_OUT,
+    MIN_SHARES_FOR_MEDIAN, REGATHER_FACTOR, SIZE_AGREEMENT_RATIO, SIZE_EVIDENCE_RATIO,
+    SearchBudget, VerifyParams, VerifyParamsV1,
 };
 pub use shape::predicted_shape;
 
@@ -919,10 +919,16 @@ fn has_lookalike(scene: &Scene, pose: &Isometry3<f64>, confirmed: &[Match]) -> b
         // would have confirmed.
         let ring = gates.confirmation_radius(e.diameter_px)..=LOOKALIKE_DIAMETERS * e.diameter_px;
         // Overlapping the predicted disc, only a whole mark counts: a
-        // fragment of this one, partly hidden, has its centre off.
+        // fragment of this one, partly hidden, has its centre off. It is
+        // told by its shape where the mark is large enough to judge one,
+        // and by its size everywhere.
         let min_axis = gates.min_axis_ratio(e.diameter_px, view(c, pose, e.marker).cos_view);
-        let whole = |s: &ScoredCandidate| {
-            s.candidate.cut.is_none() && half_max_roundness(&s.candidate) >= min_axis
+        let whole_size =
+            median / LOOKALIKE_WHOLE_SHARE_RATIO..=median * LOOKALIKE_WHOLE_SHARE_RATIO;
+        let whole = |s: &ScoredCandidate, share: f64| {
+            s.candidate.cut.is_none()
+                && half_max_roundness(&s.candidate) >= min_axis
+                && whole_size.contains(&share)
         };
         let lookalike = scene.candidates.iter().enumerate().any(|(k, s)| {
             let dist = (s.candidate.centre_px - q).norm();
@@ -932,12 +938,11 @@ fn has_lookalike(scene: &Scene, pose: &Isometry3<f64>, confirmed: &[Match]) -> b
             } else {
                 LOOKALIKE_MIN_SCORE
             };
-            s.kept
-                && s.score >= min_score
-                && !used(k)
-                && ring.contains(&dist)
-                && (far || whole(s))
-                && (low..=high).contains(&disc_share(scene, pose, k, e.marker))
+            if !(s.kept && s.score >= min_score && !used(k) && ring.contains(&dist)) {
+                return false;
+            }
+            let share = disc_share(scene, pose, k, e.marker);
+            (low..=high).contains(&share) && (far || whole(s, share))
         });
         if lookalike {
             return true;
@@ -1709,6 +1714,13 @@ mod tests {
         // large is no look-alike; a whole mark the filter doubted neither.
         assert!(!refuses(&with(2.0, 0.25, true)));
         assert!(!refuses(&with(2.0, 3.0, true)));
+        // Under a diameter, a whole mark's size is nearer the others': a
+        // round blob of about half their share is the mark itself, partly
+        // hidden (its shape cannot tell on a small mark). Beyond a
+        // diameter the same blob refuses.
+        assert!(!refuses(&with(0.5, 0.55, true)));
+        assert!(refuses(&with(0.5, 0.8, true)));
+        assert!(refuses(&with(2.0, 0.55, true)));
         assert!(!refuses(&with(2.0, 1.0, false)));
         // Beyond a diameter, a whole mark the filter doubts refuses (the
         // part's own mark in other light, left by a bent pose), down to

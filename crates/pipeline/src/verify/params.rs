@@ -63,6 +63,19 @@ pub const LOOKALIKE_DIAMETERS: f64 = 6.0;
 /// outside its confirmation radius, says the pose is bent.
 pub const LOOKALIKE_WHOLE_DIAMETERS: f64 = 1.0;
 
+/// How far, as a factor either way, a look-alike within
+/// [`LOOKALIKE_WHOLE_DIAMETERS`] of its prediction may lie from the
+/// confirmations' median share of their predicted discs: a whole mark's
+/// size. Nearer than [`LOOKALIKE_SHARE_RATIO`] allows beyond: there a
+/// candidate about half the others' share is the mark itself, partly
+/// hidden, its centre pulled off, and for marks under
+/// `shape_min_diameter_px` its shape cannot say so. On seed 17001's
+/// bridging link (development data since its full run) four right answers
+/// were refused by their own mark 2, 0.17-0.24 diameters off, at 0.51-0.59
+/// of the median share (marks 7.5-11.7 px); at 1.5 they stand, and the
+/// near-miss sets of seeds 2, 15001 and 17001 have no more wrong answers.
+pub const LOOKALIKE_WHOLE_SHARE_RATIO: f64 = 1.5;
+
 /// Filter score a look-alike needs within [`LOOKALIKE_WHOLE_DIAMETERS`] of
 /// its prediction: the filter's own decision boundary (the candidate is
 /// more likely a mark than not). There a candidate the filter doubts is
