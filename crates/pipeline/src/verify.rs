@@ -888,7 +888,11 @@ fn size_chance(
 /// The ring starts at the confirmation radius: a whole mark (unclipped,
 /// as round as a match must be) under [`LOOKALIKE_WHOLE_DIAMETERS`] from
 /// its prediction yet outside the radius says the pose is bent; a
-/// fragment there is the mark itself, partly hidden, its centre off.
+/// fragment there is the mark itself, partly hidden, its centre off. A
+/// whole mark is told by its shape where the mark is large enough to
+/// judge one (round, unclipped) and by its size everywhere (a share within
+/// [`LOOKALIKE_WHOLE_SHARE_RATIO`] of the median, nearer than the factor
+/// [`LOOKALIKE_SHARE_RATIO`] allowed beyond).
 /// Four marks fix a pose up to 2 coordinates, so a pose can bend to fit a
 /// moved mark and leave a true one just outside its radius. On development near-miss sets (bridging link, seed 31) two
 /// 4-mark answers reported the moved mark this way, the true mark 3 lying
