@@ -213,6 +213,14 @@ fn degrade_video(dataset: &Path, out: &Path, codec: &str, extra: &[&str]) -> Out
         .expect("run")
 }
 
+/// Asserts that `out` is a usage error (exit code 2) saying `expected`,
+/// with nothing written at `copy`.
+fn refused_before_work(out: &Output, expected: &str, copy: &Path) {
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(out));
+    assert!(stderr(out).contains(expected), "{}", stderr(out));
+    assert!(!copy.exists(), "nothing written");
+}
+
 #[test]
 fn a_recorded_video_tracks_as_its_decoded_frames_do() {
     let f = fixture();
@@ -328,26 +336,20 @@ fn a_recorded_video_tracks_as_its_decoded_frames_do() {
     )
     .expect("copy");
     std::fs::write(twice.join("labels.json"), labels.to_string()).expect("write");
-    let out = degrade_video(&twice, &copy, "mjpg:35", &[]);
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    assert!(
-        stderr(&out).contains("images 1 and 41 are both"),
-        "{}",
-        stderr(&out)
+    refused_before_work(
+        &degrade_video(&twice, &copy, "mjpg:35", &[]),
+        "images 1 and 41 are both",
+        &copy,
     );
-    assert!(!copy.exists(), "nothing written");
     // A folder where the video would go: refused before any work (a file
     // there, an earlier video, is left out instead).
     std::fs::write(twice.join("labels.json"), self::labels().to_string()).expect("write");
     std::fs::create_dir_all(twice.join("video.avi")).expect("mkdir");
-    let out = degrade_video(&twice, &copy, "mjpg:35", &[]);
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    assert!(
-        stderr(&out).contains("it is not a file"),
-        "{}",
-        stderr(&out)
+    refused_before_work(
+        &degrade_video(&twice, &copy, "mjpg:35", &[]),
+        "it is not a file",
+        &copy,
     );
-    assert!(!copy.exists(), "nothing written");
 }
 
 #[test]
