@@ -366,28 +366,69 @@ pub(crate) fn describe(
             ring_std: ring_std / 255.0,
             saturated_fraction: saturated as f64 / nf,
             outer_contrast,
-            profile_flatness: profile.0,
-            half_max_area: profile.1,
-            half_max_axis_ratio: profile.2,
+            profile_flatness: profile.flatness,
+            half_max_area: profile.half_max_area,
+            half_max_axis_ratio: profile.half_max_axis_ratio,
             area_outside_range: outside(nf, area_range_px),
             half_max_area_outside_range: outside(
-                profile.1 * typical_area_px.max(1.0),
+                profile.half_max_area * typical_area_px.max(1.0),
                 area_range_px,
             ),
         },
         half_max_blob: Some(HalfMaxBlob {
-            axis_ratio: profile.3,
-            area_px: profile.4,
-            major_axis_rad: Some(profile.5),
+            axis_ratio: profile.blob_axis_ratio,
+            area_px: profile.blob_area_px,
+            major_axis_rad: Some(profile.blob_major_axis_rad),
         }),
         cut: arc_centre.map(|a| a.1),
     })
 }
 
-/// Grey-level profile around a centre, independent of the MSER region:
-/// `(flatness, half-max area / typical area, half-max axis ratio, axis
-/// ratio, area (pixels) and major-axis direction (radians) of the half-max
-/// blob holding the centre)`.
+/// Grey-level profile around a centre, independent of the MSER region.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Profile {
+    /// Pixels of the window above 80 % of the peak over those above 20 %.
+    flatness: f64,
+    /// The window's half-maximum set: its area over the typical mark area.
+    half_max_area: f64,
+    /// The window's half-maximum set: its axis ratio.
+    half_max_axis_ratio: f64,
+    /// The half-maximum blob holding the centre: its axis ratio.
+    blob_axis_ratio: f64,
+    /// The half-maximum blob holding the centre: its area, pixels.
+    blob_area_px: f64,
+    /// The half-maximum blob holding the centre: its major axis' direction
+    /// (radians).
+    blob_major_axis_rad: f64,
+}
+
+/// A fleck's half-maximum blob is smaller than this share of the
+/// candidate region's area: the peak was set by a bright fleck on the
+/// mark, not by the mark (see [`profile_features`]).
+const FLECK_BLOB_SHARE: f64 = 0.5;
+/// The plateau's half-maximum blob, the fleck set aside, is at least this
+/// many times the fleck's blob when the fleck sat on a mark's plateau.
+const FLECK_PLATEAU_GAIN: f64 = 4.0;
+/// At most this share of the plateau's blob is set aside as the fleck: a
+/// bright core larger than that is the mark's own.
+const FLECK_MAX_SHARE: f64 = 0.25;
+
+/// The [`Profile`] around a candidate's `centre` (`r_eq`: its region's
+/// equivalent radius; `background`: its ring's median grey level), read in
+/// a window of `3 r_eq + 3` pixels either side (4 to 40).
+///
+/// The half maximum is half the peak contrast near the centre
+/// ([`robust_peak`]). A bright fleck on a mark's plateau larger than the
+/// peak sets aside (a radiation speckle or a hot pixel spread by defocus
+/// and compression: 9-16 px at 215-250 on a plateau at 120) still sets it,
+/// and the blob at its half is the fleck alone, or nothing where the
+/// centre lies beside it. So when that blob is smaller than
+/// [`FLECK_BLOB_SHARE`] of the region, the peak is taken again without
+/// the pixels above that half; if the blob at the new half is at least
+/// [`FLECK_PLATEAU_GAIN`] times the first and the pixels set aside at
+/// most [`FLECK_MAX_SHARE`] of it, the fleck sat on a plateau and the new
+/// peak is the mark's. A smooth blob fails the test: a Gaussian's blob at
+/// a quarter of its peak is only twice that at half, all of it above.
 fn profile_features(
     image: GrayView<'_>,
     centre: Point2<f64>,
@@ -395,28 +436,47 @@ fn profile_features(
     sign: f64,
     background: f64,
     typical_area_px: f64,
-) -> (f64, f64, f64, f64, f64, f64) {
+) -> Profile {
     let reach = (3.0 * r_eq + 3.0).clamp(4.0, 40.0);
     let (cx, cy) = (centre.x.round() as i64, centre.y.round() as i64);
     let r = reach.ceil() as i64;
-    let side = (2 * r + 1) as usize;
     // Every test below compares a pixel's contrast by sign, a function of
     // its grey level alone: tabulated once, the window's areas above a
     // level come from its histogram of grey levels.
     let contrast: [f64; 256] = std::array::from_fn(|v| sign * (f64::from(v as u8) - background));
     // The window clipped to the image (pixels outside count nowhere).
     let (last_x, last_y) = (image.width() as i64 - 1, image.height() as i64 - 1);
-    let (x_lo, x_hi) = ((cx - r).max(0), (cx + r).min(last_x));
-    let (y_lo, y_hi) = ((cy - r).max(0), (cy + r).min(last_y));
-    let mut levels = [0usize; 256];
-    for y in y_lo..=y_hi {
-        for &v in &image.row(y as usize)[x_lo as usize..=x_hi as usize] {
-            levels[usize::from(v)] += 1;
+    let window = Window {
+        image,
+        contrast: &contrast,
+        centre,
+        r,
+        xs: ((cx - r).max(0), (cx + r).min(last_x)),
+        ys: ((cy - r).max(0), (cy + r).min(last_y)),
+    };
+    let first = window.robust_peak(r_eq, f64::INFINITY);
+    if first <= 0.0 {
+        return Profile::default();
+    }
+    let (mut peak, mut blob) = (first, window.centre_blob(0.5 * first));
+    if (blob.len() as f64) < FLECK_BLOB_SHARE * std::f64::consts::PI * r_eq * r_eq {
+        let fleck_level = 0.5 * first;
+        let plateau = window.robust_peak(r_eq, fleck_level);
+        if plateau > 0.0 {
+            let wider = window.centre_blob(0.5 * plateau);
+            let set_aside = window.disc_count(r_eq, fleck_level) as f64;
+            if wider.len() as f64 >= FLECK_PLATEAU_GAIN * blob.len().max(1) as f64
+                && set_aside <= FLECK_MAX_SHARE * wider.len() as f64
+            {
+                (peak, blob) = (plateau, wider);
+            }
         }
     }
-    let peak = robust_peak(image, centre, r_eq, &contrast, (x_lo, x_hi), (y_lo, y_hi));
-    if peak <= 0.0 {
-        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let mut levels = [0usize; 256];
+    for y in window.ys.0..=window.ys.1 {
+        for &v in &image.row(y as usize)[window.xs.0 as usize..=window.xs.1 as usize] {
+            levels[usize::from(v)] += 1;
+        }
     }
     let count = |fraction: f64| {
         let level = fraction * peak;
@@ -428,75 +488,99 @@ fn profile_features(
             .sum::<usize>() as f64
     };
     let (a20, a80) = (count(0.2), count(0.8));
-    // The half-maximum set: its offsets from the centre in row order, and
-    // as a grid over the window (false outside the image).
+    // The window's half-maximum set, as offsets from the centre.
     let level = 0.5 * peak;
-    let is_half: [bool; 256] = std::array::from_fn(|v| contrast[v] >= level);
-    let mut above = vec![false; side * side];
     let mut half: Vec<(f64, f64)> = Vec::new();
-    for y in y_lo..=y_hi {
+    for y in window.ys.0..=window.ys.1 {
         let row = image.row(y as usize);
-        let grid_row = (y - cy + r) as usize * side;
-        for x in x_lo..=x_hi {
-            if is_half[usize::from(row[x as usize])] {
-                above[grid_row + (x - cx + r) as usize] = true;
+        for x in window.xs.0..=window.xs.1 {
+            if contrast[usize::from(row[x as usize])] >= level {
                 half.push((x as f64 - centre.x, y as f64 - centre.y));
             }
         }
     }
-    let blob = centre_blob(&above, side, r, (cx, cy), centre);
-    let (blob_ratio, blob_axis) = moment_shape(&blob);
-    (
-        a80 / a20.max(1.0),
-        half.len() as f64 / typical_area_px.max(1.0),
-        moment_shape(&half).0,
-        blob_ratio,
-        blob.len() as f64,
-        blob_axis,
-    )
+    let (blob_axis_ratio, blob_major_axis_rad) = moment_shape(&blob);
+    Profile {
+        flatness: a80 / a20.max(1.0),
+        half_max_area: half.len() as f64 / typical_area_px.max(1.0),
+        half_max_axis_ratio: moment_shape(&half).0,
+        blob_axis_ratio,
+        blob_area_px: blob.len() as f64,
+        blob_major_axis_rad,
+    }
 }
 
-/// The peak of [`profile_features`]: the largest contrast (`contrast`:
-/// by grey level) within `r_eq + 1` of `centre` once the brightest
-/// [`PEAK_SPECK_SHARE`] of that disc (at most [`PEAK_SPECK_PX`] pixels) is
-/// set aside, so that a hot pixel or a 2x2 speckle on a dim mark does not
-/// set the half-maximum level above the mark itself. Tested over that
-/// disc's bounding box widened by a pixel and clipped to the window's
-/// columns `xs` and rows `ys` (every pixel beyond the box fails the test
-/// by more than a pixel's width); 0 for an empty disc.
-fn robust_peak(
-    image: GrayView<'_>,
+/// The window [`profile_features`] reads: the pixels of columns `xs` and
+/// rows `ys` (inclusive, clipped to the image) around `centre`, at most
+/// `r` from the pixel nearest it, and each grey level's `contrast`.
+struct Window<'a> {
+    image: GrayView<'a>,
+    contrast: &'a [f64; 256],
     centre: Point2<f64>,
-    r_eq: f64,
-    contrast: &[f64; 256],
-    (x_lo, x_hi): (i64, i64),
-    (y_lo, y_hi): (i64, i64),
-) -> f64 {
-    let peak_reach = r_eq + 1.0;
-    let peak_reach_sq = peak_reach.powi(2);
-    let (px_lo, px_hi) = (
-        ((centre.x - peak_reach) as i64 - 1).max(x_lo),
-        ((centre.x + peak_reach) as i64 + 1).min(x_hi),
-    );
-    let mut disc: Vec<f64> = Vec::new();
-    for y in ((centre.y - peak_reach) as i64 - 1).max(y_lo)
-        ..=((centre.y + peak_reach) as i64 + 1).min(y_hi)
-    {
-        let row = image.row(y as usize);
-        for x in px_lo..=px_hi {
-            let (dx, dy) = (x as f64 - centre.x, y as f64 - centre.y);
-            if dx * dx + dy * dy <= peak_reach_sq {
-                disc.push(contrast[usize::from(row[x as usize])]);
-            }
+    r: i64,
+    xs: (i64, i64),
+    ys: (i64, i64),
+}
+
+impl Window<'_> {
+    /// The contrasts of the pixels within `r_eq + 1` of the centre (its
+    /// bounding box widened by a pixel and clipped to the window: every
+    /// pixel beyond the box fails the test by more than a pixel's width).
+    fn disc(&self, r_eq: f64) -> impl Iterator<Item = f64> + '_ {
+        let reach = r_eq + 1.0;
+        let reach_sq = reach.powi(2);
+        let c = self.centre;
+        let xs =
+            ((c.x - reach) as i64 - 1).max(self.xs.0)..=((c.x + reach) as i64 + 1).min(self.xs.1);
+        let ys =
+            ((c.y - reach) as i64 - 1).max(self.ys.0)..=((c.y + reach) as i64 + 1).min(self.ys.1);
+        ys.flat_map(move |y| {
+            let row = self.image.row(y as usize);
+            xs.clone().filter_map(move |x| {
+                let (dx, dy) = (x as f64 - c.x, y as f64 - c.y);
+                (dx * dx + dy * dy <= reach_sq).then(|| self.contrast[usize::from(row[x as usize])])
+            })
+        })
+    }
+
+    /// The peak: the largest contrast within `r_eq + 1` of the centre, of
+    /// the pixels below `cap`, once the brightest [`PEAK_SPECK_SHARE`] of
+    /// them (at most [`PEAK_SPECK_PX`] pixels) is set aside, so that a hot
+    /// pixel or a 2x2 speckle on a dim mark does not set the half-maximum
+    /// level above the mark itself; 0 when none is below `cap`.
+    fn robust_peak(&self, r_eq: f64, cap: f64) -> f64 {
+        let mut disc: Vec<f64> = self.disc(r_eq).filter(|&c| c < cap).collect();
+        let skipped = ((PEAK_SPECK_SHARE * disc.len() as f64) as usize).min(PEAK_SPECK_PX);
+        if disc.is_empty() {
+            0.0
+        } else {
+            *disc
+                .select_nth_unstable_by(skipped, |a, b| b.total_cmp(a))
+                .1
         }
     }
-    let skipped = ((PEAK_SPECK_SHARE * disc.len() as f64) as usize).min(PEAK_SPECK_PX);
-    if disc.is_empty() {
-        0.0
-    } else {
-        *disc
-            .select_nth_unstable_by(skipped, |a, b| b.total_cmp(a))
-            .1
+
+    /// Pixels within `r_eq + 1` of the centre at `level` or above.
+    fn disc_count(&self, r_eq: f64, level: f64) -> usize {
+        self.disc(r_eq).filter(|&c| c >= level).count()
+    }
+
+    /// The half-maximum blob at `level` holding the centre
+    /// ([`centre_blob`]).
+    fn centre_blob(&self, level: f64) -> Vec<(f64, f64)> {
+        let (cx, cy) = (self.centre.x.round() as i64, self.centre.y.round() as i64);
+        let side = (2 * self.r + 1) as usize;
+        let mut above = vec![false; side * side];
+        for y in self.ys.0..=self.ys.1 {
+            let row = self.image.row(y as usize);
+            let grid_row = (y - cy + self.r) as usize * side;
+            for x in self.xs.0..=self.xs.1 {
+                if self.contrast[usize::from(row[x as usize])] >= level {
+                    above[grid_row + (x - cx + self.r) as usize] = true;
+                }
+            }
+        }
+        centre_blob(&above, side, self.r, (cx, cy), self.centre)
     }
 }
 
@@ -705,6 +789,68 @@ mod tests {
             blob.area_px
         );
         assert!(c.features.half_max_area > 0.75, "{:?}", c.features);
+    }
+
+    #[test]
+    fn a_fleck_larger_than_a_speckle_on_a_dim_mark_does_not_set_its_half_maximum() {
+        // A dim disc (100 grey levels above the background) with a 3x3
+        // fleck at 255 beside its centre: more pixels than the peak sets
+        // aside, so the first half maximum (112 above the background) lies
+        // above the disc and its blob is the fleck alone, or nothing. Set
+        // aside, the fleck leaves the disc's plateau as the peak.
+        for (fx, fy) in [(20, 18), (23, 16)] {
+            let (img, region) = disc(100.0, |pixels| {
+                for y in fy..fy + 3 {
+                    for x in fx..fx + 3 {
+                        pixels[y * 40 + x] = 255;
+                    }
+                }
+            });
+            let c = describe(img.view(), &region, Appearance::Bright, 78.5, (20.0, 300.0))
+                .expect("bright");
+            let blob = c.half_max_blob.expect("blob");
+            assert!(
+                blob.area_px > 70.0 && blob.area_px < 100.0 && blob.axis_ratio > 0.85,
+                "fleck at ({fx}, {fy}): the half-maximum blob is the disc's: {blob:?}"
+            );
+            assert!(c.features.half_max_area > 0.9, "{:?}", c.features);
+        }
+    }
+
+    #[test]
+    fn a_smooth_peak_keeps_its_half_maximum() {
+        // A Gaussian blob (sigma 3 px, 200 grey levels at its peak) and a
+        // region out to a tenth of its peak: the half-maximum blob (radius
+        // 1.18 sigma) is under half the region (radius 2.15 sigma,
+        // 130 px), but its peak is the blob's own, not a fleck's: without
+        // it the blob at the new half (a quarter of the peak) is only
+        // twice the first, and all of the first is set aside.
+        let (w, h, sigma) = (40usize, 40usize, 3.0);
+        let (cx, cy) = (20.3, 18.6);
+        let mut pixels = vec![30u8; w * h];
+        let mut region = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let d2 = (x as f64 - cx).powi(2) + (y as f64 - cy).powi(2);
+                let g = (-d2 / (2.0 * sigma * sigma)).exp();
+                pixels[y * w + x] = (30.0 + 200.0 * g).round() as u8;
+                if g >= 0.1 {
+                    region.push((x as i32, y as i32));
+                }
+            }
+        }
+        let img = itertag_core::GrayImage::new(w, h, pixels).expect("img");
+        let c =
+            describe(img.view(), &region, Appearance::Bright, 78.5, (20.0, 300.0)).expect("bright");
+        let blob = c.half_max_blob.expect("blob");
+        // Pixels within 1.18 sigma of the centre: 39; the peak set aside
+        // by a few pixels' width of its top, 48 measured. At a quarter of
+        // the peak: 78 or more.
+        assert!(
+            blob.area_px > 35.0 && blob.area_px < 60.0,
+            "{} px, not a half maximum's",
+            blob.area_px
+        );
     }
 
     #[test]
