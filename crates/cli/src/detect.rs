@@ -69,8 +69,11 @@ pub(crate) struct TrainArgs {
     /// records what was drawn.
     #[arg(long)]
     augment: bool,
-    /// Degraded copies per train image with --augment (1-64).
-    #[arg(long, value_name = "N", default_value_t = 2, requires = "augment",
+    /// Degraded copies per train image with --augment (1-64). The default,
+    /// 24, is where the gain levelled off on the real 4-dot video's
+    /// development half under all the camera-chain effects at once
+    /// (docs/camera-chain.md); fewer copies train faster.
+    #[arg(long, value_name = "N", default_value_t = 24, requires = "augment",
         value_parser = clap::value_parser!(u32).range(1..=64))]
     augment_copies: u32,
     /// JSON file of the distributions --augment draws from (fields of
