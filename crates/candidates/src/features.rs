@@ -191,147 +191,32 @@ pub(crate) fn describe(
     typical_area_px: f64,
     area_range_px: (f64, f64),
 ) -> Option<Candidate> {
-    let n = region.len();
-    if n == 0 {
+    if region.is_empty() {
         return None;
     }
     let sign = match appearance {
         Appearance::Bright => 1.0,
         Appearance::Dark => -1.0,
     };
-    let (mut x0, mut y0, mut x1, mut y1) = (i32::MAX, i32::MAX, i32::MIN, i32::MIN);
-    let (mut sx, mut sy) = (0.0, 0.0);
-    for &(x, y) in region {
-        x0 = x0.min(x);
-        y0 = y0.min(y);
-        x1 = x1.max(x);
-        y1 = y1.max(y);
-        sx += f64::from(x);
-        sy += f64::from(y);
-    }
-    let nf = n as f64;
-    let centroid = (sx / nf, sy / nf);
-    let (bw, bh) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
-    let mut mask = vec![false; bw * bh];
-    // Each row's first and last column (`(i32::MAX, i32::MIN)`: none).
-    let mut rows = vec![(i32::MAX, i32::MIN); bh];
-    for &(x, y) in region {
-        mask[(y - y0) as usize * bw + (x - x0) as usize] = true;
-        let row = &mut rows[(y - y0) as usize];
-        *row = (row.0.min(x), row.1.max(x));
-    }
-    let inside = |x: i64, y: i64| {
-        x >= i64::from(x0)
-            && y >= i64::from(y0)
-            && x <= i64::from(x1)
-            && y <= i64::from(y1)
-            && mask[(y - i64::from(y0)) as usize * bw + (x - i64::from(x0)) as usize]
-    };
-    // Second moments, crack perimeter, grey stats.
-    let (mut mxx, mut myy, mut mxy) = (0.0, 0.0, 0.0);
-    let mut cracks = 0usize;
-    let (mut sum, mut sum2, mut extreme, mut saturated) = (0.0, 0.0, f64::MIN, 0usize);
-    for &(x, y) in region {
-        let (dx, dy) = (f64::from(x) - centroid.0, f64::from(y) - centroid.1);
-        mxx += dx * dx;
-        myy += dy * dy;
-        mxy += dx * dy;
-        let (xi, yi) = (i64::from(x), i64::from(y));
-        for (nx, ny) in [(xi - 1, yi), (xi + 1, yi), (xi, yi - 1), (xi, yi + 1)] {
-            if !inside(nx, ny) {
-                cracks += 1;
-            }
-        }
-        let grey = image.get(xi, yi).unwrap_or(0);
-        let v = f64::from(grey);
-        sum += v;
-        sum2 += v * v;
-        extreme = extreme.max(sign * v);
-        if grey >= SATURATED {
-            saturated += 1;
-        }
-    }
-    // The hull of the pixels' corners is that of each row's first and last
-    // pixel (the hull's vertices, found exactly on integer corners, are the
-    // same for any point set with that hull).
-    let mut corners = Vec::with_capacity(8 * bh);
-    for (row, &(first, last)) in rows.iter().enumerate() {
-        if first > last {
-            continue;
-        }
-        let y = i64::from(y0) + row as i64;
-        for x in [i64::from(first), i64::from(last)] {
-            corners.extend([(x, y), (x + 1, y), (x, y + 1), (x + 1, y + 1)]);
-        }
-    }
-    let mean = sum / nf;
-    let inside_std = (sum2 / nf - mean * mean).max(0.0).sqrt();
-    let (mxx, myy, mxy) = (mxx / nf + 1.0 / 12.0, myy / nf + 1.0 / 12.0, mxy / nf);
-    let tr = mxx + myy;
-    let disc = ((mxx - myy).powi(2) + 4.0 * mxy * mxy).sqrt();
-    let (l1, l2) = ((tr + disc) / 2.0, ((tr - disc) / 2.0).max(1e-12));
-    let axis_ratio = (l2 / l1).sqrt();
-    let perimeter = cracks as f64 * std::f64::consts::FRAC_PI_4;
-    let circularity = 4.0 * std::f64::consts::PI * nf / (perimeter * perimeter).max(1e-12);
-    let solidity = (nf / hull_area(corners).max(nf)).min(1.0);
-    let extent = nf / (bw * bh) as f64;
-
+    let mask = RegionMask::new(region);
+    let shape = RegionShape::measure(image, region, &mask, sign);
+    let nf = region.len() as f64;
     let r_eq = (nf / std::f64::consts::PI).sqrt();
-    let (r0, r1) = (
-        RING_SCALE * r_eq + RING_INNER_PX,
-        RING_SCALE * r_eq + RING_OUTER_PX,
-    );
-    let mut ring = Vec::with_capacity((std::f64::consts::PI * (r1 * r1 - r0 * r0)) as usize + 16);
-    for_annulus(image, centroid, r0, r1, &inside, |v| {
-        ring.push(f64::from(v))
-    });
-    let ring_mean = ring.iter().sum::<f64>() / ring.len().max(1) as f64;
-    let ring_std = (ring.iter().map(|v| (v - ring_mean).powi(2)).sum::<f64>()
-        / ring.len().max(1) as f64)
-        .sqrt();
-    let background = median(&mut ring);
-    let contrast = sign * (mean - background) / 255.0;
+    let rings = Rings::measure(image, shape.centroid, r_eq, &mask);
+    let contrast = sign * (shape.mean - rings.background) / 255.0;
     if contrast <= 0.0 {
         return None;
     }
-    // Only the outer ring's median is needed: a histogram of its levels
-    // (large regions have rings of thousands of pixels).
-    let mut outer = [0u32; 256];
-    for_annulus(
+    let outer_contrast = sign * (rings.outer_median - rings.background) / 255.0;
+    let centre_px = weighted_centre(image, &mask, &shape, r_eq, sign, rings.background);
+    let profile = profile_features(
         image,
-        centroid,
-        OUTER_RING.0 * r_eq + RING_OUTER_PX,
-        OUTER_RING.1 * r_eq + RING_OUTER_PX + 2.0,
-        &inside,
-        |v| outer[usize::from(v)] += 1,
+        centre_px,
+        r_eq,
+        sign,
+        rings.background,
+        typical_area_px,
     );
-    let outer_contrast = sign * (histogram_median(&outer) - background) / 255.0;
-
-    // Sub-pixel centre: grey-weighted centroid above the local background,
-    // over the region grown by two pixels.
-    let grow = 2;
-    let (mut wsum, mut wx, mut wy) = (0.0, 0.0, 0.0);
-    let limit2 = (r_eq * (l1 / l2).sqrt().min(4.0) + 2.0).powi(2);
-    for y in (y0 - grow)..=(y1 + grow) {
-        for x in (x0 - grow)..=(x1 + grow) {
-            let Some(v) = image.get(i64::from(x), i64::from(y)) else {
-                continue;
-            };
-            if (f64::from(x) - centroid.0).powi(2) + (f64::from(y) - centroid.1).powi(2) > limit2 {
-                continue;
-            }
-            let w = (sign * (f64::from(v) - background)).max(0.0);
-            wsum += w;
-            wx += w * f64::from(x);
-            wy += w * f64::from(y);
-        }
-    }
-    let centre_px = if wsum > 0.0 {
-        Point2::new(wx / wsum, wy / wsum)
-    } else {
-        Point2::new(centroid.0, centroid.1)
-    };
-    let profile = profile_features(image, centre_px, r_eq, sign, background, typical_area_px);
     // A mark cut by a straight edge: its arc gives the centre (the
     // features above stay those of the blob as seen).
     let plausible = nf >= 0.25 * area_range_px.0 && nf <= area_range_px.1;
@@ -341,30 +226,30 @@ pub(crate) fn describe(
             centre_px,
             r_eq,
             sign,
-            background,
-            extreme - sign * background,
+            rings.background,
+            shape.extreme - sign * rings.background,
         )
     } else {
         None
     };
     Some(Candidate {
         centre_px: arc_centre.map_or(centre_px, |a| a.0),
-        area_px: n,
-        bbox_px: [x0, y0, bw as i32, bh as i32],
+        area_px: region.len(),
+        bbox_px: [mask.x0, mask.y0, mask.width as i32, mask.height as i32],
         features: CandidateFeatures {
             normalized_area: nf / typical_area_px.max(1.0),
-            circularity,
-            solidity,
-            extent,
-            mean_intensity: mean / 255.0,
-            centroid_x: centroid.0 / image.width() as f64,
-            centroid_y: centroid.1 / image.height() as f64,
+            circularity: shape.circularity,
+            solidity: shape.solidity,
+            extent: nf / (mask.width * mask.height) as f64,
+            mean_intensity: shape.mean / 255.0,
+            centroid_x: shape.centroid.0 / image.width() as f64,
+            centroid_y: shape.centroid.1 / image.height() as f64,
             contrast,
-            peak_contrast: (extreme - sign * background) / 255.0,
-            axis_ratio,
-            inside_std: inside_std / 255.0,
-            ring_std: ring_std / 255.0,
-            saturated_fraction: saturated as f64 / nf,
+            peak_contrast: (shape.extreme - sign * rings.background) / 255.0,
+            axis_ratio: shape.axis_ratio,
+            inside_std: shape.inside_std / 255.0,
+            ring_std: rings.ring_std / 255.0,
+            saturated_fraction: shape.saturated as f64 / nf,
             outer_contrast,
             profile_flatness: profile.flatness,
             half_max_area: profile.half_max_area,
@@ -382,6 +267,241 @@ pub(crate) fn describe(
         }),
         cut: arc_centre.map(|a| a.1),
     })
+}
+
+/// A region's pixels as a mask over its bounding box (columns `x0..=x1`,
+/// rows `y0..=y1`), and each row's first and last column.
+struct RegionMask {
+    x0: i32,
+    y0: i32,
+    x1: i32,
+    y1: i32,
+    width: usize,
+    height: usize,
+    mask: Vec<bool>,
+    /// Each row's first and last column (`(i32::MAX, i32::MIN)`: none).
+    rows: Vec<(i32, i32)>,
+}
+
+impl RegionMask {
+    /// The mask of a non-empty region.
+    fn new(region: &Region) -> Self {
+        let (mut x0, mut y0, mut x1, mut y1) = (i32::MAX, i32::MAX, i32::MIN, i32::MIN);
+        for &(x, y) in region {
+            x0 = x0.min(x);
+            y0 = y0.min(y);
+            x1 = x1.max(x);
+            y1 = y1.max(y);
+        }
+        let (width, height) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
+        let mut mask = vec![false; width * height];
+        let mut rows = vec![(i32::MAX, i32::MIN); height];
+        for &(x, y) in region {
+            mask[(y - y0) as usize * width + (x - x0) as usize] = true;
+            let row = &mut rows[(y - y0) as usize];
+            *row = (row.0.min(x), row.1.max(x));
+        }
+        RegionMask {
+            x0,
+            y0,
+            x1,
+            y1,
+            width,
+            height,
+            mask,
+            rows,
+        }
+    }
+
+    /// Whether the pixel `(x, y)` is the region's.
+    fn contains(&self, x: i64, y: i64) -> bool {
+        x >= i64::from(self.x0)
+            && y >= i64::from(self.y0)
+            && x <= i64::from(self.x1)
+            && y <= i64::from(self.y1)
+            && self.mask
+                [(y - i64::from(self.y0)) as usize * self.width + (x - i64::from(self.x0)) as usize]
+    }
+
+    /// Area of the convex hull of the region's pixel squares. The hull of
+    /// the pixels' corners is that of each row's first and last pixel (the
+    /// hull's vertices, found exactly on integer corners, are the same for
+    /// any point set with that hull).
+    fn hull_area(&self) -> f64 {
+        let mut corners = Vec::with_capacity(8 * self.height);
+        for (row, &(first, last)) in self.rows.iter().enumerate() {
+            if first > last {
+                continue;
+            }
+            let y = i64::from(self.y0) + row as i64;
+            for x in [i64::from(first), i64::from(last)] {
+                corners.extend([(x, y), (x + 1, y), (x, y + 1), (x + 1, y + 1)]);
+            }
+        }
+        hull_area(corners)
+    }
+}
+
+/// A region's shape and grey levels, from its own pixels.
+struct RegionShape {
+    /// Mean pixel position.
+    centroid: (f64, f64),
+    /// Minor over major axis of the second moments.
+    axis_ratio: f64,
+    /// Major over minor second moment (at least 1).
+    elongation: f64,
+    /// `4 pi area / perimeter^2`, the perimeter from the crack count.
+    circularity: f64,
+    /// Area over its convex hull's.
+    solidity: f64,
+    /// Mean grey level.
+    mean: f64,
+    /// Standard deviation of the grey levels.
+    inside_std: f64,
+    /// The most extreme grey level by the polarity `sign` (signed).
+    extreme: f64,
+    /// Pixels at [`SATURATED`] or above.
+    saturated: usize,
+}
+
+impl RegionShape {
+    /// Measures a non-empty region, `mask` its mask.
+    fn measure(image: GrayView<'_>, region: &Region, mask: &RegionMask, sign: f64) -> Self {
+        let nf = region.len() as f64;
+        let (mut sx, mut sy) = (0.0, 0.0);
+        for &(x, y) in region {
+            sx += f64::from(x);
+            sy += f64::from(y);
+        }
+        let centroid = (sx / nf, sy / nf);
+        // Second moments, crack perimeter, grey stats.
+        let (mut mxx, mut myy, mut mxy) = (0.0, 0.0, 0.0);
+        let mut cracks = 0usize;
+        let (mut sum, mut sum2, mut extreme, mut saturated) = (0.0, 0.0, f64::MIN, 0usize);
+        for &(x, y) in region {
+            let (dx, dy) = (f64::from(x) - centroid.0, f64::from(y) - centroid.1);
+            mxx += dx * dx;
+            myy += dy * dy;
+            mxy += dx * dy;
+            let (xi, yi) = (i64::from(x), i64::from(y));
+            for (nx, ny) in [(xi - 1, yi), (xi + 1, yi), (xi, yi - 1), (xi, yi + 1)] {
+                if !mask.contains(nx, ny) {
+                    cracks += 1;
+                }
+            }
+            let grey = image.get(xi, yi).unwrap_or(0);
+            let v = f64::from(grey);
+            sum += v;
+            sum2 += v * v;
+            extreme = extreme.max(sign * v);
+            if grey >= SATURATED {
+                saturated += 1;
+            }
+        }
+        let mean = sum / nf;
+        let (mxx, myy, mxy) = (mxx / nf + 1.0 / 12.0, myy / nf + 1.0 / 12.0, mxy / nf);
+        let tr = mxx + myy;
+        let disc = ((mxx - myy).powi(2) + 4.0 * mxy * mxy).sqrt();
+        let (l1, l2) = ((tr + disc) / 2.0, ((tr - disc) / 2.0).max(1e-12));
+        let perimeter = cracks as f64 * std::f64::consts::FRAC_PI_4;
+        RegionShape {
+            centroid,
+            axis_ratio: (l2 / l1).sqrt(),
+            elongation: l1 / l2,
+            circularity: 4.0 * std::f64::consts::PI * nf / (perimeter * perimeter).max(1e-12),
+            solidity: (nf / mask.hull_area().max(nf)).min(1.0),
+            mean,
+            inside_std: (sum2 / nf - mean * mean).max(0.0).sqrt(),
+            extreme,
+            saturated,
+        }
+    }
+}
+
+/// The grey levels around a region (its pixels left out): the inner ring
+/// from `RING_SCALE r_eq + RING_INNER_PX` to `+ RING_OUTER_PX`, and the
+/// outer ring beyond it ([`OUTER_RING`]).
+struct Rings {
+    /// The inner ring's median: the local background.
+    background: f64,
+    /// The inner ring's standard deviation.
+    ring_std: f64,
+    /// The outer ring's median.
+    outer_median: f64,
+}
+
+impl Rings {
+    /// The rings around `centroid` of a region of equivalent radius `r_eq`.
+    fn measure(image: GrayView<'_>, centroid: (f64, f64), r_eq: f64, mask: &RegionMask) -> Self {
+        let inside = |x: i64, y: i64| mask.contains(x, y);
+        let (r0, r1) = (
+            RING_SCALE * r_eq + RING_INNER_PX,
+            RING_SCALE * r_eq + RING_OUTER_PX,
+        );
+        let mut ring =
+            Vec::with_capacity((std::f64::consts::PI * (r1 * r1 - r0 * r0)) as usize + 16);
+        for_annulus(image, centroid, r0, r1, &inside, |v| {
+            ring.push(f64::from(v))
+        });
+        let ring_mean = ring.iter().sum::<f64>() / ring.len().max(1) as f64;
+        let ring_std = (ring.iter().map(|v| (v - ring_mean).powi(2)).sum::<f64>()
+            / ring.len().max(1) as f64)
+            .sqrt();
+        let background = median(&mut ring);
+        // Only the outer ring's median is needed: a histogram of its levels
+        // (large regions have rings of thousands of pixels).
+        let mut outer = [0u32; 256];
+        for_annulus(
+            image,
+            centroid,
+            OUTER_RING.0 * r_eq + RING_OUTER_PX,
+            OUTER_RING.1 * r_eq + RING_OUTER_PX + 2.0,
+            &inside,
+            |v| outer[usize::from(v)] += 1,
+        );
+        Rings {
+            background,
+            ring_std,
+            outer_median: histogram_median(&outer),
+        }
+    }
+}
+
+/// Sub-pixel centre: the grey-weighted centroid above the local
+/// `background`, over the region's box grown by two pixels and within
+/// `r_eq` (stretched by the region's elongation, at most 4 times) plus two
+/// pixels of its centroid; the centroid when nothing is above.
+fn weighted_centre(
+    image: GrayView<'_>,
+    mask: &RegionMask,
+    shape: &RegionShape,
+    r_eq: f64,
+    sign: f64,
+    background: f64,
+) -> Point2<f64> {
+    let grow = 2;
+    let centroid = shape.centroid;
+    let (mut wsum, mut wx, mut wy) = (0.0, 0.0, 0.0);
+    let limit2 = (r_eq * shape.elongation.sqrt().min(4.0) + 2.0).powi(2);
+    for y in (mask.y0 - grow)..=(mask.y1 + grow) {
+        for x in (mask.x0 - grow)..=(mask.x1 + grow) {
+            let Some(v) = image.get(i64::from(x), i64::from(y)) else {
+                continue;
+            };
+            if (f64::from(x) - centroid.0).powi(2) + (f64::from(y) - centroid.1).powi(2) > limit2 {
+                continue;
+            }
+            let w = (sign * (f64::from(v) - background)).max(0.0);
+            wsum += w;
+            wx += w * f64::from(x);
+            wy += w * f64::from(y);
+        }
+    }
+    if wsum > 0.0 {
+        Point2::new(wx / wsum, wy / wsum)
+    } else {
+        Point2::new(centroid.0, centroid.1)
+    }
 }
 
 /// Grey-level profile around a centre, independent of the MSER region.
