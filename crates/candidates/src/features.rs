@@ -578,28 +578,14 @@ fn profile_features(
     if first <= 0.0 {
         return Profile::default();
     }
-    let (mut peak, mut blob) = (first, window.centre_blob(0.5 * first));
-    if (blob.len() as f64) < FLECK_BLOB_SHARE * std::f64::consts::PI * r_eq * r_eq {
-        let fleck_level = 0.5 * first;
-        let plateau = window.robust_peak(r_eq, fleck_level);
-        if plateau > 0.0 {
-            let wider = window.centre_blob(0.5 * plateau);
-            let set_aside = window.disc_count(r_eq, fleck_level) as f64;
-            if wider.len() as f64 >= FLECK_PLATEAU_GAIN * blob.len().max(1) as f64
-                && set_aside <= FLECK_MAX_SHARE * wider.len() as f64
-            {
-                (peak, blob) = (plateau, wider);
-            }
-        }
-    }
     let mut levels = [0usize; 256];
     for y in window.ys.0..=window.ys.1 {
         for &v in &image.row(y as usize)[window.xs.0 as usize..=window.xs.1 as usize] {
             levels[usize::from(v)] += 1;
         }
     }
-    let count = |fraction: f64| {
-        let level = fraction * peak;
+    // Pixels of the window at `level` or above.
+    let count = |level: f64| {
         levels
             .iter()
             .zip(&contrast)
@@ -607,18 +593,26 @@ fn profile_features(
             .map(|(&n, _)| n)
             .sum::<usize>() as f64
     };
-    let (a20, a80) = (count(0.2), count(0.8));
-    // The window's half-maximum set, as offsets from the centre.
-    let level = 0.5 * peak;
-    let mut half: Vec<(f64, f64)> = Vec::new();
-    for y in window.ys.0..=window.ys.1 {
-        let row = image.row(y as usize);
-        for x in window.xs.0..=window.xs.1 {
-            if contrast[usize::from(row[x as usize])] >= level {
-                half.push((x as f64 - centre.x, y as f64 - centre.y));
+    let (mut peak, (mut blob, mut half)) = (first, window.half_max(0.5 * first));
+    if (blob.len() as f64) < FLECK_BLOB_SHARE * std::f64::consts::PI * r_eq * r_eq {
+        let fleck_level = 0.5 * first;
+        let plateau = window.robust_peak(r_eq, fleck_level);
+        // The window's pixels above the new half bound its blob: most
+        // candidates fail the test on that count, before any pass.
+        let most = count(0.5 * plateau);
+        let set_aside = window.disc_count(r_eq, fleck_level) as f64;
+        let gains = |wider: f64| {
+            wider >= FLECK_PLATEAU_GAIN * blob.len().max(1) as f64
+                && set_aside <= FLECK_MAX_SHARE * wider
+        };
+        if plateau > 0.0 && gains(most) {
+            let (wider, wider_half) = window.half_max(0.5 * plateau);
+            if gains(wider.len() as f64) {
+                (peak, blob, half) = (plateau, wider, wider_half);
             }
         }
     }
+    let (a20, a80) = (count(0.2 * peak), count(0.8 * peak));
     let (blob_axis_ratio, blob_major_axis_rad) = moment_shape(&blob);
     Profile {
         flatness: a80 / a20.max(1.0),
@@ -629,6 +623,9 @@ fn profile_features(
         blob_major_axis_rad,
     }
 }
+
+/// Pixel positions as offsets from a centre.
+type Offsets = Vec<(f64, f64)>;
 
 /// The window [`profile_features`] reads: the pixels of columns `xs` and
 /// rows `ys` (inclusive, clipped to the image) around `centre`, at most
@@ -685,22 +682,29 @@ impl Window<'_> {
         self.disc(r_eq).filter(|&c| c >= level).count()
     }
 
-    /// The half-maximum blob at `level` holding the centre
-    /// ([`centre_blob`]).
-    fn centre_blob(&self, level: f64) -> Vec<(f64, f64)> {
+    /// The window's pixels at `level` or above: the blob of them holding
+    /// the centre ([`centre_blob`]), and all of them, as offsets from the
+    /// centre in row order.
+    fn half_max(&self, level: f64) -> (Offsets, Offsets) {
         let (cx, cy) = (self.centre.x.round() as i64, self.centre.y.round() as i64);
         let side = (2 * self.r + 1) as usize;
+        let is_above: [bool; 256] = std::array::from_fn(|v| self.contrast[v] >= level);
         let mut above = vec![false; side * side];
+        let mut all: Vec<(f64, f64)> = Vec::new();
         for y in self.ys.0..=self.ys.1 {
             let row = self.image.row(y as usize);
             let grid_row = (y - cy + self.r) as usize * side;
             for x in self.xs.0..=self.xs.1 {
-                if self.contrast[usize::from(row[x as usize])] >= level {
+                if is_above[usize::from(row[x as usize])] {
                     above[grid_row + (x - cx + self.r) as usize] = true;
+                    all.push((x as f64 - self.centre.x, y as f64 - self.centre.y));
                 }
             }
         }
-        centre_blob(&above, side, self.r, (cx, cy), self.centre)
+        (
+            centre_blob(&above, side, self.r, (cx, cy), self.centre),
+            all,
+        )
     }
 }
 
