@@ -286,13 +286,7 @@ struct RegionMask {
 impl RegionMask {
     /// The mask of a non-empty region.
     fn new(region: &Region) -> Self {
-        let (mut x0, mut y0, mut x1, mut y1) = (i32::MAX, i32::MAX, i32::MIN, i32::MIN);
-        for &(x, y) in region {
-            x0 = x0.min(x);
-            y0 = y0.min(y);
-            x1 = x1.max(x);
-            y1 = y1.max(y);
-        }
+        let (x0, y0, x1, y1) = crate::mser::bounding_box(region);
         let (width, height) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
         let mut mask = vec![false; width * height];
         let mut rows = vec![(i32::MAX, i32::MIN); height];

@@ -14,6 +14,19 @@ use crate::roi::Roi;
 /// One MSER region: its pixels `(x, y)`.
 pub(crate) type Region = Vec<(i32, i32)>;
 
+/// The bounding box of a region's pixels: `(x0, y0, x1, y1)`, inclusive
+/// (`(i32::MAX, i32::MAX, i32::MIN, i32::MIN)` for an empty region).
+pub(crate) fn bounding_box(region: &Region) -> (i32, i32, i32, i32) {
+    let (mut x0, mut y0, mut x1, mut y1) = (i32::MAX, i32::MAX, i32::MIN, i32::MIN);
+    for &(x, y) in region {
+        x0 = x0.min(x);
+        y0 = y0.min(y);
+        x1 = x1.max(x);
+        y1 = y1.max(y);
+    }
+    (x0, y0, x1, y1)
+}
+
 /// Runs MSER for regions of the given polarity only. OpenCV's second pass
 /// finds regions brighter than their surroundings; for dark marks we run
 /// it on the inverted image. Running one pass halves the cost.

@@ -46,13 +46,7 @@ pub(crate) fn valley_depth(
         return None;
     }
     let level = |v: u8| if sign >= 0.0 { v } else { 255 - v };
-    let (mut x0, mut y0, mut x1, mut y1) = (i32::MAX, i32::MAX, i32::MIN, i32::MIN);
-    for &(x, y) in region {
-        x0 = x0.min(x);
-        y0 = y0.min(y);
-        x1 = x1.max(x);
-        y1 = y1.max(y);
-    }
+    let (x0, y0, x1, y1) = crate::mser::bounding_box(region);
     let w = (x1 - x0 + 1) as usize;
     let h = (y1 - y0 + 1) as usize;
     // Local grid: the region pixel's index + 1 (0: outside the region).
