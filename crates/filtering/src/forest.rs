@@ -109,58 +109,14 @@ impl RandomForest {
         let y_all: Vec<u32> = labels.iter().map(|&l| u32::from(l)).collect();
         let pos: Vec<usize> = (0..n).filter(|&i| labels[i]).collect();
         let neg: Vec<usize> = (0..n).filter(|&i| !labels[i]).collect();
-        // The rows of each group (groups by id).
-        let members_of: Vec<Vec<usize>> = match groups {
-            Some(g) if g.len() == n => {
-                let mut ids: Vec<usize> = g.to_vec();
-                ids.sort_unstable();
-                ids.dedup();
-                let mut out = vec![Vec::new(); ids.len()];
-                for (i, id) in g.iter().enumerate() {
-                    if let Ok(k) = ids.binary_search(id) {
-                        out[k].push(i);
-                    }
-                }
-                out
-            }
-            _ => Vec::new(),
-        };
+        let members_of = rows_by_group(groups, n);
         for t in 0..params.trees {
-            let mut sample = Vec::with_capacity(n);
-            if members_of.len() >= 2 {
-                // Whole groups with replacement; redrawn (a few times) until
-                // both classes are in.
-                for _ in 0..8 {
-                    sample.clear();
-                    for _ in 0..members_of.len() {
-                        sample.extend_from_slice(&members_of[rng.below(members_of.len())]);
-                    }
-                    let marks = sample.iter().filter(|&&i| labels[i]).count();
-                    if marks > 0 && marks < sample.len() {
-                        break;
-                    }
-                }
-            }
-            let classes = sample.iter().filter(|&&i| labels[i]).count();
-            if classes == 0 || classes == sample.len() {
-                // Rows one by one, stratified so every tree sees both classes.
-                sample.clear();
-                for group in [&pos, &neg] {
-                    for _ in 0..group.len() {
-                        sample.push(group[rng.below(group.len())]);
-                    }
-                }
-            }
+            let sample = bootstrap(&mut rng, &members_of, labels, (&pos, &neg));
             let mut in_bag = vec![false; n];
             for &i in &sample {
                 in_bag[i] = true;
             }
-            let mut columns: Vec<usize> = (0..n_features).collect();
-            for i in (1..columns.len()).rev() {
-                columns.swap(i, rng.below(i + 1));
-            }
-            columns.truncate(k);
-            columns.sort_unstable();
+            let columns = random_columns(&mut rng, n_features, k);
             let x = select(rows, &sample, &columns)?;
             let y: Vec<u32> = sample.iter().map(|&i| y_all[i]).collect();
             let tree_params = DecisionTreeClassifierParameters::default()
@@ -336,6 +292,73 @@ impl Member {
             .map(|r| if cols > 1 { *proba.get((r, 1)) } else { 0.0 })
             .collect())
     }
+}
+
+/// The rows of each group (groups in the order of their ids); none when
+/// `groups` is absent or not one id per row.
+fn rows_by_group(groups: Option<&[usize]>, n: usize) -> Vec<Vec<usize>> {
+    match groups {
+        Some(g) if g.len() == n => {
+            let mut ids: Vec<usize> = g.to_vec();
+            ids.sort_unstable();
+            ids.dedup();
+            let mut out = vec![Vec::new(); ids.len()];
+            for (i, id) in g.iter().enumerate() {
+                if let Ok(k) = ids.binary_search(id) {
+                    out[k].push(i);
+                }
+            }
+            out
+        }
+        _ => Vec::new(),
+    }
+}
+
+/// One tree's bootstrap sample (row indices): whole groups with
+/// replacement, redrawn (a few times) until both classes are in; failing
+/// that, or without groups, rows one by one, stratified over the
+/// `(positive, negative)` rows so the tree sees both classes.
+fn bootstrap(
+    rng: &mut Rng,
+    members_of: &[Vec<usize>],
+    labels: &[bool],
+    (pos, neg): (&[usize], &[usize]),
+) -> Vec<usize> {
+    let mut sample = Vec::with_capacity(labels.len());
+    if members_of.len() >= 2 {
+        for _ in 0..8 {
+            sample.clear();
+            for _ in 0..members_of.len() {
+                sample.extend_from_slice(&members_of[rng.below(members_of.len())]);
+            }
+            let marks = sample.iter().filter(|&&i| labels[i]).count();
+            if marks > 0 && marks < sample.len() {
+                break;
+            }
+        }
+    }
+    let classes = sample.iter().filter(|&&i| labels[i]).count();
+    if classes == 0 || classes == sample.len() {
+        sample.clear();
+        for group in [pos, neg] {
+            for _ in 0..group.len() {
+                sample.push(group[rng.below(group.len())]);
+            }
+        }
+    }
+    sample
+}
+
+/// `k` of the `n_features` columns drawn at random (a Fisher-Yates
+/// shuffle's first `k`), in increasing order.
+fn random_columns(rng: &mut Rng, n_features: usize, k: usize) -> Vec<usize> {
+    let mut columns: Vec<usize> = (0..n_features).collect();
+    for i in (1..columns.len()).rev() {
+        columns.swap(i, rng.below(i + 1));
+    }
+    columns.truncate(k);
+    columns.sort_unstable();
+    columns
 }
 
 #[cfg(test)]

@@ -169,29 +169,9 @@ fn check_png(bytes: &[u8]) -> Result<CheckedPng<'_>, String> {
                     "the first chunk is {name} of {length} bytes, not IHDR of 13"
                 ));
             }
-            let (w, h) = (
-                be32(bytes, at + 8).unwrap_or(0),
-                be32(bytes, at + 12).unwrap_or(0),
-            );
-            if w == 0 || h == 0 || w > 0x7FFF_FFFF || h > 0x7FFF_FFFF {
-                return Err(format!("IHDR gives an impossible size of {w}x{h}"));
-            }
-            let fields = &bytes[at + 16..at + 21];
-            let (depth, colour) = (fields[0], fields[1]);
-            let depths: &[u8] = match colour {
-                0 => &[1, 2, 4, 8, 16],
-                3 => &[1, 2, 4, 8],
-                2 | 4 | 6 => &[8, 16],
-                _ => &[],
-            };
-            if !depths.contains(&depth) || fields[2] != 0 || fields[3] != 0 || fields[4] > 1 {
-                return Err(format!(
-                    "IHDR gives no valid PNG layout (bit depth {depth}, colour type {colour}, compression {}, filter {}, interlace {})",
-                    fields[2], fields[3], fields[4]
-                ));
-            }
-            palette_needed = colour == 3;
-            size = Some((u64::from(w), u64::from(h)));
+            let (image_size, palette) = png_ihdr(&bytes[at + 8..at + 21])?;
+            palette_needed = palette;
+            size = Some(image_size);
         }
         if kind == b"IDAT" && palette_needed {
             return Err(format!(
@@ -223,6 +203,31 @@ fn check_png(bytes: &[u8]) -> Result<CheckedPng<'_>, String> {
         out.extend_from_slice(&bytes[start..end]);
     }
     Ok((size, Cow::Owned(out)))
+}
+
+/// The 13 bytes of a PNG's IHDR chunk: the image size, and whether it is
+/// a palette image (colour type 3, which needs PLTE before IDAT); an error
+/// names an impossible size or layout.
+fn png_ihdr(ihdr: &[u8]) -> Result<((u64, u64), bool), String> {
+    let (w, h) = (be32(ihdr, 0).unwrap_or(0), be32(ihdr, 4).unwrap_or(0));
+    if w == 0 || h == 0 || w > 0x7FFF_FFFF || h > 0x7FFF_FFFF {
+        return Err(format!("IHDR gives an impossible size of {w}x{h}"));
+    }
+    let fields = &ihdr[8..13];
+    let (depth, colour) = (fields[0], fields[1]);
+    let depths: &[u8] = match colour {
+        0 => &[1, 2, 4, 8, 16],
+        3 => &[1, 2, 4, 8],
+        2 | 4 | 6 => &[8, 16],
+        _ => &[],
+    };
+    if !depths.contains(&depth) || fields[2] != 0 || fields[3] != 0 || fields[4] > 1 {
+        return Err(format!(
+            "IHDR gives no valid PNG layout (bit depth {depth}, colour type {colour}, compression {}, filter {}, interlace {})",
+            fields[2], fields[3], fields[4]
+        ));
+    }
+    Ok(((u64::from(w), u64::from(h)), colour == 3))
 }
 
 /// CRC-32 (ISO 3309, as PNG uses it), one table lookup per byte.
@@ -373,6 +378,32 @@ fn tiff_size(bytes: &[u8]) -> Result<Option<(u64, u64)>, String> {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+
+    #[test]
+    fn an_ihdr_gives_the_size_and_palette_or_names_what_is_impossible() {
+        let ihdr = |w: u32, h: u32, layout: [u8; 5]| {
+            let mut b = w.to_be_bytes().to_vec();
+            b.extend_from_slice(&h.to_be_bytes());
+            b.extend_from_slice(&layout);
+            b
+        };
+        assert_eq!(
+            png_ihdr(&ihdr(640, 480, [8, 0, 0, 0, 0])),
+            Ok(((640, 480), false))
+        );
+        assert_eq!(png_ihdr(&ihdr(3, 2, [4, 3, 0, 0, 1])), Ok(((3, 2), true)));
+        let err = png_ihdr(&ihdr(0, 480, [8, 0, 0, 0, 0])).unwrap_err();
+        assert!(err.contains("impossible size of 0x480"), "{err}");
+        for layout in [
+            [16, 3, 0, 0, 0],
+            [8, 5, 0, 0, 0],
+            [8, 0, 1, 0, 0],
+            [8, 0, 0, 0, 2],
+        ] {
+            let err = png_ihdr(&ihdr(4, 4, layout)).unwrap_err();
+            assert!(err.contains("no valid PNG layout"), "{layout:?}: {err}");
+        }
+    }
 
     /// One PNG chunk with its length and CRC.
     pub(crate) fn chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
