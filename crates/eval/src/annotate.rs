@@ -70,34 +70,7 @@ pub fn write_detection(
         imgproc::circle(&mut colour, p(x, y), 6, c, 1, imgproc::LINE_AA, 0).map_err(err)?;
     }
     if let Some(pose) = &result.pose {
-        let iso = pose.object_to_camera;
-        let blue = Scalar::new(255.0, 160.0, 0.0, 0.0);
-        let mut sorted: Vec<_> = constellation.markers.iter().collect();
-        sorted.sort_by_key(|m| m.id);
-        let pts: Vec<Option<Point>> = sorted
-            .iter()
-            .map(|m| {
-                let q: Point3<f64> = iso * m.position_mm;
-                constellation.camera.project(&q).map(|q| p(q.x, q.y))
-            })
-            .collect();
-        for w in pts.windows(2) {
-            if let [Some(a), Some(b)] = w {
-                imgproc::line(&mut colour, *a, *b, blue, 1, imgproc::LINE_AA, 0).map_err(err)?;
-            }
-        }
-        for q in pts.iter().flatten() {
-            imgproc::draw_marker(
-                &mut colour,
-                *q,
-                blue,
-                imgproc::MARKER_CROSS,
-                10,
-                1,
-                imgproc::LINE_AA,
-            )
-            .map_err(err)?;
-        }
+        draw_pose(&mut colour, constellation, &pose.object_to_camera).map_err(err)?;
     }
     let green = Scalar::new(0.0, 255.0, 0.0, 0.0);
     for m in &result.markers {
@@ -115,18 +88,7 @@ pub fn write_detection(
         )
         .map_err(err)?;
     }
-    let status = match result.status {
-        Status::Identified => format!(
-            "identified {} marks, rms {:.2} px{}",
-            result.markers.len(),
-            result.pose.as_ref().map_or(0.0, |p| p.reprojection_rms_px),
-            match result.method {
-                Some(itertag_pipeline::verify::Method::Tracked) => ", tracked",
-                _ => "",
-            }
-        ),
-        other => other.as_str().to_string(),
-    };
+    let status = status_line(result);
     let colour_of = if result.status == Status::Identified {
         green
     } else {
@@ -148,4 +110,57 @@ pub fn write_detection(
     imgcodecs::imencode_def(".png", &colour, &mut buf).map_err(err)?;
     itertag_core::io::write_atomic(path, buf.as_slice()).map_err(|e| e.to_string())?;
     Ok(())
+}
+
+/// The pose's marks, projected, as blue crosses joined in id order.
+fn draw_pose(
+    colour: &mut Mat,
+    constellation: &Constellation,
+    iso: &nalgebra::Isometry3<f64>,
+) -> opencv::Result<()> {
+    let p = |x: f64, y: f64| Point::new(x.round() as i32, y.round() as i32);
+    let blue = Scalar::new(255.0, 160.0, 0.0, 0.0);
+    let mut sorted: Vec<_> = constellation.markers.iter().collect();
+    sorted.sort_by_key(|m| m.id);
+    let pts: Vec<Option<Point>> = sorted
+        .iter()
+        .map(|m| {
+            let q: Point3<f64> = iso * m.position_mm;
+            constellation.camera.project(&q).map(|q| p(q.x, q.y))
+        })
+        .collect();
+    for w in pts.windows(2) {
+        if let [Some(a), Some(b)] = w {
+            imgproc::line(colour, *a, *b, blue, 1, imgproc::LINE_AA, 0)?;
+        }
+    }
+    for q in pts.iter().flatten() {
+        imgproc::draw_marker(
+            colour,
+            *q,
+            blue,
+            imgproc::MARKER_CROSS,
+            10,
+            1,
+            imgproc::LINE_AA,
+        )?;
+    }
+    Ok(())
+}
+
+/// The annotation's first line: the status, and for an identification its
+/// marks, reprojection RMS and whether it was tracked.
+fn status_line(result: &DetectionResult) -> String {
+    match result.status {
+        Status::Identified => format!(
+            "identified {} marks, rms {:.2} px{}",
+            result.markers.len(),
+            result.pose.as_ref().map_or(0.0, |p| p.reprojection_rms_px),
+            match result.method {
+                Some(itertag_pipeline::verify::Method::Tracked) => ", tracked",
+                _ => "",
+            }
+        ),
+        other => other.as_str().to_string(),
+    }
 }
