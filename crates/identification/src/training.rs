@@ -228,6 +228,14 @@ fn row_accuracy(net: &Mlp, x: &DMatrix<f64>, y: &[usize]) -> f64 {
     right as f64 / y.len().max(1) as f64
 }
 
+/// Row blocks the training gradient is summed over, each on its own
+/// thread, in a fixed order. Fixed, not the machine's core count: the
+/// blocks set the order of the floating-point sums, so a count taken from
+/// the machine gave another identifier (other bytes) on another number of
+/// cores. 2 is the count the 2-core machines every recorded figure came
+/// from used, so their bundles are unchanged.
+const GRADIENT_BLOCKS: usize = 2;
+
 /// Trains an identifier for `constellation`. `progress(iteration, max)` is
 /// called as training goes (for a progress bar).
 pub fn train(
@@ -262,11 +270,8 @@ pub fn train(
 
     let inputs = 2 * (n - 1);
     let shape = (inputs, options.hidden_units, n);
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |t| t.get())
-        .min(4);
-    let per = x.nrows().div_ceil(threads);
-    let blocks: Vec<(DMatrix<f64>, Vec<usize>)> = (0..threads)
+    let per = x.nrows().div_ceil(GRADIENT_BLOCKS);
+    let blocks: Vec<(DMatrix<f64>, Vec<usize>)> = (0..GRADIENT_BLOCKS)
         .map(|t| {
             let start = (t * per).min(x.nrows());
             let len = per.min(x.nrows() - start);
