@@ -236,6 +236,23 @@ fn row_accuracy(net: &Mlp, x: &DMatrix<f64>, y: &[usize]) -> f64 {
 /// from used, so their bundles are unchanged.
 const GRADIENT_BLOCKS: usize = 2;
 
+/// The design rows `x` and their labels `y` cut into [`GRADIENT_BLOCKS`]
+/// consecutive blocks of (nearly) equal size, empty ones left out.
+fn gradient_blocks(x: &DMatrix<f64>, y: &[usize]) -> Vec<(DMatrix<f64>, Vec<usize>)> {
+    let per = x.nrows().div_ceil(GRADIENT_BLOCKS);
+    (0..GRADIENT_BLOCKS)
+        .map(|t| {
+            let start = (t * per).min(x.nrows());
+            let len = per.min(x.nrows() - start);
+            (
+                x.rows(start, len).into_owned(),
+                y[start..start + len].to_vec(),
+            )
+        })
+        .filter(|(_, y)| !y.is_empty())
+        .collect()
+}
+
 /// Trains an identifier for `constellation`. `progress(iteration, max)` is
 /// called as training goes (for a progress bar).
 pub fn train(
@@ -270,18 +287,7 @@ pub fn train(
 
     let inputs = 2 * (n - 1);
     let shape = (inputs, options.hidden_units, n);
-    let per = x.nrows().div_ceil(GRADIENT_BLOCKS);
-    let blocks: Vec<(DMatrix<f64>, Vec<usize>)> = (0..GRADIENT_BLOCKS)
-        .map(|t| {
-            let start = (t * per).min(x.nrows());
-            let len = per.min(x.nrows() - start);
-            (
-                x.rows(start, len).into_owned(),
-                y[start..start + len].to_vec(),
-            )
-        })
-        .filter(|(_, y)| !y.is_empty())
-        .collect();
+    let blocks = gradient_blocks(&x, &y);
     let val_block = [(xv.clone(), yv.clone())];
 
     let init = Mlp::new_random(inputs, options.hidden_units, n, &mut rng);
