@@ -356,16 +356,7 @@ impl CandidateDetector {
                 }
                 1 => touched[0],
                 _ => {
-                    // The sizeable pieces (nests holding a region of a
-                    // quarter of this one's area or a speck's or more).
-                    let pieces: Vec<u32> = touched
-                        .iter()
-                        .copied()
-                        .filter(|&r| {
-                            let a = largest[r as usize];
-                            4 * a >= region.len() || a as f64 >= speck_px
-                        })
-                        .collect();
+                    let pieces = sizeable_pieces(&touched, &largest, region.len(), speck_px);
                     if pieces.len() > 1
                         && several_marks(
                             image,
@@ -407,6 +398,20 @@ impl CandidateDetector {
         }
         nests
     }
+}
+
+/// Of the nests a region of `area` pixels lies over (`touched`, by root),
+/// the sizeable pieces: those whose largest region (`largest`, by nest id)
+/// is a quarter of `area` or more, or at least a speck's `speck_px`.
+fn sizeable_pieces(touched: &[u32], largest: &[usize], area: usize, speck_px: f64) -> Vec<u32> {
+    touched
+        .iter()
+        .copied()
+        .filter(|&r| {
+            let a = largest[r as usize];
+            4 * a >= area || a as f64 >= speck_px
+        })
+        .collect()
 }
 
 /// The root of nest `x` in the union-find `parent` (halving the path).
