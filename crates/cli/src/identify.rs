@@ -601,6 +601,22 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
         );
     }
     println!("\nverdict:");
+    for line in lint_verdict(&report, args.ambiguity_tolerance) {
+        println!("- {line}");
+    }
+    if report.symmetries.iter().any(|s| s.admitted_fraction > 0.0) {
+        anyhow::bail!(
+            "{}: the layout is symmetric within its working range (see the ERROR above); `itertag train` refuses it",
+            config.display()
+        );
+    }
+    Ok(())
+}
+
+/// The lint's verdict, a line each: every mark seen, one and two missing,
+/// and the layout's symmetries (`tolerance_px`: the ambiguity tolerance;
+/// a best alternative within 3 times it is near-symmetric).
+fn lint_verdict(report: &itertag_pose::ambiguity::LintReport, tolerance_px: f64) -> Vec<String> {
     let mut verdict_lines = Vec::new();
     if let Some(all) = report.rows.first() {
         if all.ambiguous > 0 {
@@ -608,10 +624,7 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
                 "WARNING: ambiguous with every mark seen in {:.1}% of views: the layout is (nearly) symmetric; move a mark",
                 100.0 * all.ambiguous_fraction()
             ));
-        } else if all
-            .min_margin_px
-            .is_some_and(|m| m < 3.0 * args.ambiguity_tolerance)
-        {
+        } else if all.min_margin_px.is_some_and(|m| m < 3.0 * tolerance_px) {
             verdict_lines.push(format!(
                 "WARNING: near-symmetric: with every mark seen the best alternative comes within {}",
                 fmt_px(all.min_margin_px)
@@ -667,16 +680,7 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
             "no exact symmetry: no rotation of the part maps its marks onto each other".into(),
         );
     }
-    for line in verdict_lines {
-        println!("- {line}");
-    }
-    if report.symmetries.iter().any(|s| s.admitted_fraction > 0.0) {
-        anyhow::bail!(
-            "{}: the layout is symmetric within its working range (see the ERROR above); `itertag train` refuses it",
-            config.display()
-        );
-    }
-    Ok(())
+    verdict_lines
 }
 
 /// A symmetry as a lint line (also the error `itertag train` gives, then
