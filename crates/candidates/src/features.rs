@@ -532,7 +532,7 @@ const FLECK_MAX_SHARE: f64 = 0.25;
 /// a window of `3 r_eq + 3` pixels either side (4 to 40).
 ///
 /// The half maximum is half the peak contrast near the centre
-/// ([`robust_peak`]). A bright fleck on a mark's plateau larger than the
+/// ([`Window::robust_peak`]). A bright fleck on a mark's plateau larger than the
 /// peak sets aside (a radiation speckle or a hot pixel spread by defocus
 /// and compression: 9-16 px at 215-250 on a plateau at 120) still sets it,
 /// and the blob at its half is the fleck alone, or nothing where the
