@@ -207,7 +207,6 @@ const REPORT_KEY: &str = "ambiguity_tolerance_px";
 
 pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
     use itertag_eval::occlusion::occlusion_table;
-    use itertag_pose::Correspondence;
 
     if let Some(out) = &args.out {
         let mut plan = crate::output::Plan::new();
@@ -231,32 +230,7 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
         }
         (None, Some(config)) => {
             let c = Constellation::load(config)?;
-            let mut rng = itertag_core::Rng::new(args.seed);
-            let n = c.markers.len();
-            let mut views = Vec::new();
-            while views.len() < args.views {
-                let pose = c.working_range.sample_object_to_camera(&mut rng);
-                let seen = itertag_core::dataset::expected_visible_markers(&c, &pose);
-                if seen.iter().any(Option::is_none) {
-                    continue;
-                }
-                let view: Vec<Correspondence> = seen
-                    .iter()
-                    .enumerate()
-                    .filter_map(|(i, p)| {
-                        let (a, b) = rng.normal_pair();
-                        p.map(|p| Correspondence {
-                            marker: i,
-                            pixel: nalgebra::Point2::new(
-                                p.x + args.noise * a,
-                                p.y + args.noise * b,
-                            ),
-                        })
-                    })
-                    .collect();
-                debug_assert_eq!(view.len(), n);
-                views.push(view);
-            }
+            let views = noisy_full_views(&c, args.views, args.noise, args.seed);
             let source = format!(
                 "{} synthetic views of {} (all marks facing the camera, {} px noise)",
                 args.views,
@@ -267,29 +241,7 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
         }
         (None, None) => anyhow::bail!("give --dataset or --config"),
     };
-    let mut identifiers = Vec::new();
-    for path in &args.identifiers {
-        let identifier = itertag_identification::Identifier::load(path, &constellation)?;
-        let name = path
-            .file_stem()
-            .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
-        identifiers.push((name, identifier));
-    }
-    for path in &args.models {
-        let bundle = crate::bundle::load(path)?;
-        if bundle.constellation.fingerprint() != constellation.fingerprint() {
-            anyhow::bail!(
-                "{}: the model is for constellation `{}`, but the views are of `{}`",
-                path.display(),
-                bundle.constellation.name,
-                constellation.name
-            );
-        }
-        let name = path
-            .file_name()
-            .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
-        identifiers.push((name, bundle.identifier));
-    }
+    let identifiers = report_identifiers(args, &constellation)?;
     let mut tables = Vec::new();
     for (name, identifier) in &identifiers {
         let progress = bar(
@@ -331,6 +283,73 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
         itertag_core::io::write_json_atomic(out, &value)?;
     }
     Ok(())
+}
+
+/// `views` views of `c` from its working range in which every mark faces
+/// the camera, each mark's pixel moved by Gaussian noise of `noise` px.
+fn noisy_full_views(
+    c: &Constellation,
+    views: usize,
+    noise: f64,
+    seed: u64,
+) -> Vec<Vec<itertag_pose::Correspondence>> {
+    let mut rng = itertag_core::Rng::new(seed);
+    let n = c.markers.len();
+    let mut out = Vec::new();
+    while out.len() < views {
+        let pose = c.working_range.sample_object_to_camera(&mut rng);
+        let seen = itertag_core::dataset::expected_visible_markers(c, &pose);
+        if seen.iter().any(Option::is_none) {
+            continue;
+        }
+        let view: Vec<itertag_pose::Correspondence> = seen
+            .iter()
+            .enumerate()
+            .filter_map(|(i, p)| {
+                let (a, b) = rng.normal_pair();
+                p.map(|p| itertag_pose::Correspondence {
+                    marker: i,
+                    pixel: nalgebra::Point2::new(p.x + noise * a, p.y + noise * b),
+                })
+            })
+            .collect();
+        debug_assert_eq!(view.len(), n);
+        out.push(view);
+    }
+    out
+}
+
+/// The identifiers `identification-report` compares, named: each
+/// `--identifier` file by its stem, each `--model` bundle's by its folder
+/// (refused when the bundle is for another constellation).
+fn report_identifiers(
+    args: &IdentificationReportArgs,
+    constellation: &Constellation,
+) -> Result<Vec<(String, itertag_identification::Identifier)>> {
+    let mut identifiers = Vec::new();
+    for path in &args.identifiers {
+        let identifier = itertag_identification::Identifier::load(path, constellation)?;
+        let name = path
+            .file_stem()
+            .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+        identifiers.push((name, identifier));
+    }
+    for path in &args.models {
+        let bundle = crate::bundle::load(path)?;
+        if bundle.constellation.fingerprint() != constellation.fingerprint() {
+            anyhow::bail!(
+                "{}: the model is for constellation `{}`, but the views are of `{}`",
+                path.display(),
+                bundle.constellation.name,
+                constellation.name
+            );
+        }
+        let name = path
+            .file_name()
+            .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+        identifiers.push((name, bundle.identifier));
+    }
+    Ok(identifiers)
 }
 
 fn pct(v: Option<f64>) -> String {
