@@ -222,11 +222,11 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
         crate::output::check(&plan)?;
     }
 
-    let (constellation, views, source) = match (&args.dataset, &args.config) {
+    let (constellation, views, source, origin) = match (&args.dataset, &args.config) {
         (Some(dir), _) => {
             let (c, v) = dataset_views(dir)?;
             let source = format!("{}: test images with every mark detected", dir.display());
-            (c, v, source)
+            (c, v, source, dir.join("labels.json"))
         }
         (None, Some(config)) => {
             let c = Constellation::load(config)?;
@@ -237,11 +237,11 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
                 config.display(),
                 args.noise
             );
-            (c, views, source)
+            (c, views, source, config.clone())
         }
         (None, None) => anyhow::bail!("give --dataset or --config"),
     };
-    let identifiers = report_identifiers(args, &constellation)?;
+    let identifiers = report_identifiers(args, &constellation, &origin)?;
     let mut tables = Vec::new();
     for (name, identifier) in &identifiers {
         let progress = bar(
@@ -321,10 +321,12 @@ fn noisy_full_views(
 
 /// The identifiers `identification-report` compares, named: each
 /// `--identifier` file by its stem, each `--model` bundle's by its folder
-/// (refused when the bundle is for another constellation).
+/// (refused when the bundle is for another constellation than the
+/// views', which come from `origin`).
 fn report_identifiers(
     args: &IdentificationReportArgs,
     constellation: &Constellation,
+    origin: &std::path::Path,
 ) -> Result<Vec<(String, itertag_identification::Identifier)>> {
     let mut identifiers = Vec::new();
     for path in &args.identifiers {
@@ -336,14 +338,7 @@ fn report_identifiers(
     }
     for path in &args.models {
         let bundle = crate::bundle::load(path)?;
-        if bundle.constellation.fingerprint() != constellation.fingerprint() {
-            anyhow::bail!(
-                "{}: the model is for constellation `{}`, but the views are of `{}`",
-                path.display(),
-                bundle.constellation.name,
-                constellation.name
-            );
-        }
+        bundle.check_constellation(constellation, "views'", origin, path)?;
         let name = path
             .file_name()
             .map_or_else(String::new, |s| s.to_string_lossy().into_owned());

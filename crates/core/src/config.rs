@@ -290,6 +290,31 @@ impl Constellation {
         }
         format!("{hash:016x}")
     }
+
+    /// How `other` describes other geometry than `self`: `None` when both
+    /// have the same [`fingerprint`](Self::fingerprint), else the fields
+    /// that differ (`markers`, `marker`, `camera`, `working_range`, joined
+    /// by commas; "their geometry" when none of them does).
+    pub fn geometry_difference(&self, other: &Constellation) -> Option<String> {
+        if self.fingerprint() == other.fingerprint() {
+            return None;
+        }
+        let differs: Vec<&str> = [
+            (self.markers != other.markers, "markers"),
+            (self.marker != other.marker, "marker"),
+            (self.camera != other.camera, "camera"),
+            (self.working_range != other.working_range, "working_range"),
+        ]
+        .iter()
+        .filter(|(d, _)| *d)
+        .map(|(_, f)| *f)
+        .collect();
+        Some(if differs.is_empty() {
+            "their geometry".to_string()
+        } else {
+            differs.join(", ")
+        })
+    }
 }
 
 /// The keys of the contract's config, per object.
@@ -761,6 +786,23 @@ mod tests {
     fn knuckle() -> Value {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/knuckle.json");
         serde_json::from_str(&std::fs::read_to_string(path).expect("config")).expect("json")
+    }
+
+    #[test]
+    fn geometry_difference_names_the_fields_that_differ_and_ignores_the_name() {
+        let path = Path::new("k.json");
+        let a = Constellation::from_json_value(&knuckle(), path).expect("knuckle");
+        let mut renamed = a.clone();
+        renamed.name = "another_name".into();
+        renamed.description = "other words".into();
+        assert_eq!(a.geometry_difference(&renamed), None);
+        let mut moved = a.clone();
+        moved.markers[0].position_mm[0] += 1.0;
+        moved.camera.fx += 10.0;
+        assert_eq!(
+            a.geometry_difference(&moved).as_deref(),
+            Some("markers, camera")
+        );
     }
 
     /// The error of `value` read as `p.json`, which must name the file and `field`.

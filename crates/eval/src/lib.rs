@@ -10,11 +10,18 @@
 //! - [`paper`]: the paper's published figures, for side-by-side tables;
 //! - [`plot`]: bar charts and histograms (PNG, drawn with OpenCV);
 //! - [`annotate`]: annotated detection images (the paper's Figures 4-6);
-//! - [`report`]: the typed `report.json`.
+//! - [`report`]: the typed `report.json`;
+//! - [`markdown`]: `report.md` and the one-line summary;
+//! - [`folder`]: the whole report folder (Markdown, JSON, plots, examples).
 
 pub mod annotate;
+pub mod error;
 pub mod evaluate;
+pub mod folder;
+pub mod markdown;
 pub mod occlusion;
 pub mod paper;
 pub mod plot;
 pub mod report;
+
+pub use error::EvalError;

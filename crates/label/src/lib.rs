@@ -136,14 +136,12 @@ impl LabelServer {
             }
             (Some(model), None) => {
                 let bundle = ModelBundle::load(model)?;
-                if bundle.constellation.fingerprint() != dataset.constellation.fingerprint() {
-                    return Err(LabelError::Usage(format!(
-                        "{}: the model is for constellation {:?}, the dataset is {:?}",
-                        model.display(),
-                        bundle.constellation.name,
-                        dataset.constellation.name
-                    )));
-                }
+                bundle.check_constellation(
+                    &dataset.constellation,
+                    "dataset's",
+                    &dataset.labels_path(),
+                    model,
+                )?;
                 Prelabels::Model(Box::new(Pipeline::new(bundle)))
             }
             (None, Some(filter)) => {

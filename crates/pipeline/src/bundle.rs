@@ -243,6 +243,31 @@ fn io(path: &Path, action: &'static str) -> impl FnOnce(std::io::Error) -> Pipel
 }
 
 impl ModelBundle {
+    /// Refuses images of another constellation than the model's: `Ok` when
+    /// `c` has the model's geometry, else an error naming `source` (where
+    /// `c` came from; `what` says whose it is, e.g. "dataset's"), the model
+    /// folder and the fields that differ. Every consumer of a model and a
+    /// dataset (evaluate, identification reports, the label tool) checks
+    /// with this.
+    pub fn check_constellation(
+        &self,
+        c: &Constellation,
+        what: &'static str,
+        source: &Path,
+        model: &Path,
+    ) -> Result<()> {
+        match c.geometry_difference(&self.constellation) {
+            None => Ok(()),
+            Some(differs) => Err(PipelineError::OtherConstellation(format!(
+                "{}: the {what} constellation `{}` is not the model's (`{}` in {}): they differ in {differs}; use a model trained for it",
+                source.display(),
+                c.name,
+                self.constellation.name,
+                model.display()
+            ))),
+        }
+    }
+
     /// Loads a bundle folder (or its `model.json`).
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();

@@ -55,6 +55,12 @@ pub enum PipelineError {
         /// Its train images (none labelled).
         train: usize,
     },
+    /// Images of another constellation than the model's (see
+    /// [`ModelBundle::check_constellation`](crate::ModelBundle::check_constellation)):
+    /// the message names where the constellation came from, the model and
+    /// the fields that differ.
+    #[error("{0}")]
+    OtherConstellation(String),
     /// The augmentation's distributions are invalid (see
     /// [`itertag_chain::Augmentation::validate`]), or its copies are 0.
     #[error("augmentation: {0}")]
