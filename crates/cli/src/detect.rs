@@ -185,7 +185,7 @@ pub(crate) fn run_train(args: &TrainArgs) -> Result<()> {
             "{}: constellation `{}`: the ids cannot be known: {}",
             args.dataset.display(),
             dataset.constellation.name,
-            crate::identify::SymmetryVerdict(&symmetry, false)
+            itertag_pose::verdict::SymmetryVerdict(&symmetry, false)
         ),
         other => other?,
     };

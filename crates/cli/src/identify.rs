@@ -6,6 +6,7 @@ use anyhow::Result;
 use clap::{Args, ValueEnum};
 use itertag_core::Constellation;
 use itertag_identification::{Encoding, TrainingOptions, train};
+use itertag_pose::verdict::{margin_table, verdict};
 
 use crate::progress::bar;
 
@@ -224,13 +225,21 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
 
     let (constellation, views, source, origin) = match (&args.dataset, &args.config) {
         (Some(dir), _) => {
-            let (c, v) = dataset_views(dir)?;
+            let dataset = itertag_core::Dataset::load(dir)?;
+            let progress = bar(0, "candidates");
+            let v = itertag_eval::views::dataset_views(&dataset, &|n| {
+                progress.set_length(n as u64);
+                progress.inc(1);
+            })?;
+            progress.finish_and_clear();
+            let c = dataset.constellation;
             let source = format!("{}: test images with every mark detected", dir.display());
             (c, v, source, dir.join("labels.json"))
         }
         (None, Some(config)) => {
             let c = Constellation::load(config)?;
-            let views = noisy_full_views(&c, args.views, args.noise, args.seed);
+            let views =
+                itertag_eval::views::noisy_full_views(&c, args.views, args.noise, args.seed);
             let source = format!(
                 "{} synthetic views of {} (all marks facing the camera, {} px noise)",
                 args.views,
@@ -270,7 +279,12 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
     }
     print!(
         "{}",
-        render_table3(&constellation.name, &source, &tables, views.len())
+        itertag_eval::markdown::table3_comparison(
+            &constellation.name,
+            &source,
+            &tables,
+            views.len()
+        )
     );
     if let Some(out) = &args.out {
         let value = serde_json::json!({
@@ -283,40 +297,6 @@ pub(crate) fn run_report(args: &IdentificationReportArgs) -> Result<()> {
         itertag_core::io::write_json_atomic(out, &value)?;
     }
     Ok(())
-}
-
-/// `views` views of `c` from its working range in which every mark faces
-/// the camera, each mark's pixel moved by Gaussian noise of `noise` px.
-fn noisy_full_views(
-    c: &Constellation,
-    views: usize,
-    noise: f64,
-    seed: u64,
-) -> Vec<Vec<itertag_pose::Correspondence>> {
-    let mut rng = itertag_core::Rng::new(seed);
-    let n = c.markers.len();
-    let mut out = Vec::new();
-    while out.len() < views {
-        let pose = c.working_range.sample_object_to_camera(&mut rng);
-        let seen = itertag_core::dataset::expected_visible_markers(c, &pose);
-        if seen.iter().any(Option::is_none) {
-            continue;
-        }
-        let view: Vec<itertag_pose::Correspondence> = seen
-            .iter()
-            .enumerate()
-            .filter_map(|(i, p)| {
-                let (a, b) = rng.normal_pair();
-                p.map(|p| itertag_pose::Correspondence {
-                    marker: i,
-                    pixel: nalgebra::Point2::new(p.x + noise * a, p.y + noise * b),
-                })
-            })
-            .collect();
-        debug_assert_eq!(view.len(), n);
-        out.push(view);
-    }
-    out
 }
 
 /// The identifiers `identification-report` compares, named: each
@@ -345,112 +325,6 @@ fn report_identifiers(
         identifiers.push((name, bundle.identifier));
     }
     Ok(identifiers)
-}
-
-fn pct(v: Option<f64>) -> String {
-    v.map_or_else(|| "n/a".to_string(), |v| format!("{:.1}%", 100.0 * v))
-}
-
-/// Markdown Table III: rows all-present and each mark missing; per model
-/// the rate (and over distinguishable views), the paper's value beside.
-pub(crate) fn render_table3(
-    use_case: &str,
-    source: &str,
-    tables: &[(String, itertag_eval::occlusion::OcclusionTable)],
-    views: usize,
-) -> String {
-    use itertag_eval::paper;
-    let mut s = format!(
-        "## Table III — {use_case}: true correspondence rate with one mark missing\n\n\
-         Ours: {source} ({views} views). Paper: real images (synthetic for the bridging link).\n\
-         `dist.` = rate over the views that are not geometrically indistinguishable; `indist.` = failures (of the first model) that are geometrically indistinguishable.\n\n"
-    );
-    s.push_str("| case | paper |");
-    for (label, _) in tables {
-        s.push_str(&format!(" {label} | dist. | wrong |"));
-    }
-    s.push_str(" indist. |\n|---|---|");
-    for _ in tables {
-        s.push_str("---|---|---|");
-    }
-    s.push_str("---|\n");
-    let Some((_, first)) = tables.first() else {
-        return s;
-    };
-    let mut row = |name: String,
-                   paper: Option<f64>,
-                   pick: &dyn Fn(
-        &itertag_eval::occlusion::OcclusionTable,
-    ) -> itertag_eval::occlusion::Cell| {
-        s.push_str(&format!("| {name} | {} |", pct(paper)));
-        for (_, t) in tables {
-            let c = pick(t);
-            s.push_str(&format!(
-                " {} | {} | {} |",
-                pct(c.rate()),
-                pct(c.rate_distinguishable()),
-                c.wrong
-            ));
-        }
-        let c = pick(first);
-        s.push_str(&format!(" {} of {} |\n", c.indistinguishable, c.views));
-    };
-    row(
-        "all present".into(),
-        paper::table2_identification(use_case),
-        &|t| t.all_present,
-    );
-    for (k, (id, _)) in first.missing.iter().enumerate() {
-        row(
-            format!("#{id} missing"),
-            paper::table3(use_case, *id),
-            &move |t| t.missing[k].1,
-        );
-    }
-    s
-}
-
-/// The test images of a dataset where every mark is visible and detected
-/// by a candidate, as correspondences (marker index, candidate centre).
-fn dataset_views(
-    dir: &std::path::Path,
-) -> Result<(Constellation, Vec<Vec<itertag_pose::Correspondence>>)> {
-    use itertag_candidates::{CandidateDetector, CandidateParams, read_image};
-    use itertag_core::{Dataset, Split};
-    let dataset = Dataset::load(dir)?;
-    let c = dataset.constellation.clone();
-    let detector = CandidateDetector::new(&c, CandidateParams::default());
-    let images: Vec<_> = dataset
-        .images
-        .iter()
-        .filter(|i| i.split == Split::Test && i.labelled && i.markers.iter().all(|m| m.visible))
-        .collect();
-    let progress = bar(images.len(), "candidates");
-    let found = crate::progress::parallel_map(&images, |label| {
-        let r = read_image(&dataset.image_path(label)).and_then(|img| detector.detect(&img));
-        progress.inc(1);
-        r.map(|cands| {
-            let centres: Vec<nalgebra::Point2<f64>> = cands.iter().map(|k| k.centre_px).collect();
-            let det = itertag_core::metrics::detected_marks(&c, label, &centres, None);
-            det.iter()
-                .enumerate()
-                .map(|(i, d)| {
-                    d.map(|d| itertag_pose::Correspondence {
-                        marker: i,
-                        pixel: centres[d],
-                    })
-                })
-                .collect::<Option<Vec<_>>>()
-        })
-    });
-    progress.finish_and_clear();
-    let mut views = Vec::new();
-    for r in found {
-        if let Some(v) = r? {
-            views.push(v);
-        }
-    }
-    Ok((c, views))
 }
 
 /// Check a constellation layout: which missing marks leave it ambiguous, and its symmetries.
@@ -552,13 +426,6 @@ fn lint_seed(s: &str) -> std::result::Result<u64, String> {
         .map_err(|_| format!("expected a whole number from 0 to {}, got `{s}`", u64::MAX))
 }
 
-fn fmt_px(v: Option<f64>) -> String {
-    v.map_or_else(
-        || "none within 8x tolerance".to_string(),
-        |v| format!("{v:.2} px"),
-    )
-}
-
 pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
     let config = args
         .config_flag
@@ -593,29 +460,9 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
         },
         args.ambiguity_tolerance
     );
-    println!("| missing | views | ambiguous | smallest margin | median margin |");
-    println!("|---|---|---|---|---|");
-    for row in &report.rows {
-        let missing = if row.missing.is_empty() {
-            "none".to_string()
-        } else {
-            row.missing
-                .iter()
-                .map(|i| format!("#{i}"))
-                .collect::<Vec<_>>()
-                .join(" + ")
-        };
-        println!(
-            "| {missing} | {} | {} ({:.1}%) | {} | {} |",
-            row.views,
-            row.ambiguous,
-            100.0 * row.ambiguous_fraction(),
-            fmt_px(row.min_margin_px),
-            fmt_px(row.median_margin_px)
-        );
-    }
+    print!("{}", margin_table(&report));
     println!("\nverdict:");
-    for line in lint_verdict(&report, args.ambiguity_tolerance) {
+    for line in verdict(&report) {
         println!("- {line}");
     }
     if report.symmetries.iter().any(|s| s.admitted_fraction > 0.0) {
@@ -625,109 +472,4 @@ pub(crate) fn run_lint(args: &LintArgs) -> Result<()> {
         );
     }
     Ok(())
-}
-
-/// The lint's verdict, a line each: every mark seen, one and two missing,
-/// and the layout's symmetries (`tolerance_px`: the ambiguity tolerance;
-/// a best alternative within 3 times it is near-symmetric).
-fn lint_verdict(report: &itertag_pose::ambiguity::LintReport, tolerance_px: f64) -> Vec<String> {
-    let mut verdict_lines = Vec::new();
-    if let Some(all) = report.rows.first() {
-        if all.ambiguous > 0 {
-            verdict_lines.push(format!(
-                "WARNING: ambiguous with every mark seen in {:.1}% of views: the layout is (nearly) symmetric; move a mark",
-                100.0 * all.ambiguous_fraction()
-            ));
-        } else if all.min_margin_px.is_some_and(|m| m < 3.0 * tolerance_px) {
-            verdict_lines.push(format!(
-                "WARNING: near-symmetric: with every mark seen the best alternative comes within {}",
-                fmt_px(all.min_margin_px)
-            ));
-        } else {
-            verdict_lines.push(format!(
-                "every mark seen: unambiguous (smallest margin {})",
-                fmt_px(all.min_margin_px)
-            ));
-        }
-    }
-    for size in [1, 2] {
-        let rows: Vec<_> = report
-            .rows
-            .iter()
-            .filter(|r| r.missing.len() == size)
-            .collect();
-        if rows.is_empty() {
-            verdict_lines.push(format!(
-                "{size} missing: not checked (fewer than 4 marks would remain)"
-            ));
-            continue;
-        }
-        let bad: Vec<_> = rows.iter().filter(|r| r.ambiguous > 0).collect();
-        let what = if size == 1 {
-            "any one missing mark"
-        } else {
-            "any two missing marks"
-        };
-        if bad.is_empty() {
-            verdict_lines.push(format!("survives {what}"));
-        } else {
-            for r in bad {
-                let ids = r
-                    .missing
-                    .iter()
-                    .map(|i| format!("{i}"))
-                    .collect::<Vec<_>>()
-                    .join(" and ");
-                verdict_lines.push(format!(
-                    "mark{} {ids} missing: ambiguous in {:.1}% of views",
-                    if size == 1 { "" } else { "s" },
-                    100.0 * r.ambiguous_fraction()
-                ));
-            }
-        }
-    }
-    for s in &report.symmetries {
-        verdict_lines.push(format!("{}", SymmetryVerdict(s, true)));
-    }
-    if report.symmetries.is_empty() {
-        verdict_lines.push(
-            "no exact symmetry: no rotation of the part maps its marks onto each other".into(),
-        );
-    }
-    verdict_lines
-}
-
-/// A symmetry as a lint line (also the error `itertag train` gives, then
-/// without the leading verdict: `.1` false).
-pub(crate) struct SymmetryVerdict<'a>(pub &'a itertag_pose::symmetry::Symmetry, pub bool);
-
-impl std::fmt::Display for SymmetryVerdict<'_> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let s = self.0;
-        let [x, y, z] = s.axis;
-        if self.1 {
-            let head = if s.admitted_fraction > 0.0 {
-                "ERROR: symmetric"
-            } else {
-                "symmetric, but outside the working range"
-            };
-            write!(f, "{head}: ")?;
-        }
-        write!(
-            f,
-            "a {:.0} degree rotation about ({x:.2}, {y:.2}, {z:.2}) of the part maps its marks onto each other (ids {} interchangeable); the working range admits the twin pose in {:.1}% of {} sampled views",
-            s.angle_deg,
-            s.describe_swaps(),
-            100.0 * s.admitted_fraction,
-            s.views
-        )?;
-        if s.admitted_fraction > 0.0 {
-            write!(
-                f,
-                ": there no image can tell these ids apart. Narrow working_range.roll_deg (the range, widened by 15 degrees each side, must not reach a twin {:.0} degrees away) or move a mark to break the symmetry",
-                s.angle_deg
-            )?;
-        }
-        Ok(())
-    }
 }

@@ -12,7 +12,9 @@
 //! - [`annotate`]: annotated detection images (the paper's Figures 4-6);
 //! - [`report`]: the typed `report.json`;
 //! - [`markdown`]: `report.md` and the one-line summary;
-//! - [`folder`]: the whole report folder (Markdown, JSON, plots, examples).
+//! - [`folder`]: the whole report folder (Markdown, JSON, plots, examples);
+//! - [`views`]: Table III's views without a model: drawn from a config, or
+//!   a dataset's test images with every mark found.
 
 pub mod annotate;
 pub mod error;
@@ -23,5 +25,6 @@ pub mod occlusion;
 pub mod paper;
 pub mod plot;
 pub mod report;
+pub mod views;
 
 pub use error::EvalError;

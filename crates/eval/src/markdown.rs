@@ -250,6 +250,66 @@ fn md_timing(r: &crate::report::Report) -> String {
     s
 }
 
+/// Table III of several identifiers on the same views (`itertag
+/// identification-report`), Markdown: rows all-present and each mark
+/// missing; per model (`tables`: its label and table) the rate, the rate
+/// over distinguishable views and the wrong answers, the paper's value
+/// beside; `source` says what the `views` views are.
+pub fn table3_comparison(
+    use_case: &str,
+    source: &str,
+    tables: &[(String, crate::occlusion::OcclusionTable)],
+    views: usize,
+) -> String {
+    let mut s = format!(
+        "## Table III — {use_case}: true correspondence rate with one mark missing\n\n\
+         Ours: {source} ({views} views). Paper: real images (synthetic for the bridging link).\n\
+         `dist.` = rate over the views that are not geometrically indistinguishable; `indist.` = failures (of the first model) that are geometrically indistinguishable.\n\n"
+    );
+    s.push_str("| case | paper |");
+    for (label, _) in tables {
+        s.push_str(&format!(" {label} | dist. | wrong |"));
+    }
+    s.push_str(" indist. |\n|---|---|");
+    for _ in tables {
+        s.push_str("---|---|---|");
+    }
+    s.push_str("---|\n");
+    let Some((_, first)) = tables.first() else {
+        return s;
+    };
+    let mut row =
+        |name: String,
+         paper: Option<f64>,
+         pick: &dyn Fn(&crate::occlusion::OcclusionTable) -> crate::occlusion::Cell| {
+            s.push_str(&format!("| {name} | {} |", pct(paper)));
+            for (_, t) in tables {
+                let c = pick(t);
+                s.push_str(&format!(
+                    " {} | {} | {} |",
+                    pct(c.rate()),
+                    pct(c.rate_distinguishable()),
+                    c.wrong
+                ));
+            }
+            let c = pick(first);
+            s.push_str(&format!(" {} of {} |\n", c.indistinguishable, c.views));
+        };
+    row(
+        "all present".into(),
+        paper::table2_identification(use_case),
+        &|t| t.all_present,
+    );
+    for (k, (id, _)) in first.missing.iter().enumerate() {
+        row(
+            format!("#{id} missing"),
+            paper::table3(use_case, *id),
+            &move |t| t.missing[k].1,
+        );
+    }
+    s
+}
+
 /// The one-line summary `itertag evaluate` prints: the main rates, the
 /// worst Table III case, the mean translation error and the median time,
 /// and where the report is (`out`).

@@ -50,7 +50,7 @@ use crate::{PoseError, Result};
 
 /// Assignments whose unrefined residual is below this many times the
 /// tolerance are refined before being judged.
-const REFINE_FACTOR: f64 = 8.0;
+pub const REFINE_FACTOR: f64 = 8.0;
 
 /// Poses drawn from the working range per requested view, at most (only
 /// those seeing every mark are kept).

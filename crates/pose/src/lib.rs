@@ -8,7 +8,8 @@
 //! - [`errors`]: accuracy and precision against ground truth, as the
 //!   paper's Tables IV and V;
 //! - [`ambiguity`]: whether another assignment of ids explains the same
-//!   image points (used by `itertag lint` and the Table III report).
+//!   image points (used by `itertag lint` and the Table III report);
+//! - [`verdict`]: `itertag lint`'s table and verdict, as text.
 
 pub mod ambiguity;
 pub mod error;
@@ -16,6 +17,7 @@ pub mod errors;
 pub mod native_p3p;
 pub mod solve;
 pub mod symmetry;
+pub mod verdict;
 
 pub use error::{PoseError, Result};
 pub use solve::{
