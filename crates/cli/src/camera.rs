@@ -1,23 +1,13 @@
-//! `itertag camera show`, and the `--camera FILE` of train, detect and
-//! evaluate.
-//!
-//! The rules: `train --camera` replaces the dataset config's camera (the
-//! file must be for the train images' size) and the bundle records the
-//! file. A bundle is made for one camera (its identifier is trained on
-//! views projected through it, its filter on images of it, its `f` is
-//! measured with it), so `detect --camera` and `evaluate --camera` do not
-//! swap it: they check that the file's camera is the bundle's, value for
-//! value, and refuse another, saying what differs and to retrain. Frames of
-//! another size than the camera's are refused by detection itself: `K` is
-//! never rescaled.
+//! `itertag camera show`, and the `--camera FILE` of train, detect,
+//! track and evaluate (the rules are [`itertag_pipeline::camera_file`]'s).
 
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 use clap::{Args, Subcommand};
 use itertag_calibration::Calibration;
-use itertag_core::{Camera, Dataset, Split};
-use itertag_pipeline::ModelBundle;
+use itertag_core::{Camera, Dataset};
+use itertag_pipeline::{ModelBundle, camera_file};
 
 /// Read camera calibration files (OpenCV FileStorage, ROS camera_info).
 #[derive(Args)]
@@ -129,101 +119,25 @@ pub(crate) fn read(path: &Path) -> Result<Calibration> {
     Ok(itertag_calibration::read(path)?)
 }
 
-/// What differs between the file's camera and `other`, named `whose`.
-fn differences(file: &Camera, other: &Camera, whose: &str) -> Vec<String> {
-    let mut out = Vec::new();
-    if (file.width, file.height) != (other.width, other.height) {
-        out.push(format!(
-            "image size {}x{} in the file, {}x{} {whose}",
-            file.width, file.height, other.width, other.height
-        ));
-    }
-    for (name, a, b) in [
-        ("fx", file.fx, other.fx),
-        ("fy", file.fy, other.fy),
-        ("cx", file.cx, other.cx),
-        ("cy", file.cy, other.cy),
-    ] {
-        if a != b {
-            out.push(format!(
-                "{name} {} in the file, {} {whose}",
-                number(a),
-                number(b)
-            ));
-        }
-    }
-    let names = ["k1", "k2", "p1", "p2", "k3"];
-    for ((name, a), b) in names.iter().zip(file.distortion).zip(other.distortion) {
-        if a != b {
-            out.push(format!(
-                "{name} {} in the file, {} {whose}",
-                number(a),
-                number(b)
-            ));
-        }
-    }
-    out
-}
-
-/// `--camera` of detect and evaluate: the file's camera must be the
-/// model's (see the module docs). Returns the calibration when given.
+/// `--camera` of detect and track: the file's camera must be the model's
+/// (see [`itertag_pipeline::camera_file`]).
 pub(crate) fn check_model_camera(
     path: Option<&Path>,
     bundle: &ModelBundle,
     model: &Path,
-) -> Result<Option<Calibration>> {
-    let Some(path) = path else {
-        return Ok(None);
-    };
-    let cal = read(path)?;
-    let camera = &bundle.constellation.camera;
-    if cal.camera == *camera {
-        return Ok(Some(cal));
+) -> Result<()> {
+    if let Some(path) = path {
+        camera_file::check_model_camera(&read(path)?, path, bundle, model)?;
     }
-    let made_for = match &bundle.camera_file {
-        Some(f) => format!("trained with --camera {f}"),
-        None => "the camera of its dataset's config".into(),
-    };
-    anyhow::bail!(
-        "{}: not the camera the model at {} was made for ({made_for}): {}. A model cannot take another camera (its identifier, filter and f were made for its own); train one for this camera: `itertag train --dataset DIR --camera {} --out DIR`",
-        path.display(),
-        model.display(),
-        differences(&cal.camera, camera, "in the model").join(", "),
-        path.display()
-    )
+    Ok(())
 }
 
-/// `--camera` of train: the file's camera replaces the dataset config's.
-/// Refused when the train images are not the size it was calibrated at
-/// (the first readable labelled train image is checked).
+/// `--camera` of train: the file's camera replaces the dataset config's
+/// (the change is said on stderr).
 pub(crate) fn apply_to_training(path: &Path, dataset: &mut Dataset) -> Result<Calibration> {
     let cal = read(path)?;
-    let c = &cal.camera;
-    let first = dataset
-        .images
-        .iter()
-        .filter(|i| i.split == Split::Train && i.labelled)
-        .find_map(|i| {
-            let file = dataset.image_path(i);
-            itertag_candidates::read_image(&file)
-                .ok()
-                .map(|img| (file, img))
-        });
-    if let Some((file, image)) = first {
-        if (image.width(), image.height()) != (c.width as usize, c.height as usize) {
-            anyhow::bail!(
-                "{}: calibrated at {}x{}, but the train images are {}x{} ({}): a calibration holds for the image size it was made at (K is not rescaled); give the file made for these images",
-                path.display(),
-                c.width,
-                c.height,
-                image.width(),
-                image.height(),
-                file.display()
-            );
-        }
-    }
+    let changed = camera_file::apply_to_training(&cal, path, dataset)?;
     let config = dataset.root.join(&dataset.constellation_file);
-    let changed = differences(c, &dataset.constellation.camera, "in the config");
     if changed.is_empty() {
         eprintln!(
             "camera: {} ({}) is the camera of {} already",
@@ -240,53 +154,25 @@ pub(crate) fn apply_to_training(path: &Path, dataset: &mut Dataset) -> Result<Ca
             changed.join(", ")
         );
     }
-    dataset.constellation.camera = cal.camera.clone();
     Ok(cal)
 }
 
 /// `--camera` of evaluate: the file must be the model's camera, and it
-/// replaces the dataset config's for scoring. Without `--camera`, a model
-/// trained with one on a dataset whose config has another camera is
-/// refused with the flag to pass.
+/// replaces the dataset config's for scoring (said on stderr).
 pub(crate) fn apply_to_evaluation(
     path: Option<&Path>,
     bundle: &ModelBundle,
     model: &Path,
     dataset: &mut Dataset,
 ) -> Result<()> {
-    if let Some(cal) = check_model_camera(path, bundle, model)? {
-        let changed = differences(&cal.camera, &dataset.constellation.camera, "in the config");
-        if !changed.is_empty() {
-            eprintln!(
-                "camera: {} replaces the camera of {} for scoring ({})",
-                path.map_or_else(String::new, |p| p.display().to_string()),
-                dataset.root.join(&dataset.constellation_file).display(),
-                changed.join(", ")
-            );
-        }
-        dataset.constellation.camera = cal.camera;
-        return Ok(());
-    }
-    let (Some(file), ours) = (&bundle.camera_file, &dataset.constellation.camera) else {
-        return Ok(());
-    };
-    if *ours == bundle.constellation.camera {
-        return Ok(());
-    }
-    let mut with_models = dataset.constellation.clone();
-    with_models.camera = bundle.constellation.camera.clone();
-    if with_models.fingerprint() == bundle.constellation.fingerprint() {
-        anyhow::bail!(
-            "{}: its config's camera is not the one the model at {} was trained with (--camera {file}): {}; pass the calibration file to evaluate too (--camera {file})",
-            dataset.labels_path().display(),
-            model.display(),
-            differences(
-                &bundle.constellation.camera,
-                ours,
-                "in the dataset's config"
-            )
-            .join(", ")
-            .replace("in the file", "in the model")
+    let cal = path.map(read).transpose()?;
+    let changed = camera_file::apply_to_evaluation(cal.as_ref().zip(path), bundle, model, dataset)?;
+    if !changed.is_empty() {
+        eprintln!(
+            "camera: {} replaces the camera of {} for scoring ({})",
+            path.map_or_else(String::new, |p| p.display().to_string()),
+            dataset.root.join(&dataset.constellation_file).display(),
+            changed.join(", ")
         );
     }
     Ok(())
@@ -317,24 +203,6 @@ mod tests {
         assert!(
             text.starts_with("{\n  \"width\": 720, \"height\": 576,"),
             "{text}"
-        );
-    }
-
-    #[test]
-    fn differences_name_every_value_that_differs() {
-        let a = cam();
-        let mut b = cam();
-        assert!(differences(&a, &b, "there").is_empty());
-        b.width = 1280;
-        b.fy = 1000.0;
-        b.distortion[4] = 0.01;
-        assert_eq!(
-            differences(&a, &b, "there"),
-            [
-                "image size 720x576 in the file, 1280x576 there",
-                "fy 1041.0701944 in the file, 1000.0 there",
-                "k3 0.0 in the file, 0.01 there",
-            ]
         );
     }
 }

@@ -169,11 +169,77 @@ impl Camera {
             && pixel.x < f64::from(self.width) - 0.5
             && pixel.y < f64::from(self.height) - 0.5
     }
+
+    /// Every value in which `other` differs from this camera, a phrase
+    /// each in the order size, K, distortion ("fy 1041.07 {mine}, 1000.0
+    /// {theirs}"), numbers in their shortest round-trip form; empty when
+    /// the two are the same camera.
+    pub fn differences(&self, other: &Camera, mine: &str, theirs: &str) -> Vec<String> {
+        let number = |v: f64| serde_json::to_string(&v).unwrap_or_else(|_| "null".into());
+        let mut out = Vec::new();
+        if (self.width, self.height) != (other.width, other.height) {
+            out.push(format!(
+                "image size {}x{} {mine}, {}x{} {theirs}",
+                self.width, self.height, other.width, other.height
+            ));
+        }
+        for (name, a, b) in [
+            ("fx", self.fx, other.fx),
+            ("fy", self.fy, other.fy),
+            ("cx", self.cx, other.cx),
+            ("cy", self.cy, other.cy),
+        ] {
+            if a != b {
+                out.push(format!(
+                    "{name} {} {mine}, {} {theirs}",
+                    number(a),
+                    number(b)
+                ));
+            }
+        }
+        let names = ["k1", "k2", "p1", "p2", "k3"];
+        for ((name, a), b) in names.iter().zip(self.distortion).zip(other.distortion) {
+            if a != b {
+                out.push(format!(
+                    "{name} {} {mine}, {} {theirs}",
+                    number(a),
+                    number(b)
+                ));
+            }
+        }
+        out
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn differences_name_every_value_that_differs() {
+        let a = Camera {
+            width: 720,
+            height: 576,
+            fx: 1043.5182731,
+            fy: 1041.0701944,
+            cx: 362.147823,
+            cy: 285.902114,
+            distortion: [-0.08312, 0.1417, 0.000912, -0.000433, 0.0],
+        };
+        let mut b = a.clone();
+        assert!(a.differences(&b, "here", "there").is_empty());
+        b.width = 1280;
+        b.fy = 1000.0;
+        b.distortion[4] = 0.01;
+        assert_eq!(
+            a.differences(&b, "in the file", "there"),
+            [
+                "image size 720x576 in the file, 1280x576 there",
+                "fy 1041.0701944 in the file, 1000.0 there",
+                "k3 0.0 in the file, 0.01 there",
+            ]
+        );
+    }
 
     fn distorted_camera() -> Camera {
         Camera {

@@ -61,6 +61,14 @@ pub enum PipelineError {
     /// the fields that differ.
     #[error("{0}")]
     OtherConstellation(String),
+    /// A calibration file does not fit the model or the images (see
+    /// [`camera_file`](crate::camera_file)); the message names the file
+    /// and every value that differs.
+    #[error("{0}")]
+    Camera(String),
+    /// A calibration file could not be read.
+    #[error(transparent)]
+    Calibration(#[from] itertag_calibration::CalibrationError),
     /// The augmentation's distributions are invalid (see
     /// [`itertag_chain::Augmentation::validate`]), or its copies are 0.
     #[error("augmentation: {0}")]

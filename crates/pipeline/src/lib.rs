@@ -2,6 +2,8 @@
 //! (evaluation lives in `itertag-eval`, the command line in `itertag-cli`).
 //!
 //! - [`bundle`]: the model bundle (config + filter + identifier + settings);
+//! - [`camera_file`]: the rules for a calibration file given to training,
+//!   detection and evaluation;
 //! - [`detect`]: [`Pipeline`], one entry point per frame
 //!   ([`Pipeline::detect_with`], with [`DetectOptions`] and an [`Observer`]
 //!   of the stages), results as [`result`]'s typed [`DetectionResult`];
@@ -44,6 +46,7 @@
 //! ```
 
 pub mod bundle;
+pub mod camera_file;
 pub mod detect;
 pub mod error;
 pub mod parallel;
