@@ -88,7 +88,10 @@ pub(crate) fn run(args: &CandidatesArgs) -> Result<()> {
                 );
                 eprintln!(
                     "{}",
-                    crate::detect::failure_line(&path.display().to_string(), Some(&e.to_string()))
+                    itertag_pipeline::tally::failure_line(
+                        &path.display().to_string(),
+                        Some(&e.to_string())
+                    )
                 );
             }
         }
@@ -310,7 +313,7 @@ pub(crate) fn run_train_filter(args: &TrainFilterArgs) -> Result<()> {
             "note: {skipped} of {of} train images are not labelled yet (\"labelled\": false) and are skipped"
         ),
         TrainEvent::ImageSkipped { file, error } => {
-            eprintln!("{}", crate::detect::skipped_line(&file, &error));
+            eprintln!("{}", itertag_pipeline::tally::skipped_line(&file, &error));
         }
         _ => {}
     };

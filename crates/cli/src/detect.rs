@@ -8,8 +8,9 @@ use clap::Args;
 use itertag_chain::Augmentation;
 use itertag_core::Dataset;
 use itertag_identification::TrainingOptions;
+use itertag_pipeline::tally::{Tally, skipped_line, skipped_note};
 use itertag_pipeline::train::{Augment, TrainEvent, TrainOptions, train_bundle};
-use itertag_pipeline::{DetectOptions, NoObserver, PipelineError, Status};
+use itertag_pipeline::{DetectOptions, NoObserver, PipelineError};
 
 use crate::identify::VariantArg;
 use crate::output::{FileKind, FolderKind, Plan};
@@ -303,47 +304,6 @@ pub(crate) fn positive_ms(s: &str) -> std::result::Result<f64, String> {
     }
 }
 
-/// `file: error`, or `error` alone when it names the file already.
-fn naming_once(file: &str, error: &str) -> String {
-    // A video frame is named `VIDEO#INDEX`; its error names the video.
-    let source = file.split_once('#').map_or(file, |(video, _)| video);
-    if error.contains(source) {
-        error.to_string()
-    } else {
-        format!("{file}: {error}")
-    }
-}
-
-/// A failed image's message for stderr, naming the file once.
-pub(crate) fn failure_line(file: &str, error: Option<&str>) -> String {
-    format!(
-        "error: {}",
-        naming_once(file, error.unwrap_or("cannot be processed"))
-    )
-}
-
-/// A skipped train image's message for stderr, naming the file once: a
-/// warning, since training goes on without it.
-pub(crate) fn skipped_line(file: &std::path::Path, error: &str) -> String {
-    format!(
-        "warning: {}; skipped",
-        naming_once(&file.display().to_string(), error)
-    )
-}
-
-/// The last line of a training run that skipped train images: how many
-/// (the run still succeeds).
-pub(crate) fn skipped_note(skipped: usize) -> Option<String> {
-    let images = match skipped {
-        0 => return None,
-        1 => "1 unreadable train image".to_string(),
-        n => format!("{n} unreadable train images"),
-    };
-    Some(format!(
-        "warning: {images} skipped (named above); the model is trained without them"
-    ))
-}
-
 pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
     if let Some(dir) = &args.annotate {
         crate::inputs::check_annotate_folder(dir, &args.inputs)?;
@@ -408,49 +368,16 @@ pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
         Some(out) => itertag_core::io::write_atomic(out, text.as_bytes())?,
         None => std::io::stdout().write_all(text.as_bytes())?,
     }
-    for r in results.iter().filter(|r| r.status == Status::Error) {
-        eprintln!("{}", failure_line(&r.file, r.error.as_deref()));
+    let mut tally = Tally::default();
+    for r in &results {
+        tally.add(r);
     }
-    let count = |s: Status| results.iter().filter(|r| r.status == s).count();
-    eprintln!(
-        "{} images: {} identified, {} rejected, {} not found, {} errors",
-        results.len(),
-        count(Status::Identified),
-        count(Status::Rejected),
-        count(Status::NotFound),
-        count(Status::Error)
-    );
-    if count(Status::Error) > 0 {
-        anyhow::bail!(
-            "{} of {} images could not be processed (status \"error\", named above)",
-            count(Status::Error),
-            results.len()
-        );
+    for line in &tally.errors {
+        eprintln!("{line}");
     }
-    Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_file_is_named_once_in_failure_and_skip_lines() {
-        let path = std::path::Path::new("ds/images/000001.png");
-        let error = "ds/images/000001.png: cannot read: No such file or directory";
-        assert_eq!(
-            skipped_line(path, error),
-            format!("warning: {error}; skipped")
-        );
-        assert_eq!(
-            skipped_line(path, "no candidates"),
-            "warning: ds/images/000001.png: no candidates; skipped"
-        );
-        assert_eq!(
-            failure_line("run.avi#3", Some("run.avi: not a readable video (frame 3)")),
-            "error: run.avi: not a readable video (frame 3)"
-        );
-        assert_eq!(skipped_note(0), None);
-        assert!(skipped_note(2).is_some_and(|n| n.contains("2 unreadable train images skipped")));
+    eprintln!("{}", tally.summary("images"));
+    match tally.failure("images") {
+        Some(failure) => anyhow::bail!(failure),
+        None => Ok(()),
     }
 }

@@ -166,7 +166,7 @@ fn fail_on_unreadable(e: &Evaluation) -> Result<()> {
         for r in &unreadable {
             eprintln!(
                 "{}",
-                crate::detect::failure_line(&r.file, r.error.as_deref())
+                itertag_pipeline::tally::failure_line(&r.file, r.error.as_deref())
             );
         }
         anyhow::bail!(

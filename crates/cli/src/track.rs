@@ -8,10 +8,9 @@ use anyhow::Result;
 use clap::Args;
 use itertag_candidates::{VideoReader, read_image};
 use itertag_core::GrayImage;
-use itertag_pipeline::verify::Method;
-use itertag_pipeline::{DetectOptions, DetectionResult, Keep, Pipeline, Prior, Status, Tracker};
+use itertag_pipeline::tally::Tally;
+use itertag_pipeline::{DetectOptions, DetectionResult, Keep, Pipeline, Prior, Tracker};
 
-use crate::detect::failure_line;
 use crate::output::{FileKind, Plan};
 use crate::progress::bar;
 
@@ -270,7 +269,7 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
         }
         Ok(())
     };
-    let mut tally = Tally::default();
+    let mut tally = Tally::tracking();
     let mut index = 0u64;
     while let Some(frame) = frames.next(index) {
         if let Some(k) = args.null_priors {
@@ -302,7 +301,7 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
     if let (Some(out), Some(text)) = (&args.out, &buffered) {
         itertag_core::io::write_atomic(out, text.as_bytes())?;
     }
-    tally.finish()
+    finish(&tally)
 }
 
 /// Refuses (exit code 2) annotated copies that would leave the --annotate
@@ -416,53 +415,13 @@ fn track_one(
 }
 
 /// The counts on stderr; an error when any frame failed.
-/// The counts of a run (the results themselves are not kept: a video
-/// may be long).
-#[derive(Default)]
-struct Tally {
-    /// Lines written (frames, or attempts with --null-priors).
-    lines: usize,
-    identified: usize,
-    tracked: usize,
-    rejected: usize,
-    not_found: usize,
-    /// The failing frames' stderr lines.
-    errors: Vec<String>,
-}
-
-impl Tally {
-    fn add(&mut self, r: &DetectionResult) {
-        self.lines += 1;
-        match r.status {
-            Status::Identified => self.identified += 1,
-            Status::Rejected => self.rejected += 1,
-            Status::NotFound => self.not_found += 1,
-            Status::Error => self.errors.push(failure_line(&r.file, r.error.as_deref())),
-        }
-        self.tracked += usize::from(r.method == Some(Method::Tracked));
+fn finish(tally: &Tally) -> Result<()> {
+    for line in &tally.errors {
+        eprintln!("{line}");
     }
-
-    /// The counts on stderr; an error when any frame failed.
-    fn finish(&self) -> Result<()> {
-        for line in &self.errors {
-            eprintln!("{line}");
-        }
-        eprintln!(
-            "{} frames: {} identified ({} tracked), {} rejected, {} not found, {} errors",
-            self.lines,
-            self.identified,
-            self.tracked,
-            self.rejected,
-            self.not_found,
-            self.errors.len()
-        );
-        if !self.errors.is_empty() {
-            anyhow::bail!(
-                "{} of {} frames could not be processed (status \"error\", named above)",
-                self.errors.len(),
-                self.lines
-            );
-        }
-        Ok(())
+    eprintln!("{}", tally.summary("frames"));
+    match tally.failure("frames") {
+        Some(failure) => anyhow::bail!(failure),
+        None => Ok(()),
     }
 }

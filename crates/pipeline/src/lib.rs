@@ -14,7 +14,8 @@
 //! - [`verify`]: the verifier's steps and its explicit acceptance test;
 //! - [`train`]: a bundle trained from a labelled dataset, as one call;
 //! - [`wire`]: the detection result as the data contract's JSON object;
-//! - [`parallel`]: an order-keeping parallel map for batches of frames.
+//! - [`parallel`]: an order-keeping parallel map for batches of frames;
+//! - [`tally`]: a batch's counts by status and its failure lines.
 //!
 //! Detecting with a trained bundle (from `itertag train`), timing the
 //! stages with an observer:
@@ -52,6 +53,7 @@ pub mod error;
 pub mod parallel;
 pub mod result;
 pub mod search;
+pub mod tally;
 pub mod track;
 pub mod train;
 pub mod verify;
