@@ -30,6 +30,10 @@ Only numpy and PIL are used.  The same arguments give byte-identical output
 (whatever --jobs is).
 """
 
+import os as _os
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    _os.environ.setdefault(_v, "1")      # one BLAS thread per worker: faster and reproducible
+
 import argparse
 import json
 import math
@@ -44,6 +48,10 @@ from PIL import Image
 RESAMPLE = getattr(Image, "Resampling", Image)
 TOP, SIDE, WALL, BOTTOM = 1, 2, 3, 4
 EPS_T = 1e-6
+# a visible, non-difficult mark must keep at least this noise-free contrast
+# (core mean against the median of the ring around it) in the 8-bit image
+MIN_CONTRAST_DN = 8.0
+MIN_CONTRAST_SIGMA = 3.0
 F32 = np.float32
 
 
@@ -554,12 +562,12 @@ class ImageRenderer:
         if self.appearance == "dark":
             u = r.uniform()
             if u < 0.3:
-                cd = r.uniform(0.15, 0.3)
+                cd = r.uniform(0.18, 0.32)
             elif u < 0.7:
-                cd = r.uniform(0.3, 0.55)
+                cd = r.uniform(0.32, 0.55)
             else:
                 cd = r.uniform(0.55, 0.85)
-            return dict(cd=cd, cs=r.uniform(0.5, 1.0), rho_m=r.uniform(0.0, 0.1),
+            return dict(cd=cd, cs=r.uniform(0.85, 1.0), rho_m=r.uniform(0.0, 0.04),
                         edge=r.uniform(0.08, 0.5), grad=r.uniform(-0.25, 0.25),
                         blotch=r.uniform(0.0, 0.25), burr=r.uniform() < 0.35,
                         burr_w=r.uniform(0.1, 0.35), burr_a=r.uniform(0.05, 0.25),
@@ -726,7 +734,7 @@ class ImageRenderer:
         washer = CylSolid(x, y, rw, z, z + hw, mat_top=wmat, mat_side=wmat, name="washer")
         self.solids.append(washer)
         self.casters.append(washer)
-        hmat = self.plain_mat()
+        hmat = self.plain_mat(rho_s=r.uniform(0.05, 0.3), alpha=r.uniform(0.18, 0.45))
         if r.uniform() < 0.6:
             s_af = min(2 * R_h * r.uniform(1.3, 1.6), 2 * rw * 0.95 * math.sqrt(3) / 2)
             hh = 2 * R_h * r.uniform(0.5, 0.8)
@@ -1163,10 +1171,10 @@ class ImageRenderer:
     def build_background(self):
         r = self.rng
         zlow = min(s.bbox[0, 2] for s in self.solids if s.name != "pipe")
-        self.z_bg = zlow - r.uniform(80.0, 500.0)
+        self.z_bg = zlow - r.uniform(120.0, 600.0)
         n = 600
         self.bg_s = 2.5
-        A = r.uniform(0.02, 0.12) * (1 + 0.5 * fractal(r, n, n, 40, 3))
+        A = r.uniform(0.01, 0.07) * (1 + 0.5 * fractal(r, n, n, 40, 3))
         SP = np.zeros((n, n), F32)
         for _ in range(int(r.integers(2, 9))):
             cx, cy = r.uniform(-400, 400, 2)
@@ -1177,7 +1185,7 @@ class ImageRenderer:
             x = X * math.cos(a) + Y * math.sin(a)
             y = -X * math.sin(a) + Y * math.cos(a)
             m = smoothstep((w / 2 - np.abs(x)) / 3) * smoothstep((h / 2 - np.abs(y)) / 3)
-            alb = r.uniform(0.03, 0.5)
+            alb = math.exp(r.uniform(math.log(0.02), math.log(0.25)))
             A = A * (1 - m) + m * alb * (1 + 0.1 * fractal(r, n, n, 20, 2))
             SP = SP * (1 - m) + m * r.uniform(0, 0.5)
         self.bg_tex = np.stack([np.maximum(A, 0.005).astype(F32), SP.astype(F32)])
@@ -1425,10 +1433,14 @@ class ImageRenderer:
                 th = p["wear_dir"]
                 x = (du * math.cos(th) + dv * math.sin(th)) / R
                 w = w * (1 - p["wear_amt"] * smoothstep((x - p["wear_off"]) / 0.4 + 0.5))
-            w = np.clip(w, 0, 1.2).astype(F32)
-            out["A"] = mat["A"] * (1 - p["cd"] * np.clip(w, 0, 1))
-            out["KS"] = mat["KS"] * (1 - p["cs"] * np.clip(w, 0, 1))
-            out["HZ"] = mat["HZ"] * (1 - np.clip(w, 0, 1))
+            w = np.clip(w, 0, 1).astype(F32)
+            # the engraved oxide darkens every reflection component by cd; the
+            # machined-finish (anisotropic) glint is destroyed even more (cs)
+            keep = 1 - p["cd"] * w
+            out["A"] = mat["A"] * keep
+            out["KS"] = mat["KS"] * (1 - max(p["cd"], p["cs"]) * w)
+            out["HZ"] = mat["HZ"] * (1 - w)
+            out["iso"] = [(a * keep, b) for (a, b) in mat["iso"]]
             out["iso"].append((p["rho_m"] * w, 0.4))
             if p["burr"]:
                 bw = p["burr_w"]
@@ -1620,6 +1632,9 @@ class ImageRenderer:
         z = self.zsub.reshape(H, S, W, S).mean(axis=(1, 3))
         self.L0 = L.astype(np.float64)
         self.zpix = z.astype(np.float64)
+        faced = np.array([s.face is not None and not getattr(s, "hidden_top", False) for s in self.solids] + [False])
+        onp = faced[self.hit_sid] & (self.hit_part == TOP)
+        self.part_frac = onp.astype(F32).reshape(H, S, W, S).mean(axis=(1, 3))
         # fraction of each pixel's sub-samples on the top face of each marked solid
         self.face_frac = {}
         for mk in self.marks:
@@ -1711,6 +1726,7 @@ class ImageRenderer:
         p = {}
         p["gamma"] = 1.0 if r.uniform() < 0.3 else r.uniform(0.45, 0.7)
         p["target"] = r.uniform(0.25, 0.6)
+        p["metering"] = str(r.choice(["median", "part", "centre"], p=[0.5, 0.3, 0.2]))
         p["vig"] = r.uniform(0.1, 0.6)
         p["b0"] = r.uniform(0.5, 1.5)
         p["sig0"] = r.uniform(0.3, 0.55)
@@ -1769,6 +1785,13 @@ class ImageRenderer:
         fx = np.fft.rfftfreq(Wp)[None, :]
         return Hp, Wp, fx, fy
 
+    def kfft(self, key, make, Hp, Wp):
+        cache = self.__dict__.setdefault("_kcache", {})
+        k = (key, Hp, Wp)
+        if k not in cache:
+            cache[k] = self.kernel_fft(make(), Hp, Wp)
+        return cache[k]
+
     @staticmethod
     def kernel_fft(ker, Hp, Wp):
         K = np.zeros((Hp, Wp))
@@ -1807,7 +1830,7 @@ class ImageRenderer:
         blurred = {}
         for li in needed:
             b = levels[li]
-            Kf = G if b < 0.3 else G * self.kernel_fft(self.disc_kernel(b), Hp, Wp)
+            Kf = G if b < 0.3 else G * self.kfft(("disc", b), lambda: self.disc_kernel(b), Hp, Wp)
             blurred[li] = np.fft.irfft2(F * Kf, s=(Hp, Wp))[pad:pad + H, pad:pad + W]
         lv = np.array(levels)
         fr = np.clip((bmap - lv[lo_i]) / (lv[lo_i + 1] - lv[lo_i]), 0, 1)
@@ -1819,12 +1842,15 @@ class ImageRenderer:
             bo = float(np.clip(p["A_b"] * abs(1 / p["zf"] - 1 / o["z"]), 2.0, 14.0))
             padb = 32
             Hq, Wq, fxq, fyq = self.fft_setup((H, W), padb)
-            Kf = self.kernel_fft(self.disc_kernel(bo), Hq, Wq)
-            a = np.fft.irfft2(np.fft.rfft2(np.pad(self.occ_alpha, padb, mode="edge")) * Kf,
-                              s=(Hq, Wq))[padb:padb + H, padb:padb + W]
-            aL = np.fft.irfft2(np.fft.rfft2(np.pad(self.occ_alpha * self.occ_L * vig * self.k_exp, padb, mode="edge"))
-                               * Kf, s=(Hq, Wq))[padb:padb + H, padb:padb + W]
-            a = np.clip(a, 0, 1)
+            if getattr(self, "_occ_blur", None) is None:
+                Kf = self.kfft(("disc", bo), lambda: self.disc_kernel(bo), Hq, Wq)
+                a = np.fft.irfft2(np.fft.rfft2(np.pad(self.occ_alpha, padb, mode="edge")) * Kf,
+                                  s=(Hq, Wq))[padb:padb + H, padb:padb + W]
+                aL = np.fft.irfft2(np.fft.rfft2(np.pad(self.occ_alpha * self.occ_L * vig * self.k_exp, padb,
+                                                       mode="edge")) * Kf, s=(Hq, Wq))[padb:padb + H, padb:padb + W]
+                a = np.clip(a, 0, 1)
+                self._occ_blur = (a, aL)
+            a, aL = self._occ_blur
             self.occ_alpha_blur = a
             E = aL + (1 - a) * E
         # veiling glare
@@ -1846,7 +1872,7 @@ class ImageRenderer:
                 k[y0 + 1, x0] += (1 - fx_) * fy_
                 k[y0 + 1, x0 + 1] += fx_ * fy_
             k /= k.sum()
-            E = np.fft.irfft2(np.fft.rfft2(np.pad(E, pad, mode="reflect")) * self.kernel_fft(k, Hp, Wp),
+            E = np.fft.irfft2(np.fft.rfft2(np.pad(E, pad, mode="reflect")) * self.kfft(("motion",), lambda: k, Hp, Wp),
                               s=(Hp, Wp))[pad:pad + H, pad:pad + W]
         E = np.maximum(E, 0)
         # sensor (electrons)
@@ -1858,7 +1884,7 @@ class ImageRenderer:
             ky = np.exp(-np.abs(np.arange(-30, 31)) / lb)[:, None]
             ky /= ky.sum()
             spill = np.fft.irfft2(np.fft.rfft2(np.pad(ex, pad, mode="constant")) *
-                                  self.kernel_fft(ky, Hp, Wp), s=(Hp, Wp))[pad:pad + H, pad:pad + W]
+                                  self.kfft(("bloom",), lambda: ky, Hp, Wp), s=(Hp, Wp))[pad:pad + H, pad:pad + W]
             e = np.minimum(e, FW) + 0.6 * np.maximum(spill, 0)
         if p["smear"] is not None:
             e = e + p["smear"] * e.sum(axis=0, keepdims=True) / H * 10
@@ -1897,6 +1923,16 @@ class ImageRenderer:
         wgt = np.exp(-((xx - cam.cx) ** 2 + (yy - cam.cy) ** 2) / (2 * (0.3 * W) ** 2))
         E = self.L0 * vig
         tgt = p["target"] ** (1.0 / p["gamma"])
+        on_part = self.part_frac > 0.5
+        mode = p["metering"]
+        if on_part.sum() < 200:
+            mode = "centre"
+        if mode == "median":
+            # operator sets the exposure on the part itself (glints are left to clip)
+            self.k_exp = tgt / max(float(np.median(E[on_part])), 1e-12)
+            return
+        if mode == "part":
+            wgt = wgt * on_part
         k = tgt / max(float((E * wgt).sum() / wgt.sum()), 1e-12)
         for _ in range(6):
             m = float((np.minimum(E * k, 1.0) * wgt).sum() / wgt.sum())
@@ -2004,8 +2040,10 @@ class ImageRenderer:
             core = rho < 0.55
             if not core.any():
                 core = rho == rho.min()
-            ring_out = 2.6 if mk.prm.get("ring") is not True else mk.prm["ring_out"] + 1.0
-            ring_in = 1.6 if mk.prm.get("ring") is not True else mk.prm["ring_out"] + 0.3
+            if mk.prm.get("ring") is True:      # retro dot printed on a black ring: ring vs dot
+                ring_in, ring_out = 1.2, mk.prm["ring_out"] - 0.05
+            else:
+                ring_in, ring_out = 1.6, 2.6
             ann = (rho > ring_in) & (rho < ring_out) & ok
             # keep other marks out of the annulus
             for other in self.marks:
@@ -2048,7 +2086,7 @@ class ImageRenderer:
         for it in range(4):
             low = {}
             for k, (C, sig) in stats.items():
-                cmin = max(5.0, 2.0 * sig)
+                cmin = max(MIN_CONTRAST_DN, MIN_CONTRAST_SIGMA * sig)
                 if C < cmin:
                     low[k] = (C, cmin)
             if not low:
@@ -2058,6 +2096,17 @@ class ImageRenderer:
             img_nf = self.post(self.compose(scales), noisy=False)
             st2 = self.measure_contrast(img_nf, img_n, geo)
             stats = {k: (st2[k][0], stats[k][1]) for k in st2 if k in stats}
+        # a mark the camera cannot show (e.g. washed out inside a saturated glint)
+        # is not labelled as a clear mark
+        washed = 0
+        for k, (C, sig) in stats.items():
+            cmin = max(MIN_CONTRAST_DN, MIN_CONTRAST_SIGMA * sig)
+            if C < 0.5 * cmin:
+                geo[k]["visible"] = False
+                geo[k]["difficult"] = False
+                washed += 1
+            elif C < cmin:
+                geo[k]["difficult"] = True
         img = self.post(self.compose(scales), noisy=True)
         img = np.clip(np.round(img), 0, 255).astype(np.uint8)
         markers = []
@@ -2073,7 +2122,7 @@ class ImageRenderer:
             e["difficult"] = bool(g["difficult"])
             markers.append(e)
         info = dict(contrast={g["id"]: stats[k][0] for k, g in enumerate(geo) if k in stats},
-                    boosted=int((scales > 1).sum()), occluded=self.occ is not None, kind=self.kind)
+                    boosted=int((scales > 1).sum()), washed=washed, occluded=self.occ is not None, kind=self.kind)
         return img, markers, info
 
 
@@ -2182,10 +2231,11 @@ def main(argv=None):
         dif = sum(m["visible"] and m["difficult"] for e in images for m in e["markers"])
         occ = sum(1 for i in infos if i["occluded"])
         boosted = sum(i["boosted"] for i in infos)
+        washed = sum(i["washed"] for i in infos)
         cs = [c for i in infos for c in i["contrast"].values()]
         print("wrote %d images to %s in %.1f s: %d visible marks (%d difficult), %d occluded images, "
-              "%d marks strengthened to stay visible; contrast of clear marks (DN) median %.1f, 10%% %.1f"
-              % (a.images, a.out, time.time() - t0, vis, dif, occ, boosted,
+              "%d marks strengthened to stay visible, %d washed out (labelled not visible); contrast of clear marks (DN) median %.1f, 10%% %.1f"
+              % (a.images, a.out, time.time() - t0, vis, dif, occ, boosted, washed,
                  float(np.median(cs)) if cs else float("nan"),
                  float(np.percentile(cs, 10)) if cs else float("nan")), file=sys.stderr)
 

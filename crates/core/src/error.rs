@@ -8,6 +8,11 @@ use std::path::PathBuf;
 /// datasets knows which one to fix.
 #[derive(Debug, thiserror::Error)]
 pub enum CoreError {
+    /// The inputs as given cannot be used (a folder without images,
+    /// copies that would overwrite each other or land among the inputs):
+    /// the command line is wrong (exit code 2 there).
+    #[error("{0}")]
+    Usage(String),
     /// The file could not be read or written.
     #[error("{}: {action}: {source}", path.display())]
     Io {

@@ -22,6 +22,7 @@ pub mod error;
 pub mod expected;
 pub mod geometry;
 pub mod image;
+pub mod inputs;
 pub mod io;
 mod json;
 pub mod metrics;
