@@ -572,11 +572,11 @@ class ImageRenderer:
                         blotch=r.uniform(0.0, 0.25), burr=r.uniform() < 0.35,
                         burr_w=r.uniform(0.1, 0.35), burr_a=r.uniform(0.05, 0.25),
                         burr_s=r.uniform(0.0, 0.4), wear=r.uniform() < 0.2,
-                        rscale=r.uniform(0.975, 1.025))
+                        rscale=1.0)
         return dict(ratio=r.uniform(1.6, 7.0), edge=r.uniform(0.03, 0.15),
                     blotch=r.uniform(0.0, 0.15), ring=r.uniform() < 0.3,
                     ring_out=r.uniform(1.4, 2.0), dirt=r.uniform() < 0.2,
-                    rscale=r.uniform(0.985, 1.015), obs0=r.uniform(1.5, 4.0))
+                    rscale=1.0, obs0=r.uniform(1.5, 4.0))
 
     def finalize_mark_params(self, mk):
         """Per-mark jitter of the per-image parameters, and the random wave sets."""

@@ -6,9 +6,10 @@ use std::time::Duration;
 
 use anyhow::Result;
 use clap::Args;
-use itertag_candidates::{VideoReader, read_image};
-use itertag_core::GrayImage;
+use itertag_candidates::VideoReader;
+use itertag_pipeline::frames::{Frame, Frames};
 use itertag_pipeline::tally::Tally;
+use itertag_pipeline::track::random_prior;
 use itertag_pipeline::{DetectOptions, DetectionResult, Keep, Pipeline, Prior, Tracker};
 
 use crate::output::{FileKind, Plan};
@@ -99,129 +100,38 @@ pub(crate) struct TrackArgs {
     seed: u64,
 }
 
-/// One frame file: its path, its annotated copy's name, its labelled
-/// pose (a dataset's frame).
-struct FrameFile {
-    path: PathBuf,
-    /// What the result's `file` says: the path as given, or a dataset's
-    /// `file` (relative to its labels.json, so scorers can match it).
-    name: String,
-    annotated: PathBuf,
-    pose: Option<nalgebra::Isometry3<f64>>,
-}
-
-/// One frame, read.
-struct Frame {
-    /// What its result's `file` says.
-    name: String,
-    /// Its annotated copy's name in the --annotate folder.
-    annotated: PathBuf,
-    /// Its labelled pose (a dataset's frame).
-    pose: Option<nalgebra::Isometry3<f64>>,
-    /// The decoded frame, or why it could not be.
-    decoded: std::result::Result<GrayImage, String>,
-    /// Reading and decoding it.
-    decode: Duration,
-}
-
-/// Where the frames come from.
-enum Frames {
-    /// Image files, in order.
-    Files(Vec<FrameFile>),
-    /// A video file.
-    Video(VideoReader),
-}
-
-impl Frames {
-    fn open(input: &Path, annotate: Option<&Path>) -> Result<Self> {
-        if input.join(itertag_core::dataset::LABELS_FILE).is_file() {
-            let dataset = itertag_core::Dataset::load(input)?;
-            return Ok(Frames::Files(
-                dataset
-                    .images
-                    .iter()
-                    .map(|l| FrameFile {
-                        path: dataset.image_path(l),
-                        name: l.file.clone(),
-                        annotated: Path::new(&l.file).with_extension("png"),
-                        pose: l.object_to_camera,
-                    })
-                    .collect(),
-            ));
-        }
-        if input.is_dir() {
-            let files = crate::inputs::expand(&[input.to_path_buf()], annotate)?;
-            return Ok(Frames::Files(
-                files
-                    .into_iter()
-                    .map(|f| FrameFile {
-                        name: f.path.display().to_string(),
-                        annotated: f.relative.with_extension("png"),
-                        path: f.path,
-                        pose: None,
-                    })
-                    .collect(),
-            ));
-        }
-        if !input.exists() {
-            // A missing input fails the work (exit code 1), as a missing
-            // image does in `detect`.
-            let link = std::fs::read_link(input).map_or_else(
-                |_| String::new(),
-                |target| {
-                    format!(
-                        " (a symbolic link to {}, which does not exist)",
-                        target.display()
-                    )
-                },
-            );
-            anyhow::bail!("{}: no such file or folder{link}", input.display());
-        }
-        Ok(Frames::Video(VideoReader::open(input)?))
+/// The frames of `input`: a dataset folder (its images in labels.json
+/// order), a folder of images, or a video file.
+fn open_frames(input: &Path, annotate: Option<&Path>) -> Result<Frames> {
+    if input.join(itertag_core::dataset::LABELS_FILE).is_file() {
+        return Ok(Frames::from_dataset(&itertag_core::Dataset::load(input)?));
     }
-
-    /// Frame `index` (the next one), read and decoded; `None` after the
-    /// last.
-    fn next(&mut self, index: u64) -> Option<Frame> {
-        let t0 = std::time::Instant::now();
-        match self {
-            Frames::Files(files) => {
-                let file = files.get(usize::try_from(index).ok()?)?;
-                let decoded = read_image(&file.path).map_err(|e| e.to_string());
-                Some(Frame {
-                    name: file.name.clone(),
-                    annotated: file.annotated.clone(),
-                    pose: file.pose,
-                    decoded,
-                    decode: t0.elapsed(),
-                })
-            }
-            Frames::Video(video) => {
-                let decoded = video.next_frame()?.map_err(|e| e.to_string());
-                Some(Frame {
-                    name: format!("{}#{index}", video.path().display()),
-                    annotated: PathBuf::from(format!("frame_{index:06}.png")),
-                    pose: None,
-                    decoded,
-                    decode: t0.elapsed(),
-                })
-            }
-        }
+    if input.is_dir() {
+        let files = crate::inputs::expand(&[input.to_path_buf()], annotate)?;
+        return Ok(Frames::from_inputs(files));
     }
-
-    fn len(&self) -> Option<usize> {
-        match self {
-            Frames::Files(f) => Some(f.len()),
-            Frames::Video(v) => v.frame_count(),
-        }
+    if !input.exists() {
+        // A missing input fails the work (exit code 1), as a missing
+        // image does in `detect`.
+        let link = std::fs::read_link(input).map_or_else(
+            |_| String::new(),
+            |target| {
+                format!(
+                    " (a symbolic link to {}, which does not exist)",
+                    target.display()
+                )
+            },
+        );
+        anyhow::bail!("{}: no such file or folder{link}", input.display());
     }
+    Ok(Frames::Video(VideoReader::open(input)?))
 }
 
 pub(crate) fn run(args: &TrackArgs) -> Result<()> {
     if let Some(dir) = &args.annotate {
         crate::inputs::check_annotate_folder(dir, std::slice::from_ref(&args.input))?;
     }
-    let mut frames = Frames::open(&args.input, args.annotate.as_deref())?;
+    let mut frames = open_frames(&args.input, args.annotate.as_deref())?;
     let mut plan = Plan::new();
     plan.input(&args.input)
         .input(&args.model)
@@ -250,7 +160,7 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
             .map(|ms| Duration::from_secs_f64(ms / 1000.0)),
     };
     let mut tracker = Tracker::new(&pipeline, options);
-    let progress = bar(frames.len().unwrap_or(0), "tracking");
+    let progress = bar(frames.count().unwrap_or(0), "tracking");
     // To standard output, each line as its frame is done; to a file, all
     // at once when every frame is (atomically).
     let mut buffered: Option<String> = args.out.as_ref().map(|_| String::new());
@@ -353,15 +263,7 @@ fn null_priors(
         .into_iter()
         .collect();
     for _ in 0..k {
-        let pose = range.sample_object_to_camera(&mut rng);
-        priors.push((
-            "random",
-            Prior {
-                pose,
-                velocity: Some(itertag_pipeline::track::random_motion(&mut rng, 4.0, 1.5)),
-                age: 1,
-            },
-        ));
+        priors.push(("random", random_prior(range, &mut rng)));
     }
     priors
 }

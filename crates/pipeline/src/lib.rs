@@ -13,6 +13,8 @@
 //!   poses pick where to look; each frame is verified on its own);
 //! - [`verify`]: the verifier's steps and its explicit acceptance test;
 //! - [`train`]: a bundle trained from a labelled dataset, as one call;
+//! - [`frames`]: the frames a tracker is fed (a dataset, image files, a
+//!   video);
 //! - [`wire`]: the detection result as the data contract's JSON object;
 //! - [`parallel`]: an order-keeping parallel map for batches of frames;
 //! - [`tally`]: a batch's counts by status and its failure lines.
@@ -50,6 +52,7 @@ pub mod bundle;
 pub mod camera_file;
 pub mod detect;
 pub mod error;
+pub mod frames;
 pub mod parallel;
 pub mod result;
 pub mod search;

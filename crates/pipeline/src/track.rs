@@ -120,6 +120,18 @@ impl Prior {
     }
 }
 
+/// A prior at a random pose of `range`, moving a little
+/// ([`random_motion`] of up to 4 mm and 1.5 degrees per frame): the null
+/// priors of `itertag track --null-priors` and of the calibration test.
+pub fn random_prior(range: &itertag_core::WorkingRange, rng: &mut Rng) -> Prior {
+    let pose = range.sample_object_to_camera(rng);
+    Prior {
+        pose,
+        velocity: Some(random_motion(rng, 4.0, 1.5)),
+        age: 1,
+    }
+}
+
 /// A random camera-frame motion of up to `max_mm` along each axis and
 /// `max_deg` about a random axis: a prior's velocity for checking the
 /// windows' attempt on null data (`itertag track --null-priors`, the

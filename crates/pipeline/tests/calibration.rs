@@ -168,11 +168,7 @@ fn the_tracked_attempt_keeps_its_promise_on_dense_clutter() {
     let (w, h) = (c.camera.width as usize, c.camera.height as usize);
     let (mut bounds, mut identified) = (Vec::new(), 0);
     for _ in 0..FRAMES * 2 {
-        let prior = itertag_pipeline::Prior {
-            pose: c.working_range.sample_object_to_camera(&mut rng),
-            velocity: Some(itertag_pipeline::track::random_motion(&mut rng, 4.0, 1.5)),
-            age: 1,
-        };
+        let prior = itertag_pipeline::track::random_prior(&c.working_range, &mut rng);
         // The worst null for a tracker: the part gone, and a mark-sized
         // blob in every window, anywhere in it (up to the window's
         // half-size from the predicted centre), among the usual clutter.
