@@ -127,7 +127,18 @@ pub(crate) fn check_range(
     }
 }
 
+/// Salt of the per-image chain seeds, so that they differ from the other
+/// uses of the same seed (synth's poses and noise).
+const CHAIN_SEED_SALT: u64 = 0xc4a1_7de6_7ade_5eed;
+
 impl Chain {
+    /// The seed of the chain applied to image `index` (0-based) of a run
+    /// with `seed` (`itertag degrade`, `itertag synth --chain`): every
+    /// image gets its own noise and speckles, the same in every run.
+    pub fn image_seed(seed: u64, index: usize) -> u64 {
+        Rng::for_stream(seed ^ CHAIN_SEED_SALT, index as u64).next_u64()
+    }
+
     /// Whether the chain changes nothing (every field at its default).
     pub fn is_identity(&self) -> bool {
         *self == Chain::default()

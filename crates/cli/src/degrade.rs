@@ -9,21 +9,10 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use itertag_chain::{Chain, VideoCodec, VideoRecorder, encode_image};
 use itertag_core::outputs::publish_folder;
-use itertag_core::{Dataset, GrayImage, Rng};
+use itertag_core::{Dataset, GrayImage};
 
 use crate::output::{FolderKind, Plan};
 use crate::usage_error;
-
-/// Salt of the per-image chain seeds, so that they differ from the other
-/// uses of the same `--seed` (synth's poses and noise).
-const CHAIN_SEED_SALT: u64 = 0xc4a1_7de6_7ade_5eed;
-
-/// The seed of the chain applied to image `index` (0-based) of a run with
-/// `seed`: every image gets its own noise and speckles, the same in every
-/// run.
-pub(crate) fn image_seed(seed: u64, index: usize) -> u64 {
-    Rng::for_stream(seed ^ CHAIN_SEED_SALT, index as u64).next_u64()
-}
 
 /// Reads `--chain SPEC` (a usage error naming the key, exit code 2).
 pub(crate) fn parse_chain(text: &str) -> std::result::Result<Chain, String> {
@@ -278,8 +267,8 @@ fn build_dataset(
             return Ok(());
         }
         let source = dataset.root.join(rel);
-        let result =
-            degrade_file(&args.chain, &source, image_seed(args.seed, index)).and_then(|bytes| {
+        let result = degrade_file(&args.chain, &source, Chain::image_seed(args.seed, index))
+            .and_then(|bytes| {
                 let target = partial.join(rel);
                 if let Some(parent) = target.parent() {
                     std::fs::create_dir_all(parent)
@@ -450,15 +439,18 @@ fn run_images(args: &DegradeArgs) -> Result<()> {
     let indexed: Vec<(usize, &crate::inputs::Input)> = inputs.iter().enumerate().collect();
     let results = crate::progress::parallel_map(&indexed, |&(index, input)| {
         let target = args.out.join(&input.relative);
-        let result = degrade_file(&args.chain, &input.path, image_seed(args.seed, index)).and_then(
-            |bytes| {
-                if let Some(parent) = target.parent() {
-                    std::fs::create_dir_all(parent)
-                        .with_context(|| format!("{}: cannot create folder", parent.display()))?;
-                }
-                itertag_core::io::write_atomic(&target, &bytes).map_err(anyhow::Error::from)
-            },
-        );
+        let result = degrade_file(
+            &args.chain,
+            &input.path,
+            Chain::image_seed(args.seed, index),
+        )
+        .and_then(|bytes| {
+            if let Some(parent) = target.parent() {
+                std::fs::create_dir_all(parent)
+                    .with_context(|| format!("{}: cannot create folder", parent.display()))?;
+            }
+            itertag_core::io::write_atomic(&target, &bytes).map_err(anyhow::Error::from)
+        });
         bar.inc(1);
         result
     });

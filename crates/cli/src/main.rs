@@ -20,11 +20,13 @@ mod evaluate;
 mod identify;
 mod inputs;
 mod label;
+mod lint;
 mod numeric;
 mod output;
 mod progress;
 mod synth;
 mod track;
+mod train;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
@@ -110,11 +112,11 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     Camera(camera::CameraArgs),
-    Lint(identify::LintArgs),
+    Lint(lint::LintArgs),
     Synth(synth::SynthArgs),
     Degrade(degrade::DegradeArgs),
     Label(label::LabelArgs),
-    Train(detect::TrainArgs),
+    Train(train::TrainArgs),
     Detect(detect::DetectArgs),
     Track(track::TrackArgs),
     Evaluate(evaluate::EvaluateArgs),
@@ -271,8 +273,8 @@ fn main() {
         Command::TrainFilter(args) => candidates::run_train_filter(&args),
         Command::TrainIdentifier(args) => identify::run_train(&args),
         Command::IdentificationReport(args) => identify::run_report(&args),
-        Command::Lint(args) => identify::run_lint(&args),
-        Command::Train(args) => detect::run_train(&args),
+        Command::Lint(args) => lint::run_lint(&args),
+        Command::Train(args) => train::run_train(&args),
         Command::Detect(args) => detect::run_detect(&args),
         Command::Track(args) => track::run(&args),
         Command::Evaluate(args) => evaluate::run(&args),

@@ -103,6 +103,19 @@ pub(crate) fn positive_px(s: &str) -> Result<f64, String> {
     }
 }
 
+/// Longest budget accepted, ms (a day: longer is no budget at all).
+const MAX_BUDGET_MS: f64 = 86_400_000.0;
+
+/// A positive number of milliseconds, at most [`MAX_BUDGET_MS`].
+pub(crate) fn positive_ms(s: &str) -> std::result::Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v <= MAX_BUDGET_MS => Ok(v),
+        _ => Err(format!(
+            "expected a number of milliseconds in (0, {MAX_BUDGET_MS:.0}], got `{s}`"
+        )),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -169,7 +182,7 @@ mod tests {
         assert_eq!(positive_px("2.5"), Ok(2.5));
         assert_eq!(non_negative("0"), Ok(0.0));
         // A parser of the flag's own is kept.
-        let custom = ValueParser::new(crate::detect::positive_ms);
+        let custom = ValueParser::new(crate::numeric::positive_ms);
         assert!(!has_default_parser(&custom));
         assert!(has_default_parser(&clap::value_parser!(usize).into()));
     }

@@ -166,7 +166,7 @@ pub(crate) fn run(args: &SynthArgs) -> Result<()> {
         Some(chain) => {
             let finish = |index: usize, image: itertag_core::GrayImage| {
                 chain
-                    .apply(&image, crate::degrade::image_seed(args.seed, index))
+                    .apply(&image, itertag_chain::Chain::image_seed(args.seed, index))
                     .map_err(|e| format!("--chain: {e}"))
             };
             write_dataset_finished(&request, args.trajectory, &finish, &|| bar.inc(1))

@@ -71,7 +71,7 @@ pub(crate) struct TrackArgs {
     /// The most a frame may take, ms (decoding excluded), the tracked
     /// attempt and any full detection after it together: a frame still
     /// searching ends as `rejected` with reason "time budget".
-    #[arg(long, value_name = "MS", allow_hyphen_values = true, value_parser = crate::detect::positive_ms)]
+    #[arg(long, value_name = "MS", allow_hyphen_values = true, value_parser = crate::numeric::positive_ms)]
     budget_ms: Option<f64>,
     /// The operating point: accept an identification only when its false-alarm bound (an
     /// expected number of false identifications per frame of clutter) is below T, e.g. 1e-6
