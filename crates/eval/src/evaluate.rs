@@ -426,39 +426,16 @@ fn build_report(
             .map(|r| dataset.images[r.index].file.clone())
             .collect()
     };
-    let rejected = records
-        .iter()
-        .filter(|r| matches!(r.result.status, Status::Rejected | Status::NotFound))
-        .count();
-    let identifiable_images = records
-        .iter()
-        .filter(|r| identifiable(&dataset.images[r.index]))
-        .count();
-    let decoded: Vec<&ImageRecord> = records
-        .iter()
-        .filter(|r| r.result.status != Status::Error)
-        .collect();
+    let (rejected, identifiable_images) = rejected_and_identifiable(records, dataset);
     let tally = ReportedMarkers {
         right: records.iter().map(|r| r.markers.right).sum(),
         excused: records.iter().map(|r| r.markers.excused).sum(),
         wrong: records.iter().map(|r| r.markers.wrong).sum(),
     };
     let rates = judged.counts.rates();
-    let per_mark = |f: &dyn Fn(&crate::occlusion::Cell) -> usize| -> BTreeMap<String, usize> {
-        occlusion_pipeline
-            .missing
-            .iter()
-            .map(|(id, cell)| (id.to_string(), f(cell)))
-            .collect()
-    };
-    let rate_per_mark = |t: &OcclusionTable| -> BTreeMap<String, Option<f64>> {
-        t.missing
-            .iter()
-            .map(|(id, cell)| (id.to_string(), cell.rate()))
-            .collect()
-    };
     let centre_error = mean_max(&judged.centre_errors);
     let totals = sorted(records.iter().map(|r| r.result.timing_ms.total));
+    let selection = selection_per_frame(records);
     Report {
         use_case: c.name.clone(),
         dataset: dataset_name.to_string(),
@@ -500,19 +477,7 @@ fn build_report(
         identified_with_too_few_marks: files_where(&|r| r.judgement == Judgement::TooFew),
         rejected_images: rejected,
         error_images: files_where(&|r| r.result.status == Status::Error),
-        error_details: records
-            .iter()
-            .filter(|r| r.result.status == Status::Error)
-            .map(|r| ErrorDetail {
-                file: dataset.images[r.index].file.clone(),
-                error: r
-                    .result
-                    .error
-                    .as_deref()
-                    .unwrap_or("unreadable")
-                    .to_string(),
-            })
-            .collect(),
+        error_details: error_details(records, dataset),
         candidate_centre_error_px: MeanMax {
             mean: rates.centre_error_mean_px,
             max: rates.centre_error_max_px,
@@ -525,24 +490,86 @@ fn build_report(
             tally.right + tally.wrong + tally.excused,
         ),
         reported_markers: tally,
-        // The filter's selection per decoded test frame.
-        kept_per_frame: median_p95(decoded.iter().map(|r| r.result.kept as f64)),
-        hypotheses_per_frame: median_p95(
+        kept_per_frame: selection.0,
+        hypotheses_per_frame: selection.1,
+        identification_images: judged.id_marks / c.markers.len().max(1),
+        occlusion_views: judged.views.len(),
+        occlusion_all_present: occlusion_pipeline.all_present.rate(),
+        occlusion_wrong: per_mark(occlusion_pipeline, |cell| cell.wrong),
+        occlusion_too_few: per_mark(occlusion_pipeline, |cell| cell.too_few),
+        occlusion_indistinguishable: per_mark(occlusion_pipeline, |cell| cell.indistinguishable),
+        occlusion_identifier_alone: rate_per_mark(occlusion_identifier),
+        pose_groups: precision_list.len(),
+        paper: paper_figures(c),
+    }
+}
+
+/// A count per mark (by id) of a Table III table's one-missing cells.
+fn per_mark(
+    t: &OcclusionTable,
+    f: impl Fn(&crate::occlusion::Cell) -> usize,
+) -> BTreeMap<String, usize> {
+    t.missing
+        .iter()
+        .map(|(id, cell)| (id.to_string(), f(cell)))
+        .collect()
+}
+
+/// The rate per mark (by id) of a Table III table's one-missing cells.
+fn rate_per_mark(t: &OcclusionTable) -> BTreeMap<String, Option<f64>> {
+    t.missing
+        .iter()
+        .map(|(id, cell)| (id.to_string(), cell.rate()))
+        .collect()
+}
+
+/// The test images rejected or with nothing found, and those identifiable
+/// (at least 4 visible, non-difficult marks).
+fn rejected_and_identifiable(records: &[ImageRecord], dataset: &Dataset) -> (usize, usize) {
+    let rejected = records
+        .iter()
+        .filter(|r| matches!(r.result.status, Status::Rejected | Status::NotFound))
+        .count();
+    let identifiable_images = records
+        .iter()
+        .filter(|r| identifiable(&dataset.images[r.index]))
+        .count();
+    (rejected, identifiable_images)
+}
+
+/// The test images that could not be read, each with its error.
+fn error_details(records: &[ImageRecord], dataset: &Dataset) -> Vec<ErrorDetail> {
+    records
+        .iter()
+        .filter(|r| r.result.status == Status::Error)
+        .map(|r| ErrorDetail {
+            file: dataset.images[r.index].file.clone(),
+            error: r
+                .result
+                .error
+                .as_deref()
+                .unwrap_or("unreadable")
+                .to_string(),
+        })
+        .collect()
+}
+
+/// The filter's selection per decoded test frame: candidates kept, and
+/// hypotheses verified.
+fn selection_per_frame(records: &[ImageRecord]) -> (MedianP95, MedianP95) {
+    let decoded: Vec<&ImageRecord> = records
+        .iter()
+        .filter(|r| r.result.status != Status::Error)
+        .collect();
+    (
+        median_p95(decoded.iter().map(|r| r.result.kept as f64)),
+        median_p95(
             decoded
                 .iter()
                 .filter_map(|r| r.result.hypotheses)
                 .map(|h| h as f64),
         ),
-        identification_images: judged.id_marks / c.markers.len().max(1),
-        occlusion_views: judged.views.len(),
-        occlusion_all_present: occlusion_pipeline.all_present.rate(),
-        occlusion_wrong: per_mark(&|cell| cell.wrong),
-        occlusion_too_few: per_mark(&|cell| cell.too_few),
-        occlusion_indistinguishable: per_mark(&|cell| cell.indistinguishable),
-        occlusion_identifier_alone: rate_per_mark(occlusion_identifier),
-        pose_groups: precision_list.len(),
-        paper: paper_figures(c),
-    }
+    )
 }
 
 /// The paper's figures for `c`'s use case.
