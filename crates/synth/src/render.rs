@@ -471,217 +471,308 @@ fn smoothstep(t: f64) -> f64 {
     t * t * (3.0 - 2.0 * t)
 }
 
+/// Draws every facing mark into `buf` and labels each (centre, visible,
+/// difficult), in the constellation's order.
 fn draw_marks(
     constellation: &Constellation,
     rays: &RayMap,
     scene: &Scene,
     buf: &mut Buffers,
 ) -> Vec<MarkerLabel> {
+    (0..constellation.markers.len())
+        .map(|m| draw_mark(constellation, rays, scene, buf, m))
+        .collect()
+}
+
+/// Whether an occluder covers the image point `(x, y)`.
+fn occluded(scene: &Scene, x: f64, y: f64) -> bool {
+    scene
+        .occluders
+        .iter()
+        .any(|o| o.distance(x, y).0 < o.half_width)
+}
+
+/// A facing mark in the camera frame.
+struct MarkPlane {
+    /// Its projected centre, pixels.
+    c: Point2<f64>,
+    /// Its centre, mm.
+    p: Point3<f64>,
+    /// Its normal.
+    n: Vector3<f64>,
+    /// `n . p`: the plane it lies in.
+    plane: f64,
+    /// Its radius, mm.
+    radius: f64,
+    /// Size of a pixel on its plane, mm (worst case for foreshortening).
+    footprint_mm: f64,
+}
+
+/// What a mark's disc samples showed, for `visible` and `difficult`.
+struct DiscCount {
+    /// Samples on the disc (beyond the image too, up to an image's size).
+    disc_samples: usize,
+    /// Of those, samples inside the image, not hidden and not occluded.
+    seen_samples: usize,
+    /// The nearest disc sample hidden by a nearer face: distance from the
+    /// centre to that sample's cell, pixels.
+    nearest_hidden_px: f64,
+    /// Which occluders hide some of the disc.
+    hiding: Vec<bool>,
+}
+
+/// Draws mark `m` into `buf` (when it faces the camera) and labels it.
+fn draw_mark(
+    constellation: &Constellation,
+    rays: &RayMap,
+    scene: &Scene,
+    buf: &mut Buffers,
+    m: usize,
+) -> MarkerLabel {
     let cam = &constellation.camera;
-    let pose = &scene.object_to_camera;
     let radius = constellation.marker.diameter_mm / 2.0;
     let (w, h) = (rays.width, rays.height);
-    let occluded = |x: f64, y: f64| {
-        scene
-            .occluders
-            .iter()
-            .any(|o| o.distance(x, y).0 < o.half_width)
+    let expected = constellation.expected_mark(&scene.object_to_camera, m);
+    let (p, n, centre_px) = (
+        expected.camera_mm,
+        expected.normal_camera,
+        expected.centre_px,
+    );
+    let mut label = MarkerLabel {
+        id: constellation.markers[m].id,
+        centre_px,
+        visible: false,
+        difficult: false,
     };
-    let mut labels = Vec::with_capacity(constellation.markers.len());
-    for (m, marker) in constellation.markers.iter().enumerate() {
-        let expected = constellation.expected_mark(pose, m);
-        let (p, n, centre_px) = (
-            expected.camera_mm,
-            expected.normal_camera,
-            expected.centre_px,
-        );
-        let mut label = MarkerLabel {
-            id: marker.id,
-            centre_px,
-            visible: false,
-            difficult: false,
-        };
-        let Some(c) = expected.facing_centre() else {
-            labels.push(label);
-            continue;
-        };
-        let plane = n.dot(&p.coords);
-        let r_px = cam.fx.max(cam.fy) * radius / p.z;
-        let halo_reach = match scene.look {
-            MarkLook::Bright { halo_width, .. } => 1.0 + 3.0 * halo_width,
-            MarkLook::Dark { softness, .. } => 1.0 + softness,
-        };
-        let reach = r_px * halo_reach * 1.2 + 3.0;
-        // The disc's samples are counted beyond the image too (a mark half
-        // out of the frame is not visible), but only up to an image's size
-        // beyond it: the work stays bounded by the image however near and
-        // large a mark is, and a disc reaching further has over half of it
-        // out of the frame either way (`as` saturates).
-        let (w_i, h_i) = (w as i64, h as i64);
-        let (bx0, bx1) = (
-            ((c.x - reach).floor() as i64).max(-w_i),
-            ((c.x + reach).ceil() as i64).min(2 * w_i),
-        );
-        let (by0, by1) = (
-            ((c.y - reach).floor() as i64).max(-h_i),
-            ((c.y + reach).ceil() as i64).min(2 * h_i),
-        );
-        // Size of a pixel on the mark's plane (worst case for foreshortening).
-        let cos_view = expected.view_cosine().max(0.05);
-        let footprint_mm = p.z / cam.fx.min(cam.fy) / cos_view;
-        let (mut disc_samples, mut seen_samples) = (0usize, 0usize);
-        // For `difficult`: the nearest disc sample hidden by a nearer face
-        // (distance from the centre to that sample's cell, pixels), and
-        // which occluders hide some of the disc.
-        let mut nearest_hidden_px = f64::INFINITY;
-        let mut hiding = vec![false; scene.occluders.len()];
-        for y in by0..=by1 {
-            for x in bx0..=bx1 {
-                let inside = x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h;
-                let idx = if inside {
-                    y as usize * w + x as usize
-                } else {
-                    0
-                };
-                let zbuf = if inside {
-                    buf.depth[idx]
-                } else {
-                    f32::INFINITY
-                };
-                let (mut cover, mut soft, mut halo) = (0.0f64, 0.0f64, 0.0f64);
-                // Super-sample only pixels near the disc's edge; elsewhere
-                // the pixel centre stands for all its samples.
-                let centre_ray = rays.interpolated(constellation, x as f64, y as f64);
-                let centre_denom = n.dot(&centre_ray);
-                let near_edge = centre_denom >= -1e-12 || {
-                    let t = plane / centre_denom;
-                    let dist = (centre_ray * t - p.coords).norm();
-                    (dist - radius).abs() < EDGE_BAND_PX * footprint_mm
-                };
-                let (s, inv, weight) = if near_edge {
-                    (
-                        MARK_SUBSAMPLES,
-                        1.0 / (MARK_SUBSAMPLES * MARK_SUBSAMPLES) as f64,
-                        1,
-                    )
-                } else {
-                    (1, 1.0, MARK_SUBSAMPLES * MARK_SUBSAMPLES)
-                };
-                for sy in 0..s {
-                    for sx in 0..s {
-                        let fx = x as f64 + (sx as f64 + 0.5) / s as f64 - 0.5;
-                        let fy = y as f64 + (sy as f64 + 0.5) / s as f64 - 0.5;
-                        let ray = if s == 1 {
-                            centre_ray
-                        } else {
-                            rays.interpolated(constellation, fx, fy)
-                        };
-                        let denom = n.dot(&ray);
-                        if denom >= -1e-12 {
-                            continue;
-                        }
-                        let t = plane / denom;
-                        let hit = ray * t;
-                        let dist = (hit - p.coords).norm();
-                        // Hidden behind a nearer face (depth of the pixel centre).
-                        let hidden = (t as f32) > zbuf + DEPTH_TOLERANCE_MM;
-                        if dist <= radius {
-                            disc_samples += weight;
-                            if inside && !hidden && !occluded(fx, fy) {
-                                seen_samples += weight;
-                            } else if inside {
-                                if hidden {
-                                    let half = 0.5 / s as f64;
-                                    let dx = ((fx - c.x).abs() - half).max(0.0);
-                                    let dy = ((fy - c.y).abs() - half).max(0.0);
-                                    nearest_hidden_px = nearest_hidden_px.min(dx.hypot(dy));
-                                }
-                                for (o, flag) in scene.occluders.iter().zip(&mut hiding) {
-                                    *flag |= o.distance(fx, fy).0 < o.half_width;
-                                }
-                            }
-                        }
-                        if hidden || !inside {
-                            continue;
-                        }
-                        if dist <= radius {
-                            cover += inv;
-                        }
-                        match scene.look {
-                            MarkLook::Bright { halo_width, .. } => {
-                                if dist > radius {
-                                    let q = (dist - radius) / (halo_width * radius);
-                                    halo += inv * (-q * q).exp();
-                                }
-                            }
-                            MarkLook::Dark { softness, .. } => {
-                                let sw = softness * radius;
-                                soft += inv * smoothstep((radius + sw - dist) / (2.0 * sw));
-                            }
-                        }
+    let Some(c) = expected.facing_centre() else {
+        return label;
+    };
+    let r_px = cam.fx.max(cam.fy) * radius / p.z;
+    let halo_reach = match scene.look {
+        MarkLook::Bright { halo_width, .. } => 1.0 + 3.0 * halo_width,
+        MarkLook::Dark { softness, .. } => 1.0 + softness,
+    };
+    let reach = r_px * halo_reach * 1.2 + 3.0;
+    // The disc's samples are counted beyond the image too (a mark half
+    // out of the frame is not visible), but only up to an image's size
+    // beyond it: the work stays bounded by the image however near and
+    // large a mark is, and a disc reaching further has over half of it
+    // out of the frame either way (`as` saturates).
+    let (w_i, h_i) = (w as i64, h as i64);
+    let (bx0, bx1) = (
+        ((c.x - reach).floor() as i64).max(-w_i),
+        ((c.x + reach).ceil() as i64).min(2 * w_i),
+    );
+    let (by0, by1) = (
+        ((c.y - reach).floor() as i64).max(-h_i),
+        ((c.y + reach).ceil() as i64).min(2 * h_i),
+    );
+    let cos_view = expected.view_cosine().max(0.05);
+    let mark = MarkPlane {
+        c,
+        p,
+        n,
+        plane: n.dot(&p.coords),
+        radius,
+        footprint_mm: p.z / cam.fx.min(cam.fy) / cos_view,
+    };
+    let mut count = DiscCount {
+        disc_samples: 0,
+        seen_samples: 0,
+        nearest_hidden_px: f64::INFINITY,
+        hiding: vec![false; scene.occluders.len()],
+    };
+    for y in by0..=by1 {
+        for x in bx0..=bx1 {
+            shade_pixel(constellation, rays, scene, buf, &mark, (x, y), &mut count);
+        }
+    }
+    label.visible = centre_seen(constellation, rays, scene, buf, &mark)
+        && count.disc_samples > 0
+        && count.seen_samples as f64 > MIN_VISIBLE_FRACTION * count.disc_samples as f64;
+    label.difficult = label.visible && is_difficult(scene, &mark, &count, (w, h));
+    label
+}
+
+/// Pixel `(x, y)` of a mark's box: its samples counted into `count`, and,
+/// inside the image, the mark drawn over it.
+fn shade_pixel(
+    constellation: &Constellation,
+    rays: &RayMap,
+    scene: &Scene,
+    buf: &mut Buffers,
+    mark: &MarkPlane,
+    (x, y): (i64, i64),
+    count: &mut DiscCount,
+) {
+    let MarkPlane {
+        c,
+        p,
+        n,
+        plane,
+        radius,
+        footprint_mm,
+    } = *mark;
+    let w = rays.width;
+    let inside = x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < rays.height;
+    let idx = if inside {
+        y as usize * w + x as usize
+    } else {
+        0
+    };
+    let zbuf = if inside {
+        buf.depth[idx]
+    } else {
+        f32::INFINITY
+    };
+    let (mut cover, mut soft, mut halo) = (0.0f64, 0.0f64, 0.0f64);
+    // Super-sample only pixels near the disc's edge; elsewhere
+    // the pixel centre stands for all its samples.
+    let centre_ray = rays.interpolated(constellation, x as f64, y as f64);
+    let centre_denom = n.dot(&centre_ray);
+    let near_edge = centre_denom >= -1e-12 || {
+        let t = plane / centre_denom;
+        let dist = (centre_ray * t - p.coords).norm();
+        (dist - radius).abs() < EDGE_BAND_PX * footprint_mm
+    };
+    let (s, inv, weight) = if near_edge {
+        (
+            MARK_SUBSAMPLES,
+            1.0 / (MARK_SUBSAMPLES * MARK_SUBSAMPLES) as f64,
+            1,
+        )
+    } else {
+        (1, 1.0, MARK_SUBSAMPLES * MARK_SUBSAMPLES)
+    };
+    for sy in 0..s {
+        for sx in 0..s {
+            let fx = x as f64 + (sx as f64 + 0.5) / s as f64 - 0.5;
+            let fy = y as f64 + (sy as f64 + 0.5) / s as f64 - 0.5;
+            let ray = if s == 1 {
+                centre_ray
+            } else {
+                rays.interpolated(constellation, fx, fy)
+            };
+            let denom = n.dot(&ray);
+            if denom >= -1e-12 {
+                continue;
+            }
+            let t = plane / denom;
+            let hit = ray * t;
+            let dist = (hit - p.coords).norm();
+            // Hidden behind a nearer face (depth of the pixel centre).
+            let hidden = (t as f32) > zbuf + DEPTH_TOLERANCE_MM;
+            if dist <= radius {
+                count.disc_samples += weight;
+                if inside && !hidden && !occluded(scene, fx, fy) {
+                    count.seen_samples += weight;
+                } else if inside {
+                    if hidden {
+                        let half = 0.5 / s as f64;
+                        let dx = ((fx - c.x).abs() - half).max(0.0);
+                        let dy = ((fy - c.y).abs() - half).max(0.0);
+                        count.nearest_hidden_px = count.nearest_hidden_px.min(dx.hypot(dy));
                     }
-                }
-                if !inside {
-                    continue;
-                }
-                let v = &mut buf.radiance.data[idx];
-                match scene.look {
-                    MarkLook::Bright {
-                        radiance,
-                        halo_amplitude,
-                        ..
-                    } => {
-                        // Retro-reflection weakens slowly with incidence.
-                        let incidence = (-n.dot(&p.coords.normalize())).max(0.0) as f32;
-                        let lm = radiance * (0.55 + 0.45 * incidence);
-                        *v = *v * (1.0 - cover as f32)
-                            + lm * cover as f32
-                            + halo_amplitude * lm * halo as f32;
-                    }
-                    MarkLook::Dark { depth, .. } => {
-                        *v *= 1.0 - depth * soft as f32;
+                    for (o, flag) in scene.occluders.iter().zip(&mut count.hiding) {
+                        *flag |= o.distance(fx, fy).0 < o.half_width;
                     }
                 }
             }
+            if hidden || !inside {
+                continue;
+            }
+            if dist <= radius {
+                cover += inv;
+            }
+            match scene.look {
+                MarkLook::Bright { halo_width, .. } => {
+                    if dist > radius {
+                        let q = (dist - radius) / (halo_width * radius);
+                        halo += inv * (-q * q).exp();
+                    }
+                }
+                MarkLook::Dark { softness, .. } => {
+                    let sw = softness * radius;
+                    soft += inv * smoothstep((radius + sw - dist) / (2.0 * sw));
+                }
+            }
         }
-        let centre_seen = cam.contains(&c) && !occluded(c.x, c.y) && {
-            let (cx, cy) = (c.x.round().max(0.0) as usize, c.y.round().max(0.0) as usize);
-            let (cx, cy) = (cx.min(w - 1), cy.min(h - 1));
-            let idx = cy * w + cx;
-            // Compare with the mark's plane along the same pixel's ray (not
-            // with the distance of the centre itself): on a face seen at a
-            // grazing angle the two differ by more than the tolerance.
-            let ray = rays.at(cx, cy);
-            let denom = n.dot(&ray);
-            let t_plane = if denom < -1e-12 {
-                plane / denom
-            } else {
-                p.coords.norm()
-            };
-            buf.depth[idx] + DEPTH_TOLERANCE_MM >= t_plane as f32
-        };
-        label.visible = centre_seen
-            && disc_samples > 0
-            && seen_samples as f64 > MIN_VISIBLE_FRACTION * disc_samples as f64;
-        // The occluders' edges are known exactly: the capsule's outline.
-        let occluder_edge_px = scene
-            .occluders
-            .iter()
-            .zip(&hiding)
-            .filter(|(_, hides)| **hides)
-            .map(|(o, _)| (o.distance(c.x, c.y).0 - o.half_width).abs())
-            .fold(f64::INFINITY, f64::min);
-        let border_px = (c.x + 0.5)
-            .min(w as f64 - 0.5 - c.x)
-            .min(c.y + 0.5)
-            .min(h as f64 - 0.5 - c.y);
-        label.difficult = label.visible
-            && (nearest_hidden_px.min(occluder_edge_px) <= DIFFICULT_EDGE_PX
-                || border_px <= DIFFICULT_EDGE_PX
-                || (seen_samples as f64) < DIFFICULT_SEEN_FRACTION * disc_samples as f64);
-        labels.push(label);
     }
-    labels
+    if !inside {
+        return;
+    }
+    let v = &mut buf.radiance.data[idx];
+    match scene.look {
+        MarkLook::Bright {
+            radiance,
+            halo_amplitude,
+            ..
+        } => {
+            // Retro-reflection weakens slowly with incidence.
+            let incidence = (-n.dot(&p.coords.normalize())).max(0.0) as f32;
+            let lm = radiance * (0.55 + 0.45 * incidence);
+            *v = *v * (1.0 - cover as f32) + lm * cover as f32 + halo_amplitude * lm * halo as f32;
+        }
+        MarkLook::Dark { depth, .. } => {
+            *v *= 1.0 - depth * soft as f32;
+        }
+    }
+}
+
+/// Whether a mark's centre is seen: in the frame, not occluded, and not
+/// behind a nearer face.
+fn centre_seen(
+    constellation: &Constellation,
+    rays: &RayMap,
+    scene: &Scene,
+    buf: &Buffers,
+    mark: &MarkPlane,
+) -> bool {
+    let (c, n, plane) = (mark.c, mark.n, mark.plane);
+    let (w, h) = (rays.width, rays.height);
+    constellation.camera.contains(&c) && !occluded(scene, c.x, c.y) && {
+        let (cx, cy) = (c.x.round().max(0.0) as usize, c.y.round().max(0.0) as usize);
+        let (cx, cy) = (cx.min(w - 1), cy.min(h - 1));
+        let idx = cy * w + cx;
+        // Compare with the mark's plane along the same pixel's ray (not
+        // with the distance of the centre itself): on a face seen at a
+        // grazing angle the two differ by more than the tolerance.
+        let ray = rays.at(cx, cy);
+        let denom = n.dot(&ray);
+        let t_plane = if denom < -1e-12 {
+            plane / denom
+        } else {
+            mark.p.coords.norm()
+        };
+        buf.depth[idx] + DEPTH_TOLERANCE_MM >= t_plane as f32
+    }
+}
+
+/// Whether a visible mark is `difficult` (data contract): its centre near
+/// an occluding edge or the frame border (of a `w` x `h` image), or too
+/// little of its disc seen.
+fn is_difficult(
+    scene: &Scene,
+    mark: &MarkPlane,
+    count: &DiscCount,
+    (w, h): (usize, usize),
+) -> bool {
+    let c = mark.c;
+    // The occluders' edges are known exactly: the capsule's outline.
+    let occluder_edge_px = scene
+        .occluders
+        .iter()
+        .zip(&count.hiding)
+        .filter(|(_, hides)| **hides)
+        .map(|(o, _)| (o.distance(c.x, c.y).0 - o.half_width).abs())
+        .fold(f64::INFINITY, f64::min);
+    let border_px = (c.x + 0.5)
+        .min(w as f64 - 0.5 - c.x)
+        .min(c.y + 0.5)
+        .min(h as f64 - 0.5 - c.y);
+    count.nearest_hidden_px.min(occluder_edge_px) <= DIFFICULT_EDGE_PX
+        || border_px <= DIFFICULT_EDGE_PX
+        || (count.seen_samples as f64) < DIFFICULT_SEEN_FRACTION * count.disc_samples as f64
 }
 
 fn draw_occluders(scene: &Scene, img: &mut FloatImage) {
