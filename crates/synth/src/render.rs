@@ -493,6 +493,7 @@ fn occluded(scene: &Scene, x: f64, y: f64) -> bool {
 }
 
 /// A facing mark in the camera frame.
+#[derive(Clone, Copy)]
 struct MarkPlane {
     /// Its projected centre, pixels.
     c: Point2<f64>,
@@ -605,6 +606,61 @@ fn shade_pixel(
     (x, y): (i64, i64),
     count: &mut DiscCount,
 ) {
+    let w = rays.width;
+    let inside = x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < rays.height;
+    let idx = if inside {
+        y as usize * w + x as usize
+    } else {
+        0
+    };
+    let pixel = MarkPixel {
+        x,
+        y,
+        inside,
+        zbuf: if inside {
+            buf.depth[idx]
+        } else {
+            f32::INFINITY
+        },
+    };
+    let coverage = sample_pixel(constellation, rays, scene, mark, &pixel, count);
+    if inside {
+        blend(scene, mark, &mut buf.radiance.data[idx], coverage);
+    }
+}
+
+/// A pixel of a mark's box.
+#[derive(Clone, Copy)]
+struct MarkPixel {
+    /// Its column (may be outside the image).
+    x: i64,
+    /// Its row (may be outside the image).
+    y: i64,
+    /// Whether it is in the image.
+    inside: bool,
+    /// The depth of the nearest face there (infinite outside the image).
+    zbuf: f32,
+}
+
+/// How much of a pixel the mark covers: its disc, the dark mark's soft
+/// edge and the bright mark's halo (fractions of the pixel's samples).
+#[derive(Clone, Copy)]
+struct Coverage {
+    cover: f64,
+    soft: f64,
+    halo: f64,
+}
+
+/// Samples `pixel` against the mark's disc (super-sampled near its edge),
+/// counting the disc's samples into `count`.
+fn sample_pixel(
+    constellation: &Constellation,
+    rays: &RayMap,
+    scene: &Scene,
+    mark: &MarkPlane,
+    pixel: &MarkPixel,
+    count: &mut DiscCount,
+) -> Coverage {
     let MarkPlane {
         c,
         p,
@@ -613,18 +669,7 @@ fn shade_pixel(
         radius,
         footprint_mm,
     } = *mark;
-    let w = rays.width;
-    let inside = x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < rays.height;
-    let idx = if inside {
-        y as usize * w + x as usize
-    } else {
-        0
-    };
-    let zbuf = if inside {
-        buf.depth[idx]
-    } else {
-        f32::INFINITY
-    };
+    let MarkPixel { x, y, inside, zbuf } = *pixel;
     let (mut cover, mut soft, mut halo) = (0.0f64, 0.0f64, 0.0f64);
     // Super-sample only pixels near the disc's edge; elsewhere
     // the pixel centre stands for all its samples.
@@ -698,10 +743,12 @@ fn shade_pixel(
             }
         }
     }
-    if !inside {
-        return;
-    }
-    let v = &mut buf.radiance.data[idx];
+    Coverage { cover, soft, halo }
+}
+
+/// Draws the mark over a pixel's radiance `v`.
+fn blend(scene: &Scene, mark: &MarkPlane, v: &mut f32, Coverage { cover, soft, halo }: Coverage) {
+    let (p, n) = (mark.p, mark.n);
     match scene.look {
         MarkLook::Bright {
             radiance,

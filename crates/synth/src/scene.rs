@@ -187,6 +187,168 @@ fn random_face_point(body: &Body, rng: &mut Rng, margin: f64) -> (usize, [f64; 2
     (body.faces.len() - 1, [0.0, 0.0])
 }
 
+/// The scene's background clutter: panels, round things (about mark
+/// size: the hard ones) and bars.
+fn draw_clutter(
+    constellation: &Constellation,
+    background_level: f32,
+    rng: &mut Rng,
+) -> Vec<Clutter> {
+    let cam = &constellation.camera;
+    let (w, h) = (f64::from(cam.width), f64::from(cam.height));
+    let d = constellation.marker.diameter_mm;
+    let bright = constellation.marker.appearance == Appearance::Bright;
+    let mut clutter = Vec::new();
+    let n_clutter = 6 + rng.below(14);
+    for _ in 0..n_clutter {
+        let centre = [rng.range(0.0, w), rng.range(0.0, h)];
+        let level = background_level * rng.range(0.3, 2.5) as f32;
+        clutter.push(match rng.below(10) {
+            0..=3 => Clutter::Panel {
+                centre,
+                half: [rng.range(10.0, w * 0.3), rng.range(10.0, h * 0.3)],
+                angle: rng.range(0.0, std::f64::consts::PI),
+                level,
+            },
+            4..=7 => {
+                // Round things at about mark size are the hard ones.
+                let radius =
+                    rng.range(0.2, 3.0) * cam.fx * d / constellation.working_range.distance_mm[1];
+                let level = if bright && rng.chance(0.4) {
+                    rng.range(0.3, 1.5) as f32 // lamp reflections
+                } else if !bright && rng.chance(0.6) {
+                    background_level * rng.range(0.1, 0.6) as f32 // holes
+                } else {
+                    level
+                };
+                Clutter::Disc {
+                    centre,
+                    radius,
+                    level,
+                }
+            }
+            _ => {
+                let angle = rng.range(0.0, std::f64::consts::PI);
+                let len = rng.range(0.3, 1.2) * w;
+                Clutter::Bar {
+                    a: [centre[0] - len * angle.cos(), centre[1] - len * angle.sin()],
+                    b: [centre[0] + len * angle.cos(), centre[1] + len * angle.sin()],
+                    half_width: rng.range(3.0, 40.0),
+                    level,
+                }
+            }
+        });
+    }
+    clutter
+}
+
+/// Specular glints on the part's faces, beside the marks only.
+fn draw_glints(constellation: &Constellation, body: &Body, rng: &mut Rng) -> Vec<Glint> {
+    let d = constellation.marker.diameter_mm;
+    let bright = constellation.marker.appearance == Appearance::Bright;
+    let mut glints = Vec::new();
+    let n_glints = if bright {
+        2 + rng.below(8)
+    } else {
+        rng.below(5)
+    };
+    for _ in 0..n_glints {
+        let (face, uv) = random_face_point(body, rng, 1.0);
+        let size_mm = d * 0.5 * rng.range(0.5, 2.5);
+        // A glint over a mark would hide it: keep them beside marks only.
+        let p = body.faces[face].point(uv);
+        if constellation
+            .markers
+            .iter()
+            .any(|m| (m.position_mm - p).norm() < 3.0 * size_mm + d)
+        {
+            continue;
+        }
+        let elongation = if rng.chance(0.35) {
+            rng.range(1.0, 1.3)
+        } else {
+            rng.range(1.3, 5.0)
+        };
+        glints.push(Glint {
+            face,
+            uv,
+            size_mm,
+            elongation,
+            angle: rng.range(0.0, std::f64::consts::PI),
+            intensity: if bright {
+                rng.range(0.15, 2.0)
+            } else {
+                rng.range(0.05, 0.4)
+            } as f32,
+        });
+    }
+    glints
+}
+
+/// Spots (stains, pits, specks) on the part's faces, away from the marks.
+fn draw_spots(constellation: &Constellation, body: &Body, rng: &mut Rng) -> Vec<Spot> {
+    let d = constellation.marker.diameter_mm;
+    let bright = constellation.marker.appearance == Appearance::Bright;
+    let mut spots = Vec::new();
+    let n_spots = if bright {
+        rng.below(6)
+    } else {
+        6 + rng.below(14)
+    };
+    for _ in 0..n_spots {
+        let (face, uv) = random_face_point(body, rng, 0.0);
+        let near_mark = constellation.markers.iter().any(|m| {
+            let q = body.faces[face].to_uv(&m.position_mm);
+            ((q[0] - uv[0]).powi(2) + (q[1] - uv[1]).powi(2)).sqrt() < 1.2 * d
+        });
+        if near_mark {
+            continue;
+        }
+        let radius_mm = d * 0.5 * rng.range(0.3, 1.6);
+        spots.push(Spot {
+            face,
+            uv,
+            radius_mm,
+            strength: if bright {
+                rng.range(0.5, 2.5)
+            } else {
+                -rng.range(0.1, 0.55)
+            } as f32,
+            softness_mm: radius_mm * rng.range(0.1, 0.6),
+            shape: if rng.chance(ROUND_SPOT_SHARE) {
+                (1.0, 0.0, 0.0, 0.0)
+            } else {
+                (
+                    rng.range(1.0, 3.0),
+                    rng.range(0.0, std::f64::consts::PI),
+                    rng.range(0.1, 0.4),
+                    rng.range(0.0, std::f64::consts::TAU),
+                )
+            },
+        });
+    }
+    spots
+}
+
+impl MarkLook {
+    /// The marks' look in one image: retro-reflective (`bright`) or
+    /// engraved.
+    fn draw(bright: bool, rng: &mut Rng) -> MarkLook {
+        if bright {
+            MarkLook::Bright {
+                radiance: rng.range(0.75, 2.5) as f32,
+                halo_amplitude: rng.range(0.03, 0.15) as f32,
+                halo_width: rng.range(0.3, 1.0),
+            }
+        } else {
+            MarkLook::Dark {
+                depth: rng.range(0.2, 0.5) as f32,
+                softness: rng.range(0.1, 0.35),
+            }
+        }
+    }
+}
+
 impl Scene {
     /// Draws a scene for `constellation` at `object_to_camera`.
     pub(crate) fn draw(
@@ -198,7 +360,6 @@ impl Scene {
     ) -> Scene {
         let cam = &constellation.camera;
         let (w, h) = (f64::from(cam.width), f64::from(cam.height));
-        let d = constellation.marker.diameter_mm;
         let bright = constellation.marker.appearance == Appearance::Bright;
         let exposure = if bright {
             rng.range(0.05, 0.16)
@@ -212,123 +373,9 @@ impl Scene {
             rng.range(0.12, 0.45)
         } as f32;
 
-        let mut clutter = Vec::new();
-        let n_clutter = 6 + rng.below(14);
-        for _ in 0..n_clutter {
-            let centre = [rng.range(0.0, w), rng.range(0.0, h)];
-            let level = background_level * rng.range(0.3, 2.5) as f32;
-            clutter.push(match rng.below(10) {
-                0..=3 => Clutter::Panel {
-                    centre,
-                    half: [rng.range(10.0, w * 0.3), rng.range(10.0, h * 0.3)],
-                    angle: rng.range(0.0, std::f64::consts::PI),
-                    level,
-                },
-                4..=7 => {
-                    // Round things at about mark size are the hard ones.
-                    let radius = rng.range(0.2, 3.0) * cam.fx * d
-                        / constellation.working_range.distance_mm[1];
-                    let level = if bright && rng.chance(0.4) {
-                        rng.range(0.3, 1.5) as f32 // lamp reflections
-                    } else if !bright && rng.chance(0.6) {
-                        background_level * rng.range(0.1, 0.6) as f32 // holes
-                    } else {
-                        level
-                    };
-                    Clutter::Disc {
-                        centre,
-                        radius,
-                        level,
-                    }
-                }
-                _ => {
-                    let angle = rng.range(0.0, std::f64::consts::PI);
-                    let len = rng.range(0.3, 1.2) * w;
-                    Clutter::Bar {
-                        a: [centre[0] - len * angle.cos(), centre[1] - len * angle.sin()],
-                        b: [centre[0] + len * angle.cos(), centre[1] + len * angle.sin()],
-                        half_width: rng.range(3.0, 40.0),
-                        level,
-                    }
-                }
-            });
-        }
-
-        let mut glints = Vec::new();
-        let n_glints = if bright {
-            2 + rng.below(8)
-        } else {
-            rng.below(5)
-        };
-        for _ in 0..n_glints {
-            let (face, uv) = random_face_point(body, rng, 1.0);
-            let size_mm = d * 0.5 * rng.range(0.5, 2.5);
-            // A glint over a mark would hide it: keep them beside marks only.
-            let p = body.faces[face].point(uv);
-            if constellation
-                .markers
-                .iter()
-                .any(|m| (m.position_mm - p).norm() < 3.0 * size_mm + d)
-            {
-                continue;
-            }
-            let elongation = if rng.chance(0.35) {
-                rng.range(1.0, 1.3)
-            } else {
-                rng.range(1.3, 5.0)
-            };
-            glints.push(Glint {
-                face,
-                uv,
-                size_mm,
-                elongation,
-                angle: rng.range(0.0, std::f64::consts::PI),
-                intensity: if bright {
-                    rng.range(0.15, 2.0)
-                } else {
-                    rng.range(0.05, 0.4)
-                } as f32,
-            });
-        }
-
-        let mut spots = Vec::new();
-        let n_spots = if bright {
-            rng.below(6)
-        } else {
-            6 + rng.below(14)
-        };
-        for _ in 0..n_spots {
-            let (face, uv) = random_face_point(body, rng, 0.0);
-            let near_mark = constellation.markers.iter().any(|m| {
-                let q = body.faces[face].to_uv(&m.position_mm);
-                ((q[0] - uv[0]).powi(2) + (q[1] - uv[1]).powi(2)).sqrt() < 1.2 * d
-            });
-            if near_mark {
-                continue;
-            }
-            let radius_mm = d * 0.5 * rng.range(0.3, 1.6);
-            spots.push(Spot {
-                face,
-                uv,
-                radius_mm,
-                strength: if bright {
-                    rng.range(0.5, 2.5)
-                } else {
-                    -rng.range(0.1, 0.55)
-                } as f32,
-                softness_mm: radius_mm * rng.range(0.1, 0.6),
-                shape: if rng.chance(ROUND_SPOT_SHARE) {
-                    (1.0, 0.0, 0.0, 0.0)
-                } else {
-                    (
-                        rng.range(1.0, 3.0),
-                        rng.range(0.0, std::f64::consts::PI),
-                        rng.range(0.1, 0.4),
-                        rng.range(0.0, std::f64::consts::TAU),
-                    )
-                },
-            });
-        }
+        let clutter = draw_clutter(constellation, background_level, rng);
+        let glints = draw_glints(constellation, body, rng);
+        let spots = draw_spots(constellation, body, rng);
 
         let mut occluders = Vec::new();
         if rng.chance(occlusion_probability) {
@@ -339,18 +386,7 @@ impl Scene {
             }
         }
 
-        let look = if bright {
-            MarkLook::Bright {
-                radiance: rng.range(0.75, 2.5) as f32,
-                halo_amplitude: rng.range(0.03, 0.15) as f32,
-                halo_width: rng.range(0.3, 1.0),
-            }
-        } else {
-            MarkLook::Dark {
-                depth: rng.range(0.2, 0.5) as f32,
-                softness: rng.range(0.1, 0.35),
-            }
-        };
+        let look = MarkLook::draw(bright, rng);
 
         Scene {
             object_to_camera,
