@@ -50,8 +50,9 @@ use itertag_filtering::FilterModel;
 use itertag_identification::Identifier;
 
 use crate::error::{PipelineError, Result};
+use crate::legacy;
 use crate::train::Augment;
-use crate::verify::{VerifyParams, VerifyParamsV1, null_admissible_rate};
+use crate::verify::{VerifyParams, null_admissible_rate};
 
 /// Format tag of the `model.json` that [`ModelBundle::save`] writes.
 pub const BUNDLE_FORMAT: &str = "itertag-model/2";
@@ -122,7 +123,7 @@ struct IndexV1 {
     #[serde(default)]
     candidates: Option<Value>,
     #[serde(default)]
-    verification: Option<VerifyParamsV1>,
+    verification: Option<Value>,
 }
 
 /// The parts of a bundle index, whatever its format.
@@ -138,11 +139,6 @@ struct Parts {
     assumed: Vec<String>,
     camera_file: Option<String>,
     augment: Option<Augment>,
-}
-
-/// Whether a v1 `verification` object spells out `field`.
-fn v1_has(verification: &Value, field: &str) -> bool {
-    verification.get(field).is_some()
 }
 
 /// Reads the `candidates` of an index and checks every setting's range
@@ -161,7 +157,6 @@ fn checked_candidates(value: Value) -> std::result::Result<CandidateParams, Stri
 
 /// Reads an `itertag-model/1` index (see the module docs).
 fn read_v1(value: Value) -> std::result::Result<Parts, String> {
-    let value_verification = value.get("verification").cloned().unwrap_or(Value::Null);
     let index: IndexV1 =
         serde_json::from_value(value).map_err(|e| format!("not a model bundle index: {e}"))?;
     let mut assumed = Vec::new();
@@ -175,12 +170,12 @@ fn read_v1(value: Value) -> std::result::Result<Parts, String> {
         assumed.push("candidates.nest_choice = \"smallest\"".into());
     }
     let candidates = checked_candidates(Value::Object(candidates))?;
-    let v1 = index.verification.unwrap_or_default();
-    let remeasure_f = v1.null_admissible_rate.is_some() && !v1.null_part_sized;
+    let v1 = legacy::read_verification(index.verification.as_ref())?;
+    let remeasure_f = v1.params.gates.null_admissible_rate.is_some() && !v1.null_part_sized;
     if remeasure_f {
         assumed.push("verification f measured again on part-sized clutter".into());
     }
-    if !v1.shape_evidence && !v1_has(&value_verification, "shape_evidence") {
+    if !v1.params.gates.shape_evidence && !v1.shape_evidence_given {
         assumed.push("verification.shape_evidence off".into());
     }
     Ok(Parts {
@@ -188,7 +183,7 @@ fn read_v1(value: Value) -> std::result::Result<Parts, String> {
         filter: index.filter,
         identifier: index.identifier,
         candidates,
-        verification: VerifyParams::from(v1),
+        verification: v1.params,
         remeasure_f,
         format: BUNDLE_FORMAT_V1,
         assumed,

@@ -53,6 +53,7 @@ pub mod camera_file;
 pub mod detect;
 pub mod error;
 pub mod frames;
+mod legacy;
 pub mod parallel;
 pub mod result;
 pub mod search;

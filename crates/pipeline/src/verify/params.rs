@@ -167,12 +167,17 @@ pub struct SearchBudget {
 
 impl Default for SearchBudget {
     fn default() -> Self {
-        let v1 = VerifyParamsV1::default();
         SearchBudget {
-            extra_candidates: v1.extra_candidates,
-            max_subsets: v1.max_subsets,
-            assignments_per_subset: v1.assignments_per_subset,
-            search_candidates: v1.search_candidates,
+            extra_candidates: 1,
+            max_subsets: 60,
+            // Every assignment of 4 points to 4 marks: `T` counts them all
+            // anyway, so trying them costs the bound nothing, and a
+            // network that happens to be wrong on a part's poses no longer
+            // decides the frame. With 3, the real 4-dot video's
+            // development half gave 100 / 89.0 / 20.6 % for identifiers
+            // trained with seeds 1 / 2 / 3; with 24, 100 / 98.2 / 98.6 %.
+            assignments_per_subset: 24,
+            search_candidates: 6,
         }
     }
 }
@@ -280,44 +285,28 @@ pub struct AcceptanceGates {
 
 impl Default for AcceptanceGates {
     fn default() -> Self {
-        VerifyParams::from(VerifyParamsV1::default()).gates
-    }
-}
-
-impl From<VerifyParamsV1> for VerifyParams {
-    /// The settings of an `itertag-model/1` bundle, field for field (its
-    /// `null_part_sized` is the bundle reader's to act on).
-    fn from(v1: VerifyParamsV1) -> Self {
-        VerifyParams {
-            search: SearchBudget {
-                extra_candidates: v1.extra_candidates,
-                max_subsets: v1.max_subsets,
-                assignments_per_subset: v1.assignments_per_subset,
-                search_candidates: v1.search_candidates,
-            },
-            gates: AcceptanceGates {
-                min_radius_px: v1.min_radius_px,
-                radius_fraction: v1.radius_fraction,
-                gather_factor: v1.gather_factor,
-                area_ratio: v1.area_ratio,
-                shape_tolerance: v1.shape_tolerance,
-                shape_tolerance_px: v1.shape_tolerance_px,
-                shape_min_diameter_px: v1.shape_min_diameter_px,
-                min_visible_fraction: v1.min_visible_fraction,
-                cut_margin_px: v1.cut_margin_px,
-                max_rms_fraction: v1.max_rms_fraction,
-                min_search_confirmations: v1.min_search_confirmations,
-                thin_max_unconfirmed: v1.thin_max_unconfirmed,
-                max_false_alarms: v1.max_false_alarms,
-                precision_floor_px: v1.precision_floor_px,
-                null_admissible_rate: v1.null_admissible_rate,
-                shape_evidence: v1.shape_evidence,
-                shape_evidence_ratio: v1.shape_evidence_ratio,
-                shape_evidence_angle_deg: v1.shape_evidence_angle_deg,
-                shape_evidence_round: v1.shape_evidence_round,
-                uniqueness_test: v1.uniqueness_test,
-                confident_score: None,
-            },
+        AcceptanceGates {
+            min_radius_px: 0.75,
+            radius_fraction: 0.08,
+            gather_factor: 3.0,
+            area_ratio: [0.02, 2.0],
+            shape_tolerance: 0.25,
+            shape_tolerance_px: 3.0,
+            shape_min_diameter_px: 10.0,
+            min_visible_fraction: 0.5,
+            cut_margin_px: 1.5,
+            max_rms_fraction: 0.6,
+            min_search_confirmations: 5,
+            thin_max_unconfirmed: 1,
+            max_false_alarms: 1e-3,
+            precision_floor_px: 0.1,
+            null_admissible_rate: None,
+            shape_evidence: true,
+            shape_evidence_ratio: 0.1,
+            shape_evidence_angle_deg: 10.0,
+            shape_evidence_round: 0.85,
+            confident_score: None,
+            uniqueness_test: true,
         }
     }
 }
@@ -493,165 +482,5 @@ impl AcceptanceGates {
             "gates.shape_evidence_round",
             "a number in [0, 1]",
         )
-    }
-}
-
-/// The flat verification settings of an `itertag-model/1` bundle, read as
-/// that format defined them (fields it lacked take its defaults:
-/// `null_part_sized` and `shape_evidence` off, the others as below);
-/// [`VerifyParams::from`] carries them over field for field.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct VerifyParamsV1 {
-    /// Smallest confirmation radius, pixels.
-    pub min_radius_px: f64,
-    /// Confirmation radius as a fraction of the projected mark diameter.
-    pub radius_fraction: f64,
-    /// Gathering radius (for refinement) as a multiple of the confirmation
-    /// radius.
-    pub gather_factor: f64,
-    /// Accepted bound on the number of false alarms (see the module docs).
-    pub max_false_alarms: f64,
-    /// Largest accepted reprojection RMS of the confirmations, as a
-    /// fraction of their mean confirmation radius (good centres fit far
-    /// better than the radius allows for one).
-    pub max_rms_fraction: f64,
-    /// How much flatter than the predicted ellipse (axis ratio `cos` of
-    /// the viewing angle) a matched candidate may be: `max(shape_tolerance,
-    /// shape_tolerance_px / d)` (small marks measure their shape poorly).
-    pub shape_tolerance: f64,
-    /// See `shape_tolerance`, pixels.
-    pub shape_tolerance_px: f64,
-    /// Marks smaller than this (projected diameter, pixels) are not
-    /// shape-checked: a few pixels say little about an ellipse.
-    pub shape_min_diameter_px: f64,
-    /// Smallest share a confirmation's half-maximum blob may cover of its
-    /// predicted (foreshortened) disc, relative to the median share over
-    /// the hypothesis' confirmations: a sliver of a mark more than half
-    /// hidden confirms nothing.
-    pub min_visible_fraction: f64,
-    /// How far on the seen side of its cut the pose fitted to the other
-    /// confirmations must put a clipped mark's centre, pixels. The labels'
-    /// rule (a mark is visible when its centre is seen) is fuzzy by about
-    /// a pixel at an edge (the rule looks at the centre's rounded pixel),
-    /// and the cut found in the image is itself a few tenths of a pixel
-    /// off. On the rendered sets, marks labelled hidden had true centres
-    /// up to 1.22 px (predicted: 1.06 px) on the seen side of the found
-    /// cut, and marks labelled visible from 0.3 px.
-    pub cut_margin_px: f64,
-    /// Accepted range of a matched candidate's area over the predicted
-    /// (foreshortened) area of the mark: a fragment of a mostly hidden
-    /// mark, or a blob of another size, confirms nothing.
-    pub area_ratio: [f64; 2],
-    /// Kept candidates (best scores first) the identifier's subsets and the
-    /// P3P search draw from, beyond the constellation's marker count.
-    pub extra_candidates: usize,
-    /// Most candidate subsets given to the identifier per image.
-    pub max_subsets: usize,
-    /// Assignments per subset tried when no subset's best verifies: the
-    /// network's runners-up by summed probability (1: the best only).
-    pub assignments_per_subset: usize,
-    /// Kept candidates (best first) whose triples seed the P3P search.
-    pub search_candidates: usize,
-    /// Markers a P3P-search identification must confirm (at most `N`),
-    /// unless it is *complete*: at least 4 confirmed and at most
-    /// `thin_max_unconfirmed` expected markers unconfirmed.
-    pub min_search_confirmations: usize,
-    /// Expected markers a thin hypothesis may leave unconfirmed: one whose
-    /// pose rests on only 3 candidates the filter kept (the others
-    /// doubted), or a P3P-search pose below `min_search_confirmations`.
-    pub thin_max_unconfirmed: usize,
-    /// Smallest `eps` of the test, pixels: fits tighter than the centres'
-    /// precision earn no more.
-    pub precision_floor_px: f64,
-    /// `f` of the test: expected admissible poses per hypothesis under the
-    /// null, measured by [`null_admissible_rate`](super::null_admissible_rate) (`None`: 1, the most
-    /// conservative).
-    pub null_admissible_rate: Option<f64>,
-    /// Whether `null_admissible_rate` was measured on part-sized clutter
-    /// (as [`null_admissible_rate`](super::null_admissible_rate) now does). Bundles written before lack
-    /// the field: their `f`, measured on points spread over the whole
-    /// image, understates chance, and loading re-measures it.
-    #[serde(default)]
-    pub null_part_sized: bool,
-    /// Whether each confirmation's shape counts as evidence in the
-    /// acceptance test: the chance that a candidate as strong agrees with
-    /// the ellipse the pose predicts, measured as the share of the image's
-    /// candidates that do (see the module docs). Default on; bundles
-    /// written before it lack the field and keep it off.
-    #[serde(default)]
-    pub shape_evidence: bool,
-    /// Largest difference of axis ratios (minor over major) for a shape to
-    /// agree with its prediction. Default 0.1.
-    #[serde(default = "default_shape_evidence_ratio")]
-    pub shape_evidence_ratio: f64,
-    /// Largest angle between the major axes, degrees, where the predicted
-    /// ellipse is elongated. Default 10.
-    #[serde(default = "default_shape_evidence_angle_deg")]
-    pub shape_evidence_angle_deg: f64,
-    /// Predicted axis ratio at or above which the direction is not judged
-    /// (a near-round ellipse has none to speak of). Default 0.85.
-    #[serde(default = "default_shape_evidence_round")]
-    pub shape_evidence_round: f64,
-    /// Whether an identification must pass the uniqueness test (the
-    /// runner-up giving the same candidates other ids is at least
-    /// [`UNIQUENESS_RATIO`](crate::search::UNIQUENESS_RATIO) times weaker). Default on, also
-    /// for bundles written before the field; off only to measure what the
-    /// test prevents.
-    #[serde(default = "default_true")]
-    pub uniqueness_test: bool,
-}
-
-fn default_true() -> bool {
-    true
-}
-
-fn default_shape_evidence_ratio() -> f64 {
-    0.1
-}
-
-fn default_shape_evidence_angle_deg() -> f64 {
-    10.0
-}
-
-fn default_shape_evidence_round() -> f64 {
-    0.85
-}
-
-impl Default for VerifyParamsV1 {
-    fn default() -> Self {
-        VerifyParamsV1 {
-            min_radius_px: 0.75,
-            radius_fraction: 0.08,
-            gather_factor: 3.0,
-            area_ratio: [0.02, 2.0],
-            cut_margin_px: 1.5,
-            min_visible_fraction: 0.5,
-            max_rms_fraction: 0.6,
-            shape_tolerance: 0.25,
-            shape_tolerance_px: 3.0,
-            shape_min_diameter_px: 10.0,
-            max_false_alarms: 1e-3,
-            extra_candidates: 1,
-            max_subsets: 60,
-            // Every assignment of 4 points to 4 marks: `T` counts them all
-            // anyway, so trying them costs the bound nothing, and a
-            // network that happens to be wrong on a part's poses no longer
-            // decides the frame. With 3, the real 4-dot video's
-            // development half gave 100 / 89.0 / 20.6 % for identifiers
-            // trained with seeds 1 / 2 / 3; with 24, 100 / 98.2 / 98.6 %.
-            assignments_per_subset: 24,
-            search_candidates: 6,
-            min_search_confirmations: 5,
-            thin_max_unconfirmed: 1,
-            precision_floor_px: 0.1,
-            null_admissible_rate: None,
-            null_part_sized: true,
-            shape_evidence: true,
-            shape_evidence_ratio: default_shape_evidence_ratio(),
-            shape_evidence_angle_deg: default_shape_evidence_angle_deg(),
-            shape_evidence_round: default_shape_evidence_round(),
-            uniqueness_test: true,
-        }
     }
 }
