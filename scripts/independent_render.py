@@ -573,7 +573,10 @@ class ImageRenderer:
                         burr_w=r.uniform(0.1, 0.35), burr_a=r.uniform(0.05, 0.25),
                         burr_s=r.uniform(0.0, 0.4), wear=r.uniform() < 0.2,
                         rscale=1.0)
-        return dict(ratio=r.uniform(1.6, 7.0), edge=r.uniform(0.03, 0.15),
+        # retro-reflection coefficient relative to the metal's diffuse albedo: glass-bead
+        # sheeting returns tens to hundreds of times what a matt surface does near the
+        # light's direction (falling off with the observation angle, see shade())
+        return dict(ratio=math.exp(r.uniform(math.log(10.0), math.log(150.0))), edge=r.uniform(0.03, 0.15),
                     blotch=r.uniform(0.0, 0.15), ring=r.uniform() < 0.3,
                     ring_out=r.uniform(1.4, 2.0), dirt=r.uniform() < 0.2,
                     rscale=1.0, obs0=r.uniform(1.5, 4.0))
@@ -1726,7 +1729,7 @@ class ImageRenderer:
         p = {}
         p["gamma"] = 1.0 if r.uniform() < 0.3 else r.uniform(0.45, 0.7)
         p["target"] = r.uniform(0.25, 0.6)
-        p["metering"] = str(r.choice(["median", "part", "centre"], p=[0.5, 0.3, 0.2]))
+        p["metering"] = str(r.choice(["median", "part"], p=[0.6, 0.4]))
         p["vig"] = r.uniform(0.1, 0.6)
         p["b0"] = r.uniform(0.5, 1.5)
         p["sig0"] = r.uniform(0.3, 0.55)

@@ -40,18 +40,14 @@ pub(crate) struct CandidatesArgs {
 }
 
 pub(crate) fn run(args: &CandidatesArgs) -> Result<()> {
-    if let Some(dir) = &args.annotate {
-        crate::inputs::check_annotate_folder(dir, &args.images)?;
-    }
-    let inputs = crate::inputs::expand(&args.images, args.annotate.as_deref())?;
-    if let Some(dir) = &args.annotate {
-        crate::inputs::check_annotated_names(&inputs, dir)?;
-        let targets: Vec<PathBuf> = inputs.iter().map(|i| i.annotated_path(dir)).collect();
+    let (inputs, targets) =
+        crate::inputs::with_annotations(&args.images, args.annotate.as_deref())?;
+    if let (Some(dir), Some(targets)) = (&args.annotate, &targets) {
         let mut plan = Plan::new();
         plan.inputs(&args.images)
             .input(&args.config)
             .inputs(&args.filter)
-            .into_folder(dir, "--annotate", &targets);
+            .into_folder(dir, "--annotate", targets);
         crate::output::check(&plan)?;
     }
     let constellation = Constellation::load(&args.config)?;
@@ -198,11 +194,7 @@ pub(crate) fn run_report(args: &CandidateReportArgs) -> Result<()> {
         .images
         .iter()
         .filter(|i| i.labelled)
-        .filter(|i| match args.split.as_str() {
-            "train" => i.split == Split::Train,
-            "test" => i.split == Split::Test,
-            _ => true,
-        })
+        .filter(|i| Split::parse(&args.split).is_none_or(|s| i.split == s))
         .collect();
     let results = detect_all(&dataset, &images, &detector, "candidates");
     let mut counts = CandidateCounts::default();

@@ -68,17 +68,8 @@ pub(crate) struct DetectArgs {
 }
 
 pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
-    if let Some(dir) = &args.annotate {
-        crate::inputs::check_annotate_folder(dir, &args.inputs)?;
-    }
-    let files = crate::inputs::expand(&args.inputs, args.annotate.as_deref())?;
-    let annotated: Option<Vec<PathBuf>> = args
-        .annotate
-        .as_ref()
-        .map(|dir| files.iter().map(|f| f.annotated_path(dir)).collect());
-    if let Some(dir) = &args.annotate {
-        crate::inputs::check_annotated_names(&files, dir)?;
-    }
+    let (files, annotated) =
+        crate::inputs::with_annotations(&args.inputs, args.annotate.as_deref())?;
     let mut plan = Plan::new();
     plan.inputs(&args.inputs)
         .input(&args.model)

@@ -54,3 +54,24 @@ pub(crate) fn check_copies_folder(
 ) -> Result<()> {
     core_inputs::check_copies_folder(dir, inputs, flag, what).map_err(usage)
 }
+
+/// Image arguments with an optional `--annotate` folder: the folder
+/// checked (a folder, not one of the inputs), the images found, and where
+/// each one's annotated copy goes (refused when two would collide).
+pub(crate) fn with_annotations(
+    inputs: &[PathBuf],
+    annotate: Option<&Path>,
+) -> Result<(Vec<Input>, Option<Vec<PathBuf>>)> {
+    if let Some(dir) = annotate {
+        check_annotate_folder(dir, inputs)?;
+    }
+    let found = expand(inputs, annotate)?;
+    let targets = match annotate {
+        Some(dir) => {
+            check_annotated_names(&found, dir)?;
+            Some(found.iter().map(|f| f.annotated_path(dir)).collect())
+        }
+        None => None,
+    };
+    Ok((found, targets))
+}

@@ -43,6 +43,13 @@ impl Split {
             Split::Test => "test",
         }
     }
+
+    /// The split a JSON file names (`"train"` or `"test"`), else `None`.
+    pub fn parse(name: &str) -> Option<Split> {
+        [Split::Train, Split::Test]
+            .into_iter()
+            .find(|s| s.as_str() == name)
+    }
 }
 
 /// The label of one constellation marker in one image.
@@ -302,10 +309,8 @@ fn parse_image(node: Node<'_>, constellation: &Constellation) -> Result<ImageLab
         }
     })?;
     let split = node
-        .optional("split", |n| match n.str()? {
-            "train" => Ok(Split::Train),
-            "test" => Ok(Split::Test),
-            _ => Err(n.error("\"train\" or \"test\"")),
+        .optional("split", |n| {
+            Split::parse(n.str()?).ok_or_else(|| n.error("\"train\" or \"test\""))
         })?
         .unwrap_or(Split::Test);
     let object_to_camera = node.optional("pose", |n| {

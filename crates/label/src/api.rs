@@ -466,8 +466,7 @@ pub fn put_image(state: &State, index: usize, body: &[u8]) -> Reply {
 fn split_field(value: &Value) -> Result<Option<Split>, Reply> {
     match value.get("split") {
         None | Some(Value::Null) => Ok(None),
-        Some(Value::String(s)) if s == "train" => Ok(Some(Split::Train)),
-        Some(Value::String(s)) if s == "test" => Ok(Some(Split::Test)),
+        Some(Value::String(s)) if Split::parse(s).is_some() => Ok(Split::parse(s)),
         Some(other) => Err(Reply::error(
             400,
             format!("field `split`: expected \"train\" or \"test\", found {other}"),
