@@ -126,12 +126,5 @@ pub(crate) fn run_detect(args: &DetectArgs) -> Result<()> {
     for r in &results {
         tally.add(r);
     }
-    for line in &tally.errors {
-        eprintln!("{line}");
-    }
-    eprintln!("{}", tally.summary("images"));
-    match tally.failure("images") {
-        Some(failure) => anyhow::bail!(failure),
-        None => Ok(()),
-    }
+    crate::output::report_tally(&tally, "images")
 }

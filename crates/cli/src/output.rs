@@ -24,3 +24,19 @@ pub(crate) fn check(plan: &Plan) -> Result<()> {
         Err(e) => Err(e.into()),
     }
 }
+
+/// The end of a batch: each failed file's line, then the counts, on
+/// stderr (`noun` names what was counted); an error when any failed.
+pub(crate) fn report_tally(
+    tally: &itertag_pipeline::tally::Tally,
+    noun: &str,
+) -> anyhow::Result<()> {
+    for line in &tally.errors {
+        eprintln!("{line}");
+    }
+    eprintln!("{}", tally.summary(noun));
+    match tally.failure(noun) {
+        Some(failure) => anyhow::bail!(failure),
+        None => Ok(()),
+    }
+}

@@ -211,7 +211,7 @@ pub(crate) fn run(args: &TrackArgs) -> Result<()> {
     if let (Some(out), Some(text)) = (&args.out, &buffered) {
         itertag_core::io::write_atomic(out, text.as_bytes())?;
     }
-    finish(&tally)
+    crate::output::report_tally(&tally, "frames")
 }
 
 /// Refuses (exit code 2) annotated copies that would leave the --annotate
@@ -314,16 +314,4 @@ fn track_one(
         }
     }
     result
-}
-
-/// The counts on stderr; an error when any frame failed.
-fn finish(tally: &Tally) -> Result<()> {
-    for line in &tally.errors {
-        eprintln!("{line}");
-    }
-    eprintln!("{}", tally.summary("frames"));
-    match tally.failure("frames") {
-        Some(failure) => anyhow::bail!(failure),
-        None => Ok(()),
-    }
 }
