@@ -95,6 +95,20 @@ fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
+/// The detector's settings on the frames' size, printed once.
+fn print_settings(d: &CandidateDetector, image: &GrayImage) {
+    let view = image.view();
+    println!(
+        "  {}x{}: band overlap {} rows, {} bands asked, smoothing sigma {:.2} px, area limits {:?}",
+        view.width(),
+        view.height(),
+        d.band_overlap_px(),
+        d.params.mser_bands,
+        d.smoothing_sigma_px(view),
+        d.area_limits_px
+    );
+}
+
 fn split(constellation: &Constellation, frames: &[GrayImage]) -> Split {
     let d = CandidateDetector::new(constellation, CandidateParams::default());
     let sign = match d.expected.appearance {
@@ -103,16 +117,7 @@ fn split(constellation: &Constellation, frames: &[GrayImage]) -> Split {
     };
     let mut s = Split::default();
     if let Some(image) = frames.first() {
-        let view = image.view();
-        println!(
-            "  {}x{}: band overlap {} rows, {} bands asked, smoothing sigma {:.2} px, area limits {:?}",
-            view.width(),
-            view.height(),
-            d.band_overlap_px(),
-            d.params.mser_bands,
-            d.smoothing_sigma_px(view),
-            d.area_limits_px
-        );
+        print_settings(&d, image);
     }
     // Per frame and step, the fastest of the rounds (the VM is shared).
     let mut best = vec![[f64::INFINITY; 7]; frames.len()];
