@@ -270,6 +270,14 @@ pub fn check_copies_folder(dir: &Path, inputs: &[PathBuf], flag: &str, what: &st
 mod tests {
     use super::*;
 
+    /// The inputs' paths relative to their arguments.
+    fn names(found: &[Input]) -> Vec<String> {
+        found
+            .iter()
+            .map(|i| i.relative.display().to_string())
+            .collect()
+    }
+
     fn touch(path: &Path) {
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent).expect("mkdir");
@@ -288,10 +296,7 @@ mod tests {
         let found = expand(std::slice::from_ref(&root), Some(&root.join("out")))
             .expect("expand")
             .inputs;
-        let names: Vec<String> = found
-            .iter()
-            .map(|i| i.relative.display().to_string())
-            .collect();
+        let names = names(&found);
         assert_eq!(names, ["a/z.JPG", "b.png", "c.tif"]);
         assert_eq!(found[1].path, root.join("b.png"));
     }
@@ -307,10 +312,7 @@ mod tests {
         let found = expand(std::slice::from_ref(&root), None)
             .expect("expand")
             .inputs;
-        let names: Vec<String> = found
-            .iter()
-            .map(|i| i.relative.display().to_string())
-            .collect();
+        let names = names(&found);
         assert_eq!(names, ["a.png", "other/b.png"]);
         let notes = expand(std::slice::from_ref(&root), None)
             .expect("expand")
@@ -368,10 +370,7 @@ mod tests {
         let found = expand(std::slice::from_ref(&root), None)
             .expect("expand")
             .inputs;
-        let names: Vec<String> = found
-            .iter()
-            .map(|i| i.relative.display().to_string())
-            .collect();
+        let names = names(&found);
         assert_eq!(names, ["a.png", "b.png"]);
     }
 
