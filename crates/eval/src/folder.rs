@@ -54,21 +54,16 @@ pub fn write_report_folder(
     Ok(written)
 }
 
+/// A Table III table's rate with each mark missing, in mark order.
+fn missing_rates(t: &crate::occlusion::OcclusionTable) -> Vec<Option<f64>> {
+    t.missing.iter().map(|(_, cell)| cell.rate()).collect()
+}
+
 /// The report's plots: Table III's per-mark rates and the pose errors.
 fn draw_plots(tmp: &Path, c: &Constellation, e: &Evaluation) -> Result<(), EvalError> {
     let labels: Vec<String> = c.markers.iter().map(|m| format!("#{}", m.id)).collect();
-    let ours: Vec<Option<f64>> = e
-        .occlusion_pipeline
-        .missing
-        .iter()
-        .map(|(_, cell)| cell.rate())
-        .collect();
-    let alone: Vec<Option<f64>> = e
-        .occlusion_identifier
-        .missing
-        .iter()
-        .map(|(_, cell)| cell.rate())
-        .collect();
+    let ours = missing_rates(&e.occlusion_pipeline);
+    let alone = missing_rates(&e.occlusion_identifier);
     let theirs: Vec<Option<f64>> = c
         .markers
         .iter()
